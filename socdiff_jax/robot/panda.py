@@ -5,6 +5,7 @@ Values follow robofin / M-pi-nets (see README "Panda model"): the URDF in
 """
 from __future__ import annotations
 
+import os
 import pathlib
 
 import numpy as np
@@ -78,7 +79,17 @@ COLLISION_LINKS = (
 
 
 def pybullet_panda_dir() -> pathlib.Path:
-    """Folder of pybullet_data's Franka Panda (URDF and collision OBJ meshes)."""
+    """Folder of pybullet_data's Franka Panda (URDF and collision OBJ meshes).
+
+    ``SOCDIFF_PANDA_DIR`` overrides it with a copy of that folder (used on machines where
+    only the URDF and collision meshes travel, not the 100 MB pybullet wheel).
+    """
+    override = os.environ.get("SOCDIFF_PANDA_DIR")
+    if override:
+        path = pathlib.Path(override)
+        if not (path / "panda.urdf").is_file():
+            raise RuntimeError(f"SOCDIFF_PANDA_DIR={override} holds no panda.urdf")
+        return path
     try:
         import pybullet_data
     except ImportError as exc:  # pragma: no cover - pybullet is a hard dependency
