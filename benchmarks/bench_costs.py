@@ -1,0 +1,125 @@
+"""Benchmark of the twelve AABB costs: value and value+gradient for K samples, vmapped and jitted.
+
+Usage: python benchmarks/bench_costs.py [--out benchmarks/results/costs_cpu.json] [--K 500]
+Runs unchanged on CPU or GPU (whatever JAX picks); prints a one-line summary.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import pathlib
+import platform
+import subprocess
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from socdiff_jax import costs
+from socdiff_jax.robot import geometry, kinematics, panda
+
+
+def machine() -> str:
+    dev = jax.devices()[0]
+    if dev.platform == "cpu":
+        model = platform.processor() or "cpu"
+        try:
+            for line in open("/proc/cpuinfo"):
+                if line.startswith("model name"):
+                    model = line.split(":", 1)[1].strip()
+                    break
+        except OSError:
+            pass
+        return f"cpu: {model} x{os.cpu_count()} cores"
+    return f"{dev.platform}: {dev.device_kind}"
+
+
+def commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=pathlib.Path(__file__).parent).stdout.strip() or "unknown"
+    except OSError:
+        return "unknown"
+
+
+def fixture(K: int, H: int, B: int, seed: int = 0):
+    """K trajectories near NEUTRAL and B obstacle boxes around the workspace (most overlap some samples)."""
+    rng = np.random.default_rng(seed)
+    a = panda.NEUTRAL + rng.uniform(-0.6, 0.6, (K, 1, 7))
+    b = panda.NEUTRAL + rng.uniform(-0.6, 0.6, (K, 1, 7))
+    s = np.linspace(0, 1, H)[None, :, None]
+    trajs = (1 - s) * a + s * b + 0.05 * rng.standard_normal((K, H, 7))
+    c = rng.uniform([0.2, -0.6, 0.0], [0.8, 0.6, 0.8], (B, 3))
+    d = rng.uniform(0.05, 0.3, (B, 3))
+    obs = costs.ObstacleBoxes(lo=jnp.asarray(c - d / 2, jnp.float32), hi=jnp.asarray(c + d / 2, jnp.float32),
+                              mask=jnp.asarray(np.arange(B) < B - 2))  # two padded entries
+    return jnp.asarray(trajs, jnp.float32), obs
+
+
+def timeit(fn, args, repeats: int) -> dict:
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(*args))  # compile + first run
+    first = time.perf_counter() - t0
+    jax.block_until_ready(fn(*args))  # warm-up
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t0)
+    return {"median_s": float(np.median(times)), "min_s": float(np.min(times)), "repeats": repeats,
+            "compile_and_first_s": first}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", default=str(pathlib.Path(__file__).parent / "results" / "costs_cpu.json"))
+    p.add_argument("--K", type=int, default=500)
+    p.add_argument("--H", type=int, default=50)
+    p.add_argument("--B", type=int, default=40)
+    p.add_argument("--repeats", type=int, default=5)
+    args = p.parse_args(argv)
+
+    robot = kinematics.load_robot(jnp.float32)
+    boxes = geometry.link_boxes(robot)
+    trajs, obs = fixture(args.K, args.H, args.B)
+    t = jnp.asarray(120, jnp.int32)
+    results = {}
+    cases = {
+        "value_paper": (costs.CostConfig.paper_default(), costs.batched_sum_of_costs),
+        "value_and_grad_paper": (costs.CostConfig.paper_default(), costs.batched_value_and_gradient),
+        "value_and_grad_edmp_normalised": (costs.CostConfig.edmp(), costs.batched_value_and_gradient),
+        "all_costs": (costs.CostConfig.paper_default(), costs.batched_costs),
+    }
+    for name, (cfg, fn) in cases.items():
+        jf = jax.jit(lambda x, o, tt, fn=fn, cfg=cfg: fn(x, o, tt, cfg, robot, boxes))
+        results[name] = timeit(jf, (trajs, obs, t), args.repeats)
+    # sanity: the fixture overlaps (else the benchmark would time a trivial case)
+    J = np.asarray(jax.jit(lambda x, o, tt: costs.batched_sum_of_costs(x, o, tt, costs.CostConfig(), robot, boxes))(trajs, obs, t))
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        load = None
+    out = {
+        "machine": machine(),
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "commit": commit(),
+        "jax": jax.__version__,
+        "backend": jax.default_backend(),
+        "shape": {"K": args.K, "H": args.H, "L": boxes.num_boxes, "B": args.B, "guides": costs.NUM_GUIDES, "t": int(t)},
+        "load_average_1min": load,
+        "fraction_samples_with_overlap": float(np.mean(J > 0)),
+        "results": results,
+    }
+    path = pathlib.Path(args.out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=2) + "\n")
+    summary = ", ".join(f"{k} {v['median_s'] * 1e3:.1f} ms" for k, v in results.items())
+    print(f"bench_costs [{out['machine']}] K={args.K} H={args.H} B={args.B}: {summary} -> {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

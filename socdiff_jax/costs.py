@@ -1,0 +1,545 @@
+"""The differentiable AABB sum-of-costs: EDMP's five intersection-volume (IV) and seven
+swept-volume (SV) box costs, summed into the guidance cost J.
+
+Specification: /work/shared/reference/edmp_costs.md. Every function here is written for
+ONE trajectory (H, 7) and is pure and unjitted; callers vmap over K samples / P problems
+(`batched_*` helpers below) and jit at the edge.
+
+Hot-path layout (the planner calls value+grad of J for K = 500 at each of 256 steps):
+the world AABBs of the L = 9 robot boxes at the H waypoints are computed ONCE per
+trajectory (one FK per waypoint, `robot_aabbs`); the twelve guides differ only in how the
+B obstacle boxes are inflated (cheap, (12, B, 3)), so the costs are twelve broadcast
+overlap sums over the shared robot boxes (`costs_from_aabbs`), and the gradient goes
+back through the FK once (or once per guide, batched, when per-guide normalisation is on).
+
+Time mapping. EDMP's schedules were written for T = 255 with t in 1..255; we use
+T = 256 with t in 1..256 (t = 0 is the clean output). Schedules are evaluated at the
+continuous EDMP time  t' = 1 + (t - 1) * (255 - 1) / (T - 1)  (t = 1 -> 1, t = T -> 255),
+i.e. linear rescaling of the step index, and the piecewise-linear schedules are
+interpolated at that non-integer t' (a threshold like "t >= 81" becomes t' >= 81,
+i.e. t >= 81.3, so the first step with it is t = 82). At t = 0 (and any t < 1) obstacles
+keep their raw sizes: no clearance, no expansion. With `CostConfig(T=255)` t' = t exactly.
+
+Differentiation: reverse mode only (jax.grad / vjp / jacrev). The pairwise overlap sum has
+a hand-written VJP (`_overlap_sum`, about 1.8x faster than XLA's autodiff of it on a loaded 2-core CPU), so
+forward mode (jvp / jacfwd) through the costs raises.
+
+Shapes: H waypoints, D = 7 joints, L robot boxes, B obstacle boxes, G guides (12), K samples.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from socdiff_jax import transforms
+from socdiff_jax.scene.types import Scene
+
+IV = "iv"
+SV = "sv"
+#: EDMP's guide numbers, in the order of `all_costs` (index 0..11).
+GUIDE_IDS = (1, 2, 3, 4, 5, 10, 11, 13, 14, 16, 18, 21)
+NUM_GUIDES = len(GUIDE_IDS)
+
+
+# ----------------------------------------------------------------------------- schedules
+
+
+@dataclasses.dataclass(frozen=True)
+class PiecewiseLinear:
+    """Schedule of EDMP time t': `left` for t' < xs[0], linear through (xs, ys), ys[-1] after.
+
+    Attributes:
+      xs: breakpoints in EDMP time t' (increasing).
+      ys: values at the breakpoints.
+      left: value for t' < xs[0] (lets a schedule jump at xs[0], e.g. expansion B).
+    """
+
+    xs: tuple
+    ys: tuple
+    left: float
+
+    @classmethod
+    def constant(cls, value: float) -> "PiecewiseLinear":
+        """The same value at every step."""
+        return cls(xs=(1.0,), ys=(float(value),), left=float(value))
+
+    def __call__(self, t_edmp: jax.Array) -> jax.Array:
+        """Value at EDMP time t' (scalar, may be traced)."""
+        t_edmp = jnp.asarray(t_edmp)
+        dtype = t_edmp.dtype if jnp.issubdtype(t_edmp.dtype, jnp.floating) else jnp.result_type(float)
+        return jnp.interp(
+            t_edmp.astype(dtype),
+            jnp.asarray(self.xs, dtype),
+            jnp.asarray(self.ys, dtype),
+            left=self.left,
+            right=self.ys[-1],
+        )
+
+    def numpy(self, t_edmp) -> np.ndarray:
+        """Same schedule in numpy (for tests and plots)."""
+        t = np.asarray(t_edmp, dtype=np.float64)
+        return np.interp(t, self.xs, self.ys, left=self.left, right=self.ys[-1])
+
+
+ZERO = PiecewiseLinear.constant(0.0)
+#: "varying" scale of guides 1-5 and 10: 1.4 + (t' - 1) / 255.
+SCALE_VARYING = PiecewiseLinear(xs=(1.0, 256.0), ys=(1.4, 2.4), left=1.4)
+#: Guide 5's clearance: 0.01 + 0.14 (t' - 1) / 254.
+CLEARANCE_G5 = PiecewiseLinear(xs=(1.0, 255.0), ys=(0.01, 0.15), left=0.01)
+#: Guide 10's expansion: 0.4 for t' >= 81, else 0.
+EXPANSION_G10 = PiecewiseLinear(xs=(81.0,), ys=(0.4,), left=0.0)
+#: Expansion A: 0 for t' <= 21, linear to 0.4 at t' = 150, 0.4 after.
+EXPANSION_A = PiecewiseLinear(xs=(21.0, 150.0), ys=(0.0, 0.4), left=0.0)
+#: Expansion B: 0 for t' < 21, 0.4 * 10/29 = 0.1379 at t' = 21, linear to 0.4 at t' = 40
+#: (EDMP indexes a 30-point linspace(0, 0.4) from its 10th entry; the jump sits at 21).
+EXPANSION_B = PiecewiseLinear(xs=(21.0, 40.0), ys=(0.4 * 10.0 / 29.0, 0.4), left=0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class GuideParams:
+    """One of EDMP's twelve guides.
+
+    Attributes:
+      guide_id: EDMP's number (1..5, 10, 11, 13, 14, 16, 18, 21).
+      kind: IV (robot boxes at waypoints) or SV (swept boxes over segments).
+      clearance: c(t'), added to every obstacle side (m).
+      expansion: e(t'), minimum obstacle side before clearance (m).
+      normalize: n in g <- (1 - n) g + n g / ||g|| (EDMP: 0 or 1).
+      scale: EDMP's step size scale(t') for this guide's gradient.
+      include_endpoints: count the start and goal waypoints (EDMP: IV no, SV yes).
+    """
+
+    guide_id: int
+    kind: str
+    clearance: PiecewiseLinear
+    expansion: PiecewiseLinear
+    normalize: float
+    scale: PiecewiseLinear
+    include_endpoints: bool
+
+
+def edmp_guides() -> tuple:
+    """EDMP's twelve guides in `GUIDE_IDS` order (table of edmp_costs.md)."""
+    C = PiecewiseLinear.constant
+    iv = lambda gid, c: GuideParams(gid, IV, c, ZERO, 0.0, SCALE_VARYING, False)
+    sv = lambda gid, c, e, n, s: GuideParams(gid, SV, c, e, n, s, True)
+    return (
+        iv(1, C(0.10)),
+        iv(2, C(0.05)),
+        iv(3, C(0.01)),
+        iv(4, C(0.15)),
+        iv(5, CLEARANCE_G5),
+        sv(10, C(0.06), EXPANSION_G10, 0.0, SCALE_VARYING),
+        sv(11, C(0.0), EXPANSION_A, 1.0, C(0.05)),
+        sv(13, C(0.0), EXPANSION_A, 1.0, C(0.01)),
+        sv(14, C(0.02), EXPANSION_A, 1.0, C(0.1)),
+        sv(16, C(0.10), EXPANSION_A, 1.0, C(0.1)),
+        sv(18, C(0.05), EXPANSION_B, 1.0, C(0.05)),
+        sv(21, C(0.05), EXPANSION_B, 1.0, C(0.1)),
+    )
+
+
+@struct.dataclass
+class CostConfig:
+    """Which guides make up J and how they are combined (all fields static, hashable).
+
+    J(t) = sum_i weights[i] * (scale_i(t') if apply_scales else 1) * C_i(t), with C_i the
+    raw overlap volume (m^3) of guide i. The guidance gradient is
+    sum_i weights[i] * (scale_i if apply_scales) * N_i(grad C_i), where N_i is the identity
+    unless apply_normalization, then g <- (1 - n_i) g + n_i g / ||g|| per sample.
+
+    Attributes:
+      guides: (G,) `GuideParams`, EDMP's table by default.
+      weights: (G,) floats; 0 disables a guide (it is then not computed at all).
+      apply_scales: multiply each guide by EDMP's scale_i(t').
+      apply_normalization: apply EDMP's per-guide gradient normalisation (guarded).
+      grad_interior_only: zero the start/goal rows of each guide's gradient before
+        normalising (they are re-imposed by inpainting anyway; affects only the norm).
+      T: our number of diffusion steps (t in 1..T).
+      edmp_T: the T EDMP's schedules were written for.
+    """
+
+    guides: tuple = struct.field(pytree_node=False, default_factory=edmp_guides)
+    weights: tuple = struct.field(pytree_node=False, default=(1.0,) * NUM_GUIDES)
+    apply_scales: bool = struct.field(pytree_node=False, default=False)
+    apply_normalization: bool = struct.field(pytree_node=False, default=False)
+    grad_interior_only: bool = struct.field(pytree_node=False, default=False)
+    T: int = struct.field(pytree_node=False, default=256)
+    edmp_T: int = struct.field(pytree_node=False, default=255)
+
+    @classmethod
+    def paper_default(cls) -> "CostConfig":
+        """The seed paper's J: all twelve raw volumes summed with unit weights.
+
+        Choices made (the paper does not state them): unit weights; EDMP's per-guide
+        scales NOT applied (`apply_scales=False`); EDMP's per-guide gradient
+        normalisation NOT applied (`apply_normalization=False`), so the guidance
+        gradient is exactly dJ/dtraj; schedules (clearance/expansion) as EDMP's, with
+        t' = 1 + (t - 1) * 254 / 255 for T = 256; EDMP's endpoint convention (IV over
+        interior waypoints, SV over all 49 segments); full (H, 7) gradient.
+        """
+        return cls()
+
+    @classmethod
+    def edmp(cls) -> "CostConfig":
+        """EDMP-style baseline: per-guide scales and guarded per-guide normalisation on."""
+        return cls(apply_scales=True, apply_normalization=True)
+
+    def only(self, index: int) -> "CostConfig":
+        """The same config with only guide `index` (0..G-1) enabled, weight 1."""
+        w = [0.0] * len(self.guides)
+        w[index] = 1.0
+        return self.replace(weights=tuple(w))
+
+    def active(self) -> tuple:
+        """Indices of guides with non-zero weight."""
+        return tuple(i for i, w in enumerate(self.weights) if w != 0.0)
+
+    def edmp_time(self, t: jax.Array) -> jax.Array:
+        """Our step t (scalar) -> EDMP time t' = 1 + (t - 1) (edmp_T - 1) / (T - 1)."""
+        t = jnp.asarray(t)
+        dtype = t.dtype if jnp.issubdtype(t.dtype, jnp.floating) else jnp.result_type(float)
+        return 1.0 + (t.astype(dtype) - 1.0) * ((self.edmp_T - 1) / (self.T - 1))
+
+
+# ----------------------------------------------------------------------------- obstacles
+
+
+@struct.dataclass
+class ObstacleBoxes:
+    """World AABBs of a scene's obstacles, padded to a static B.
+
+    Attributes:
+      lo: (B, 3) min corner (m); zeros for padding.
+      hi: (B, 3) max corner (m); zeros for padding.
+      mask: (B,) bool, True for real obstacles; masked boxes add exactly 0.
+    """
+
+    lo: jax.Array
+    hi: jax.Array
+    mask: jax.Array
+
+
+def _safe_quat(quat: jax.Array) -> jax.Array:
+    """(…, 4) quaternions with all-zero (padding) entries replaced by the identity."""
+    # quat_to_rotmat divides by the norm: a zero padding quaternion would give NaN
+    # (and NaN gradients through where), so swap it out before the division.
+    nonzero = jnp.sum(quat * quat, axis=-1, keepdims=True) > 0
+    ident = jnp.zeros_like(quat).at[..., 0].set(1.0)
+    return jnp.where(nonzero, quat, ident)
+
+
+def oriented_box_aabb(center: jax.Array, half: jax.Array, quat: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """AABB of oriented boxes: centre (N, 3), half sides (N, 3), quat wxyz (N, 4) -> lo, hi (N, 3)."""
+    R = transforms.quat_to_rotmat(_safe_quat(quat))
+    # max over the 8 corners of R (+-h) along world axis i is sum_j |R_ij| h_j.
+    reach = jnp.einsum("nij,nj->ni", jnp.abs(R), half)
+    return center - reach, center + reach
+
+
+def obstacle_aabbs(scene: Scene) -> ObstacleBoxes:
+    """Scene -> ObstacleBoxes (B = C + Y): cuboids, then cylinders as rotated (2r, 2r, h) boxes."""
+    C = scene.cuboid_center.shape[0]
+    Y = scene.cylinder_center.shape[0]
+    c_lo, c_hi = oriented_box_aabb(scene.cuboid_center, scene.cuboid_dims / 2, scene.cuboid_quat)
+    r = scene.cylinder_radius
+    # True bound of the cylinder: (2r, 2r, h); EDMP's (r, r, h) under-covers it.
+    y_half = jnp.stack([r, r, scene.cylinder_height / 2], axis=-1)
+    y_lo, y_hi = oriented_box_aabb(scene.cylinder_center, y_half, scene.cylinder_quat)
+    mask = jnp.concatenate([scene.cuboid_mask, scene.cylinder_mask]).astype(bool)
+    lo = jnp.where(mask[:, None], jnp.concatenate([c_lo, y_lo]), 0.0)
+    hi = jnp.where(mask[:, None], jnp.concatenate([c_hi, y_hi]), 0.0)
+    assert lo.shape == (C + Y, 3) and mask.shape == (C + Y,), (lo.shape, mask.shape)
+    return ObstacleBoxes(lo=lo, hi=hi, mask=mask)
+
+
+def inflate(obstacles: ObstacleBoxes, clearance: jax.Array, expansion: jax.Array) -> ObstacleBoxes:
+    """Inflate about each centre: sides = max(sides, expansion) + clearance (scalars)."""
+    center = (obstacles.lo + obstacles.hi) / 2
+    dims = jnp.maximum(obstacles.hi - obstacles.lo, expansion) + clearance
+    return obstacles.replace(lo=center - dims / 2, hi=center + dims / 2)
+
+
+def guide_obstacles(obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig, indices: tuple) -> ObstacleBoxes:
+    """Obstacles inflated for each guide in `indices` at step t: lo, hi (G', B, 3), mask (B,)."""
+    tp = cfg.edmp_time(t)
+    inflating = jnp.asarray(t) >= 1  # t = 0: raw sizes
+    los, his = [], []
+    for i in indices:
+        g = cfg.guides[i]
+        c = jnp.where(inflating, g.clearance(tp), 0.0)
+        e = jnp.where(inflating, g.expansion(tp), 0.0)
+        ob = inflate(obstacles, c.astype(obstacles.lo.dtype), e.astype(obstacles.lo.dtype))
+        los.append(ob.lo)
+        his.append(ob.hi)
+    return ObstacleBoxes(lo=jnp.stack(los), hi=jnp.stack(his), mask=obstacles.mask)
+
+
+# ----------------------------------------------------------------------------- robot boxes
+
+
+def robot_aabbs(robot, boxes, traj: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """World AABBs of the L robot boxes at every waypoint: traj (H, 7) -> lo, hi (H, L, 3)."""
+    from socdiff_jax.robot import geometry  # lazy: geometry is another stage's module
+
+    assert traj.ndim == 2 and traj.shape[1] == 7, traj.shape
+    lo, hi = jax.vmap(lambda q: geometry.link_box_aabbs(robot, boxes, q))(traj)
+    assert lo.shape == (traj.shape[0], boxes.num_boxes, 3), lo.shape
+    return lo, hi
+
+
+# ----------------------------------------------------------------------------- overlap
+
+
+def overlap_volume(a_lo: jax.Array, a_hi: jax.Array, b_lo: jax.Array, b_hi: jax.Array) -> jax.Array:
+    """Intersection volume of AABBs (broadcasting over leading axes): (…, 3) x4 -> (…)."""
+    d = jnp.minimum(a_hi, b_hi) - jnp.maximum(a_lo, b_lo)
+    # where, not maximum: maximum's gradient at d == 0 is 1/2, which would give touching
+    # boxes a non-zero gradient; where gives exactly 0 unless the boxes truly overlap.
+    d = jnp.where(d > 0, d, 0.0)
+    return d[..., 0] * d[..., 1] * d[..., 2]
+
+
+def _axis_overlaps(r_lo, r_hi, o_lo, o_hi):
+    """Per-axis overlap lengths, clamped, as three (N, B) arrays (axis-major: vectorises over B)."""
+    out = []
+    for k in range(3):
+        d = jnp.minimum(r_hi[:, None, k], o_hi[None, :, k]) - jnp.maximum(r_lo[:, None, k], o_lo[None, :, k])
+        out.append(d)
+    return out
+
+
+@jax.custom_vjp
+def _overlap_sum(r_lo: jax.Array, r_hi: jax.Array, o_lo: jax.Array, o_hi: jax.Array, o_mask: jax.Array) -> jax.Array:
+    """Sum of overlaps of N robot boxes (N, 3) with B obstacles (B, 3), masked -> ()."""
+    dx, dy, dz = _axis_overlaps(r_lo, r_hi, o_lo, o_hi)
+    # where, not maximum (see overlap_volume): exactly zero value and gradient unless overlapping.
+    live = (dx > 0) & (dy > 0) & (dz > 0) & o_mask[None, :]
+    return jnp.sum(jnp.where(live, dx * dy * dz, 0.0))
+
+
+def _overlap_sum_fwd(r_lo, r_hi, o_lo, o_hi, o_mask):
+    # Residuals are just the inputs: the backward recomputes the (N, B) pair terms inside
+    # fused reductions instead of storing them (they dominate memory at K = 500).
+    return _overlap_sum(r_lo, r_hi, o_lo, o_hi, o_mask), (r_lo, r_hi, o_lo, o_hi, o_mask)
+
+
+def _overlap_sum_bwd(res, ct):
+    # Hand-written VJP: XLA's autodiff of min/max/where/prod over (N, B, 3) ran ~18x the
+    # forward on CPU. Same semantics as autodiff of `overlap_volume`: a pair contributes
+    # only where all three overlaps are > 0; min/max ties split 1/2 : 1/2. Obstacle
+    # cotangents are computed too (XLA drops them when unused, e.g. in dJ/dtraj).
+    r_lo, r_hi, o_lo, o_hi, o_mask = res
+    d = _axis_overlaps(r_lo, r_hi, o_lo, o_hi)
+    live = (d[0] > 0) & (d[1] > 0) & (d[2] > 0) & o_mask[None, :]
+    g_rl, g_rh, g_ol, g_oh = [], [], [], []
+    for k in range(3):
+        others = d[(k + 1) % 3] * d[(k + 2) % 3]
+        w = jnp.where(live, others, 0.0) * ct  # (N, B): dV/d(overlap length k)
+        rh, oh = r_hi[:, None, k], o_hi[None, :, k]
+        rl, ol = r_lo[:, None, k], o_lo[None, :, k]
+        sel_hi = jnp.where(rh < oh, 1.0, jnp.where(rh == oh, 0.5, 0.0))  # d min(rh, oh) / d rh
+        sel_lo = jnp.where(rl > ol, 1.0, jnp.where(rl == ol, 0.5, 0.0))  # d max(rl, ol) / d rl
+        g_rh.append(jnp.sum(w * sel_hi, axis=1))
+        g_rl.append(-jnp.sum(w * sel_lo, axis=1))
+        g_oh.append(jnp.sum(w * (1.0 - sel_hi), axis=0))
+        g_ol.append(-jnp.sum(w * (1.0 - sel_lo), axis=0))
+    st = lambda xs: jnp.stack(xs, axis=-1)
+    return st(g_rl), st(g_rh), st(g_ol), st(g_oh), None
+
+
+_overlap_sum.defvjp(_overlap_sum_fwd, _overlap_sum_bwd)
+
+
+def _robot_set(lo: jax.Array, hi: jax.Array, kind: str, include_endpoints: bool) -> tuple[jax.Array, jax.Array]:
+    """Boxes a guide tests, flattened: (…, H, L, 3) -> (…, N, 3) (waypoints or swept segments)."""
+    if not include_endpoints:
+        lo, hi = lo[..., 1:-1, :, :], hi[..., 1:-1, :, :]
+    if kind == SV:
+        # Swept box of a link over segment k: union AABB of its boxes at k and k + 1.
+        lo = jnp.minimum(lo[..., :-1, :, :], lo[..., 1:, :, :])
+        hi = jnp.maximum(hi[..., :-1, :, :], hi[..., 1:, :, :])
+    shape = lo.shape[:-3] + (lo.shape[-3] * lo.shape[-2], 3)
+    return lo.reshape(shape), hi.reshape(shape)
+
+
+def _costs_for(lo, hi, obstacles: ObstacleBoxes, t, cfg: CostConfig, indices: tuple, per_guide_robot: bool) -> jax.Array:
+    """Raw costs of the guides in `indices` -> (len(indices),).
+
+    lo, hi: (H, L, 3) shared robot AABBs, or (len(indices), H, L, 3) with one copy per
+    guide when per_guide_robot (so one backward pass yields every guide's gradient).
+    """
+    obs = guide_obstacles(obstacles, t, cfg, indices)
+    out = [None] * len(indices)
+    groups: dict = {}
+    for pos, i in enumerate(indices):
+        g = cfg.guides[i]
+        groups.setdefault((g.kind, g.include_endpoints), []).append(pos)
+    for (kind, endpoints), pos in groups.items():
+        pos_arr = np.asarray(pos)
+        o_lo, o_hi = obs.lo[pos_arr], obs.hi[pos_arr]  # (G', B, 3)
+        if per_guide_robot:
+            r_lo, r_hi = _robot_set(lo[pos_arr], hi[pos_arr], kind, endpoints)  # (G', N, 3)
+            vals = jax.vmap(_overlap_sum, in_axes=(0, 0, 0, 0, None))(r_lo, r_hi, o_lo, o_hi, obs.mask)
+        else:
+            r_lo, r_hi = _robot_set(lo, hi, kind, endpoints)  # (N, 3)
+            vals = jax.vmap(_overlap_sum, in_axes=(None, None, 0, 0, None))(r_lo, r_hi, o_lo, o_hi, obs.mask)
+        for k, p in enumerate(pos):
+            out[p] = vals[k]
+    return jnp.stack(out)
+
+
+def costs_from_aabbs(lo: jax.Array, hi: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig) -> jax.Array:
+    """All G raw costs (m^3) from precomputed robot AABBs lo, hi (H, L, 3) -> (G,)."""
+    assert lo.ndim == 3 and lo.shape[-1] == 3, lo.shape
+    return _costs_for(lo, hi, obstacles, t, cfg, tuple(range(len(cfg.guides))), False)
+
+
+# ----------------------------------------------------------------------------- public costs
+
+
+def all_costs(traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig, robot, boxes) -> jax.Array:
+    """The G = 12 raw guide costs (overlap volumes, m^3) of one trajectory (H, 7) at step t -> (G,)."""
+    lo, hi = robot_aabbs(robot, boxes, traj)
+    return costs_from_aabbs(lo, hi, obstacles, t, cfg)
+
+
+def single_cost(index: int, traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig, robot, boxes) -> jax.Array:
+    """Raw cost of guide `index` (0..G-1, static) of one trajectory -> ()."""
+    lo, hi = robot_aabbs(robot, boxes, traj)
+    return _costs_for(lo, hi, obstacles, t, cfg, (index,), False)[0]
+
+
+def guide_coefficients(t: jax.Array, cfg: CostConfig, indices: tuple) -> jax.Array:
+    """Per-guide multiplier of the guides in `indices`: weight (times scale(t') if apply_scales)."""
+    tp = cfg.edmp_time(t)
+    coef = []
+    for i in indices:
+        c = jnp.asarray(cfg.weights[i], jnp.result_type(float))
+        if cfg.apply_scales:
+            c = c * cfg.guides[i].scale(tp)
+        coef.append(c)
+    return jnp.stack(coef)
+
+
+def sum_of_costs(traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig, robot, boxes) -> jax.Array:
+    """J = sum_i w_i (scale_i) C_i of one trajectory (H, 7) at step t -> ()."""
+    idx = cfg.active()
+    if not idx:
+        return jnp.zeros((), traj.dtype)
+    lo, hi = robot_aabbs(robot, boxes, traj)
+    vals = _costs_for(lo, hi, obstacles, t, cfg, idx, False)
+    return jnp.sum(guide_coefficients(t, cfg, idx).astype(vals.dtype) * vals)
+
+
+def normalize_gradient(g: jax.Array, n: float) -> jax.Array:
+    """g <- (1 - n) g + n g / ||g|| over the whole array; a zero g gives zero, never NaN."""
+    if n == 0.0:
+        return g
+    sq = jnp.sum(g * g)
+    # Double where: 1/sqrt(sq) is inf at sq = 0 and its derivative NaN, which a single
+    # where would still propagate into gradients (0 * inf = NaN). Feed a safe 1 instead
+    # of 0 into the sqrt, then select 0 for the zero-gradient case.
+    safe_sq = jnp.where(sq > 0, sq, 1.0)
+    inv = jnp.where(sq > 0, jax.lax.rsqrt(safe_sq), 0.0)
+    return (1.0 - n) * g + n * g * inv
+
+
+def value_and_guidance_gradient(
+    traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig, robot, boxes
+) -> tuple[jax.Array, jax.Array]:
+    """(J (), guidance gradient (H, 7)) of one trajectory, sharing FK and AABBs.
+
+    Without `cfg.apply_normalization` the gradient is exactly dJ/dtraj (one backward pass
+    through the FK). With it, each guide's gradient is taken separately (one batched
+    backward pass, G cotangents), normalised per guide, then combined with the weights.
+    """
+    H = traj.shape[0]
+    assert traj.shape == (H, 7), traj.shape
+    idx = cfg.active()
+    if not idx:
+        return jnp.zeros((), traj.dtype), jnp.zeros_like(traj)
+    (lo, hi), vjp = jax.vjp(lambda x: robot_aabbs(robot, boxes, x), traj)
+    coef = guide_coefficients(t, cfg, idx).astype(lo.dtype)
+    normalising = cfg.apply_normalization and any(cfg.guides[i].normalize != 0.0 for i in idx)
+    row_mask = jnp.ones((H, 1), traj.dtype).at[0].set(0).at[-1].set(0)
+    if not normalising:
+        def J_of(lo_, hi_):
+            return jnp.sum(coef * _costs_for(lo_, hi_, obstacles, t, cfg, idx, False))
+
+        J, (glo, ghi) = jax.value_and_grad(J_of, argnums=(0, 1))(lo, hi)
+        (g,) = vjp((glo, ghi))
+        if cfg.grad_interior_only:
+            g = g * row_mask
+        return J, g
+    G = len(idx)
+    lo_g = jnp.broadcast_to(lo, (G,) + lo.shape)
+    hi_g = jnp.broadcast_to(hi, (G,) + hi.shape)
+
+    def total(lo_, hi_):
+        # Each guide sees its own copy of the robot boxes, so d total / d copy_i = dC_i.
+        vals = _costs_for(lo_, hi_, obstacles, t, cfg, idx, True)
+        return jnp.sum(vals), vals
+
+    (_, vals), (glo, ghi) = jax.value_and_grad(total, argnums=(0, 1), has_aux=True)(lo_g, hi_g)
+    (g_each,) = jax.vmap(vjp)((glo, ghi))  # (G, H, 7)
+    if cfg.grad_interior_only:
+        g_each = g_each * row_mask
+    g = jnp.zeros_like(traj)
+    for k, i in enumerate(idx):
+        gi = g_each[k]
+        if cfg.apply_normalization:
+            gi = normalize_gradient(gi, float(cfg.guides[i].normalize))
+        g = g + coef[k] * gi
+    return jnp.sum(coef * vals), g
+
+
+def guidance_gradient(traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig, robot, boxes) -> jax.Array:
+    """Guidance gradient (H, 7) of one trajectory: dJ/dtraj, or the normalised per-guide combination."""
+    return value_and_guidance_gradient(traj, obstacles, t, cfg, robot, boxes)[1]
+
+
+cost_grad = guidance_gradient  # name used in docs/dev/interfaces.md
+
+
+def guide_gradients(traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig, robot, boxes) -> jax.Array:
+    """Raw gradient of each of the G guides (unweighted, unnormalised): (G, H, 7)."""
+    G = len(cfg.guides)
+    idx = tuple(range(G))
+    (lo, hi), vjp = jax.vjp(lambda x: robot_aabbs(robot, boxes, x), traj)
+    lo_g = jnp.broadcast_to(lo, (G,) + lo.shape)
+    hi_g = jnp.broadcast_to(hi, (G,) + hi.shape)
+    glo, ghi = jax.grad(lambda a, b: jnp.sum(_costs_for(a, b, obstacles, t, cfg, idx, True)), argnums=(0, 1))(lo_g, hi_g)
+    return jax.vmap(vjp)((glo, ghi))[0]
+
+
+# ----------------------------------------------------------------------------- batching
+
+
+def _over_k(fn: Callable) -> Callable:
+    return jax.vmap(fn, in_axes=(0, None, None, None, None, None))
+
+
+def batched_costs(trajs, obstacles, t, cfg, robot, boxes) -> jax.Array:
+    """all_costs over K samples: trajs (K, H, 7) -> (K, G). Unjitted; jit at the caller."""
+    return _over_k(all_costs)(trajs, obstacles, t, cfg, robot, boxes)
+
+
+def batched_sum_of_costs(trajs, obstacles, t, cfg, robot, boxes) -> jax.Array:
+    """sum_of_costs over K samples: (K, H, 7) -> (K,)."""
+    return _over_k(sum_of_costs)(trajs, obstacles, t, cfg, robot, boxes)
+
+
+def batched_value_and_gradient(trajs, obstacles, t, cfg, robot, boxes) -> tuple[jax.Array, jax.Array]:
+    """value_and_guidance_gradient over K samples: (K, H, 7) -> (K,), (K, H, 7)."""
+    return _over_k(value_and_guidance_gradient)(trajs, obstacles, t, cfg, robot, boxes)
+
+
+def batched_guidance_gradient(trajs, obstacles, t, cfg, robot, boxes) -> jax.Array:
+    """guidance_gradient over K samples: (K, H, 7) -> (K, H, 7)."""
+    return _over_k(guidance_gradient)(trajs, obstacles, t, cfg, robot, boxes)
