@@ -70,9 +70,15 @@ def parse_urdf_joints(path) -> dict:
     return joints
 
 
-@functools.lru_cache(maxsize=4)
 def load_robot(dtype=jnp.float32) -> Robot:
     """The Panda's kinematic tables from pybullet_data's URDF, fingers at FINGER_OPENING."""
+    # The cache key includes the x64 flag: a float64 Robot built while x64 was off holds
+    # float32 arrays, and must not be served later inside `jax.enable_x64(True)`.
+    return _load_robot(jnp.dtype(dtype), bool(jax.config.jax_enable_x64))
+
+
+@functools.lru_cache(maxsize=8)
+def _load_robot(dtype, x64: bool) -> Robot:
     joints = parse_urdf_joints(panda.urdf_path())
     names = panda.FRAME_NAMES
     T_list, axis_list, jidx, parent = [], [], [], []
