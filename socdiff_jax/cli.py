@@ -69,4 +69,8 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Re-import under the package name, so that `InputError` raised by the stages (imported
+    # from `socdiff_jax.cli`) is the class `main` catches, not a twin in `__main__`.
+    from socdiff_jax.cli import main as _main
+
+    sys.exit(_main())

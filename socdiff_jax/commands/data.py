@@ -1,0 +1,83 @@
+"""`socdiff data`: expert trajectories (sharded, resumable), merge, data card, test sets."""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="data_command", metavar="ACTION")
+    g = sub.add_parser("generate", help="solve random problems with the global expert into HDF5 shards")
+    g.add_argument("--scenes", default="tabletop,cubby,merged_cubby,dresser",
+                   help="comma-separated scene types (M-pi-nets' mix among them)")
+    g.add_argument("--n", type=int, required=True, help="problems to attempt")
+    g.add_argument("--workers", type=int, default=1)
+    g.add_argument("--out", required=True, help="output directory (a rerun resumes it)")
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--shard-size", type=int, default=50)
+    g.add_argument("--planner", default="rrtconnect", choices=("rrtconnect", "bitstar"))
+    g.add_argument("--time-limit", type=float, default=5.0, help="OMPL budget per problem (s)")
+    g.add_argument("--no-merge", action="store_true", help="skip writing OUT/merged.h5")
+    # Testing hook (kill-and-resume test): sleep after each shard.
+    g.add_argument("--shard-delay", type=float, default=0.0, help=argparse.SUPPRESS)
+    g.set_defaults(func=run_generate)
+    m = sub.add_parser("merge", help="merge the shards of a run into one HDF5 file")
+    m.add_argument("--out", required=True)
+    m.add_argument("--dest", default=None)
+    m.set_defaults(func=run_merge)
+    t = sub.add_parser("testsets", help="build the global / both / hybrid test sets")
+    t.add_argument("--out", required=True)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--size", type=int, default=1800, help="problems per test set")
+    t.add_argument("--workers", type=int, default=1)
+    t.add_argument("--time-limit", type=float, default=15.0, help="OMPL budget per problem (s)")
+    t.add_argument("--scenes", default=None, help=argparse.SUPPRESS)  # tests: e.g. "toy"
+    t.set_defaults(func=run_testsets)
+    parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
+
+
+def run_generate(args) -> int:
+    from socdiff_jax.cli import InputError
+    from socdiff_jax.data import generate as gen
+    from socdiff_jax.data.global_expert import GlobalExpertConfig
+
+    scenes = tuple(s.strip() for s in args.scenes.split(",") if s.strip())
+    bad = [s for s in scenes if s not in gen.SCENE_TYPES + ("toy",)]
+    if bad:
+        raise InputError(f"option --scenes: unknown scene type(s) {bad}; expected {gen.SCENE_TYPES}")
+    if args.n <= 0 or args.shard_size <= 0 or args.workers <= 0:
+        raise InputError("options --n, --shard-size, --workers: must be positive")
+    cfg = gen.GenerationConfig(
+        scenes=scenes, n=args.n, seed=args.seed, shard_size=args.shard_size,
+        expert=GlobalExpertConfig(planner=args.planner, time_limit=args.time_limit),
+    )
+    try:
+        card = gen.generate(cfg, args.out, workers=args.workers, shard_delay=args.shard_delay)
+    except ValueError as exc:
+        raise InputError(str(exc)) from exc
+    if not args.no_merge:
+        gen.merge(args.out)
+    print(json.dumps({k: card[k] for k in ("attempted", "global_solved", "global_solve_rate",
+                                           "failure_reasons", "trajectories_per_s_per_core")}))
+    return 0
+
+
+def run_merge(args) -> int:
+    from socdiff_jax.cli import InputError
+    from socdiff_jax.data import generate as gen
+
+    if not (pathlib.Path(args.out) / "shards").is_dir():
+        raise InputError(f"directory {args.out}: no 'shards' folder")
+    print(gen.merge(args.out, args.dest))
+    return 0
+
+
+def run_testsets(args) -> int:
+    from socdiff_jax.data import testsets
+
+    mix = None if args.scenes is None else {s: 1 for s in args.scenes.split(",")}
+    result = testsets.build_testsets(args.out, seed=args.seed, size=args.size, workers=args.workers,
+                                     time_limit=args.time_limit, mix=mix)
+    print(json.dumps(result))
+    return 0

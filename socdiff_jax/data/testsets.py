@@ -1,0 +1,133 @@
+"""Test sets by M-pi-nets' rules, deterministic from a seed.
+
+- global: problems solved by the global expert;
+- hybrid: solved by the (simplified) hybrid expert, goal revised in hindsight;
+- both: hybrid-solved (revised goal) and global-solved.
+
+Each scene family's problems come from a generation run of that family alone (problem i is a
+pure function of (seed, family, i)); the first `count` solved problems by index are kept, so
+the set does not depend on the number of workers. A SHA-256 over the stored arrays goes to
+`checksums.json`; `verify_checksums` recomputes it.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import pathlib
+
+import numpy as np
+
+from socdiff_jax.data import generate as gen
+from socdiff_jax.data.global_expert import GlobalExpertConfig
+
+#: M-pi-nets' mix per 1800 problems.
+MPINETS_MIX = {"tabletop": 600, "cubby": 300, "merged_cubby": 300, "dresser": 600}
+
+
+def scene_counts(size: int, mix: dict | None = None) -> dict:
+    """Problems per scene family for a test set of `size` (M-pi-nets' proportions, rounded)."""
+    mix = mix or MPINETS_MIX
+    total = sum(mix.values())
+    counts = {s: int(round(size * c / total)) for s, c in mix.items()}
+    first = next(iter(counts))
+    counts[first] += size - sum(counts.values())
+    return counts
+
+
+def array_checksum(arrays: dict) -> str:
+    """SHA-256 over arrays in key order (name, dtype, shape and bytes)."""
+    h = hashlib.sha256()
+    for k in sorted(arrays):
+        a = np.ascontiguousarray(arrays[k])
+        h.update(k.encode())
+        h.update(str(a.dtype).encode())
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _read(path) -> dict:
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        return {k: f[k][()] for k in f.keys()}
+
+
+#: Which problems each set keeps (masks in the generated data) and whether goals are revised.
+RULES = {
+    "global": ("global_success", False),
+    "hybrid": ("hybrid_success", True),
+    "both": ("both_success", True),
+}
+
+
+def _write_set(dest: pathlib.Path, arrays: dict, name: str, seed: int) -> None:
+    import h5py
+
+    tmp = dest.with_name(dest.name + ".tmp")
+    with h5py.File(tmp, "w") as f:
+        for k, v in arrays.items():
+            f.create_dataset(k, data=v)
+        f.attrs["format"] = "socdiff.testset/1"
+        f.attrs["rule"] = name
+        f.attrs["seed"] = seed
+        f.attrs["scene_types"] = json.dumps(gen.SCENE_TYPES)
+        f.attrs["problem_types"] = json.dumps(gen.PROBLEM_TYPES)
+    os.replace(tmp, dest)
+
+
+def build_testsets(out, *, seed: int = 0, size: int = 1800, workers: int = 1, time_limit: float = 15.0,
+                   mix: dict | None = None, attempt_factor: float = 1.5, progress: bool = True) -> dict:
+    """Build the global / hybrid / both sets (M-pi-nets' rules) and write `checksums.json`.
+
+    Per family, one generation run (both experts on every problem) of ceil(count x attempt_factor)
+    problems; each set keeps the first `count` problems by index that satisfy its rule:
+    global = the global expert solved it; hybrid = the hybrid expert solved it, goal pose revised
+    to the FK of its last configuration; both = hybrid-solved (revised goal) and global-solved
+    (our global expert solved the original goal configuration, not the revised one).
+    A set with fewer problems than asked reports the shortfall.
+    """
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    counts = scene_counts(size, mix)
+    parts: dict = {name: {} for name in RULES}
+    report: dict = {name: {} for name in RULES}
+    for j, (scene, count) in enumerate(counts.items()):
+        cfg = gen.GenerationConfig(
+            scenes=(scene,), n=int(np.ceil(count * attempt_factor)) + 2, seed=seed * 1000 + j,
+            shard_size=25, expert=GlobalExpertConfig(time_limit=time_limit), hybrid=True,
+        )
+        run_dir = out / "runs" / scene
+        gen.generate(cfg, run_dir, workers=workers, progress=progress)
+        data = _read(gen.merge(run_dir))
+        data["both_success"] = data["global_success"] & data["hybrid_success"]
+        for name, (mask_key, revise) in RULES.items():
+            idx = np.flatnonzero(data[mask_key])
+            idx = idx[np.argsort(data["problem_index"][idx], kind="stable")][:count]
+            sel = {k: v[idx] for k, v in data.items() if k != "both_success"}
+            if revise:
+                sel["goal_position"] = sel["hybrid_goal_position"]
+                sel["goal_quaternion"] = sel["hybrid_goal_quaternion"]
+            for k, v in sel.items():
+                parts[name].setdefault(k, []).append(v)
+            report[name][scene] = {"wanted": count, "kept": int(len(idx)), "attempted": cfg.n}
+    result: dict = {"seed": seed, "size": size, "counts": counts}
+    checksums = {}
+    for name in RULES:
+        arrays = {k: np.concatenate(v) for k, v in parts[name].items()}
+        dest = out / f"{name}.h5"
+        _write_set(dest, arrays, name, seed)
+        checksums[name] = array_checksum(arrays)
+        result[name] = {"file": str(dest), "checksum": checksums[name], "size": int(len(arrays["start"])),
+                        "per_scene": report[name]}
+    (out / "checksums.json").write_text(json.dumps(checksums, indent=1))
+    (out / "testsets.json").write_text(json.dumps(result, indent=1))
+    return result
+
+
+def verify_checksums(out) -> dict:
+    """{set name: True if its file's arrays still hash to the stored checksum}."""
+    out = pathlib.Path(out)
+    stored = json.loads((out / "checksums.json").read_text())
+    return {name: array_checksum(_read(out / f"{name}.h5")) == digest for name, digest in stored.items()}

@@ -1,0 +1,120 @@
+"""Sharded generation: kill-and-resume gives the uninterrupted run's trajectories; HDF5 keys
+follow M-pi-nets; every stored trajectory passes the problem's own final check."""
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+import h5py
+import numpy as np
+import pytest
+
+from socdiff_jax.data import generate as gen
+from socdiff_jax.data.global_expert import GlobalExpertConfig
+
+MPINETS_KEYS = ("global_solutions", "cuboid_centers", "cuboid_dims", "cuboid_quaternions",
+                "cylinder_centers", "cylinder_radii", "cylinder_heights", "cylinder_quaternions")
+N, SHARD, SEED = 8, 2, 3
+
+
+def _cfg():
+    return gen.GenerationConfig(scenes=("toy",), n=N, seed=SEED, shard_size=SHARD,
+                                expert=GlobalExpertConfig(time_limit=5.0))
+
+
+def _read(path):
+    with h5py.File(path, "r") as f:
+        return {k: f[k][()] for k in f.keys()}
+
+
+def _kill_and_resume(tmp_path, resume_workers):
+    ref_dir, run_dir = tmp_path / "ref", tmp_path / "run"
+    card = gen.generate(_cfg(), ref_dir, workers=1, progress=False)
+    ref = _read(gen.merge(ref_dir))
+    assert card["attempted"] == N and card["global_solved"] == len(ref["global_solutions"]) > 0
+
+    base = [sys.executable, "-m", "socdiff_jax.cli", "data", "generate", "--scenes", "toy", "--n", str(N),
+            "--shard-size", str(SHARD), "--seed", str(SEED), "--out", str(run_dir), "--no-merge"]
+    cmd = base + ["--workers", "1", "--shard-delay", "3"]
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    first = gen.shard_path(run_dir, 0)
+    deadline = time.time() + 120
+    while not first.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = sorted((run_dir / "shards").glob("shard_*.h5"))
+    assert 1 <= len(done) < N // SHARD, done  # killed mid-run
+    # Resume: the remaining shards only.
+    mtimes = {p: p.stat().st_mtime_ns for p in done}
+    if resume_workers == 1:
+        gen.generate(_cfg(), run_dir, workers=1, progress=False)
+    else:
+        subprocess.run(base + ["--workers", str(resume_workers)], env=env, check=True,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    assert all(p.stat().st_mtime_ns == t for p, t in mtimes.items())  # finished shards untouched
+    got = _read(gen.merge(run_dir))
+    assert set(got) == set(ref)
+    for k in ref:
+        np.testing.assert_array_equal(got[k], ref[k], err_msg=k)
+
+
+def test_kill_and_resume_matches_uninterrupted(tmp_path):
+    _kill_and_resume(tmp_path, resume_workers=1)
+
+
+@pytest.mark.slow
+def test_kill_and_resume_with_spawned_workers(tmp_path):
+    _kill_and_resume(tmp_path, resume_workers=2)
+
+
+def test_hdf5_layout_and_trajectories_pass_final_check(tmp_path):
+    cfg = gen.GenerationConfig(scenes=("toy",), n=3, seed=5, shard_size=3)
+    gen.generate(cfg, tmp_path, workers=1, progress=False)
+    merged = gen.merge(tmp_path)
+    with h5py.File(merged, "r") as f:
+        for k in MPINETS_KEYS + ("scene_type", "problem_type", "start", "goal"):
+            assert k in f, k
+        n = f["global_solutions"].shape[0]
+        assert f["global_solutions"].shape == (n, 50, 7) and f["global_solutions"].dtype == np.float32
+        assert f["cuboid_centers"].shape == (n, 40, 3) and f["cylinder_radii"].shape == (n, 40, 1)
+        sols, idx = f["global_solutions"][()], f["problem_index"][()]
+        np.testing.assert_array_equal(sols[:, 0], f["start"][()])
+        np.testing.assert_array_equal(sols[:, -1], f["goal"][()])
+    assert n >= 1
+    for traj, i in zip(sols, idx):
+        _, _, _, prob = gen.make_problem(cfg, int(i))
+        # Independent re-check: the toy's balls against a fine linear interpolation.
+        fine = np.concatenate([a + np.linspace(0, 1, 50)[:, None] * (b - a) for a, b in zip(traj[:-1], traj[1:])])
+        assert all(prob.is_valid(q) for q in fine.astype(np.float64))
+    card = (tmp_path / "data_card.json").read_text()
+    assert "trajectories_per_s_per_core" in card and (tmp_path / "data_card.md").exists()
+
+
+def test_testset_deterministic_and_checksummed(tmp_path):
+    from socdiff_jax.data import testsets
+
+    a = testsets.build_testsets(tmp_path / "a", seed=1, size=2, mix={"toy": 1}, time_limit=2.0, progress=False)
+    b = testsets.build_testsets(tmp_path / "b", seed=1, size=2, mix={"toy": 1}, time_limit=2.0, progress=False)
+    assert a["global"]["size"] == 2 and a["hybrid"]["size"] >= 1
+    for name in ("global", "hybrid", "both"):
+        assert a[name]["checksum"] == b[name]["checksum"], name
+    assert testsets.verify_checksums(tmp_path / "a") == {"global": True, "hybrid": True, "both": True}
+    with h5py.File(tmp_path / "a" / "hybrid.h5", "r") as f:
+        # Hindsight goal: the stored goal pose is the FK of the hybrid trajectory's last configuration.
+        from socdiff_jax.scene.io import right_gripper_pose
+
+        for traj, pos in zip(f["hybrid_solutions"][()], f["goal_position"][()]):
+            np.testing.assert_allclose(right_gripper_pose(traj[-1].astype(np.float64))[0], pos, atol=1e-4)
+    # The checksum sees a changed trajectory.
+    with h5py.File(tmp_path / "a" / "global.h5", "r+") as f:
+        f["global_solutions"][0, 10, 0] += 1e-3
+    assert testsets.verify_checksums(tmp_path / "a")["global"] is False
+    assert sum(testsets.scene_counts(1800).values()) == 1800
+    assert testsets.scene_counts(1800) == {"tabletop": 600, "cubby": 300, "merged_cubby": 300, "dresser": 600}
