@@ -10,39 +10,15 @@ import datetime
 import json
 import os
 import pathlib
-import platform
-import subprocess
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from socdiff_jax.provenance import commit, machine
 from socdiff_jax import costs
 from socdiff_jax.robot import geometry, kinematics, panda
-
-
-def machine() -> str:
-    dev = jax.devices()[0]
-    if dev.platform == "cpu":
-        model = platform.processor() or "cpu"
-        try:
-            for line in open("/proc/cpuinfo"):
-                if line.startswith("model name"):
-                    model = line.split(":", 1)[1].strip()
-                    break
-        except OSError:
-            pass
-        return f"cpu: {model} x{os.cpu_count()} cores"
-    return f"{dev.platform}: {dev.device_kind}"
-
-
-def commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              cwd=pathlib.Path(__file__).parent).stdout.strip() or "unknown"
-    except OSError:
-        return "unknown"
 
 
 def fixture(K: int, H: int, B: int, seed: int = 0):

@@ -9,41 +9,15 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
-import os
 import pathlib
-import platform
-import subprocess
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from socdiff_jax.provenance import commit, machine
 from socdiff_jax import diffusion, model, train
-
-
-def machine() -> str:
-    """'gpu: <kind> xN' or 'cpu: <model name> xN cores'."""
-    dev = jax.devices()
-    if dev[0].platform != "cpu":
-        return f"{dev[0].platform}: {dev[0].device_kind} x{len(dev)}"
-    name = platform.processor() or "cpu"
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                name = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"cpu: {name} x{os.cpu_count()} cores"
-
-
-def commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              cwd=pathlib.Path(__file__).parent).stdout.strip() or "unknown"
-    except OSError:
-        return "unknown"
 
 
 def time_train_step(cfg: train.TrainConfig, steps: int = 10, n_data: int = 4096, devices=None) -> dict:

@@ -269,7 +269,16 @@ def load_trajectories(path, key: str | None = None) -> np.ndarray:
                 if not names:
                     raise InputError(f"file {path}: none of the fields {H5_KEYS}")
                 field = "+".join(names)
-                arr = np.concatenate([np.asarray(f[k], np.float32) for k in names], axis=0)
+                # M-pi-nets layout plus our `<expert>_success` flags: rows an expert did not
+                # solve are zeros in its solutions array and must not reach training.
+                parts = []
+                for k in names:
+                    rows = np.asarray(f[k], np.float32)
+                    flag = k.replace("_solutions", "_success")
+                    if flag != k and flag in f:
+                        rows = rows[np.asarray(f[flag], bool)]
+                    parts.append(rows)
+                arr = np.concatenate(parts, axis=0)
         else:
             raise InputError(f"file {path}: unknown data format {suffix!r} (want .npy, .npz, .h5)")
     except (OSError, ValueError) as exc:
