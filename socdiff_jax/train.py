@@ -302,7 +302,7 @@ class TrainSummary:
       steps: step reached; resumed_from: step restored (0 for a fresh run).
       first_loss, final_loss: mean loss of the first / last logged window of the run's curve.
       wall_s: time in this call; samples_per_s: steady-state throughput (compile excluded).
-      num_params; out_dir; model_dir: compact export (None if stopped early).
+      num_params; out_dir; model_dir: compact export (written at every stop; meta 'complete').
       stopped_early: True when stop_at_step or time_limit_s ended the call before cfg.steps.
     """
 
@@ -473,11 +473,14 @@ def train(cfg: TrainConfig, data, out_dir, *, resume: bool = True, progress: boo
     mngr.wait_until_finished()
     mngr.close()
 
+    # The export is written at every stop, not only at the end: a run cut by a job's time limit
+    # still leaves a usable model (meta "complete" False says it is not the full recipe).
     model_dir = None
-    if not stopped_early:
+    if step > 0:
         final = state.ema_params if cfg.ema_decay else state.params
         model_dir = str(checkpoint.save_model(out / checkpoint.EXPORT_DIR, final, cfg.model, cfg.diffusion,
-                                              dict(meta, step=step, use_ema=bool(cfg.ema_decay))))
+                                              dict(meta, step=step, use_ema=bool(cfg.ema_decay),
+                                                   complete=not stopped_early)))
     all_recs = records + run_records
     summary = TrainSummary(
         steps=step, resumed_from=start_step,

@@ -62,7 +62,8 @@ def test_killed_run_resumes_on_the_same_curve(full_run, tmp_path):
     ref = _metrics(full_run[0])
     out = tmp_path / "run"
     s1 = train.train(CFG, _data(), out, progress=False, stop_at_step=100)
-    assert s1.stopped_early and s1.steps == 100 and s1.model_dir is None
+    assert s1.stopped_early and s1.steps == 100 and s1.model_dir is not None
+    assert checkpoint.load_model(out / "model").meta["complete"] is False
     # Simulate a kill after step 100 was logged but before its checkpoint was written.
     shutil.rmtree(out / "checkpoints" / "100")
     s2 = train.train(CFG, _data(), out, progress=False)
@@ -72,6 +73,7 @@ def test_killed_run_resumes_on_the_same_curve(full_run, tmp_path):
     for a, b in zip(got, ref):
         assert a["loss"] == b["loss"] and a["grad_norm"] == b["grad_norm"], (a, b)
     # The final exports agree bit for bit.
+    assert checkpoint.load_model(out / "model").meta["complete"] is True
     pa = checkpoint.load_model(out / "model").params
     pb = checkpoint.load_model(full_run[0] / "model").params
     jax.tree_util.tree_map(np.testing.assert_array_equal, pa, pb)

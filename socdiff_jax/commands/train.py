@@ -88,5 +88,5 @@ def run(args) -> int:
           f"{' (stopped early: rerun the same command to resume)' if s.stopped_early else ''}")
     print(f"  loss        first logged {s.first_loss:.5f}, last logged {s.final_loss:.5f}")
     print(f"  speed       {s.samples_per_s:,.0f} samples/s, compile {s.compile_s:.1f} s, wall {s.wall_s:.1f} s")
-    print(f"  model       {s.model_dir or '(export written when the run completes)'}")
+    print(f"  model       {s.model_dir or '(no step taken: no export)'}")
     return cli.EXIT_OK

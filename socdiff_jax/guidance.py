@@ -1,0 +1,526 @@
+"""Guided reverse diffusion with the dynamic guidance start (Algorithm 1 of the seed paper).
+
+Vocabulary: K samples, H waypoints, D joints, T diffusion steps.
+
+Step convention. The paper counts denoising steps t = T, T-1, ..., 1; schedule arrays are
+indexed i = t - 1. `eps_fn` and `cost_fn` receive the paper step t (1..T; the convention
+of `socdiff_jax.model.apply` and `socdiff_jax.costs`), eps_fn as a (K,) int32 array, and
+cost_fn gets t = 0 (raw obstacles) for the final costs.
+
+One step of the chain at step t (Algorithm 1 order):
+  1. eps = eps_fn(x_t); x0_hat = (x_t - sqrt(1 - abar_t) eps) / sqrt(abar_t)   (Eq. 3;
+     the paper writes alpha_t for the cumulative product abar_t).
+  2. J_k = cost_fn(unnormalize(x0_hat_k), t) for every sample.
+  3. Detector (while guidance is off): w_k = softmax(-J / lam) (Eq. 5), U_t = 1 / sum w_k^2
+     (Eq. 6), U~_t = gamma U~_{t+1} + (1 - gamma) U_t with U~_{T+1} = 0, fire when
+     |U~_t - U~_{t+1}| < epsilon. Guidance is applied from the firing step on (inclusive).
+  4. If guiding: x_t <- x_t - w * g (Eq. 7), g = dJ/dx0_hat evaluated at x0_hat
+     (`grad_through_denoiser=False`, the paper's update line: the gradient on the clean
+     estimate is applied to tau_t as is), or d J(x0_hat(x_t)) / d x_t through the U-Net
+     (`grad_through_denoiser=True`). Only interior waypoints move (endpoints are reset below).
+  5. x_{t-1} ~ p(x_{t-1} | x_t): DDPM posterior mean from x0 = x0_hat(updated x_t, eps)
+     with `eps` reused (`recompute_eps=False`, saves one U-Net forward per guided step) or
+     recomputed on the updated x_t; variance "posterior" (beta tilde, DDPM's fixed-small)
+     or "beta"; no noise at t = 1.
+  6. Reset waypoint 0 to the start and waypoint H-1 to the goal.
+
+Joint-space normalisation. The model may live in a normalised space x (e.g. [-1, 1] per
+joint) while costs take radians: the sampler calls `cost_fn(unnormalize(x0_hat))` and takes
+the gradient with respect to the model-space x0_hat, so the chain rule of `unnormalize`
+(a per-joint scale (hi - lo) / 2 for the affine map) is part of g. The step size w is thus
+in model-space units, as in a model trained on normalised data.
+
+Loop structure. `sample_chain` runs two loops: `detect_start`, a `lax.while_loop` over a
+`DetectorState` that runs the unguided chain from T down until the detector fires (or
+t = 0), and a second `lax.while_loop` over the remaining guided steps t = s, ..., 1 (its
+trip count is traced, so it cannot be a scan). Under `vmap` over problems both loops run
+until every member is done; finished members are frozen by the batched loop's select and
+their bodies run at a clamped, valid t, so they stay NaN-free. `sample_chain_soft` is the
+differentiable variant: one `lax.scan` over all T steps with a soft (sigmoid) or hard
+guidance mask, so `jax.grad` reaches w and lam. Both draw the noise of step t from
+`fold_in(key, t)`, so the same key gives the same chain whichever loop runs it.
+
+Start-step report: guidance is applied at exactly the steps t <= start_step; start_step = 0
+means guidance never ran (the detector never fired, or start="off").
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from socdiff_jax import diffusion
+
+#: Number of guides in the sum of costs (5 IV + 7 SV), used by mode="ensemble".
+NUM_GUIDES = 12
+
+EpsFn = Callable[[jax.Array, jax.Array], jax.Array]  # (K,H,D), (K,) int32 step t -> (K,H,D)
+CostFn = Callable[[jax.Array, jax.Array], jax.Array]  # (H,D) radians, () step -> ()
+GuideCostFn = Callable[[jax.Array, jax.Array, jax.Array], jax.Array]  # + () int32 guide -> ()
+
+
+@struct.dataclass
+class GuidanceConfig:
+    """Parameters of the guided chain (Algorithm 1).
+
+    Attributes:
+      w: guidance scale (paper: 0.1); a pytree leaf, so it can be traced and differentiated.
+      lam: softmax temperature of Eq. 5 (paper: 0.1); a leaf.
+      gamma: EMA coefficient of U~ (paper: not given; default 0.9, a ~10-step window on T=256).
+      epsilon_rel: detector threshold as a fraction of K (U is in [1, K]); epsilon = epsilon_rel*K.
+        Default 1e-3 (0.5 at K=500): the EMA change must be below 0.1% of U's range.
+      K: number of parallel samples (static).
+      start: "dynamic", "off", or an int s (guidance at t <= s) (static).
+      on: "x0" (cost and gradient on x0_hat, the paper) or "xt" (on the noisy x_t) (static).
+      grad_through_denoiser: chain rule through eps_fn when on="x0" (static; default False).
+      mode: "sum", "single:<i>" (guide i of the guide cost only) or "ensemble" (EDMP-style:
+        sample k is guided by guide k * NUM_GUIDES // K) (static). The detector and the final
+        costs always use the summed cost_fn.
+      recompute_eps: recompute eps on the guided x_t before the reverse step (static).
+      variance: "posterior" (beta tilde) or "beta" (static).
+      clip_x0: clip x0_hat to [clip_lo, clip_hi] in model space before use (static; default off).
+      clip_lo, clip_hi: clipping box for clip_x0 (model space).
+      grad_clip: per-sample max norm of g in model space; 0 disables (static).
+      min_detect_steps: the detector may fire only at t <= T - min_detect_steps (static;
+        default 1: never at the very first step t = T, where |U~_T - U~_{T+1}| =
+        (1-gamma) U_T is an artefact of U~_{T+1} = 0).
+      min_start_step: if the detector has not fired by t = min_start_step, guidance starts
+        there (static; 0 = never forced, then guidance may never start).
+      soft_tau_rel: sigmoid width of the soft detector, as a fraction of epsilon.
+    """
+
+    w: float = 0.1
+    lam: float = 0.1
+    gamma: float = 0.9
+    epsilon_rel: float = 1e-3
+    K: int = struct.field(pytree_node=False, default=500)
+    start: str | int = struct.field(pytree_node=False, default="dynamic")
+    on: str = struct.field(pytree_node=False, default="x0")
+    grad_through_denoiser: bool = struct.field(pytree_node=False, default=False)
+    mode: str = struct.field(pytree_node=False, default="sum")
+    recompute_eps: bool = struct.field(pytree_node=False, default=False)
+    variance: str = struct.field(pytree_node=False, default="posterior")
+    clip_x0: bool = struct.field(pytree_node=False, default=False)
+    clip_lo: float = struct.field(pytree_node=False, default=-1.0)
+    clip_hi: float = struct.field(pytree_node=False, default=1.0)
+    grad_clip: float = struct.field(pytree_node=False, default=0.0)
+    min_detect_steps: int = struct.field(pytree_node=False, default=1)
+    min_start_step: int = struct.field(pytree_node=False, default=0)
+    soft_tau_rel: float = struct.field(pytree_node=False, default=0.1)
+
+    def __post_init__(self):
+        if not (self.start in ("dynamic", "off") or (isinstance(self.start, int) and self.start >= 0)):
+            raise ValueError(f"GuidanceConfig.start must be 'dynamic', 'off' or an int >= 0, got {self.start!r}")
+        if self.on not in ("x0", "xt"):
+            raise ValueError(f"GuidanceConfig.on must be 'x0' or 'xt', got {self.on!r}")
+        if self.variance not in ("posterior", "beta"):
+            raise ValueError(f"GuidanceConfig.variance must be 'posterior' or 'beta', got {self.variance!r}")
+        if not (self.mode in ("sum", "ensemble") or self.mode.startswith("single:")):
+            raise ValueError(f"GuidanceConfig.mode must be 'sum', 'single:<i>' or 'ensemble', got {self.mode!r}")
+
+    @property
+    def epsilon(self):
+        """Absolute detector threshold (U units)."""
+        return self.epsilon_rel * self.K
+
+
+@struct.dataclass
+class DetectorState:
+    """Carry of the chain loops.
+
+    Attributes:
+      x: (K, H, D) current sample x_t (model space).
+      t: () int32 current paper step (the step not yet taken); 0 when the chain is finished.
+      u_ema_prev: () U~_{t+1}.
+      u_curve: (T,) U_t at index t-1 (0 where not computed).
+      u_ema_curve: (T,) U~_t at index t-1 (0 where not computed).
+      fired: () bool, guidance active.
+      done: () bool, this loop has nothing left to do.
+    """
+
+    x: jax.Array
+    t: jax.Array
+    u_ema_prev: jax.Array
+    u_curve: jax.Array
+    u_ema_curve: jax.Array
+    fired: jax.Array
+    done: jax.Array
+
+
+@struct.dataclass
+class ChainResult:
+    """Output of one guided chain.
+
+    Attributes:
+      trajectories: (K, H, D) final samples in radians.
+      cost: (K,) cost_fn at t = 0 of each sample.
+      start_step: () int32 (hard chain) or float (soft chain: expected start step);
+        guidance ran at t <= start_step, 0 = never.
+      u_curve: (T,) U_t, index t-1.
+      u_ema_curve: (T,) U~_t, index t-1.
+      guide_mask: (T,) guidance weight applied at step t (index t-1), 0/1 for the hard chain.
+    """
+
+    trajectories: jax.Array
+    cost: jax.Array
+    start_step: jax.Array
+    u_curve: jax.Array
+    u_ema_curve: jax.Array
+    guide_mask: jax.Array
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def uniformity(cost: jax.Array, lam) -> jax.Array:
+    """Eq. 6: U = 1 / sum_k softmax(-J/lam)_k^2 for cost (K,), computed in log space."""
+    # Non-finite costs get zero weight instead of poisoning the softmax.
+    a = jnp.where(jnp.isfinite(cost), -cost / lam, -jnp.inf)
+    a = jnp.where(jnp.all(a == -jnp.inf), 0.0, a)  # all bad: uniform, keeps U finite
+    # 1/sum w^2 = (sum e^a)^2 / sum e^{2a}
+    return jnp.exp(2.0 * jax.nn.logsumexp(a) - jax.nn.logsumexp(2.0 * a))
+
+
+def guide_assignment(K: int, num_guides: int = NUM_GUIDES) -> jax.Array:
+    """(K,) int32 guide of each sample in ensemble mode: contiguous slices, guide k*G//K."""
+    return (jnp.arange(K) * num_guides) // K
+
+
+def _interior_mask(H: int, dtype):
+    """(H, 1) mask, 0 at the endpoints (they are reset every step)."""
+    m = jnp.ones((H, 1), dtype)
+    return m.at[0].set(0.0).at[-1].set(0.0)
+
+
+class _Chain:
+    """Closure of the per-step functions shared by the hard and soft chains (not a pytree)."""
+
+    def __init__(self, eps_fn, cost_fn, schedule, cfg, guide_cost_fn, unnormalize, T, value_and_grad_fn=None):
+        self.eps_fn, self.cost_fn, self.cfg = eps_fn, cost_fn, cfg
+        self.value_and_grad_fn = value_and_grad_fn
+        self.guide_cost_fn = guide_cost_fn
+        self.unnorm = unnormalize if unnormalize is not None else (lambda q: q)
+        self.schedule = schedule
+        self.T = T
+        K = cfg.K
+        if cfg.mode == "sum":
+            self.guide_index = None
+        else:
+            if guide_cost_fn is None:
+                raise ValueError(f"mode={cfg.mode!r} needs guide_cost_fn(traj, t, guide)")
+            if cfg.mode == "ensemble":
+                self.guide_index = guide_assignment(K)
+            else:
+                self.guide_index = jnp.full((K,), int(cfg.mode.split(":", 1)[1]), jnp.int32)
+
+    def eps(self, x, t):
+        """eps_fn on (K,H,D) at paper step t."""
+        K = x.shape[0]
+        with jax.named_scope("denoise"):
+            e = self.eps_fn(x, jnp.full((K,), t, jnp.int32))
+        assert e.shape == x.shape, (e.shape, x.shape)
+        return e
+
+    def x0(self, x, eps, t):
+        """Eq. 3: predicted clean sample."""
+        x0 = diffusion.predict_x0(self.schedule, x, t, eps)
+        if self.cfg.clip_x0:
+            x0 = jnp.clip(x0, self.cfg.clip_lo, self.cfg.clip_hi)
+        return x0
+
+    def costs(self, x, t):
+        """(K,) summed cost of model-space samples x (K,H,D) at step t."""
+        return jax.vmap(lambda xi: self.cost_fn(self.unnorm(xi), t))(x)
+
+    def _guide_value_grad(self, x, t):
+        """(K,) guide cost and (K,H,D) its gradient w.r.t. model-space x."""
+        if self.guide_index is None and self.value_and_grad_fn is not None:
+            # a supplied (J, g in radians): pull g back through unnormalize (chain rule)
+            def one(xi):
+                q, vjp = jax.vjp(self.unnorm, xi)
+                J, gq = self.value_and_grad_fn(q, t)
+                return J, vjp(gq.astype(q.dtype))[0]
+
+            return jax.vmap(one)(x)
+        if self.guide_index is None:
+            f = lambda xi, gi: self.cost_fn(self.unnorm(xi), t)
+        else:
+            f = lambda xi, gi: self.guide_cost_fn(self.unnorm(xi), t, gi)
+        gi = self.guide_index if self.guide_index is not None else jnp.zeros((x.shape[0],), jnp.int32)
+        return jax.vmap(jax.value_and_grad(f))(x, gi)
+
+    def guidance(self, x, eps, t):
+        """(K,H,D) guidance direction g at step t and (K,) summed cost J(x0_hat)."""
+        cfg = self.cfg
+        with jax.named_scope("guide"):
+            x0 = self.x0(x, eps, t)
+            if cfg.on == "xt":
+                _, g = self._guide_value_grad(x, t)
+                J = self.costs(x0, t)
+            elif cfg.grad_through_denoiser:
+                gi = self.guide_index
+
+                def total(xx):
+                    x0_ = self.x0(xx, self.eps(xx, t), t)
+                    if gi is None:
+                        return jnp.sum(self.costs(x0_, t))
+                    return jnp.sum(jax.vmap(lambda a, b: self.guide_cost_fn(self.unnorm(a), t, b))(x0_, gi))
+
+                g = jax.grad(total)(x)
+                J = self.costs(x0, t)
+            else:
+                val, g = self._guide_value_grad(x0, t)
+                J = val if self.guide_index is None else self.costs(x0, t)
+            if cfg.grad_clip > 0:
+                n = jnp.sqrt(jnp.sum(g * g, axis=(1, 2), keepdims=True))
+                # clamp the norm from below so that g = 0 gives scale 1, not 0/0
+                g = g * jnp.minimum(1.0, cfg.grad_clip / jnp.maximum(n, 1e-12))
+            g = g * _interior_mask(x.shape[1], x.dtype)[None]
+        return g, J
+
+    def reverse(self, x, eps, t, key, start, goal):
+        """x_{t-1} ~ p(x_{t-1} | x_t) with endpoints reset; no noise at t = 1."""
+        x0 = self.x0(x, eps, t)
+        mean, var, _ = diffusion.posterior(self.schedule, x0, x, t)
+        if self.cfg.variance == "beta":
+            var = self.schedule.at("betas", t).astype(x.dtype)
+        z = jax.random.normal(jax.random.fold_in(key, t), x.shape, x.dtype)
+        x_prev = mean + jnp.where(t > 1, jnp.sqrt(var), 0.0) * z
+        return diffusion.inpaint(x_prev, start, goal)
+
+    def detect(self, J, u_ema_prev, t, lam, gamma):
+        """U_t, U~_t and |U~_t - U~_{t+1}| from the (K,) costs."""
+        with jax.named_scope("detect"):
+            u = uniformity(J, lam)
+            u_ema = gamma * u_ema_prev + (1.0 - gamma) * u
+        return u, u_ema, jnp.abs(u_ema - u_ema_prev)
+
+    def fire_rule(self, t, delta):
+        """() bool: does guidance start at step t (hard rule)."""
+        cfg = self.cfg
+        if cfg.start == "off":
+            return jnp.asarray(False)
+        if cfg.start != "dynamic":
+            return t <= int(cfg.start)
+        ok = (t <= self.T - cfg.min_detect_steps) & (delta < cfg.epsilon)
+        if cfg.min_start_step > 0:
+            ok = ok | (t <= cfg.min_start_step)
+        return ok
+
+
+def _initial_x(key, K, H, D, start, goal, dtype):
+    """x_T ~ N(0, I) with the endpoints written in (as the training q_sample does)."""
+    x = jax.random.normal(key, (K, H, D), dtype)
+    return diffusion.inpaint(x, start, goal)
+
+
+# --------------------------------------------------------------------------- hard chain
+
+
+def detect_start(chain: _Chain, x_T, start, goal, key_noise, cfg: GuidanceConfig) -> DetectorState:
+    """Unguided chain from t = T until the detector fires (state holds x_s, t = s) or t = 0."""
+    T = chain.T
+    dtype = x_T.dtype
+
+    def cond(s: DetectorState):
+        return ~s.done
+
+    def body(s: DetectorState):
+        t = jnp.maximum(s.t, 1)  # finished members of a vmapped batch still run the body
+        eps = chain.eps(s.x, t)
+        J = chain.costs(chain.x0(s.x, eps, t), t)
+        u, u_ema, delta = chain.detect(J, s.u_ema_prev, t, cfg.lam, cfg.gamma)
+        fire = chain.fire_rule(t, delta)
+        x_next = jnp.where(fire, s.x, chain.reverse(s.x, eps, t, key_noise, start, goal))
+        t_next = jnp.where(fire, t, t - 1)
+        return DetectorState(
+            x=x_next,
+            t=t_next,
+            # on firing keep U~_{t+1}: the guided loop recomputes step t from it
+            u_ema_prev=jnp.where(fire, s.u_ema_prev, u_ema),
+            u_curve=s.u_curve.at[t - 1].set(u),
+            u_ema_curve=s.u_ema_curve.at[t - 1].set(u_ema),
+            fired=fire,
+            done=fire | (t_next <= 0),
+        )
+
+    s0 = DetectorState(
+        x=x_T,
+        t=jnp.asarray(T, jnp.int32),
+        u_ema_prev=jnp.zeros((), dtype),  # U~_{T+1} = 0
+        u_curve=jnp.zeros((T,), dtype),
+        u_ema_curve=jnp.zeros((T,), dtype),
+        fired=jnp.asarray(False),
+        done=jnp.asarray(False),
+    )
+    return jax.lax.while_loop(cond, body, s0)
+
+
+def _guided_loop(chain: _Chain, s: DetectorState, start, goal, key_noise, cfg) -> DetectorState:
+    """Guided steps t = s.t, ..., 1 (a while loop: the trip count is traced)."""
+
+    def cond(c: DetectorState):
+        return c.t >= 1
+
+    def body(c: DetectorState):
+        t = jnp.maximum(c.t, 1)
+        eps = chain.eps(c.x, t)
+        g, J = chain.guidance(c.x, eps, t)
+        u, u_ema, _ = chain.detect(J, c.u_ema_prev, t, cfg.lam, cfg.gamma)
+        x = c.x - cfg.w * g
+        if cfg.recompute_eps:
+            eps = chain.eps(x, t)
+        x = chain.reverse(x, eps, t, key_noise, start, goal)
+        return c.replace(
+            x=x,
+            t=t - 1,
+            u_ema_prev=u_ema,
+            u_curve=c.u_curve.at[t - 1].set(u),
+            u_ema_curve=c.u_ema_curve.at[t - 1].set(u_ema),
+            done=t - 1 <= 0,
+        )
+
+    return jax.lax.while_loop(cond, body, s)
+
+
+def sample_chain(
+    eps_fn: EpsFn,
+    cost_fn: CostFn,
+    schedule,
+    start: jax.Array,
+    goal: jax.Array,
+    key: jax.Array,
+    cfg: GuidanceConfig,
+    *,
+    H: int,
+    guide_cost_fn: GuideCostFn | None = None,
+    unnormalize: Callable[[jax.Array], jax.Array] | None = None,
+    value_and_grad_fn: Callable | None = None,
+) -> ChainResult:
+    """Algorithm 1 for one problem: K samples of (H, D), start/goal (D,) in model space.
+
+    Args:
+      eps_fn: batched denoiser (K,H,D), (K,) int32 step t in 1..T -> (K,H,D).
+      cost_fn: summed cost of one trajectory (H,D) in radians at paper step t -> ().
+      schedule: diffusion.Schedule (T,) arrays.
+      start, goal: (D,) endpoints in model space.
+      key: PRNG key; x_T and every step's noise derive from it.
+      cfg: GuidanceConfig.
+      H: number of waypoints (static).
+      guide_cost_fn: (H,D), t, () int32 guide -> () for mode single/ensemble.
+      unnormalize: model space -> radians for one trajectory (default identity).
+      value_and_grad_fn: optional (H,D) radians, t -> (J, dJ/dq (H,D)) used for mode="sum"
+        guidance instead of jax.grad of cost_fn (e.g. costs.value_and_guidance_gradient,
+        whose gradient may be EDMP-normalised); pulled back through unnormalize.
+    Returns:
+      ChainResult.
+    """
+    D = start.shape[-1]
+    assert start.shape == (D,) and goal.shape == (D,), (start.shape, goal.shape)
+    T = int(jnp.shape(schedule.betas)[0])
+    chain = _Chain(eps_fn, cost_fn, schedule, cfg, guide_cost_fn, unnormalize, T, value_and_grad_fn)
+    key_init, key_noise = jax.random.split(key)
+    x_T = _initial_x(key_init, cfg.K, H, D, start, goal, start.dtype)
+    s = detect_start(chain, x_T, start, goal, key_noise, cfg)
+    start_step = jnp.where(s.fired, s.t, 0).astype(jnp.int32)
+    s = _guided_loop(chain, s, start, goal, key_noise, cfg)
+    traj = jax.vmap(chain.unnorm)(s.x)
+    cost = jax.vmap(lambda q: cost_fn(q, jnp.asarray(0, jnp.int32)))(traj)
+    steps = jnp.arange(1, T + 1)
+    return ChainResult(
+        trajectories=traj,
+        cost=cost,
+        start_step=start_step,
+        u_curve=s.u_curve,
+        u_ema_curve=s.u_ema_curve,
+        guide_mask=(steps <= start_step).astype(traj.dtype),
+    )
+
+
+# --------------------------------------------------------------------------- soft chain
+
+
+def sample_chain_soft(
+    eps_fn: EpsFn,
+    cost_fn: CostFn,
+    schedule,
+    start: jax.Array,
+    goal: jax.Array,
+    key: jax.Array,
+    cfg: GuidanceConfig,
+    *,
+    H: int,
+    hard: bool = False,
+    guide_cost_fn: GuideCostFn | None = None,
+    unnormalize: Callable[[jax.Array], jax.Array] | None = None,
+    remat: bool = True,
+    value_and_grad_fn: Callable | None = None,
+) -> ChainResult:
+    """Differentiable Algorithm 1: one lax.scan over all T steps with a guidance mask.
+
+    The mask m_t is 1 - prod_{t' >= t} (1 - p_t'), a soft "guidance has started" flag. For
+    start="dynamic", p_t = sigmoid((epsilon - |U~_t - U~_{t+1}|) / tau) with tau =
+    soft_tau_rel * epsilon (the threshold test relaxed), times the hard step guards; lam
+    reaches the output through U_t. With hard=True, p_t is the 0/1 test (then only w gets a
+    gradient) and the chain equals `sample_chain` with the same key. Fixed starts and "off"
+    use their exact 0/1 masks. The gradient g is computed at every step (the price of a scan).
+    `start_step` is the expected start step sum_t t (m_t - m_{t+1}).
+    """
+    D = start.shape[-1]
+    T = int(jnp.shape(schedule.betas)[0])
+    chain = _Chain(eps_fn, cost_fn, schedule, cfg, guide_cost_fn, unnormalize, T, value_and_grad_fn)
+    key_init, key_noise = jax.random.split(key)
+    x_T = _initial_x(key_init, cfg.K, H, D, start, goal, start.dtype)
+    eps_abs = cfg.epsilon
+    tau = cfg.soft_tau_rel * eps_abs
+
+    def step(carry, t):
+        x, u_ema_prev, m_prev = carry
+        eps = chain.eps(x, t)
+        g, J = chain.guidance(x, eps, t)
+        u, u_ema, delta = chain.detect(J, u_ema_prev, t, cfg.lam, cfg.gamma)
+        if cfg.start == "dynamic" and not hard:
+            # smooth |.| so the relaxed test has a gradient at delta = 0
+            d = jnp.sqrt(jnp.square(u_ema - u_ema_prev) + 1e-12)
+            p = jax.nn.sigmoid((eps_abs - d) / tau)
+            p = jnp.where(t <= T - cfg.min_detect_steps, p, 0.0)
+            if cfg.min_start_step > 0:
+                p = jnp.where(t <= cfg.min_start_step, 1.0, p)
+        else:
+            p = chain.fire_rule(t, delta).astype(x.dtype)
+        m = 1.0 - (1.0 - m_prev) * (1.0 - p)
+        x_g = x - cfg.w * m * g
+        if cfg.recompute_eps:
+            eps = chain.eps(x_g, t)
+        x_next = chain.reverse(x_g, eps, t, key_noise, start, goal)
+        return (x_next, u_ema, m), (u, u_ema, m)
+
+    if remat:
+        step = jax.checkpoint(step)
+    init = (x_T, jnp.zeros((), x_T.dtype), jnp.zeros((), x_T.dtype))
+    ts = jnp.arange(T, 0, -1, dtype=jnp.int32)
+    (x0, _, _), (u, u_ema, m) = jax.lax.scan(step, init, ts)
+    # scan outputs run t = T..1; curves are indexed t-1
+    u, u_ema, m = u[::-1], u_ema[::-1], m[::-1]
+    traj = jax.vmap(chain.unnorm)(x0)
+    cost = jax.vmap(lambda q: cost_fn(q, jnp.asarray(0, jnp.int32)))(traj)
+    m_next = jnp.concatenate([m[1:], jnp.zeros((1,), m.dtype)])  # m_{t+1}
+    steps = jnp.arange(1, T + 1, dtype=m.dtype)
+    return ChainResult(
+        trajectories=traj,
+        cost=cost,
+        start_step=jnp.sum(steps * (m - m_next)),
+        u_curve=u,
+        u_ema_curve=u_ema,
+        guide_mask=m,
+    )
+
+
+def ema_warmup_steps(gamma: float, u_level_rel: float, epsilon_rel: float) -> int:
+    """Steps before the EMA of a constant U = u_level_rel*K settles below epsilon (choice aid)."""
+    # the n-th difference from U~_{T+1}=0 is (1-gamma) gamma^(n-1) U
+    r = epsilon_rel / ((1.0 - gamma) * u_level_rel)
+    return 1 if r >= 1 else 1 + math.ceil(math.log(r) / math.log(gamma))

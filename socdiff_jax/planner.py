@@ -1,0 +1,276 @@
+"""The planner: goal IK, the guided diffusion chain over K samples, final mesh-checked selection.
+
+Stages of `Planner.plan` (timed separately):
+  1. goal: a given goal configuration is used as is; a goal pose goes through batched IK
+     (`robot.ik.solve_ik`) with EDMP's filter: among successful, distinct solutions keep
+     those whose intersection volume (the 9 robot boxes against the raw obstacle AABBs) is
+     within `ik_iv_tolerance` (0.0008 m^3) of the lowest, then take the one nearest the start
+     (Euclidean joint distance).
+  2. chain: `guidance.sample_chain` (jitted once per shape/static config) with the sum of
+     costs `costs.sum_of_costs` as J, its gradient from `costs.value_and_guidance_gradient`
+     (exact dJ/dq under the paper default cost config), in the model's space.
+  3. check: candidates sorted by J at t = 0 (raw obstacles) are mesh-checked
+     (`check.MeshChecker.check_trajectory`) in order; the first valid one (env- and
+     self-collision-free, within joint limits) is returned. When none of the K passes (or
+     `max_checks` run out), the lowest-J candidate is returned with success False.
+Determinism: the key is split into (ik, chain) keys by name; same key, same plan.
+"""
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from socdiff_jax import costs as costs_lib
+from socdiff_jax import guidance
+from socdiff_jax import transforms
+
+#: Where the shipped default model lives (created by the lead).
+DEFAULT_MODEL_DIR = pathlib.Path(__file__).resolve().parent / "assets" / "default_model"
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerConfig:
+    """Planner settings.
+
+    Attributes:
+      guidance: GuidanceConfig of the chain (K, w, lam, start, ...).
+      costs: costs.CostConfig of J (paper default: the twelve raw volumes summed).
+      horizon: H, waypoints per trajectory.
+      ik_seeds: IK seeds for a goal pose.
+      ik_iv_tolerance: EDMP's IK filter, m^3 above the lowest IV volume.
+      check_resolution_rad: interpolation step of the final mesh check.
+      max_checks: at most this many candidates are mesh-checked (0: all K).
+    """
+
+    guidance: guidance.GuidanceConfig = dataclasses.field(default_factory=guidance.GuidanceConfig)
+    costs: costs_lib.CostConfig = dataclasses.field(default_factory=costs_lib.CostConfig.paper_default)
+    horizon: int = 50
+    ik_seeds: int = 64
+    ik_iv_tolerance: float = 0.0008
+    check_resolution_rad: float = 0.05
+    max_checks: int = 0
+
+
+@dataclasses.dataclass
+class PlanResult:
+    """Outcome of one plan (numpy values).
+
+    Attributes:
+      trajectory: (H, 7) radians, the chosen candidate.
+      index: chosen candidate's index into the K samples.
+      costs: (K,) J at t = 0 of every candidate.
+      start_step: guidance ran at t <= start_step (0: never).
+      u_curve: (T,) U_t (index t-1); u_ema_curve: (T,) U~_t.
+      success: the chosen candidate passed the mesh check.
+      num_checked: candidates mesh-checked.
+      goal_q: (7,) goal configuration used.
+      goal_from_ik: the goal came from IK; ik_ok: IK found a solution (else the best try).
+      timings: seconds per stage: "ik", "chain", "check", "total".
+      message: a one-line summary (says when no candidate passed).
+    """
+
+    trajectory: np.ndarray
+    index: int
+    costs: np.ndarray
+    start_step: int
+    u_curve: np.ndarray
+    u_ema_curve: np.ndarray
+    success: bool
+    num_checked: int
+    goal_q: np.ndarray
+    goal_from_ik: bool
+    ik_ok: bool
+    timings: dict
+    message: str
+
+
+def config_intersection_volume(robot, boxes, q: jax.Array, obstacles: costs_lib.ObstacleBoxes) -> jax.Array:
+    """Summed overlap volume (m^3) of the robot boxes at q (7,) with the raw obstacle AABBs -> ()."""
+    from socdiff_jax.robot import geometry
+
+    lo, hi = geometry.link_box_aabbs(robot, boxes, q)
+    v = costs_lib.overlap_volume(lo[:, None], hi[:, None], obstacles.lo[None], obstacles.hi[None])
+    return jnp.sum(jnp.where(obstacles.mask[None], v, 0.0))
+
+
+def select_ik_goal(q: np.ndarray, ok: np.ndarray, iv: np.ndarray, start: np.ndarray, tol: float) -> int:
+    """EDMP's filter: among ok rows keep IV <= min + tol, return the index nearest to start."""
+    idx = np.nonzero(ok)[0]
+    if idx.size == 0:
+        return -1
+    keep = idx[iv[idx] <= iv[idx].min() + tol]
+    return int(keep[np.argmin(np.linalg.norm(q[keep] - start[None], axis=1))])
+
+
+class Planner:
+    """Guided-diffusion planner; jitted chains are cached per (K, H, P) and static config."""
+
+    def __init__(self, model_dir=None, cfg: PlannerConfig | None = None, *, model=None, checker_factory=None):
+        """Load the model (default: DEFAULT_MODEL_DIR) unless a checkpoint.LoadedModel is given."""
+        from socdiff_jax.robot import geometry
+        from socdiff_jax.robot.kinematics import load_robot
+
+        self.cfg = cfg or PlannerConfig()
+        if model is None:
+            from socdiff_jax import checkpoint
+
+            path = pathlib.Path(model_dir) if model_dir is not None else DEFAULT_MODEL_DIR
+            if not (path / checkpoint.CONFIG_FILE).is_file():
+                which = "the shipped default model" if model_dir is None else "the model directory"
+                raise FileNotFoundError(
+                    f"{which} {path} has no {checkpoint.CONFIG_FILE}: train one (`socdiff train`) and pass "
+                    f"--model DIR, or install the default model into {DEFAULT_MODEL_DIR}")
+            model = checkpoint.load_model(path)
+        self.model = model
+        self.schedule = model.schedule
+        self.robot = load_robot()
+        self.boxes = geometry.link_boxes(self.robot)
+        self._checker_factory = checker_factory
+        self.trace_count = 0  # incremented each time the chain is traced (one per compile)
+        self._chain_jit = jax.jit(self._chain)
+        self._chain_batch_jit = jax.jit(jax.vmap(self._chain, in_axes=(None, 0, 0, 0, 0, None)))
+        self._ik_iv = jax.jit(jax.vmap(lambda q, ob: config_intersection_volume(self.robot, self.boxes, q, ob),
+                                       in_axes=(0, None)))
+
+    # ------------------------------------------------------------------ traced
+    def _chain(self, params, start_q, goal_q, obstacles, key, gcfg: guidance.GuidanceConfig):
+        """One problem's chain: start_q, goal_q (7,) radians -> ChainResult."""
+        self.trace_count += 1  # Python side effect: runs only while tracing
+        m, ccfg, robot, boxes = self.model, self.cfg.costs, self.robot, self.boxes
+
+        def eps_fn(x, t):
+            from socdiff_jax import model as model_lib
+
+            return model_lib.apply(params, m.model_cfg, x, t)
+
+        def cost_fn(q, t):
+            return costs_lib.sum_of_costs(q, obstacles, t, ccfg, robot, boxes)
+
+        def value_and_grad_fn(q, t):
+            return costs_lib.value_and_guidance_gradient(q, obstacles, t, ccfg, robot, boxes)
+
+        def guide_cost_fn(q, t, i):
+            # every guide's raw volume shares one FK; the traced index picks one
+            return costs_lib.all_costs(q, obstacles, t, ccfg, robot, boxes)[i]
+
+        return guidance.sample_chain(
+            eps_fn, cost_fn, self.schedule, m.to_model_space(start_q), m.to_model_space(goal_q), key, gcfg,
+            H=self.cfg.horizon, guide_cost_fn=None if gcfg.mode == "sum" else guide_cost_fn,
+            unnormalize=m.from_model_space, value_and_grad_fn=value_and_grad_fn)
+
+    # ------------------------------------------------------------------ host side
+    def _as_problem(self, problem):
+        from socdiff_jax.scene import io
+
+        return io.to_problem(problem) if isinstance(problem, io.ProblemSpec) else problem
+
+    def _checker(self, scene):
+        if self._checker_factory is not None:
+            return self._checker_factory(scene)
+        from socdiff_jax.check import MeshChecker
+
+        return MeshChecker(scene)
+
+    def goal(self, problem, key) -> tuple[np.ndarray, bool, bool]:
+        """Goal configuration (7,) of a Problem, whether IK made it, whether IK succeeded."""
+        if bool(problem.has_goal_q):
+            return np.asarray(problem.goal_q, np.float64), False, True
+        from socdiff_jax.robot import ik
+
+        R = transforms.quat_to_rotmat(jnp.asarray(problem.goal_quat))
+        T_target = transforms.make_transform(R, jnp.asarray(problem.goal_position))
+        res = ik.solve_ik_jit(self.robot, T_target, key, num_seeds=self.cfg.ik_seeds)
+        q = np.asarray(res.q, np.float64)
+        ok = np.asarray(res.success & res.distinct)
+        obstacles = costs_lib.obstacle_aabbs(problem.scene)
+        iv = np.asarray(self._ik_iv(jnp.asarray(res.q), obstacles), np.float64)
+        i = select_ik_goal(q, ok, iv, np.asarray(problem.start, np.float64), self.cfg.ik_iv_tolerance)
+        if i < 0:  # no IK success: the best-ranked try, flagged
+            return q[0], True, False
+        return q[i], True, True
+
+    def _select(self, scene, trajs: np.ndarray, cost: np.ndarray) -> tuple[int, bool, int]:
+        """(index, success, number checked): first mesh-valid candidate in ascending J order."""
+        order = np.argsort(np.where(np.isfinite(cost), cost, np.inf), kind="stable")
+        finite = [i for i in order if np.all(np.isfinite(trajs[i]))]
+        limit = self.cfg.max_checks or len(finite)
+        from socdiff_jax.check import within_limits
+
+        # a waypoint outside the joint limits fails the mesh check's limit test anyway; skipping
+        # those saves interpolating (and colliding) long out-of-range segments
+        in_limits = {int(i): bool(np.all(within_limits(trajs[i]))) for i in finite[:limit]}
+        checker = None
+        for n, i in enumerate(finite[:limit], start=1):
+            if not in_limits[int(i)]:
+                continue
+            checker = checker or self._checker(scene)
+            if checker.check_trajectory(trajs[i], resolution_rad=self.cfg.check_resolution_rad).valid:
+                return int(i), True, n
+        return int(order[0]), False, min(limit, len(finite))
+
+    def _result(self, r, idx, ok, n, goal_q, from_ik, ik_ok, timings) -> PlanResult:
+        K = r.cost.shape[0]
+        cost = np.asarray(r.cost)
+        msg = (f"candidate {idx} (J={cost[idx]:.3g}) passed the mesh check after {n} checks"
+               if ok else f"none of the {n} checked candidates (of K={K}) passed the mesh check; "
+                          f"returning the lowest-J candidate {idx} (J={cost[idx]:.3g}), success False")
+        if from_ik and not ik_ok:
+            msg += "; IK found no exact goal, used the best try"
+        return PlanResult(
+            trajectory=np.asarray(r.trajectories[idx], np.float64), index=idx, costs=cost,
+            start_step=int(r.start_step), u_curve=np.asarray(r.u_curve), u_ema_curve=np.asarray(r.u_ema_curve),
+            success=ok, num_checked=n, goal_q=goal_q, goal_from_ik=from_ik, ik_ok=ik_ok, timings=timings,
+            message=msg)
+
+    def plan(self, problem, key) -> PlanResult:
+        """Plan one problem (ProblemSpec or Problem) with PRNG key."""
+        t0 = time.perf_counter()
+        problem = self._as_problem(problem)
+        key_ik, key_chain = jax.random.split(key)
+        goal_q, from_ik, ik_ok = self.goal(problem, key_ik)
+        t1 = time.perf_counter()
+        obstacles = costs_lib.obstacle_aabbs(problem.scene)
+        r = self._chain_jit(self.model.params, jnp.asarray(problem.start, jnp.float32),
+                            jnp.asarray(goal_q, jnp.float32), obstacles, key_chain, self.cfg.guidance)
+        r = jax.block_until_ready(r)
+        t2 = time.perf_counter()
+        trajs = np.asarray(r.trajectories, np.float64)
+        idx, ok, n = self._select(problem.scene, trajs, np.asarray(r.cost))
+        t3 = time.perf_counter()
+        timings = {"ik": t1 - t0, "chain": t2 - t1, "check": t3 - t2, "total": t3 - t0}
+        return self._result(r, idx, ok, n, goal_q, from_ik, ik_ok, timings)
+
+    def plan_batch(self, problems, key) -> list[PlanResult]:
+        """Plan P problems with one vmapped chain (one compile per P); key split P ways."""
+        t0 = time.perf_counter()
+        problems = [self._as_problem(p) for p in problems]
+        P = len(problems)
+        keys = jax.random.split(key, P)
+        goals = []
+        for p, k in zip(problems, keys):
+            key_ik, _ = jax.random.split(k)
+            goals.append(self.goal(p, key_ik))
+        t1 = time.perf_counter()
+        chain_keys = jnp.stack([jax.random.split(k)[1] for k in keys])
+        obstacles = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs),
+                                           *[costs_lib.obstacle_aabbs(p.scene) for p in problems])
+        starts = jnp.stack([jnp.asarray(p.start, jnp.float32) for p in problems])
+        goal_qs = jnp.stack([jnp.asarray(g[0], jnp.float32) for g in goals])
+        r = jax.block_until_ready(
+            self._chain_batch_jit(self.model.params, starts, goal_qs, obstacles, chain_keys, self.cfg.guidance))
+        t2 = time.perf_counter()
+        out = []
+        for i, p in enumerate(problems):
+            ri = jax.tree_util.tree_map(lambda a: a[i], r)
+            tc = time.perf_counter()
+            idx, ok, n = self._select(p.scene, np.asarray(ri.trajectories, np.float64), np.asarray(ri.cost))
+            timings = {"ik": (t1 - t0) / P, "chain": (t2 - t1) / P, "check": time.perf_counter() - tc}
+            timings["total"] = sum(timings.values())
+            g = goals[i]
+            out.append(self._result(ri, idx, ok, n, g[0], g[1], g[2], timings))
+        return out

@@ -1,0 +1,360 @@
+"""Guided chain (Algorithm 1): detector, fixed starts, determinism, guidance effect, ensemble.
+
+References are independent of the code under test: numpy recursions of the linear-Gaussian
+DDPM chain, numpy softmax/EMA for the detector, Monte Carlo moments, finite differences.
+"""
+import os
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from socdiff_jax import diffusion
+from socdiff_jax import guidance as G
+
+T, K, H, D = 16, 8, 8, 2
+
+
+SCHED = diffusion.make_schedule(T, "linear", beta_start=1e-3, beta_end=0.35)  # abar_T ~ 0 at T = 16
+MU = jnp.asarray(np.linspace(0.0, 1.0, H)[:, None] * np.array([1.0, -0.5])[None], jnp.float32)  # (H, D)
+S2 = 0.05**2
+
+
+def gaussian_eps(x, t):
+    """Exact eps of data x0 ~ N(MU, S2 I): E[eps | x_t] (the Bayes-optimal denoiser)."""
+    ab = SCHED.alphas_cumprod[t - 1][:, None, None]
+    return jnp.sqrt(1 - ab) * (x - jnp.sqrt(ab) * MU) / (ab * S2 + 1 - ab)
+
+
+def _np_coeffs():
+    b = np.linspace(1e-3, 0.35, T)  # the betas of SCHED, rebuilt in float64
+    ab = np.cumprod(1 - b)
+    abp = np.concatenate([[1.0], ab[:-1]])
+    c1 = b * np.sqrt(abp) / (1 - ab)
+    c2 = (1 - abp) * np.sqrt(1 - b) / (1 - ab)
+    var = b * (1 - abp) / (1 - ab)
+    return b, ab, c1, c2, var
+
+
+def _np_linear_chain():
+    """Per-step affine map x_{t-1} = a_t x_t + b_t + sig_t z of the Gaussian-eps chain, t=T..1."""
+    b, ab, c1, c2, var = _np_coeffs()
+    out = []
+    for t in range(T, 0, -1):
+        i = t - 1
+        k = np.sqrt(1 - ab[i]) / (ab[i] * S2 + 1 - ab[i])
+        a = c1[i] * (1 - np.sqrt(1 - ab[i]) * k) / np.sqrt(ab[i]) + c2[i]
+        bb = c1[i] * np.sqrt(1 - ab[i]) * k  # times MU
+        sig = np.sqrt(var[i]) if t > 1 else 0.0
+        out.append((t, a, bb, sig, c1[i] / np.sqrt(ab[i]) + c2[i]))
+    return out
+
+
+# ----------------------------------------------------------------------------- the chain itself
+
+
+def test_unguided_chain_moments_match_linear_gaussian_reference():
+    """start='off': Monte Carlo moments of the interior equal the numpy recursion's."""
+    Kmc = 256
+    cfg = G.GuidanceConfig(K=Kmc, start="off")
+    zero_cost = lambda q, t: jnp.sum(q) * 0.0
+    r = jax.jit(lambda k: G.sample_chain(gaussian_eps, zero_cost, SCHED, MU[0], MU[-1], k, cfg, H=H))(
+        jax.random.PRNGKey(3))
+    m, v = np.zeros((H, D)), np.ones((H, D))
+    for t, a, bb, sig, _ in _np_linear_chain():
+        m, v = a * m + bb * np.asarray(MU), a * a * v + sig * sig
+    x = np.asarray(r.trajectories)[:, 1:-1]
+    assert np.all(np.isfinite(x))
+    se = np.sqrt(v[1:-1]) / np.sqrt(Kmc)
+    assert np.all(np.abs(x.mean(0) - m[1:-1]) < 5 * se), (x.mean(0), m[1:-1])
+    pooled = (x - x.mean(0)).var(0).mean()
+    assert abs(pooled / v[1:-1].mean() - 1) < 0.1, (pooled, v[1:-1].mean())
+    np.testing.assert_allclose(np.asarray(r.trajectories)[:, 0], np.broadcast_to(MU[0], (Kmc, D)))
+    np.testing.assert_allclose(np.asarray(r.trajectories)[:, -1], np.broadcast_to(MU[-1], (Kmc, D)))
+    assert int(r.start_step) == 0 and float(r.guide_mask.sum()) == 0.0
+
+
+# ----------------------------------------------------------------------------- fixed starts
+
+C_LIN = np.array([0.7, -0.3], np.float32)
+
+
+def _lin_cost(q, t):
+    return jnp.sum(q * C_LIN)
+
+
+@pytest.fixture(scope="module")
+def lin_runs():
+    key = jax.random.PRNGKey(11)
+
+    def run(start):
+        cfg = G.GuidanceConfig(K=K, w=0.2, start=start)
+        return G.sample_chain(gaussian_eps, _lin_cost, SCHED, MU[0], MU[-1], key, cfg, H=H)
+
+    return {start: jax.jit(run, static_argnums=0)(start) for start in ("off", 5)}
+
+
+def _np_guidance_offset(s, w=0.2):
+    """Exact difference chain(start=s) - chain(off) for a linear cost (noise cancels)."""
+    d = np.zeros((H, D))
+    c = np.broadcast_to(C_LIN, (H, D)).copy()
+    c[0] = c[-1] = 0.0
+    for t, a, _, _, gcoef in _np_linear_chain():
+        m = 1.0 if t <= s else 0.0
+        # eps is reused (computed before the update), so the update enters via x0 and x_t
+        d = a * d - w * m * gcoef * c
+    return d
+
+
+def test_fixed_start_boundary_exact(lin_runs):
+    d = np.asarray(lin_runs[5].trajectories - lin_runs["off"].trajectories)
+    ref = _np_guidance_offset(5)
+    np.testing.assert_allclose(d, np.broadcast_to(ref, d.shape), atol=2e-5)
+    # one step more or less of guidance is distinguishable
+    for s_wrong in (4, 6):
+        assert np.abs(d - _np_guidance_offset(s_wrong)).max() > 1e-3
+    assert int(lin_runs[5].start_step) == 5
+    np.testing.assert_array_equal(np.asarray(lin_runs[5].guide_mask), (np.arange(1, T + 1) <= 5).astype(np.float32))
+
+
+def test_u_curve_recorded_on_every_step(lin_runs):
+    # U is in [1, K] on every step, detector phase and guided phase alike
+    u = np.asarray(lin_runs[5].u_curve)
+    assert np.all(u >= 1 - 1e-5) and np.all(u <= K + 1e-4)
+
+
+# ----------------------------------------------------------------------------- detector
+
+Z = np.linspace(0.0, 1.0, K).astype(np.float32)  # per-sample feature, J_k = s_t * z_k
+
+
+def _pinned_eps(x, t):
+    """eps that makes x0_hat == X0 at every step: x0_hat depends only on the sample index."""
+    X0 = jnp.zeros((K, H, D)).at[:, 1, 0].set(Z)
+    ab = SCHED.alphas_cumprod[t - 1][:, None, None]
+    return (x - jnp.sqrt(ab) * X0) / jnp.sqrt(1 - ab)
+
+
+def _scaled_cost(scale):
+    return lambda q, t: scale[t] * q[1, 0]
+
+
+def _np_u(J, lam):
+    w = np.exp(-(J - J.min()) / lam)
+    w = w / w.sum()
+    return 1.0 / np.sum(w * w)
+
+
+def _np_detector(scale, lam, gamma, eps, guard=True):
+    """Python reference: fire step (0 if never), U curve (index t-1)."""
+    ema_prev, fire, us = 0.0, 0, np.zeros(T)
+    for t in range(T, 0, -1):
+        u = _np_u(scale[t] * Z.astype(np.float64), lam)
+        us[t - 1] = u
+        ema = gamma * ema_prev + (1 - gamma) * u
+        if abs(ema - ema_prev) < eps and (t < T or not guard) and fire == 0:
+            fire = t
+        ema_prev = ema
+    return fire, us
+
+
+@pytest.fixture(scope="module")
+def detector_fn():
+    def run(scale, gamma, eps_rel, key):
+        cfg = G.GuidanceConfig(K=K, w=0.0, lam=0.1, gamma=gamma, epsilon_rel=eps_rel, start="dynamic")
+        return G.sample_chain(_pinned_eps, _scaled_cost(scale), SCHED, jnp.zeros(D), jnp.zeros(D), key, cfg, H=H)
+
+    return jax.jit(run)
+
+
+def _plateau_scale():
+    # U rises from ~1 (one sample dominates) to a plateau as the cost spread shrinks
+    t = np.arange(T + 1, dtype=np.float64)
+    return np.where(t >= 10, 0.1 * 2.0 ** ((t - 9) * 0.9), 0.1).astype(np.float32)
+
+
+def test_detector_fires_at_plateau(detector_fn):
+    scale = _plateau_scale()
+    gamma, eps_rel = 0.5, 0.01
+    r = detector_fn(jnp.asarray(scale), gamma, eps_rel, jax.random.PRNGKey(0))
+    fire, us = _np_detector(scale, 0.1, gamma, eps_rel * K)
+    assert 1 <= fire < 10, fire  # inside the plateau t <= 9
+    assert int(r.start_step) == fire
+    np.testing.assert_allclose(np.asarray(r.u_curve), us, rtol=1e-4)
+
+
+def test_detector_never_fires_at_first_step(detector_fn):
+    # U_T ~ 1 and slow EMA: (1 - gamma) U_T < epsilon, so the unguarded rule fires at t = T
+    scale = _plateau_scale()
+    scale[T] = 1e3
+    gamma, eps_rel = 0.95, 0.01
+    fire_unguarded, _ = _np_detector(scale, 0.1, gamma, eps_rel * K, guard=False)
+    assert fire_unguarded == T  # the artefact exists in this set-up
+    fire, _ = _np_detector(scale, 0.1, gamma, eps_rel * K, guard=True)
+    r = detector_fn(jnp.asarray(scale), gamma, eps_rel, jax.random.PRNGKey(0))
+    assert int(r.start_step) == fire < T
+
+
+def test_detector_never_firing_reports_zero(detector_fn):
+    # U oscillates between ~1 and ~K every step: the EMA never settles
+    scale = np.where(np.arange(T + 1) % 2 == 0, 1e3, 1e-4).astype(np.float32)
+    gamma, eps_rel = 0.5, 0.01
+    assert _np_detector(scale, 0.1, gamma, eps_rel * K)[0] == 0
+    r = detector_fn(jnp.asarray(scale), gamma, eps_rel, jax.random.PRNGKey(0))
+    assert int(r.start_step) == 0
+    assert float(jnp.sum(r.guide_mask)) == 0.0
+    assert np.all(np.isfinite(np.asarray(r.trajectories)))
+    assert np.all(np.asarray(r.u_curve) >= 1 - 1e-5)  # every step recorded
+
+
+@pytest.mark.slow
+def test_vmap_over_problems_matches_single_runs():
+    """A batched while_loop with members firing at different steps equals per-problem runs."""
+    scales = np.stack([_plateau_scale(), np.where(np.arange(T + 1) % 2 == 0, 1e3, 1e-4), _plateau_scale() * 0 + 1e-3])
+    scales = jnp.asarray(scales, jnp.float32)
+    keys = jax.random.split(jax.random.PRNGKey(5), 3)
+    cfg = G.GuidanceConfig(K=K, w=0.05, lam=0.1, gamma=0.5, epsilon_rel=0.01, start="dynamic")
+
+    def run(scale, key):
+        return G.sample_chain(_pinned_eps, _scaled_cost(scale), SCHED, jnp.zeros(D), jnp.zeros(D), key, cfg, H=H)
+
+    rb = jax.jit(jax.vmap(run))(scales, keys)
+    starts = [int(s) for s in rb.start_step]
+    assert len(set(starts)) >= 2, starts  # members really differ
+    assert np.all(np.isfinite(np.asarray(rb.trajectories)))
+    single = jax.jit(run)
+    for p in range(3):
+        rp = single(scales[p], keys[p])
+        assert int(rp.start_step) == starts[p]
+        np.testing.assert_allclose(np.asarray(rb.trajectories[p]), np.asarray(rp.trajectories), atol=1e-5)
+
+
+# ----------------------------------------------------------------------------- guidance on a toy scene
+
+OBST = jnp.asarray([0.5, -0.25], jnp.float32)  # on the straight line MU passes
+
+
+def bump_cost(q, t):
+    """A smooth 'box in the way': Gaussian bump at OBST in joint space, summed over waypoints."""
+    d2 = jnp.sum((q - OBST) ** 2, -1)
+    return jnp.sum(jnp.exp(-d2 / (2 * 0.2**2)))
+
+
+@pytest.fixture(scope="module")
+def bump_fn():
+    def run(w, key):
+        # w = 0 is the unguided chain (same key, same noise)
+        cfg = G.GuidanceConfig(K=K, w=w, lam=0.5, gamma=0.5, epsilon_rel=0.02, start=16)
+        return G.sample_chain(gaussian_eps, bump_cost, SCHED, MU[0], MU[-1], key, cfg, H=H)
+
+    return jax.jit(run)
+
+
+def test_guidance_lowers_cost(bump_fn):
+    keys = jax.random.split(jax.random.PRNGKey(1), 3)
+    for k in keys:
+        j_off = float(bump_fn(0.0, k).cost.mean())
+        j_on = float(bump_fn(0.1, k).cost.mean())
+        assert j_on < 0.25 * j_off, (j_on, j_off)
+
+
+def test_determinism(bump_fn):
+    k = jax.random.PRNGKey(7)
+    a, b = bump_fn(0.02, k), bump_fn(0.02, k)
+    np.testing.assert_array_equal(np.asarray(a.trajectories), np.asarray(b.trajectories))
+    c = bump_fn(0.02, jax.random.PRNGKey(8))
+    assert np.abs(np.asarray(a.trajectories) - np.asarray(c.trajectories)).max() > 1e-3
+
+
+# ----------------------------------------------------------------------------- ensemble
+
+
+def test_guide_assignment_slices():
+    for k_, g_ in ((500, 12), (24, 12), (7, 3)):
+        a = np.asarray(G.guide_assignment(k_, g_))
+        assert np.all(np.diff(a) >= 0) and a[0] == 0 and a[-1] == g_ - 1  # contiguous slices
+        counts = np.bincount(a, minlength=g_)
+        assert counts.max() - counts.min() <= 1 and counts.sum() == k_
+        # slice i is [ceil(i K / G), ceil((i+1) K / G))
+        for i in range(g_):
+            np.testing.assert_array_equal(np.nonzero(a == i)[0], np.arange(-(-i * k_ // g_), -(-(i + 1) * k_ // g_)))
+
+
+def test_ensemble_mode_guides_each_slice():
+    """Guide i pushes along direction angle 2 pi i / 12: each slice moves along its own guide's."""
+    Ke = 24
+    ang = 2 * np.pi * np.arange(12) / 12
+    dirs = jnp.asarray(np.stack([np.cos(ang), np.sin(ang)], -1), jnp.float32)
+
+    def guide(q, t, i):
+        return -jnp.sum(q * dirs[i])  # linear: constant push along dirs[i]
+
+    def run(w, k):
+        cfg = G.GuidanceConfig(K=Ke, w=w, start=16, mode="ensemble")
+        return G.sample_chain(gaussian_eps, bump_cost, SCHED, MU[0], MU[-1], k, cfg, H=H, guide_cost_fn=guide)
+
+    f = jax.jit(run)
+    key = jax.random.PRNGKey(2)
+    disp = np.asarray(f(0.1, key).trajectories - f(0.0, key).trajectories)[:, 1:-1].mean(1)  # (K, D)
+    got = np.mod(np.round(np.arctan2(disp[:, 1], disp[:, 0]) / (2 * np.pi / 12)), 12).astype(int)
+    np.testing.assert_array_equal(got, np.arange(Ke) * 12 // Ke)
+    # the summed cost_fn is still what is reported at t = 0
+    np.testing.assert_allclose(np.asarray(f(0.1, key).cost),
+                               np.asarray(jax.vmap(lambda q: bump_cost(q, 0))(f(0.1, key).trajectories)), rtol=1e-5)
+
+
+# ----------------------------------------------------------------------------- soft chain
+
+
+def test_soft_chain_hard_mask_equals_hard_chain(detector_fn):
+    scale = jnp.asarray(_plateau_scale())
+    cfg = G.GuidanceConfig(K=K, w=0.05, lam=0.1, gamma=0.5, epsilon_rel=0.01, start="dynamic")
+    key = jax.random.PRNGKey(4)
+    rh = jax.jit(lambda: G.sample_chain(_pinned_eps, _scaled_cost(scale), SCHED, jnp.zeros(D), jnp.zeros(D), key,
+                                        cfg, H=H))()
+    rs = jax.jit(lambda: G.sample_chain_soft(_pinned_eps, _scaled_cost(scale), SCHED, jnp.zeros(D), jnp.zeros(D),
+                                             key, cfg, H=H, hard=True))()
+    assert int(rh.start_step) > 0
+    assert abs(float(rs.start_step) - int(rh.start_step)) < 1e-4
+    np.testing.assert_allclose(np.asarray(rs.trajectories), np.asarray(rh.trajectories), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(rs.guide_mask), np.asarray(rh.guide_mask))
+
+
+def _wide_eps(x, t):
+    """Exact eps of x0 ~ N(MU, 0.25^2 I): diverse samples, so U (and lam) matter."""
+    ab = SCHED.alphas_cumprod[t - 1][:, None, None]
+    return jnp.sqrt(1 - ab) * (x - jnp.sqrt(ab) * MU) / (ab * 0.0625 + 1 - ab)
+
+
+@pytest.mark.slow
+def test_soft_chain_gradient_matches_finite_differences():
+    key = jax.random.PRNGKey(9)
+
+    def loss(w, lam):
+        cfg = G.GuidanceConfig(K=K, w=w, lam=lam, gamma=0.5, epsilon_rel=0.05, start="dynamic", soft_tau_rel=1.0)
+        r = G.sample_chain_soft(_wide_eps, bump_cost, SCHED, MU[0], MU[-1], key, cfg, H=H)
+        return jnp.mean(r.cost)
+
+    vg = jax.jit(jax.value_and_grad(loss, argnums=(0, 1)))
+    f = jax.jit(loss)
+    w0, lam0 = 0.01, 0.1
+    _, (gw, gl) = vg(w0, lam0)
+    hw, hl = 1e-3, 5e-3
+    fd_w = (f(w0 + hw, lam0) - f(w0 - hw, lam0)) / (2 * hw)
+    fd_l = (f(w0, lam0 + hl) - f(w0, lam0 - hl)) / (2 * hl)
+    print("grad", float(gw), float(fd_w), float(gl), float(fd_l))
+    assert gw < 0  # more guidance, lower cost
+    assert abs(float(fd_l)) > 1e-4  # lam really reaches the cost through the soft detector
+    np.testing.assert_allclose(float(gw), float(fd_w), rtol=0.05)
+    np.testing.assert_allclose(float(gl), float(fd_l), rtol=0.1)
+
+
+def test_config_validation():
+    with pytest.raises(ValueError):
+        G.GuidanceConfig(start="sometimes")
+    with pytest.raises(ValueError):
+        G.GuidanceConfig(on="x1")
+    assert G.GuidanceConfig(K=500).epsilon == pytest.approx(0.5)
+    assert G.ema_warmup_steps(0.5, 1.0, 0.01) == 1 + int(np.ceil(np.log(0.02) / np.log(0.5)))

@@ -1,0 +1,169 @@
+"""Planner: selection by J and mesh check, determinism, IK goal filter, one compile per batch shape.
+
+Uses a tiny random U-Net (K=4, H=8, T=8), the real sum of costs and the real MuJoCo mesh checker.
+"""
+import os
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from socdiff_jax import checkpoint, diffusion, guidance, model, planner
+from socdiff_jax.check import MeshChecker
+from socdiff_jax.robot import panda
+from socdiff_jax.scene import io
+
+K, H, T = 4, 8, 8
+
+
+@pytest.fixture(scope="module")
+def tiny_model():
+    mcfg = model.UNetConfig(dims=(8, 16), horizon=H, groups=4, time_dim=8, num_res_blocks=1)
+    params = model.init_params(mcfg, jax.random.PRNGKey(0))
+    dcfg = diffusion.DiffusionConfig(T=T, kind="scaled_linear")
+    return checkpoint.LoadedModel(params=params, model_cfg=mcfg, schedule=diffusion.schedule_from_config(dcfg),
+                                  diffusion_cfg=dcfg, meta={"normalised": True})
+
+
+def _spec(box_x=0.45, goal_offset=0.6):
+    start = panda.NEUTRAL.copy()
+    goal = panda.NEUTRAL.copy()
+    goal[0] += goal_offset
+    return io.ProblemSpec(
+        scene_type="tabletop", problem_type="neutral_start", start=start,
+        goal_position=np.array([0.5, 0.0, 0.4]), goal_quat_wxyz=np.array([0.0, 1.0, 0.0, 0.0]), goal_q=goal,
+        target_volume=io.default_target_volume(np.array([0.5, 0.0, 0.4])),
+        cuboid_centers=np.array([[box_x, 0.3, 0.45]]), cuboid_dims=np.array([[0.15, 0.15, 0.15]]),
+        cuboid_quats=np.array([[1.0, 0.0, 0.0, 0.0]]))
+
+
+def _cfg(**kw):
+    # clip x0_hat to the normalised box: a random net's samples stay within the joint ranges
+    return planner.PlannerConfig(guidance=guidance.GuidanceConfig(K=K, clip_x0=True, **kw), horizon=H)
+
+
+@pytest.fixture(scope="module")
+def plan_and_planner(tiny_model):
+    p = planner.Planner(cfg=_cfg(w=0.5, start=T), model=tiny_model)
+    spec = _spec()
+    r = p.plan(spec, jax.random.PRNGKey(3))
+    return p, spec, r
+
+
+def test_plan_selects_first_valid_in_cost_order(plan_and_planner):
+    p, spec, r = plan_and_planner
+    assert r.trajectory.shape == (H, 7) and r.costs.shape == (K,) and r.u_curve.shape == (T,)
+    np.testing.assert_allclose(r.trajectory[0], spec.start, atol=1e-5)
+    np.testing.assert_allclose(r.trajectory[-1], spec.goal_q, atol=1e-5)
+    assert r.start_step == T and not r.goal_from_ik
+    # independent re-check: re-run the chain's candidates through a fresh MuJoCo checker
+    res = p._chain_jit(p.model.params, jnp.asarray(spec.start, jnp.float32), jnp.asarray(spec.goal_q, jnp.float32),
+                       planner.costs_lib.obstacle_aabbs(io.to_problem(spec).scene), jax.random.split(
+                           jax.random.PRNGKey(3))[1], p.cfg.guidance)
+    checker = MeshChecker(io.to_problem(spec).scene)
+    valid = [checker.check_trajectory(np.asarray(x, np.float64)).valid for x in res.trajectories]
+    order = np.argsort(np.asarray(res.cost), kind="stable")
+    first = next((int(i) for i in order if valid[i]), None)
+    if first is None:
+        assert not r.success and r.index == int(order[0])
+    else:
+        assert r.success and r.index == first and r.num_checked == list(order).index(first) + 1
+    np.testing.assert_array_equal(r.trajectory, np.asarray(res.trajectories[r.index], np.float64))
+    assert set(r.timings) == {"ik", "chain", "check", "total"}
+
+
+def test_plan_deterministic(plan_and_planner):
+    p, spec, r = plan_and_planner
+    r2 = p.plan(spec, jax.random.PRNGKey(3))
+    np.testing.assert_array_equal(r.trajectory, r2.trajectory)
+    np.testing.assert_array_equal(r.costs, r2.costs)
+
+
+class _NeverValid:
+    def __init__(self, scene):
+        self.calls = 0
+
+    def check_trajectory(self, w, resolution_rad=None):
+        self.calls += 1
+        return type("R", (), {"valid": False})()
+
+
+def test_none_pass_returns_lowest_cost(plan_and_planner):
+    p, spec, _ = plan_and_planner
+    p._checker_factory = _NeverValid  # same planner, same executable: only the checker differs
+    try:
+        r = p.plan(spec, jax.random.PRNGKey(3))
+    finally:
+        p._checker_factory = None
+    assert not r.success and r.num_checked == K
+    assert r.index == int(np.argmin(r.costs))
+    assert r.index == int(np.argmin(r.costs)) and "success False" in r.message
+
+
+def test_guidance_lowers_real_cost(tiny_model, plan_and_planner):
+    p, spec, _ = plan_and_planner
+    prob = io.to_problem(spec)
+    ob = planner.costs_lib.obstacle_aabbs(prob.scene)
+    start, goal = jnp.asarray(spec.start, jnp.float32), jnp.asarray(spec.goal_q, jnp.float32)
+    got = []
+    for w in (0.0, 0.5):
+        # w is a traced leaf: the same executable serves both
+        g = p.cfg.guidance.replace(w=w)
+        got.append([float(jnp.mean(p._chain_jit(p.model.params, start, goal, ob, k, g).cost))
+                    for k in jax.random.split(jax.random.PRNGKey(0), 2)])
+    assert p.trace_count == 1
+    j_off, j_on = np.mean(got[0]), np.mean(got[1])
+    assert j_off > 0 and j_on < 0.7 * j_off, (got,)
+
+
+def test_select_ik_goal_filter():
+    q = np.array([[0.0] * 7, [1.0] * 7, [0.5] * 7, [0.1] * 7])
+    ok = np.array([True, True, True, False])
+    iv = np.array([0.0100, 0.0101, 0.0005, 0.0])
+    # lowest ok IV 0.0005 -> keep IV <= 0.0013: only row 2, although row 3 is nearer and lower (not ok)
+    assert planner.select_ik_goal(q, ok, iv, np.zeros(7), 0.0008) == 2
+    iv2 = np.array([0.0, 0.0007, 0.0009, 0.0])
+    # rows 0, 1 within tolerance; nearest to start 0.9 is row 1
+    assert planner.select_ik_goal(q, ok, iv2, np.full(7, 0.9), 0.0008) == 1
+    assert planner.select_ik_goal(q, np.zeros(4, bool), iv, np.zeros(7), 0.0008) == -1
+
+
+def test_missing_default_model_is_clear(tmp_path):
+    with pytest.raises(FileNotFoundError, match="config.json"):
+        planner.Planner(model_dir=tmp_path)
+
+
+@pytest.mark.slow
+def test_plan_batch_one_compile_per_shape(tiny_model):
+    p = planner.Planner(cfg=_cfg(w=0.5, start=T), model=tiny_model)
+    specs = [_spec(0.45, 0.6), _spec(0.5, -0.5), _spec(0.4, 0.3)]
+    key = jax.random.PRNGKey(1)
+    r2 = p.plan_batch(specs[:2], key)
+    assert p.trace_count == 1
+    p.plan_batch(specs[1:], jax.random.PRNGKey(2))  # other problems, same P
+    assert p.trace_count == 1
+    p.plan_batch(specs, key)  # new P
+    assert p.trace_count == 2
+    # member i equals a single plan with the i-th split key
+    for i, k in enumerate(jax.random.split(key, 2)):
+        ri = p.plan(specs[i], k)
+        np.testing.assert_allclose(r2[i].costs, ri.costs, rtol=1e-4, atol=1e-7)
+        np.testing.assert_allclose(r2[i].trajectory, ri.trajectory, atol=1e-4)
+
+
+@pytest.mark.slow
+def test_goal_pose_through_ik(tiny_model):
+    from socdiff_jax.scene.io import right_gripper_pose
+
+    spec = _spec()
+    pos, quat = right_gripper_pose(spec.goal_q)
+    spec = spec.replace(goal_q=None, goal_position=pos, goal_quat_wxyz=quat)
+    p = planner.Planner(cfg=_cfg(w=0.5, start=T), model=tiny_model)
+    r = p.plan(spec, jax.random.PRNGKey(0))
+    assert r.goal_from_ik and r.ik_ok
+    pos2, quat2 = right_gripper_pose(r.goal_q)
+    assert np.linalg.norm(pos2 - pos) < 1e-3
+    np.testing.assert_allclose(r.trajectory[-1], r.goal_q, atol=1e-5)
