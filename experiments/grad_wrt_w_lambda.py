@@ -68,7 +68,7 @@ def main(cfg: ToyConfig = ToyConfig()) -> dict:
     key = jax.random.PRNGKey(cfg.seed)
 
     def run(w, lam):
-        g = guidance.GuidanceConfig(K=cfg.K, w=w, lam=lam, gamma=cfg.gamma, epsilon_rel=cfg.epsilon_rel,
+        g = guidance.GuidanceConfig(K=cfg.K, w=w, lam=lam, gamma=cfg.gamma, epsilon_rel=cfg.epsilon_rel, epsilon_scale="K",
                                     start="dynamic", soft_tau_rel=cfg.soft_tau_rel)
         return guidance.sample_chain_soft(eps_fn, cost_fn, sched, start, goal, key, g, H=cfg.H)
 

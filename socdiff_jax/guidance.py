@@ -70,8 +70,15 @@ class GuidanceConfig:
       w: guidance scale (paper: 0.1); a pytree leaf, so it can be traced and differentiated.
       lam: softmax temperature of Eq. 5 (paper: 0.1); a leaf.
       gamma: EMA coefficient of U~ (paper: not given; default 0.9, a ~10-step window on T=256).
-      epsilon_rel: detector threshold as a fraction of K (U is in [1, K]); epsilon = epsilon_rel*K.
-        Default 1e-3 (0.5 at K=500): the EMA change must be below 0.1% of U's range.
+      epsilon_rel: detector threshold, relative: epsilon = epsilon_rel * U~_t (epsilon_scale
+        "ema", the default) or epsilon_rel * K ("K"). Default 5e-3.
+      epsilon_scale: "ema" (static, default): fire when the EMA changes by less than a fraction
+        of its own level, |U~_t - U~_{t+1}| < epsilon_rel U~_t. Measured on the first trained
+        model (device run of 2026-12-13): J of the predicted trajectories spans several m^3 at
+        large t, so with lam = 0.1 the softmax is nearly one-hot, U stays near 1 and a threshold
+        scaled by K (0.5 at K = 500) is met at the first allowed step (every problem started at
+        t = 255). Scaling by U~ makes the test invariant to U's level: for a constant U it fires
+        once the EMA has settled (about 29 steps at gamma 0.9), and at the plateau otherwise.
       K: number of parallel samples (static).
       start: "dynamic", "off", or an int s (guidance at t <= s) (static).
       on: "x0" (cost and gradient on x0_hat, the paper) or "xt" (on the noisy x_t) (static).
@@ -95,8 +102,9 @@ class GuidanceConfig:
     w: float = 0.1
     lam: float = 0.1
     gamma: float = 0.9
-    epsilon_rel: float = 1e-3
+    epsilon_rel: float = 5e-3
     K: int = struct.field(pytree_node=False, default=500)
+    epsilon_scale: str = struct.field(pytree_node=False, default="ema")
     start: str | int = struct.field(pytree_node=False, default="dynamic")
     on: str = struct.field(pytree_node=False, default="x0")
     grad_through_denoiser: bool = struct.field(pytree_node=False, default=False)
@@ -118,13 +126,19 @@ class GuidanceConfig:
             raise ValueError(f"GuidanceConfig.on must be 'x0' or 'xt', got {self.on!r}")
         if self.variance not in ("posterior", "beta"):
             raise ValueError(f"GuidanceConfig.variance must be 'posterior' or 'beta', got {self.variance!r}")
+        if self.epsilon_scale not in ("ema", "K"):
+            raise ValueError(f"GuidanceConfig.epsilon_scale must be 'ema' or 'K', got {self.epsilon_scale!r}")
         if not (self.mode in ("sum", "ensemble") or self.mode.startswith("single:")):
             raise ValueError(f"GuidanceConfig.mode must be 'sum', 'single:<i>' or 'ensemble', got {self.mode!r}")
 
     @property
     def epsilon(self):
-        """Absolute detector threshold (U units)."""
+        """Absolute detector threshold (U units) of epsilon_scale "K"."""
         return self.epsilon_rel * self.K
+
+    def threshold(self, u_ema):
+        """Absolute detector threshold at smoothed uniformity u_ema (U units)."""
+        return self.epsilon_rel * (u_ema if self.epsilon_scale == "ema" else self.K)
 
 
 @struct.dataclass
@@ -298,14 +312,14 @@ class _Chain:
             u_ema = gamma * u_ema_prev + (1.0 - gamma) * u
         return u, u_ema, jnp.abs(u_ema - u_ema_prev)
 
-    def fire_rule(self, t, delta):
+    def fire_rule(self, t, delta, u_ema):
         """() bool: does guidance start at step t (hard rule)."""
         cfg = self.cfg
         if cfg.start == "off":
             return jnp.asarray(False)
         if cfg.start != "dynamic":
             return t <= int(cfg.start)
-        ok = (t <= self.T - cfg.min_detect_steps) & (delta < cfg.epsilon)
+        ok = (t <= self.T - cfg.min_detect_steps) & (delta < cfg.threshold(u_ema))
         if cfg.min_start_step > 0:
             ok = ok | (t <= cfg.min_start_step)
         return ok
@@ -333,7 +347,7 @@ def detect_start(chain: _Chain, x_T, start, goal, key_noise, cfg: GuidanceConfig
         eps = chain.eps(s.x, t)
         J = chain.costs(chain.x0(s.x, eps, t), t)
         u, u_ema, delta = chain.detect(J, s.u_ema_prev, t, cfg.lam, cfg.gamma)
-        fire = chain.fire_rule(t, delta)
+        fire = chain.fire_rule(t, delta, u_ema)
         x_next = jnp.where(fire, s.x, chain.reverse(s.x, eps, t, key_noise, start, goal))
         t_next = jnp.where(fire, t, t - 1)
         return DetectorState(
@@ -474,8 +488,6 @@ def sample_chain_soft(
     chain = _Chain(eps_fn, cost_fn, schedule, cfg, guide_cost_fn, unnormalize, T, value_and_grad_fn)
     key_init, key_noise = jax.random.split(key)
     x_T = _initial_x(key_init, cfg.K, H, D, start, goal, start.dtype)
-    eps_abs = cfg.epsilon
-    tau = cfg.soft_tau_rel * eps_abs
 
     def step(carry, t):
         x, u_ema_prev, m_prev = carry
@@ -485,12 +497,13 @@ def sample_chain_soft(
         if cfg.start == "dynamic" and not hard:
             # smooth |.| so the relaxed test has a gradient at delta = 0
             d = jnp.sqrt(jnp.square(u_ema - u_ema_prev) + 1e-12)
-            p = jax.nn.sigmoid((eps_abs - d) / tau)
+            eps_abs = cfg.threshold(u_ema)
+            p = jax.nn.sigmoid((eps_abs - d) / (cfg.soft_tau_rel * eps_abs))
             p = jnp.where(t <= T - cfg.min_detect_steps, p, 0.0)
             if cfg.min_start_step > 0:
                 p = jnp.where(t <= cfg.min_start_step, 1.0, p)
         else:
-            p = chain.fire_rule(t, delta).astype(x.dtype)
+            p = chain.fire_rule(t, delta, u_ema).astype(x.dtype)
         m = 1.0 - (1.0 - m_prev) * (1.0 - p)
         x_g = x - cfg.w * m * g
         if cfg.recompute_eps:

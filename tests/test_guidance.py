@@ -147,14 +147,14 @@ def _np_u(J, lam):
     return 1.0 / np.sum(w * w)
 
 
-def _np_detector(scale, lam, gamma, eps, guard=True):
-    """Python reference: fire step (0 if never), U curve (index t-1)."""
+def _np_detector(scale, lam, gamma, eps, guard=True, relative=False):
+    """Python reference: fire step (0 if never), U curve (index t-1); relative: eps x U~_t."""
     ema_prev, fire, us = 0.0, 0, np.zeros(T)
     for t in range(T, 0, -1):
         u = _np_u(scale[t] * Z.astype(np.float64), lam)
         us[t - 1] = u
         ema = gamma * ema_prev + (1 - gamma) * u
-        if abs(ema - ema_prev) < eps and (t < T or not guard) and fire == 0:
+        if abs(ema - ema_prev) < eps * (ema if relative else 1.0) and (t < T or not guard) and fire == 0:
             fire = t
         ema_prev = ema
     return fire, us
@@ -163,7 +163,7 @@ def _np_detector(scale, lam, gamma, eps, guard=True):
 @pytest.fixture(scope="module")
 def detector_fn():
     def run(scale, gamma, eps_rel, key):
-        cfg = G.GuidanceConfig(K=K, w=0.0, lam=0.1, gamma=gamma, epsilon_rel=eps_rel, start="dynamic")
+        cfg = G.GuidanceConfig(K=K, w=0.0, lam=0.1, gamma=gamma, epsilon_rel=eps_rel, epsilon_scale="K", start="dynamic")
         return G.sample_chain(_pinned_eps, _scaled_cost(scale), SCHED, jnp.zeros(D), jnp.zeros(D), key, cfg, H=H)
 
     return jax.jit(run)
@@ -215,7 +215,7 @@ def test_vmap_over_problems_matches_single_runs():
     scales = np.stack([_plateau_scale(), np.where(np.arange(T + 1) % 2 == 0, 1e3, 1e-4), _plateau_scale() * 0 + 1e-3])
     scales = jnp.asarray(scales, jnp.float32)
     keys = jax.random.split(jax.random.PRNGKey(5), 3)
-    cfg = G.GuidanceConfig(K=K, w=0.05, lam=0.1, gamma=0.5, epsilon_rel=0.01, start="dynamic")
+    cfg = G.GuidanceConfig(K=K, w=0.05, lam=0.1, gamma=0.5, epsilon_rel=0.01, epsilon_scale="K", start="dynamic")
 
     def run(scale, key):
         return G.sample_chain(_pinned_eps, _scaled_cost(scale), SCHED, jnp.zeros(D), jnp.zeros(D), key, cfg, H=H)
@@ -310,7 +310,7 @@ def test_ensemble_mode_guides_each_slice():
 
 def test_soft_chain_hard_mask_equals_hard_chain(detector_fn):
     scale = jnp.asarray(_plateau_scale())
-    cfg = G.GuidanceConfig(K=K, w=0.05, lam=0.1, gamma=0.5, epsilon_rel=0.01, start="dynamic")
+    cfg = G.GuidanceConfig(K=K, w=0.05, lam=0.1, gamma=0.5, epsilon_rel=0.01, epsilon_scale="K", start="dynamic")
     key = jax.random.PRNGKey(4)
     rh = jax.jit(lambda: G.sample_chain(_pinned_eps, _scaled_cost(scale), SCHED, jnp.zeros(D), jnp.zeros(D), key,
                                         cfg, H=H))()
@@ -333,7 +333,7 @@ def test_soft_chain_gradient_matches_finite_differences():
     key = jax.random.PRNGKey(9)
 
     def loss(w, lam):
-        cfg = G.GuidanceConfig(K=K, w=w, lam=lam, gamma=0.5, epsilon_rel=0.05, start="dynamic", soft_tau_rel=1.0)
+        cfg = G.GuidanceConfig(K=K, w=w, lam=lam, gamma=0.5, epsilon_rel=0.05, epsilon_scale="K", start="dynamic", soft_tau_rel=1.0)
         r = G.sample_chain_soft(_wide_eps, bump_cost, SCHED, MU[0], MU[-1], key, cfg, H=H)
         return jnp.mean(r.cost)
 
@@ -356,5 +356,31 @@ def test_config_validation():
         G.GuidanceConfig(start="sometimes")
     with pytest.raises(ValueError):
         G.GuidanceConfig(on="x1")
-    assert G.GuidanceConfig(K=500).epsilon == pytest.approx(0.5)
+    assert G.GuidanceConfig(K=500, epsilon_rel=1e-3).epsilon == pytest.approx(0.5)
+    with pytest.raises(ValueError):
+        G.GuidanceConfig(epsilon_scale="U")
     assert G.ema_warmup_steps(0.5, 1.0, 0.01) == 1 + int(np.ceil(np.log(0.02) / np.log(0.5)))
+
+
+def test_relative_threshold_waits_for_the_ema_when_u_is_near_one():
+    # Costs spread widely (scale large): softmax nearly one-hot, U ~ 1 at every step. A threshold
+    # scaled by K fires at the first allowed step; one scaled by U~ waits for the EMA to settle.
+    scale = np.full(T + 1, 1e3, np.float32)
+    gamma, eps_rel = 0.5, 0.02
+
+    def run(epsilon_scale):
+        cfg = G.GuidanceConfig(K=K, w=0.0, lam=0.1, gamma=gamma, epsilon_rel=eps_rel,
+                               epsilon_scale=epsilon_scale, start="dynamic")
+        return G.sample_chain(_pinned_eps, _scaled_cost(jnp.asarray(scale)), SCHED, jnp.zeros(D), jnp.zeros(D),
+                              jax.random.PRNGKey(0), cfg, H=H)
+
+    fire_k, _ = _np_detector(scale, 0.1, gamma, eps_rel * K)
+    fire_rel, us = _np_detector(scale, 0.1, gamma, eps_rel, relative=True)
+    assert fire_rel < fire_k, (fire_k, fire_rel)  # the K-scaled rule fires within a step or two
+    # constant U: |dU~|/U~ = (1 - g) g^(n-1) / (1 - g^n) first below eps_rel at the n-th step
+    n = next(n for n in range(1, 100) if (1 - gamma) * gamma ** (n - 1) / (1 - gamma ** n) < eps_rel)
+    assert fire_rel == T - n + 1, (fire_rel, n)
+    assert int(run("K").start_step) == fire_k
+    r = run("ema")
+    assert int(r.start_step) == fire_rel
+    np.testing.assert_allclose(np.asarray(r.u_curve), us, rtol=1e-4)

@@ -16,6 +16,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--out", required=True, help="output directory (a rerun resumes it)")
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--shard-size", type=int, default=50)
+    g.add_argument("--per-scene", type=int, default=0,
+                   help="problems per scene (batch path, much faster; 0 = one scene per problem)")
     g.add_argument("--planner", default="rrtconnect", choices=("rrtconnect", "bitstar"))
     g.add_argument("--time-limit", type=float, default=5.0, help="OMPL budget per problem (s)")
     g.add_argument("--no-merge", action="store_true", help="skip writing OUT/merged.h5")
@@ -46,11 +48,12 @@ def run_generate(args) -> int:
     bad = [s for s in scenes if s not in gen.SCENE_TYPES + ("toy",)]
     if bad:
         raise InputError(f"option --scenes: unknown scene type(s) {bad}; expected {gen.SCENE_TYPES}")
-    if args.n <= 0 or args.shard_size <= 0 or args.workers <= 0:
-        raise InputError("options --n, --shard-size, --workers: must be positive")
+    if args.n <= 0 or args.shard_size <= 0 or args.workers <= 0 or args.per_scene < 0:
+        raise InputError("options --n, --shard-size, --workers: must be positive; --per-scene >= 0")
     cfg = gen.GenerationConfig(
         scenes=scenes, n=args.n, seed=args.seed, shard_size=args.shard_size,
         expert=GlobalExpertConfig(planner=args.planner, time_limit=args.time_limit),
+        per_scene=args.per_scene,
     )
     try:
         card = gen.generate(cfg, args.out, workers=args.workers, shard_delay=args.shard_delay)

@@ -2,6 +2,8 @@
 
 generate writes a problem set (JSON Lines, or HDF5 for .h5/.hdf5), deterministic in
 --seed: problem i comes from its own child seed, so the same arguments give the same file.
+With --per-scene M (the batch path, many problems per scene for training data) problem i
+is number i % M of scene slot i // M, each slot from its own child seed.
 """
 from __future__ import annotations
 
@@ -20,6 +22,14 @@ def register(parser) -> None:
     gen.add_argument("--n", type=int, required=True, help="number of problems")
     gen.add_argument("--seed", type=int, default=0, help="seed (problem i uses child seed i)")
     gen.add_argument("--start-index", type=int, default=0, help="index of the first problem (for shards)")
+    gen.add_argument(
+        "--per-scene",
+        type=int,
+        default=None,
+        metavar="M",
+        help="batch path: M problems per sampled scene (one batched IK and mesh check per scene); "
+        "problem i comes from scene slot i // M",
+    )
     gen.add_argument("--out", required=True, help="output file (.jsonl, .json for n = 1, .h5)")
     gen.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     show = sub.add_parser("show", help="summarise a problem or problem set")
@@ -38,9 +48,23 @@ def run_generate(args) -> int:
     out = pathlib.Path(args.out)
     if out.suffix == ".json" and args.n != 1:
         raise InputError(f"--out {out}: a .json file holds one problem; use .jsonl for {args.n}")
-    specs = generate.generate_problems(
-        args.scene, args.problem_type, args.n, args.seed, start_index=args.start_index, progress=not args.no_progress
-    )
+    per_scene = getattr(args, "per_scene", None)
+    if per_scene is None:
+        specs = generate.generate_problems(
+            args.scene, args.problem_type, args.n, args.seed, start_index=args.start_index, progress=not args.no_progress
+        )
+    else:
+        if per_scene < 1:
+            raise InputError(f"--per-scene: {per_scene} must be >= 1")
+        specs = generate.generate_problems_per_scene(
+            args.scene,
+            args.n,
+            args.seed,
+            per_scene,
+            problem_types=(args.problem_type,),
+            start_index=args.start_index,
+            progress=not args.no_progress,
+        )
     if out.suffix == ".json":
         io.save_problem(specs[0], out)
     else:

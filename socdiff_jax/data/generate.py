@@ -27,6 +27,7 @@ PROBLEM_TYPES = ("task_oriented", "neutral_start", "neutral_goal")
 SCENE_WEIGHTS = {"tabletop": 2.0, "cubby": 1.0, "merged_cubby": 1.0, "dresser": 2.0}
 MAX_CUBOIDS = 40
 MAX_CYLINDERS = 40
+MAX_NEGATIVE_VOLUMES = 8
 HORIZON = 50
 SHARD_FORMAT = "socdiff.expert_shard/1"
 
@@ -43,6 +44,9 @@ class GenerationConfig:
       expert: global expert settings.
       mesh_resolution_rad: resolution of the final mesh check between waypoints.
       hybrid: also run the (simplified) hybrid expert on every problem the global expert solved.
+      per_scene: 0 draws one scene per problem; M > 0 draws M problems (all three types) per
+        scene through the batch path `scene.generate.generate_problems_per_scene` (about 14 to
+        25 times faster problem generation; problem i is number i % M of scene slot i // M).
     """
 
     scenes: tuple = ("tabletop", "cubby", "merged_cubby", "dresser")
@@ -52,6 +56,7 @@ class GenerationConfig:
     expert: GlobalExpertConfig = GlobalExpertConfig()
     mesh_resolution_rad: float = 0.05
     hybrid: bool = True
+    per_scene: int = 0
 
     def to_json(self) -> dict:
         d = dataclasses.asdict(self)
@@ -63,6 +68,7 @@ class GenerationConfig:
         d = dict(d)
         d["scenes"] = tuple(d["scenes"])
         d["expert"] = GlobalExpertConfig(**d["expert"])
+        d.setdefault("per_scene", 0)
         return GenerationConfig(**d)
 
 
@@ -73,6 +79,13 @@ def problem_assignment(cfg: GenerationConfig, i: int) -> tuple[str, str, np.rand
     scene = cfg.scenes[int(rng.choice(len(w), p=w / w.sum()))]
     ptype = PROBLEM_TYPES[int(rng.integers(len(PROBLEM_TYPES)))]
     return scene, ptype, rng
+
+
+def slot_scene_type(cfg: GenerationConfig, j: int) -> str:
+    """Scene type of scene slot j in a per-scene run (M-pi-nets' mix; pure function of seed, j)."""
+    rng = np.random.default_rng([cfg.seed, j, 7])
+    w = np.array([SCENE_WEIGHTS.get(s, 1.0) for s in cfg.scenes])
+    return cfg.scenes[int(rng.choice(len(w), p=w / w.sum()))]
 
 
 def problem_seed(cfg: GenerationConfig, i: int) -> int:
@@ -147,18 +160,16 @@ class _NumpyScene:
 class _ScenePy:
     """An M-pi-nets-style problem from `socdiff_jax.scene.generate` with our checkers."""
 
-    def __init__(self, scene_type: str, problem_type: str, rng: np.random.Generator, mesh_resolution: float):
+    def __init__(self, spec, mesh_resolution: float, checkers=None):
         from socdiff_jax import check
-        from socdiff_jax.scene import generate as scene_generate, io
+        from socdiff_jax.scene import io
 
-        self.spec = scene_generate.generate_problem(scene_type, problem_type, rng)
+        self.spec = spec
         self.obstacles = io.filtered_obstacles(self.spec)
-        scene = _NumpyScene(self.obstacles)
-        self.mesh = check.MeshChecker(scene)
-        sphere_cls = getattr(check, "SphereChecker", None)
-        if sphere_cls is None:
-            from socdiff_jax.check.spheres_check import SphereChecker as sphere_cls
-        self.sphere = sphere_cls(scene)
+        if checkers is None:  # problems of one scene share them (a MeshChecker costs ~0.1 s to build)
+            scene = _NumpyScene(self.obstacles)
+            checkers = (check.MeshChecker(scene), check.SphereChecker(scene))
+        self.mesh, self.sphere = checkers
         self.start = np.asarray(self.spec.start, dtype=np.float64)
         goal_q = self.spec.goal_q
         self.goals = None if goal_q is None else np.atleast_2d(np.asarray(goal_q, dtype=np.float64))
@@ -195,10 +206,38 @@ class _ScenePy:
 
 def make_problem(cfg: GenerationConfig, i: int):
     """Problem i of a run: an object with start, goals, is_valid, accept, obstacles."""
+    if cfg.per_scene > 0 and cfg.scenes != ("toy",):
+        return _SlotCache(cfg).problem(i)
     scene, ptype, rng = problem_assignment(cfg, i)
     if scene == "toy":
         return scene, ptype, rng, _ToyProblem(rng)
-    return scene, ptype, rng, _ScenePy(scene, ptype, rng, cfg.mesh_resolution_rad)
+    from socdiff_jax.scene import generate as scene_generate
+
+    spec = scene_generate.generate_problem(scene, ptype, rng)
+    return scene, ptype, rng, _ScenePy(spec, cfg.mesh_resolution_rad)
+
+
+class _SlotCache:
+    """Per-scene runs: the problems and checkers of the last scene slot, built once."""
+
+    def __init__(self, cfg: GenerationConfig):
+        self.cfg, self.slot, self.specs, self.checkers = cfg, None, None, None
+
+    def problem(self, i: int):
+        from socdiff_jax import check
+        from socdiff_jax.scene import generate as scene_generate, io
+
+        m = self.cfg.per_scene
+        j = i // m
+        scene = slot_scene_type(self.cfg, j)
+        if self.slot != j:
+            self.specs = scene_generate.generate_problems_per_scene(scene, m, self.cfg.seed, m, start_index=j * m)
+            sc = _NumpyScene(io.filtered_obstacles(self.specs[0]))
+            self.checkers = (check.MeshChecker(sc), check.SphereChecker(sc))
+            self.slot = j
+        spec = self.specs[i % m]
+        rng = np.random.default_rng([self.cfg.seed, i, 2])
+        return scene, spec.problem_type, rng, _ScenePy(spec, self.cfg.mesh_resolution_rad, self.checkers)
 
 
 # ------------------------------------------------------------------ one shard
@@ -220,11 +259,14 @@ def run_shard(cfg: GenerationConfig, k: int, out: pathlib.Path) -> dict:
     a, b = shard_ranges(cfg.n, cfg.shard_size)[k]
     t_wall, t_cpu = time.perf_counter(), time.process_time()
     rows, attempts = [], []
+    cache = _SlotCache(cfg) if cfg.per_scene > 0 and cfg.scenes != ("toy",) else None
     for i in range(a, b):
         try:
-            scene, ptype, rng, prob = make_problem(cfg, i)
+            scene, ptype, rng, prob = cache.problem(i) if cache else make_problem(cfg, i)
         except Exception as exc:  # noqa: BLE001 - a scene sampler giving up is a counted failure
             scene, ptype, _ = problem_assignment(cfg, i)
+            if cache:
+                scene = slot_scene_type(cfg, i // cfg.per_scene)
             attempts.append({"index": i, "scene_type": scene, "problem_type": ptype,
                              "status": "problem_generation_failed", "error": repr(exc)[:200]})
             continue
@@ -287,6 +329,14 @@ def write_shard(path: pathlib.Path, rows: Sequence, summary: dict) -> None:
         "hybrid_success": np.zeros((n,), bool),
         "hybrid_goal_position": np.zeros((n, 3), np.float32),
         "hybrid_goal_quaternion": np.zeros((n, 4), np.float32),
+        # The problem's target and negative volumes (M-pi-nets' success needs them).
+        "target_center": np.zeros((n, 3), np.float32),
+        "target_dims": np.zeros((n, 3), np.float32),
+        "target_quaternion": np.tile(np.float32([1, 0, 0, 0]), (n, 1)),
+        "negative_centers": np.zeros((n, MAX_NEGATIVE_VOLUMES, 3), np.float32),
+        "negative_dims": np.zeros((n, MAX_NEGATIVE_VOLUMES, 3), np.float32),
+        "negative_quaternions": np.tile(np.float32([1, 0, 0, 0]), (n, MAX_NEGATIVE_VOLUMES, 1)),
+        "negative_count": np.zeros((n,), np.int8),
     }
     ident = np.array([1.0, 0.0, 0.0, 0.0])
     for r, (i, scene, ptype, prob, res, hyb) in enumerate(rows):
@@ -317,6 +367,17 @@ def write_shard(path: pathlib.Path, rows: Sequence, summary: dict) -> None:
         arrays["start"][r] = prob.start
         arrays["goal_position"][r] = prob.goal_position
         arrays["goal_quaternion"][r] = prob.goal_quat
+        spec = getattr(prob, "spec", None)
+        if spec is not None:
+            tv = spec.target_volume
+            arrays["target_center"][r], arrays["target_dims"][r], arrays["target_quaternion"][r] = (
+                tv.center, tv.dims, tv.quat_wxyz)
+            negs = spec.negative_volumes[:MAX_NEGATIVE_VOLUMES]
+            arrays["negative_count"][r] = len(negs)
+            for m, box in enumerate(negs):
+                arrays["negative_centers"][r, m] = box.center
+                arrays["negative_dims"][r, m] = box.dims
+                arrays["negative_quaternions"][r, m] = box.quat_wxyz
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
     with h5py.File(tmp, "w") as f:

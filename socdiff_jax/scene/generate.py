@@ -39,6 +39,18 @@ REACH_LIMIT = 1.0
 POSES_PER_BATCH = 8
 SOLUTIONS_PER_POSE = 8
 NEUTRAL_BATCH = 16
+# Batch path (`generate_scene_problems`, many problems per scene):
+#: Poses per batched IK call, per family (fixed, so the jitted solver compiles once per
+#: shape), and LM seeds per pose: measured on CPU, 128 poses x 16 seeds yields ~6x more
+#: collision-free task configurations per IK second than 64 x 64 (16 seeds find nearly as
+#: many per pose). 64 poses give pockets and tables ample pools for 32 problems; drawers,
+#: where few solutions are collision-free, need more.
+SCENE_MAX_POSES = {"tabletop": 64, "cubby": 64, "merged_cubby": 64, "dresser": 128}
+BATCH_IK_SEEDS = 16
+#: Neutral candidates checked per scene (alongside the task candidates, in the same call).
+SCENE_NEUTRALS = 16
+#: Distinct task configurations per pose kept in the pool (the first valid in solver rank).
+POOL_PER_POSE = 1
 
 
 def radius_sample(rng: np.random.Generator, center: float, radius: float) -> float:
@@ -514,6 +526,24 @@ def numpy_ik_fn(num_seeds: int = 16, iters: int = 30) -> Callable:
     return ik_fn
 
 
+@functools.lru_cache(maxsize=4)
+def default_batch_ik_fn(num_seeds: int = BATCH_IK_SEEDS) -> Callable:
+    """The batch path's default `ik_fn`: socdiff_jax.robot.ik with `num_seeds` LM seeds per pose."""
+    import jax
+
+    from socdiff_jax.robot import ik
+    from socdiff_jax.robot.kinematics import load_robot
+
+    robot = load_robot()
+
+    def ik_fn(T: np.ndarray, rng: np.random.Generator):
+        key = jax.random.key(int(rng.integers(0, 2**31 - 1)))
+        res = ik.solve_ik_batch_jit(robot, jax.numpy.asarray(T, dtype=jax.numpy.float32), key, num_seeds=num_seeds)
+        return np.asarray(res.q, dtype=np.float64), np.asarray(res.success & res.distinct)
+
+    return ik_fn
+
+
 def default_ik_fn() -> Callable:
     """`ik_fn(T (N,4,4), rng) -> (q (N,S,7), success (N,S))` from socdiff_jax.robot.ik (jitted, 64 seeds)."""
     return _default_ik()
@@ -577,19 +607,65 @@ def gripper_collides(T_world_rg: np.ndarray, geom: SceneGeometry, margin: float 
     P = gripper_points()
     world = np.einsum("nij,gj->ngi", T_world_rg[:, :3, :3], P) + T_world_rg[:, None, :3, 3]  # (N, G, 3)
     hit = np.zeros(T_world_rg.shape[0], bool)
+    # Bounding-sphere culling: a hull vertex can lie in a box only if the pose origin is within
+    # (gripper radius + box half-diagonal) of the box centre, so far (pose, box) pairs are skipped.
+    r_grip = float(np.max(np.linalg.norm(P, axis=-1)))
+    origin = T_world_rg[:, :3, 3]
+
+    def boxes_hit(centers, quats, half_diag, inside_fn):
+        R = transforms.quat_to_rotmat(quats)  # (B, 3, 3)
+        near = np.linalg.norm(origin[:, None, :] - centers, axis=-1) <= r_grip + half_diag + 1e-9  # (N, B)
+        for b in np.flatnonzero(near.any(axis=0)):
+            n = np.flatnonzero(near[:, b] & ~hit)
+            if len(n):
+                local = (world[n] - centers[b]) @ R[b]  # (n, G, 3) box-frame coordinates
+                hit[n] |= inside_fn(local, b).any(axis=1)
+
     if geom.cuboid_centers.shape[0]:
-        R = transforms.quat_to_rotmat(geom.cuboid_quats)  # (B, 3, 3)
-        local = np.einsum("bji,ngbj->ngbi", R, world[:, :, None, :] - geom.cuboid_centers)
-        inside = np.all(np.abs(local) < geom.cuboid_dims / 2 - margin, axis=-1)
-        hit |= inside.any(axis=(1, 2))
+        half = geom.cuboid_dims / 2 - margin
+        boxes_hit(geom.cuboid_centers, geom.cuboid_quats, np.linalg.norm(geom.cuboid_dims / 2, axis=-1),
+                  lambda local, b: np.all(np.abs(local) < half[b], axis=-1))
     if geom.cylinder_centers.shape[0]:
-        R = transforms.quat_to_rotmat(geom.cylinder_quats)
-        local = np.einsum("bji,ngbj->ngbi", R, world[:, :, None, :] - geom.cylinder_centers)
-        inside = (np.linalg.norm(local[..., :2], axis=-1) < geom.cylinder_radii - margin) & (
-            np.abs(local[..., 2]) < geom.cylinder_heights / 2 - margin
-        )
-        hit |= inside.any(axis=(1, 2))
+        r, hh = geom.cylinder_radii - margin, geom.cylinder_heights / 2 - margin
+        boxes_hit(geom.cylinder_centers, geom.cylinder_quats, np.hypot(geom.cylinder_radii, geom.cylinder_heights / 2),
+                  lambda local, b: (np.linalg.norm(local[..., :2], axis=-1) < r[b]) & (np.abs(local[..., 2]) < hh[b]))
     return hit
+
+
+def filtered_poses(
+    pose_sampler: Callable[[int], np.ndarray], n: int, geom: SceneGeometry | None = None, *, tries: int = 8
+) -> np.ndarray:
+    """(k <= n, 4, 4) sampled poses that pass the reach and gripper-vertex filters.
+
+    Draws 4 n candidates per try, up to `tries` times, until n passed, so IK only sees
+    poses that can succeed.
+    """
+    kept = []
+    for _ in range(tries):
+        T = pose_sampler(4 * n)
+        ok = _reachable(T)
+        if geom is not None and ok.any():
+            ok[ok] = ~gripper_collides(T[ok], geom)  # the costlier filter only where the cheap one passed
+        kept.extend(T[ok])
+        if len(kept) >= n:
+            break
+    return np.stack(kept[:n]) if kept else np.zeros((0, 4, 4))
+
+
+def ik_candidates(
+    q: np.ndarray, success: np.ndarray, pose_ok: np.ndarray, per_pose: int = SOLUTIONS_PER_POSE
+) -> tuple[np.ndarray, np.ndarray]:
+    """IK output q (N, S, 7), success (N, S), pose_ok (N,) -> (cand_q (C, 7), cand_pose (C,) int).
+
+    Up to `per_pose` successful within-limit solutions of each real pose, in solver rank order.
+    """
+    assert q.ndim == 3 and q.shape[2] == 7 and success.shape == q.shape[:2], (q.shape, success.shape)
+    cand_q, cand_pose = [np.zeros((0, 7))], [np.zeros(0, int)]
+    for i in np.flatnonzero(pose_ok):
+        sols = q[i][np.asarray(success[i], bool) & _within_limits(q[i])][:per_pose]
+        cand_q.append(sols)
+        cand_pose.append(np.full(len(sols), i))
+    return np.concatenate(cand_q), np.concatenate(cand_pose)
 
 
 def find_task_config(
@@ -612,32 +688,18 @@ def find_task_config(
     for _ in range(rounds):
         # Draw candidates until a full IK batch passed the cheap filters (reach, gripper),
         # so the solver only sees poses that can succeed; pad a short batch by repetition.
-        kept = []
-        for _ in range(8):
-            T = pose_sampler(4 * POSES_PER_BATCH)
-            ok = _reachable(T)
-            if geom is not None:
-                ok &= ~gripper_collides(T, geom)
-            kept.extend(T[ok])
-            if len(kept) >= POSES_PER_BATCH:
-                break
-        if not kept:
+        T = filtered_poses(pose_sampler, POSES_PER_BATCH, geom)
+        if not len(T):
             continue
-        T = np.stack(kept[:POSES_PER_BATCH])
         n_real = len(T)
         T = np.concatenate([T, np.repeat(T[-1:], POSES_PER_BATCH - n_real, axis=0)])
         assert T.shape == (POSES_PER_BATCH, 4, 4), T.shape
         ok_pose = np.arange(POSES_PER_BATCH) < n_real
         q, success = ik_fn(T, rng)
         assert q.ndim == 3 and q.shape[0] == POSES_PER_BATCH and q.shape[2] == 7, q.shape
-        cand_q, cand_pose = [], []
-        for i in np.flatnonzero(ok_pose):
-            sols = q[i][np.asarray(success[i], bool) & _within_limits(q[i])][:SOLUTIONS_PER_POSE]
-            cand_q.append(sols)
-            cand_pose.append(np.full(len(sols), i))
-        if not cand_q or sum(len(c) for c in cand_q) == 0:
+        cand_q, _ = ik_candidates(q, success, ok_pose)
+        if not len(cand_q):
             continue
-        cand_q, cand_pose = np.concatenate(cand_q), np.concatenate(cand_pose)
         good = valid(cand_q)
         if volume is not None and good.any():
             pos = io.forward_kinematics_np(cand_q)[:, panda.FRAME_INDEX["right_gripper"], :3, 3]
@@ -725,6 +787,66 @@ def _sample_box(geom, scene_type, i):
     return geom.support_volumes[i]
 
 
+def _scene_of(geom: SceneGeometry, scene_type: str, problem_type: str):
+    """The padded `Scene` pytree of a geometry (what `config_valid` receives)."""
+    probe = ProblemSpec(
+        scene_type=scene_type,
+        problem_type=problem_type,
+        start=panda.NEUTRAL.copy(),
+        goal_position=np.zeros(3),
+        goal_quat_wxyz=IDENTITY_QUAT.copy(),
+        goal_q=None,
+        target_volume=_cube_at(np.zeros(3), IDENTITY_QUAT),
+        **_spec_obstacles(geom),
+    )
+    return io.scene_from_spec(probe)
+
+
+def make_spec(
+    geom: SceneGeometry,
+    scene_type: str,
+    problem_type: str,
+    start: np.ndarray,
+    goal: np.ndarray,
+    vs: int | None,
+    vg: int | None,
+    extra: dict | None = None,
+) -> ProblemSpec:
+    """A validated ProblemSpec from start/goal configurations (7,) and their volume indices.
+
+    Target: the volume holding the goal (merged pocket for merged cubbies), else a 0.05 m
+    cube at the goal pose; negatives: every other support volume not holding the goal.
+    """
+    pos, quat = io.right_gripper_pose(goal)
+    if vg is None:
+        target = _cube_at(pos, quat)
+    else:
+        target = _volume_of(geom, scene_type, vg)
+    # Negative volumes: every other pocket / drawer volume that does not hold the goal.
+    negatives = tuple(
+        v for v in geom.support_volumes if v is not target and not points_in_box(pos[None], v)[0]
+    )[:MAX_NEGATIVE_VOLUMES]
+    extra = {
+        "generator": "socdiff_jax.scene.generate/1",
+        "start_volume": None if vs is None else int(vs),
+        "goal_volume": None if vg is None else int(vg),
+        **(extra or {}),
+    }
+    spec = ProblemSpec(
+        scene_type=scene_type,
+        problem_type=problem_type,
+        start=np.asarray(start, dtype=np.float64),
+        goal_position=pos,
+        goal_quat_wxyz=quat,
+        goal_q=np.asarray(goal, dtype=np.float64),
+        target_volume=target,
+        negative_volumes=negatives,
+        extra=extra,
+        **_spec_obstacles(geom),
+    )
+    return io.validate_spec(spec, f"generated {scene_type}/{problem_type}")
+
+
 def generate_problem(
     scene_type: str,
     problem_type: str,
@@ -757,18 +879,7 @@ def generate_problem(
         if sampled is None:
             continue
         geom, ia, ib, sampler_for = sampled
-        obstacles = _spec_obstacles(geom)
-        probe = ProblemSpec(
-            scene_type=scene_type,
-            problem_type=problem_type,
-            start=panda.NEUTRAL.copy(),
-            goal_position=np.zeros(3),
-            goal_quat_wxyz=IDENTITY_QUAT.copy(),
-            goal_q=None,
-            target_volume=_cube_at(np.zeros(3), IDENTITY_QUAT),
-            **obstacles,
-        )
-        scene = io.scene_from_spec(probe)
+        scene = _scene_of(geom, scene_type, problem_type)
         valid = lambda qs: np.asarray(config_valid(scene, qs), bool)  # noqa: E731
 
         def task(i):
@@ -801,33 +912,7 @@ def generate_problem(
             start = task(vs)
             if start is None:
                 continue
-        pos, quat = io.right_gripper_pose(goal)
-        if vg is None:
-            target = _cube_at(pos, quat)
-        else:
-            target = _volume_of(geom, scene_type, vg)
-        # Negative volumes: every other pocket / drawer volume that does not hold the goal.
-        negatives = tuple(
-            v for v in geom.support_volumes if v is not target and not points_in_box(pos[None], v)[0]
-        )[:MAX_NEGATIVE_VOLUMES]
-        extra = {
-            "generator": "socdiff_jax.scene.generate/1",
-            "start_volume": None if vs is None else int(vs),
-            "goal_volume": None if vg is None else int(vg),
-        }
-        spec = ProblemSpec(
-            scene_type=scene_type,
-            problem_type=problem_type,
-            start=np.asarray(start, dtype=np.float64),
-            goal_position=pos,
-            goal_quat_wxyz=quat,
-            goal_q=np.asarray(goal, dtype=np.float64),
-            target_volume=target,
-            negative_volumes=negatives,
-            extra=extra,
-            **obstacles,
-        )
-        return io.validate_spec(spec, f"generated {scene_type}/{problem_type}")
+        return make_spec(geom, scene_type, problem_type, start, goal, vs, vg)
     raise RuntimeError(f"generate_problem: no valid {scene_type}/{problem_type} problem in {max_scenes} scenes")
 
 
@@ -864,3 +949,306 @@ def generate_problems(
         )
         for i in indices
     ]
+
+
+# ----------------------------------------------------------------------------- batch path
+
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ConfigPool:
+    """Collision-free configurations of one scene, grouped by where their pose was drawn.
+
+    Attributes:
+      task: dict volume index (None for tabletop) -> (n_v, 7) task configurations whose
+        right_gripper position lies in that volume's sampling box.
+      neutral: (m, 7) collision-free NEUTRAL + U(0, 0.25) configurations.
+    """
+
+    task: dict
+    neutral: np.ndarray
+
+
+def _pose_volumes(scene_type: str, ia, ib) -> tuple:
+    """Volume indices task poses are drawn in: all four pockets of a cubby (the scene does
+    not depend on the pair), the pair's original pockets of a merged cubby, the two open
+    drawers of a dresser, and (None,) for a tabletop."""
+    if scene_type == "tabletop":
+        return (None,)
+    if scene_type == "cubby":
+        return (0, 1, 2, 3)
+    return (int(ia), int(ib))
+
+
+def sample_config_pool(
+    geom: SceneGeometry,
+    scene_type: str,
+    scene,
+    sampler_for: Callable,
+    volumes: tuple,
+    rng: np.random.Generator,
+    *,
+    ik_fn: Callable,
+    config_valid: Callable,
+    max_poses: int | None = None,
+    num_neutral: int = SCENE_NEUTRALS,
+) -> ConfigPool:
+    """One round: up to `max_poses` filtered poses split over `volumes`, ONE ik_fn call on a
+    (max_poses, 4, 4) batch (padded by repetition), ONE config_valid call on every candidate."""
+    max_poses = max_poses or _default_max_poses(scene_type)
+    quota = max_poses // len(volumes)
+    assert quota >= 1, (max_poses, volumes)
+    Ts, tags = [], []
+    for v in volumes:
+        T = filtered_poses(sampler_for(v), quota, geom)
+        Ts.append(T)
+        tags.append(np.full(len(T), -1 if v is None else v))
+    T, tag = np.concatenate(Ts), np.concatenate(tags)
+    n_real = len(T)
+    qn = panda.NEUTRAL + rng.uniform(0.0, 0.25, size=(num_neutral, 7))
+    task: dict = {v: np.zeros((0, 7)) for v in volumes}
+    cand_q = np.zeros((0, 7))
+    if n_real:
+        pad = np.repeat(T[-1:], max_poses - n_real, axis=0)
+        T = np.concatenate([T, pad])
+        assert T.shape == (max_poses, 4, 4), T.shape
+        q, success = ik_fn(T, rng)
+        assert q.ndim == 3 and q.shape[0] == max_poses and q.shape[2] == 7, q.shape
+        # Every successful solution is checked: a mesh check costs far less than IK (0.15 ms
+        # vs ~20 ms a pose on CPU), and few solutions are collision-free in drawers.
+        cand_q, cand_pose = ik_candidates(q, success, np.arange(max_poses) < n_real, per_pose=q.shape[1])
+        # The FK position must lie in the box the pose was drawn in (as find_task_config does);
+        # testing it first keeps out-of-box solutions out of the (costlier) collision check.
+        if len(cand_q):
+            pos = io.forward_kinematics_np(cand_q)[:, panda.FRAME_INDEX["right_gripper"], :3, 3]
+            inbox = np.ones(len(cand_q), bool)
+            for v in volumes:
+                if v is not None:
+                    m = tag[cand_pose] == v
+                    inbox[m] = points_in_box(pos[m], _sample_box(geom, scene_type, v))
+            cand_q, cand_pose = cand_q[inbox], cand_pose[inbox]
+    qs = np.concatenate([cand_q, qn])
+    good = np.asarray(config_valid(scene, qs), bool) & _within_limits(qs)
+    assert good.shape == (len(qs),), good.shape
+    good_task, good_neutral = good[: len(cand_q)], good[len(cand_q) :]
+    if len(cand_q):
+        for v in volumes:
+            rows = []
+            for i in np.flatnonzero(tag[:n_real] == (-1 if v is None else v)):
+                hit = np.flatnonzero(good_task & (cand_pose == i))[:POOL_PER_POSE]
+                rows.extend(cand_q[hit])
+            task[v] = np.array(rows, dtype=np.float64).reshape(-1, 7)
+    return ConfigPool(task=task, neutral=qn[good_neutral])
+
+
+def _default_max_poses(scene_type: str) -> int:
+    m = SCENE_MAX_POSES
+    return int(m[scene_type] if isinstance(m, dict) else m)
+
+
+def _merge_pools(a: ConfigPool, b: ConfigPool) -> ConfigPool:
+    task = {v: np.concatenate([a.task[v], b.task[v]]) for v in a.task}
+    return ConfigPool(task=task, neutral=np.concatenate([a.neutral, b.neutral]))
+
+
+def _pair_options(pool: ConfigPool, problem_type: str, scene_type: str, volumes: tuple) -> list:
+    """Ordered (start volume, goal volume) pairs this pool can serve; "n" marks neutral."""
+    have = [v for v in volumes if len(pool.task[v])]
+    neutral = len(pool.neutral) > 0
+    if problem_type == "task_oriented":
+        if scene_type == "tabletop":
+            return [(None, None)] if len(pool.task[None]) >= 2 else []
+        return [(a, b) for a in have for b in have if a != b]
+    if not neutral:
+        return []
+    if problem_type == "neutral_start":
+        return [("n", v) for v in have]
+    return [(v, "n") for v in have]
+
+
+def _capacity(pool: ConfigPool, problem_type: str, scene_type: str, volumes: tuple) -> int:
+    """How many distinct (start, goal) problems of one type the pool can make."""
+    def size(v):
+        return len(pool.neutral) if v == "n" else len(pool.task[v])
+
+    total = 0
+    for a, b in _pair_options(pool, problem_type, scene_type, volumes):
+        total += size(a) * (size(b) - 1) if a == b else size(a) * size(b)
+    return total
+
+
+def generate_scene_problems(
+    scene_type: str,
+    rng: np.random.Generator,
+    n_problems: int,
+    *,
+    problem_types: Sequence[str] = ("task_oriented", "neutral_start", "neutral_goal"),
+    type_weights: Sequence[float] | None = None,
+    ik_fn: Callable | None = None,
+    config_valid: Callable | None = None,
+    max_poses: int | None = None,
+    num_neutral: int = SCENE_NEUTRALS,
+    rounds: int = 3,
+    max_scenes: int = 50,
+) -> list[ProblemSpec]:
+    """Up to n_problems problems in ONE sampled scene, from a pool of collision-free configurations.
+
+    Each round solves IK for `max_poses` poses in one `ik_fn` call and checks every candidate
+    (and `num_neutral` neutral configurations) in one `config_valid` call. The n_problems
+    types are drawn first; rounds stop once the pool can make that many distinct problems of
+    each type (types the scene cannot serve after one round are dropped). Problems pair
+    pool members per type as `generate_problem` does: task_oriented in two different pockets
+    (cubby) / the two open drawers (dresser) / the pair's original pockets of the merged one
+    (merged cubby) / two task poses (tabletop); target and negative volumes by `make_spec`.
+
+    Args:
+      scene_type: one of SCENE_TYPES.
+      rng: all randomness (scene, poses, IK seeds, pairing) comes from it.
+      n_problems: most problems returned (fewer when the scene yields too few configurations).
+      problem_types: types to draw from; type_weights: their probabilities (default uniform).
+      ik_fn, config_valid: as in `generate_problem` (default ik_fn: `default_batch_ik_fn()`, 16 seeds).
+      max_poses: the fixed IK batch size (None: SCENE_MAX_POSES[scene_type]); num_neutral: neutral candidates per round.
+      rounds: IK rounds at most; max_scenes: scene draws until one is usable (dresser pairs).
+    Returns:
+      list of validated ProblemSpecs sharing one scene (extra["scene_problem_index"] = k).
+    """
+    if scene_type not in SCENE_TYPES:
+        raise ValueError(f"unknown scene_type {scene_type!r}; expected one of {SCENE_TYPES}")
+    problem_types = tuple(problem_types)
+    for pt in problem_types:
+        if pt not in PROBLEM_TYPES:
+            raise ValueError(f"unknown problem_type {pt!r}; expected one of {PROBLEM_TYPES}")
+    w = np.full(len(problem_types), 1.0) if type_weights is None else np.asarray(type_weights, dtype=np.float64)
+    assert w.shape == (len(problem_types),) and np.all(w >= 0) and w.sum() > 0, w
+    w = w / w.sum()
+    ik_fn = ik_fn or default_batch_ik_fn()
+    config_valid = config_valid or MeshValidator()
+    for _ in range(max_scenes):
+        sampled = _sample_scene(scene_type, rng)
+        if sampled is not None:
+            break
+    else:
+        return []
+    geom, ia, ib, sampler_for = sampled
+    volumes = _pose_volumes(scene_type, ia, ib)
+    scene = _scene_of(geom, scene_type, problem_types[0])
+    # The type of every problem is drawn first, so rounds stop as soon as the pool can make
+    # the problems actually asked of each type (not n_problems of every type).
+    types = [problem_types[int(i)] for i in rng.choice(len(problem_types), size=n_problems, p=w)]
+    need = {pt: types.count(pt) for pt in problem_types if pt in types}
+    pool, live = None, list(need)
+    for r in range(rounds):
+        new = sample_config_pool(
+            geom, scene_type, scene, sampler_for, volumes, rng,
+            ik_fn=ik_fn, config_valid=config_valid, max_poses=max_poses, num_neutral=num_neutral,
+        )
+        pool = new if pool is None else _merge_pools(pool, new)
+        if r == 0:
+            # A type this scene cannot serve after a full round (neutral region blocked, a
+            # pocket unreachable) rarely becomes servable: later rounds only fill the others.
+            live = [pt for pt in need if _capacity(pool, pt, scene_type, volumes) > 0]
+        if all(_capacity(pool, pt, scene_type, volumes) >= need[pt] for pt in live):
+            break
+    return problems_from_pool(geom, scene_type, pool, volumes, rng, types)
+
+
+def problems_from_pool(
+    geom: SceneGeometry,
+    scene_type: str,
+    pool: ConfigPool,
+    volumes: tuple,
+    rng: np.random.Generator,
+    types: Sequence[str],
+) -> list[ProblemSpec]:
+    """Pair pool members into distinct problems of the given types, in order (least-used
+    members first); a type the pool cannot serve, or has run out of new pairs for, is skipped."""
+    used: dict = {}  # (volume key, row) -> times used; spreads problems over the pool
+    seen = set()
+    specs = []
+    options = {pt: _pair_options(pool, pt, scene_type, volumes) for pt in set(types)}
+
+    def pick(v, exclude=None):
+        rows = pool.neutral if v == "n" else pool.task[v]
+        idx = [i for i in range(len(rows)) if (v, i) != exclude]
+        counts = np.array([used.get((v, i), 0) for i in idx], dtype=np.float64)
+        # Least-used first, random among ties (uniform noise < 1 keeps the count order).
+        i = idx[int(np.argmin(counts + rng.uniform(0.0, 0.5, len(idx))))]
+        return (v, i), rows[i]
+
+    for pt in types:
+        if not options[pt]:
+            continue
+        for _ in range(32):  # redraws when the pair was already used (cheap: no geometry)
+            a, b = options[pt][int(rng.integers(len(options[pt])))]
+            ka, qa = pick(a)
+            kb, qb = pick(b, exclude=ka)
+            if (pt, ka, kb) not in seen:
+                break
+        else:
+            continue
+        seen.add((pt, ka, kb))
+        used[ka] = used.get(ka, 0) + 1
+        used[kb] = used.get(kb, 0) + 1
+        vs = None if a == "n" else a
+        vg = None if b == "n" else b
+        specs.append(make_spec(geom, scene_type, pt, qa, qb, vs, vg, extra={"scene_problem_index": len(specs)}))
+    return specs
+
+
+def scene_rng(seed: int, scene_type: str, problem_types: Sequence[str], slot: int, attempt: int) -> np.random.Generator:
+    """The generator of scene slot `slot` (attempt `attempt`), disjoint from `problem_rng`'s streams."""
+    code = sum(2 ** PROBLEM_TYPES.index(t) for t in set(problem_types))
+    ss = np.random.SeedSequence(
+        entropy=int(seed), spawn_key=(SCENE_TYPES.index(scene_type), 100 + code, int(slot), int(attempt))
+    )
+    return np.random.default_rng(ss)
+
+
+def generate_problems_per_scene(
+    scene_type: str,
+    n: int,
+    seed: int,
+    per_scene: int,
+    *,
+    problem_types: Sequence[str] = ("task_oriented", "neutral_start", "neutral_goal"),
+    type_weights: Sequence[float] | None = None,
+    start_index: int = 0,
+    ik_fn: Callable | None = None,
+    config_valid: Callable | None = None,
+    max_poses: int | None = None,
+    max_attempts: int = 20,
+    progress: bool = False,
+) -> list[ProblemSpec]:
+    """Problems start_index .. start_index + n - 1, `per_scene` per scene slot (batch path).
+
+    Problem i is number i % per_scene of slot i // per_scene; a slot fills from scenes
+    `scene_rng(seed, ..., slot, attempt)`, attempt = 0, 1, ..., so any shard of indices
+    gives the same problems as the whole run.
+    """
+    assert per_scene >= 1 and n >= 0, (per_scene, n)
+    ik_fn = ik_fn or default_batch_ik_fn()
+    config_valid = config_valid or MeshValidator()
+    first, last = start_index // per_scene, (start_index + n - 1) // per_scene
+    slots = range(first, last + 1) if n else range(0)
+    if progress:
+        from tqdm import tqdm
+
+        slots = tqdm(slots, desc=f"{scene_type} scenes", unit="scene")
+    out = []
+    for j in slots:
+        got: list = []
+        for attempt in range(max_attempts):
+            rng = scene_rng(seed, scene_type, problem_types, j, attempt)
+            got += generate_scene_problems(
+                scene_type, rng, per_scene - len(got), problem_types=problem_types, type_weights=type_weights,
+                ik_fn=ik_fn, config_valid=config_valid, max_poses=max_poses,
+            )
+            if len(got) >= per_scene:
+                break
+        else:
+            raise RuntimeError(f"generate_problems_per_scene: slot {j} of {scene_type} got {len(got)} < {per_scene}")
+        lo = max(start_index - j * per_scene, 0)
+        hi = min(start_index + n - j * per_scene, per_scene)
+        out.extend(got[lo:hi])
+    assert len(out) == n, (len(out), n)
+    return out

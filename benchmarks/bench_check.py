@@ -1,0 +1,207 @@
+"""Time the collision checkers: MuJoCo CPU per 50-waypoint trajectory, the numba sphere
+checker per configuration, and (on a GPU, or with --mjx) MJX on K x H = 500 x 50 with
+full and simplified hulls.
+
+Usage: python benchmarks/bench_check.py [--mjx] [--K 500 --H 50]
+Saves benchmarks/results/bench_check.json (bench_check_<backend>.json for MJX runs).
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import pathlib
+import platform
+import subprocess
+import time
+
+import numpy as np
+
+from socdiff_jax.check import MeshChecker, SphereChecker
+from socdiff_jax.check.random_scenes import random_configs, random_scene
+from socdiff_jax.robot import panda
+
+RESULTS = pathlib.Path(__file__).parent / "results"
+
+
+def machine() -> str:
+    try:
+        name = next(l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name"))
+    except (OSError, StopIteration):
+        name = platform.processor()
+    out = f"cpu: {name} x{os.cpu_count()} cores"
+    try:
+        import jax
+
+        if jax.default_backend() == "gpu":
+            out += f"; gpu: {jax.devices()[0].device_kind}"
+    except Exception:  # noqa: BLE001 - jax optional for the CPU part
+        pass
+    return out
+
+
+def commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=pathlib.Path(__file__).parent).stdout.strip()
+    except OSError:
+        return "unknown"
+
+
+#: CPU seconds of the process per timed call (median), keyed like the wall-clock numbers:
+#: on a shared, overloaded machine these are the numbers to compare.
+CPU_TIMES: dict = {}
+
+
+def _median_time(fn, repeats: int, key: str | None = None) -> float:
+    """Median wall-clock seconds of fn(); CPU seconds go to CPU_TIMES[key]."""
+    ts, cs = [], []
+    for _ in range(repeats):
+        c = time.process_time()
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+        cs.append(time.process_time() - c)
+    if key:
+        CPU_TIMES[key] = float(np.median(cs))
+    return float(np.median(ts))
+
+
+def smooth_trajectory(rng, H: int = 50) -> np.ndarray:
+    """A random straight joint-space path from NEUTRAL-ish to a random configuration (H, 7)."""
+    q0 = panda.NEUTRAL + rng.uniform(0, 0.25, 7)
+    q1 = random_configs(rng, 1)[0]
+    return np.linspace(q0, q1, H)
+
+
+def bench_cpu(rng) -> dict:
+    scene = random_scene(rng, num_cuboids=20, num_cylinders=5)
+    mesh = MeshChecker(scene)
+    qs = random_configs(rng, 50)
+    traj = smooth_trajectory(rng)
+    out = {"scene": "20 random cuboids + 5 cylinders"}
+    out["mujoco_50_configs_ms"] = 1e3 * _median_time(lambda: mesh.config_report(qs), 50, "mujoco_50_configs")
+    out["mujoco_trajectory_50_waypoints_only_ms"] = 1e3 * _median_time(
+        lambda: mesh.check_trajectory(traj, resolution_rad=1e9), 50, "mujoco_trajectory_50")
+    rep = mesh.check_trajectory(traj)
+    out["mujoco_trajectory_50_interpolated_ms"] = 1e3 * _median_time(lambda: mesh.check_trajectory(traj), 20)
+    out["mujoco_trajectory_interpolated_configs"] = rep.num_checked
+    simp = MeshChecker(scene, simplified=True)
+    out["mujoco_simplified_50_configs_ms"] = 1e3 * _median_time(lambda: simp.config_report(qs), 50)
+    sph = SphereChecker(scene)
+    many = random_configs(rng, 5000)
+    c = time.process_time()
+    t = time.perf_counter()
+    for q in many:
+        sph.config_valid(q)
+    out["spheres_per_config_single_call_us"] = 1e6 * (time.perf_counter() - t) / len(many)
+    out["spheres_per_config_single_call_cpu_us"] = 1e6 * (time.process_time() - c) / len(many)
+    out["spheres_per_config_batch_us"] = 1e6 * _median_time(lambda: sph.configs_valid(many), 5, "spheres_5000_configs_batch") / len(many)
+    out["spheres_motion_valid_50_waypoint_path_us"] = 1e6 * _median_time(
+        lambda: [sph.motion_valid(traj[i], traj[i + 1], 0.05) for i in range(len(traj) - 1)], 20)
+    out["simplification"] = simplification_agreement(rng)
+    out["sphere_vs_mesh"] = sphere_agreement(rng)
+    out["cpu_seconds_median"] = dict(CPU_TIMES)
+    out["spheres_count"] = sph.spheres.num_spheres
+    out["spheres_self_pairs"] = len(sph.spheres.self_pairs)
+    return out
+
+
+def simplification_agreement(rng, scenes: int = 10, configs: int = 500) -> dict:
+    """MuJoCo CPU: simplified hulls (maxhullvert) vs full hulls on random scenes/configs."""
+    from socdiff_jax.check.mujoco_model import SIMPLIFIED_MAXHULLVERT
+
+    env = slf = 0
+    n = 0
+    env_fp = env_fn = self_fp = self_fn = 0
+    for _ in range(scenes):
+        scene = random_scene(rng)
+        qs = random_configs(rng, configs)
+        a = MeshChecker(scene).config_report(qs)
+        b = MeshChecker(scene, simplified=True).config_report(qs)
+        env += np.sum(a["env_free"] == b["env_free"])
+        slf += np.sum(a["self_free"] == b["self_free"])
+        env_fn += np.sum(b["env_free"] & ~a["env_free"])  # simplified calls a colliding config free
+        env_fp += np.sum(~b["env_free"] & a["env_free"])
+        self_fn += np.sum(b["self_free"] & ~a["self_free"])
+        self_fp += np.sum(~b["self_free"] & a["self_free"])
+        n += len(qs)
+    return {"maxhullvert": SIMPLIFIED_MAXHULLVERT, "configs": n, "env_agreement": env / n, "self_agreement": slf / n,
+            "env_simplified_free_full_colliding": env_fn / n, "env_simplified_colliding_full_free": env_fp / n,
+            "self_simplified_free_full_colliding": self_fn / n, "self_simplified_colliding_full_free": self_fp / n}
+
+
+def sphere_agreement(rng, scenes: int = 10, configs: int = 400) -> dict:
+    """Sphere checker vs MuJoCo mesh check: both error rates, env and self."""
+    n = 0
+    c = {"env_sphere_free_mesh_colliding": 0, "env_sphere_colliding_mesh_free": 0,
+         "self_sphere_free_mesh_colliding": 0, "self_sphere_colliding_mesh_free": 0}
+    mesh_env = mesh_self = 0
+    for _ in range(scenes):
+        scene = random_scene(rng)
+        qs = random_configs(rng, configs)
+        a = MeshChecker(scene).config_report(qs)
+        b = SphereChecker(scene).config_report(qs)
+        for k in ("env", "self"):
+            c[f"{k}_sphere_free_mesh_colliding"] += int(np.sum(b[f"{k}_free"] & ~a[f"{k}_free"]))
+            c[f"{k}_sphere_colliding_mesh_free"] += int(np.sum(~b[f"{k}_free"] & a[f"{k}_free"]))
+        mesh_env += int(np.sum(~a["env_free"]))
+        mesh_self += int(np.sum(~a["self_free"]))
+        n += len(qs)
+    out = {k: v / n for k, v in c.items()}
+    out.update(configs=n, mesh_env_collision_rate=mesh_env / n, mesh_self_collision_rate=mesh_self / n)
+    return out
+
+
+def bench_mjx(rng, K: int, H: int) -> dict:
+    import jax
+    import jax.numpy as jnp
+
+    from socdiff_jax.check import mjx as mjx_check
+
+    scene = random_scene(rng, num_cuboids=20, num_cylinders=5)
+    qs = jnp.asarray(random_configs(rng, K * H).reshape(K, H, 7), jnp.float32)
+    out = {"backend": jax.default_backend(), "K": K, "H": H}
+    for simplified in (False, True):
+        tag = "simplified" if simplified else "full"
+        ms = mjx_check.make_mjx_scene(scene, simplified=simplified)
+        t = time.perf_counter()
+        env, slf = mjx_check.mjx_check_batch_jit(ms, qs)
+        env.block_until_ready()
+        out[f"{tag}_compile_and_first_s"] = time.perf_counter() - t
+        out[f"{tag}_run_s"] = _median_time(lambda: mjx_check.mjx_check_batch_jit(ms, qs)[0].block_until_ready(), 5)
+        ref = MeshChecker(scene, simplified=simplified).config_report(np.asarray(qs).reshape(-1, 7))
+        out[f"{tag}_env_agreement_with_mujoco_cpu"] = float(np.mean(np.asarray(env).reshape(-1) == ref["env_free"]))
+        out[f"{tag}_self_agreement_with_mujoco_cpu"] = float(np.mean(np.asarray(slf).reshape(-1) == ref["self_free"]))
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--mjx", action="store_true", help="also time MJX even on CPU (slow compile)")
+    ap.add_argument("--K", type=int, default=500)
+    ap.add_argument("--H", type=int, default=50)
+    args = ap.parse_args()
+    rng = np.random.default_rng(0)
+    result = {"machine": machine(), "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+              "commit": commit(), "load_average_1min": os.getloadavg()[0]}
+    result["cpu"] = bench_cpu(rng)
+    name = "bench_check.json"
+    try:
+        import jax
+
+        on_gpu = jax.default_backend() == "gpu"
+    except Exception:  # noqa: BLE001
+        on_gpu = False
+    if on_gpu or args.mjx:
+        result["mjx"] = bench_mjx(rng, args.K, args.H)
+        name = f"bench_check_{result['mjx']['backend']}.json"
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / name).write_text(json.dumps(result, indent=1))
+    print(json.dumps(result, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,118 @@
+"""`socdiff evaluate --set global|both|hybrid|FILE`: plan, check and score a problem set.
+
+Writes OUT/results_XXXX.jsonl (one per chunk, atomically), OUT/summary.json and OUT/summary.md,
+and prints the summary tables. Rerunning the same command resumes after the last finished
+chunk; `--time-limit S` stops cleanly before a chunk that would end after S seconds (then
+rerun to go on). Exit status: 0 when the run ran (complete or stopped by the time limit;
+read summary.json "complete"), 3 for bad input.
+"""
+from __future__ import annotations
+
+import argparse
+
+
+def _start(value: str):
+    from socdiff_jax.commands.plan import _start as plan_start
+
+    return plan_start(value)
+
+
+def _mode(value: str) -> str:
+    if value in ("sum", "ensemble", "off"):
+        return value
+    if value.startswith("single:"):
+        try:
+            i = int(value.split(":", 1)[1])
+        except ValueError:
+            i = -1
+        if i >= 0:
+            return value
+    raise argparse.ArgumentTypeError(f"--mode must be sum, ensemble, single:<i> or off, got {value!r}")
+
+
+def register(parser) -> None:
+    from socdiff_jax.evaluate import DEFAULT_TESTSETS_DIR
+
+    parser.add_argument("--set", required=True, help="global, both, hybrid (in --testsets-dir) or a problem-set file")
+    parser.add_argument("--n", type=int, default=None, help="evaluate the first N problems (default: all)")
+    parser.add_argument("--testsets-dir", default=DEFAULT_TESTSETS_DIR,
+                        help=f"folder of global.h5 / both.h5 / hybrid.h5 (default {DEFAULT_TESTSETS_DIR})")
+    parser.add_argument("--out", default=None, help="evaluation folder (default runs/evaluate/<set>)")
+    parser.add_argument("--chunk", type=int, default=8, help="problems per chunk / plan_batch call (default 8)")
+    parser.add_argument("--time-limit", type=float, default=None,
+                        help="seconds; stop before a chunk that would end later (rerun to resume)")
+    parser.add_argument("--k", type=int, default=500, help="parallel samples K (default 500)")
+    parser.add_argument("--start", type=_start, default="dynamic",
+                        help="guidance start: dynamic, off, or a fixed step s (guidance at t <= s)")
+    parser.add_argument("--on", choices=("x0", "xt"), default="x0", help="cost on x0_hat (paper) or on x_t")
+    parser.add_argument("--mode", type=_mode, default="sum", help="sum, ensemble, single:<i> or off (no guidance)")
+    parser.add_argument("--w", type=float, default=0.1, help="guidance scale (default 0.1)")
+    parser.add_argument("--lam", type=float, default=0.1, help="softmax temperature (default 0.1)")
+    parser.add_argument("--model", default=None, help="model directory (default: the shipped model)")
+    parser.add_argument("--seed", type=int, default=0, help="PRNG seed of the run")
+    parser.add_argument("--goal-q", action="store_true",
+                        help="give the planner the stored goal configuration (default: the goal pose, IK in the planner)")
+    parser.add_argument("--save-trajectories", action="store_true", help="keep chosen trajectories in the records")
+    parser.add_argument("--no-resume", action="store_true", help="discard finished chunks in OUT and start over")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import pathlib
+    import time
+
+    t_call = time.perf_counter()  # --time-limit counts from here: loading and model set-up included
+
+    import jax
+
+    from socdiff_jax import cli
+    from socdiff_jax import evaluate as ev
+
+    if args.chunk < 1:
+        raise cli.InputError(f"--chunk: {args.chunk} must be >= 1")
+    if args.k < 1:
+        raise cli.InputError(f"--k: {args.k} must be >= 1")
+    if args.n is not None and args.n < 1:
+        raise cli.InputError(f"--n: {args.n} must be >= 1")
+    cfg = ev.EvaluateConfig(set=args.set, n=args.n, chunk=args.chunk, testsets_dir=args.testsets_dir,
+                            time_limit=args.time_limit, k=args.k, start=args.start, on=args.on, mode=args.mode,
+                            w=args.w, lam=args.lam,
+                            model_dir=args.model, seed=args.seed, use_goal_q=args.goal_q,
+                            save_trajectories=args.save_trajectories)
+    path = cfg.set_path()
+    problems = ev.load_problems(path, cfg.n, use_goal_q=cfg.use_goal_q)
+    if not problems:
+        raise cli.InputError(f"{path}: no problems")
+    name = cfg.set if cfg.set in ev.NAMED_SETS else pathlib.Path(cfg.set).stem
+    out = pathlib.Path(args.out) if args.out else pathlib.Path("runs") / "evaluate" / name
+    from socdiff_jax import planner as planner_lib
+
+    try:
+        gcfg = cfg.guidance_config()
+    except ValueError as exc:
+        raise cli.InputError(f"--start/--on/--mode: {exc}") from exc
+    try:
+        p = planner_lib.Planner(model_dir=cfg.model_dir, cfg=planner_lib.PlannerConfig(guidance=gcfg))
+    except FileNotFoundError as exc:
+        raise cli.InputError(str(exc)) from exc
+    T = int(p.schedule.T)
+    if isinstance(cfg.start, int) and cfg.start > T:
+        raise cli.InputError(f"--start: {cfg.start} > T={T} of the model")
+    meta = {"set": name, "set_file": str(path), **cfg.planner_meta(), "T": T}
+    left = None if cfg.time_limit is None else cfg.time_limit - (time.perf_counter() - t_call)
+    try:
+        summary = ev.evaluate(problems, p, jax.random.PRNGKey(cfg.seed), out, chunk=cfg.chunk,
+                              resume=not args.no_resume, progress=not args.no_progress,
+                              time_limit=left, dt=cfg.dt, save_trajectories=cfg.save_trajectories,
+                              meta=meta)
+    except ValueError as exc:  # a resume that does not match the folder's run
+        raise cli.InputError(str(exc)) from exc
+    print(ev.print_table(summary))
+    if summary["overall"]["errors"]:
+        print(f"socdiff evaluate: {summary['overall']['errors']} problems raised errors (see 'error' in {out}/results_*.jsonl)")
+    if not summary["complete"]:
+        print(f"socdiff evaluate: stopped after {summary['problems_done']} of {summary['problems_total']} problems "
+              f"(--time-limit {cfg.time_limit}); rerun the same command to resume")
+    print(f"wrote {out}/summary.json, {out}/summary.md")
+    return cli.EXIT_OK

@@ -1,0 +1,722 @@
+"""Evaluate a planner on a problem set: chunked, resumable, M-pi-nets' metrics and both success criteria.
+
+Layout of an evaluation folder `out_dir`:
+  run.json            what the run is (chunk size, planner settings); a resume must match it;
+  results_XXXX.jsonl  one JSON object per problem of chunk XXXX (problems [XXXX*P, (XXXX+1)*P)),
+                      written to a temporary file and os.replace'd: a chunk file is whole or absent;
+  summary.json        aggregate numbers (overall, per scene type, per problem type) + device/date/commit;
+  summary.md          the same as Markdown tables.
+Chunk c is planned with key fold_in(key, c), so a resumed run plans every chunk exactly as an
+uninterrupted one would. A chunk file is reused only if each of its records names the same
+problem index and problem digest (sha256 of the problem's JSON) as the current problem list.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import pathlib
+import tempfile
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from socdiff_jax import metrics as metrics_lib
+
+NAMED_SETS = ("global", "both", "hybrid")
+#: Where `evaluate` looks for named sets unless told otherwise (`socdiff data testsets --out`).
+DEFAULT_TESTSETS_DIR = "data/testsets"
+RESULT_FORMAT = "socdiff.evaluation_result/1"
+SUMMARY_FORMAT = "socdiff.evaluation/1"
+RUN_FORMAT = "socdiff.evaluation_run/1"
+TESTSET_FORMAT = "socdiff.testset/1"
+#: Cap on configurations densified by the final check of one trajectory (a 50-waypoint plan of
+#: ordinary length needs a few hundred at 0.05 rad); longer ones are checked at a coarser step.
+MAX_CHECKED_CONFIGS = 20000
+#: Plan-time percentile reported besides mean and median (cuRobo / M-pi-nets style tail).
+TIME_PERCENTILE = 98
+
+
+@dataclasses.dataclass(frozen=True)
+class EvaluateConfig:
+    """One evaluation run.
+
+    Attributes:
+      set: "global" | "both" | "hybrid" (looked up in testsets_dir) or a problem-set file path.
+      n: evaluate the first n problems (None: all).
+      chunk: P, problems per chunk (one plan_batch call and one results file each).
+      testsets_dir: folder of the named sets (`<name>.h5`).
+      time_limit: seconds; no new chunk starts once the next one would end after it (None: no limit).
+      k, start, on, mode, w, lam: guidance settings (mode "off" = no guidance, i.e. start "off").
+      model_dir: model directory (None: the planner's default).
+      seed: PRNG seed of the run.
+      use_goal_q: give the planner the stored goal configuration (default: pose only, IK in the planner).
+      save_trajectories: keep each chosen trajectory (H, 7) in its result record.
+      dt: seconds between waypoints for SPARC.
+    """
+
+    set: str = "global"
+    n: int | None = None
+    chunk: int = 8
+    testsets_dir: str = DEFAULT_TESTSETS_DIR
+    time_limit: float | None = None
+    k: int = 500
+    start: Any = "dynamic"
+    on: str = "x0"
+    mode: str = "sum"
+    w: float = 0.1
+    lam: float = 0.1
+    model_dir: str | None = None
+    seed: int = 0
+    use_goal_q: bool = False
+    save_trajectories: bool = False
+    dt: float = metrics_lib.DT
+
+    def guidance_config(self):
+        """The planner's GuidanceConfig for k / start / on / mode."""
+        from socdiff_jax import guidance
+
+        start, mode = self.start, self.mode
+        if mode == "off":
+            start, mode = "off", "sum"
+        return guidance.GuidanceConfig(K=self.k, start=start, on=self.on, mode=mode, w=self.w, lam=self.lam)
+
+    def planner_config(self):
+        """planner.PlannerConfig with this run's guidance settings."""
+        from socdiff_jax import planner
+
+        return planner.PlannerConfig(guidance=self.guidance_config())
+
+    def set_path(self) -> pathlib.Path:
+        """The problem-set file this run reads."""
+        return resolve_set(self.set, self.testsets_dir)
+
+    def planner_meta(self) -> dict:
+        """The settings a resumed run must share (not n, time_limit, paths of outputs)."""
+        return {"k": self.k, "start": self.start, "on": self.on, "mode": self.mode, "w": self.w, "lam": self.lam,
+                "model_dir": self.model_dir,
+                "seed": self.seed, "use_goal_q": self.use_goal_q, "dt": self.dt}
+
+
+# ----------------------------------------------------------------------------- problem sets
+
+
+def resolve_set(name_or_path: str, testsets_dir=DEFAULT_TESTSETS_DIR) -> pathlib.Path:
+    """A named set -> `testsets_dir/<name>.h5`; anything else is taken as a file path."""
+    from socdiff_jax.cli import InputError
+
+    if name_or_path in NAMED_SETS:
+        path = pathlib.Path(testsets_dir) / f"{name_or_path}.h5"
+        if not path.is_file():
+            raise InputError(f"{path}: no such file (test set {name_or_path!r}; build it with "
+                             f"`socdiff data testsets --out {testsets_dir}` or pass --testsets-dir)")
+        return path
+    path = pathlib.Path(name_or_path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such file (--set takes {'|'.join(NAMED_SETS)} or a problem-set file)")
+    return path
+
+
+def _is_testset_file(path: pathlib.Path) -> bool:
+    if path.suffix.lower() not in (".h5", ".hdf5"):
+        return False
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            return f.attrs.get("format") == TESTSET_FORMAT or ("global_solutions" in f and "start" in f)
+    except OSError:
+        return False
+
+
+def load_testset(path, *, use_goal_q: bool = False) -> list:
+    """Read a `socdiff.testset/1` HDF5 file (M-pi-nets layout) into ProblemSpecs.
+
+    The goal is the stored right_gripper pose (revised in hindsight for hybrid / both); the goal
+    configuration (the solving expert's last waypoint: hybrid for revised sets, global otherwise)
+    is attached only with use_goal_q. Target and negative volumes are read when the file has them
+    (`target_*`, `negative_*`); older files without them get io's default 5 cm cube at the goal.
+    Padding primitives (zero size) are dropped.
+    """
+    import h5py
+
+    from socdiff_jax.cli import InputError
+    from socdiff_jax.scene import io
+    from socdiff_jax.scene.types import PROBLEM_TYPES, SCENE_TYPES
+
+    path = pathlib.Path(path)
+    need = ("start", "goal_position", "goal_quaternion", "scene_type", "problem_type", "cuboid_centers",
+            "cuboid_dims", "cuboid_quaternions", "cylinder_centers", "cylinder_radii", "cylinder_heights",
+            "cylinder_quaternions")
+    with h5py.File(path, "r") as f:
+        for k in need:
+            if k not in f:
+                raise InputError(f"{path}: field '{k}': missing dataset")
+        a = {k: f[k][()] for k in f}
+        rule = f.attrs.get("rule", "")
+        scene_names = json.loads(f.attrs["scene_types"]) if "scene_types" in f.attrs else list(SCENE_TYPES)
+        problem_names = json.loads(f.attrs["problem_types"]) if "problem_types" in f.attrs else list(PROBLEM_TYPES)
+    revised = rule in ("hybrid", "both")
+    sol_key = "hybrid_solutions" if revised else "global_solutions"
+    specs = []
+    for i in range(a["start"].shape[0]):
+        si, pi = int(a["scene_type"][i]), int(a["problem_type"][i])
+        extra = {"testset_row": i}
+        if "problem_index" in a:
+            extra["problem_index"] = int(a["problem_index"][i])
+        if 0 <= si < len(scene_names) and scene_names[si] in SCENE_TYPES:
+            scene = scene_names[si]
+        else:  # the builder's toy family (-1): evaluated as tabletop, reported under its own name
+            scene, extra["scene_family"] = "tabletop", "toy"
+        if not 0 <= pi < len(problem_names) or problem_names[pi] not in PROBLEM_TYPES:
+            raise InputError(f"{path}: field 'problem_type[{i}]': {pi} is not a known problem type")
+        cd = np.asarray(a["cuboid_dims"][i], np.float64)
+        kc = np.all(cd > 0, axis=-1)
+        yr = np.asarray(a["cylinder_radii"][i], np.float64).reshape(-1)
+        yh = np.asarray(a["cylinder_heights"][i], np.float64).reshape(-1)
+        ky = (yr > 0) & (yh > 0)
+        pos = np.asarray(a["goal_position"][i], np.float64)
+        quat = np.asarray(a["goal_quaternion"][i], np.float64)
+        quat = quat / np.linalg.norm(quat)  # stored as float32: renormalise for io's unit check
+        goal_q = None
+        if use_goal_q and sol_key in a:
+            goal_q = np.asarray(a[sol_key][i, -1], np.float64)
+        elif use_goal_q and "goal" in a:
+            goal_q = np.asarray(a["goal"][i], np.float64)
+        spec = io.ProblemSpec(
+            scene_type=scene, problem_type=problem_names[pi], start=np.asarray(a["start"][i], np.float64),
+            goal_position=pos, goal_quat_wxyz=quat, goal_q=goal_q,
+            target_volume=_box(io, a, "target", i) if "target_dims" in a and np.all(a["target_dims"][i] > 0)
+            else io.default_target_volume(pos, quat),
+            negative_volumes=tuple(_box(io, a, "negative", i, m) for m in range(int(a["negative_count"][i])))
+            if "negative_count" in a else (),
+            cuboid_centers=np.asarray(a["cuboid_centers"][i], np.float64)[kc], cuboid_dims=cd[kc],
+            cuboid_quats=np.asarray(a["cuboid_quaternions"][i], np.float64)[kc],
+            cylinder_centers=np.asarray(a["cylinder_centers"][i], np.float64)[ky], cylinder_radii=yr[ky],
+            cylinder_heights=yh[ky], cylinder_quats=np.asarray(a["cylinder_quaternions"][i], np.float64)[ky],
+            extra=extra)
+        specs.append(_clip_start(io, spec, f"{path}: problem {i}"))
+    return specs
+
+
+def _box(io, a: dict, prefix: str, i: int, m: int | None = None):
+    """io.Box from the test-set arrays `<prefix>_center(s)/dims/quaternion(s)` of row i (slot m)."""
+    plural = "s" if m is not None else ""
+    sel = (i,) if m is None else (i, m)
+    quat = np.asarray(a[f"{prefix}_quaternion{plural}"][sel], np.float64)
+    return io.Box(center=np.asarray(a[f"{prefix}_center{plural}"][sel], np.float64),
+                  dims=np.asarray(a[f"{prefix}_dims"][sel], np.float64), quat_wxyz=quat / np.linalg.norm(quat))
+
+
+def _clip_start(io, spec, source):
+    """float32 storage can put a limit-touching start a hair outside: clip within 1e-4 rad, then validate."""
+    from socdiff_jax.robot import panda
+
+    lo, hi = panda.JOINT_LIMITS[:, 0], panda.JOINT_LIMITS[:, 1]
+    fix = {}
+    for name in ("start", "goal_q"):
+        q = getattr(spec, name)
+        if q is not None and np.all(q >= lo - 1e-4) and np.all(q <= hi + 1e-4):
+            fix[name] = np.clip(q, lo, hi)
+    return io.validate_spec(spec.replace(**fix), source)
+
+
+def load_problems(path, n: int | None = None, *, use_goal_q: bool = False) -> list:
+    """Problems of a test-set file (socdiff.testset/1) or any file `scene.io.load_problem_set` reads."""
+    from socdiff_jax.scene import io
+
+    path = pathlib.Path(path)
+    if _is_testset_file(path):
+        specs = load_testset(path, use_goal_q=use_goal_q)
+    else:
+        specs = io.load_problem_set(path)
+        if not use_goal_q:
+            specs = [s.replace(goal_q=None) for s in specs]
+    return specs if n is None else specs[:n]
+
+
+def problem_digest(spec) -> str:
+    """16 hex digits of sha256 over the problem's canonical JSON."""
+    from socdiff_jax.scene import io
+
+    text = json.dumps(io.spec_to_dict(spec), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+# ----------------------------------------------------------------------------- one problem
+
+
+def _jsonable(x):
+    """numpy / non-finite values -> plain JSON (NaN and inf become None)."""
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.bool_, bool)):
+        return bool(x)
+    if isinstance(x, (np.integer, int)):
+        return int(x)
+    if isinstance(x, (np.floating, float)):
+        return float(x) if math.isfinite(float(x)) else None
+    return x
+
+
+_CHECK_KEYS = ("collision_free", "self_collision_free", "within_joint_limits", "in_target_volume",
+               "outside_negative_volumes", "success_paper", "success_mpinets", "first_collision",
+               "num_checked_configurations")
+
+
+def score_trajectory(spec, waypoints: np.ndarray, *, dt: float = metrics_lib.DT,
+                     resolution_rad: float | None = None) -> dict:
+    """Final mesh check (check_problem) + metrics of one trajectory (H, 7) -> flat JSON-able dict."""
+    from socdiff_jax.check import DEFAULT_RESOLUTION_RAD, check_problem
+
+    w = np.asarray(waypoints, np.float64)
+    assert w.ndim == 2 and w.shape[1] == 7, w.shape
+    m = metrics_lib.trajectory_metrics(w, spec.goal_position, spec.goal_quat_wxyz, dt)
+    res = resolution_rad or DEFAULT_RESOLUTION_RAD
+    if not np.all(np.isfinite(w)):
+        check = {k: False for k in _CHECK_KEYS}
+        check.update(first_collision=None, num_checked_configurations=0)
+    else:
+        # a wild trajectory (e.g. an untrained model's, hundreds of radians long) would densify into
+        # millions of checks: coarsen the step for it alone so about MAX_CHECKED_CONFIGS (+ H) are checked
+        n = int(np.sum(np.maximum(1, np.ceil(np.max(np.abs(np.diff(w, axis=0)), axis=1) / res))))
+        if n > MAX_CHECKED_CONFIGS:
+            res = res * n / MAX_CHECKED_CONFIGS
+        rep = check_problem(spec, w, resolution_rad=res)
+        check = {k: rep[k] for k in _CHECK_KEYS}
+    check["check_resolution_rad"] = res
+    # position / orientation errors: the float64 numpy FK of metrics (check_problem's agree to ~1e-6)
+    return {**check, **m}
+
+
+def _plan_fields(result) -> dict:
+    """The PlanResult fields a record keeps (duck-typed: any object with those attributes)."""
+    g = lambda name, default=None: getattr(result, name, default)
+    timings = g("timings") or {}
+    return {
+        "planner_success": g("success"),
+        "start_step": g("start_step"),
+        "num_checked": g("num_checked"),
+        "candidate_index": g("index"),
+        "goal_from_ik": g("goal_from_ik"),
+        "ik_ok": g("ik_ok"),
+        "timings": {k: float(v) for k, v in timings.items()},
+        "cost": (float(np.asarray(result.costs)[result.index])
+                 if g("costs") is not None and g("index") is not None else None),
+    }
+
+
+def _scene_label(spec) -> str:
+    return spec.extra.get("scene_family", spec.scene_type) if isinstance(spec.extra, dict) else spec.scene_type
+
+
+def _record(i: int, spec, digest: str, chunk: int, result, wall_s: float, compiled: bool, *, dt: float,
+            save_trajectory: bool, error: str | None = None) -> dict:
+    rec = {"format": RESULT_FORMAT, "index": i, "digest": digest, "chunk": chunk,
+           "scene_type": _scene_label(spec), "problem_type": spec.problem_type, "compiled": compiled,
+           "error": error}
+    if error is not None or result is None:
+        rec.update({k: False for k in _CHECK_KEYS if k not in ("first_collision", "num_checked_configurations")})
+        rec.update(first_collision=None, num_checked_configurations=0, finite=False, plan_time_s=None)
+        return _jsonable(rec)
+    traj = np.asarray(result.trajectory, np.float64)
+    rec.update(_plan_fields(result))
+    rec.update(score_trajectory(spec, traj, dt=dt))
+    rec["plan_time_s"] = float(rec["timings"].get("total", wall_s))
+    if save_trajectory:
+        rec["trajectory"] = traj
+    return _jsonable(rec)
+
+
+# ----------------------------------------------------------------------------- chunk files
+
+
+def chunk_path(out_dir, c: int) -> pathlib.Path:
+    """out_dir/results_XXXX.jsonl of chunk c."""
+    return pathlib.Path(out_dir) / f"results_{c:04d}.jsonl"
+
+
+def _atomic_write_text(path: pathlib.Path, text: str) -> None:
+    """Write text to path through a temporary file in the same folder and os.replace (never torn)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=str(path.parent))
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def write_chunk(out_dir, c: int, records: Sequence[dict]) -> pathlib.Path:
+    """Write one chunk's records as JSON Lines, atomically."""
+    path = chunk_path(out_dir, c)
+    _atomic_write_text(path, "".join(json.dumps(r, separators=(",", ":")) + "\n" for r in records))
+    return path
+
+
+def read_chunk(path, expected: Sequence[tuple[int, str]] | None = None) -> list[dict] | None:
+    """Records of a chunk file, or None if unreadable or not matching expected (index, digest) pairs."""
+    try:
+        lines = pathlib.Path(path).read_text().splitlines()
+        recs = [json.loads(line) for line in lines if line.strip()]
+    except (OSError, json.JSONDecodeError):
+        return None
+    if any(r.get("format") != RESULT_FORMAT for r in recs):
+        return None
+    if expected is not None and [(r.get("index"), r.get("digest")) for r in recs] != list(expected):
+        return None
+    return recs
+
+
+def read_results(out_dir) -> list[dict]:
+    """Every record of every readable chunk file in out_dir, by problem index."""
+    recs = []
+    for p in sorted(pathlib.Path(out_dir).glob("results_[0-9]*.jsonl")):
+        r = read_chunk(p)
+        if r:
+            recs.extend(r)
+    return sorted(recs, key=lambda r: r["index"])
+
+
+# ----------------------------------------------------------------------------- the run
+
+
+#: Meta keys a resume need not match (the same set may sit at another path on another machine;
+#: problem digests guard the content).
+_UNCOMPARED_META = ("set_file",)
+
+
+def _run_manifest(out_dir: pathlib.Path, chunk: int, meta: dict, resume: bool) -> None:
+    path = out_dir / "run.json"
+    want = {"format": RUN_FORMAT, "chunk": chunk,
+            "meta": _jsonable({k: v for k, v in meta.items() if k not in _UNCOMPARED_META})}
+    if resume and path.is_file():
+        try:
+            have = json.loads(path.read_text())
+        except json.JSONDecodeError:
+            have = None
+        if have is not None and (have.get("chunk"), have.get("meta")) != (want["chunk"], want["meta"]):
+            raise ValueError(
+                f"{path}: this folder holds a run with chunk={have.get('chunk')} and settings {have.get('meta')}; "
+                f"resuming it with chunk={chunk} and {want['meta']} would mix runs: use another --out or no resume")
+    _atomic_write_text(path, json.dumps(want, indent=1) + "\n")
+
+
+def _clear(out_dir: pathlib.Path) -> None:
+    for p in list(out_dir.glob("results_[0-9]*.jsonl")) + [out_dir / "summary.json", out_dir / "summary.md"]:
+        if p.exists():
+            p.unlink()
+
+
+def _plan_chunk(planner, specs: list, key, c: int, P: int, pad: bool):
+    """Plan one chunk -> (results or None each, errors each, wall seconds, compiled flag)."""
+    import jax
+
+    key_c = jax.random.fold_in(key, c)
+    traces0 = getattr(planner, "trace_count", None)
+    t0 = time.perf_counter()
+    results: list = [None] * len(specs)
+    errors: list = [None] * len(specs)
+    batched = hasattr(planner, "plan_batch") and P > 1
+    if batched:
+        # pad a short last chunk with copies so plan_batch keeps one compiled shape (P)
+        batch = specs + [specs[-1]] * (P - len(specs)) if pad else specs
+        try:
+            results = list(planner.plan_batch(batch, key_c))[: len(specs)]
+        except Exception as exc:  # noqa: BLE001  (one bad problem spoils the batch: plan them one by one below)
+            import warnings
+
+            warnings.warn(f"evaluate: plan_batch failed on chunk {c} ({type(exc).__name__}: {exc}); "
+                          "planning its problems one by one", stacklevel=2)
+            batched = False
+    if not batched:
+        for j, s in enumerate(specs):
+            try:
+                results[j] = planner.plan(s, jax.random.fold_in(key_c, j))
+            except Exception as exc:  # noqa: BLE001  (recorded per problem, the run goes on)
+                errors[j] = f"{type(exc).__name__}: {exc}"
+    wall = time.perf_counter() - t0
+    traces1 = getattr(planner, "trace_count", None)
+    compiled = traces0 is not None and traces1 is not None and traces1 > traces0
+    return results, errors, wall, compiled
+
+
+def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resume: bool = True,
+             progress: bool = True, time_limit: float | None = None, dt: float = metrics_lib.DT,
+             save_trajectories: bool = False, meta: dict | None = None, pad_last_chunk: bool = True) -> dict:
+    """Plan, check and score every problem in chunks of P; write chunk files, summary.json and summary.md.
+
+    Args:
+      problems: list of ProblemSpec (N of them).
+      planner: has .plan(spec, key) -> PlanResult, and optionally .plan_batch(specs, key) (used when P > 1).
+      key: jax PRNG key; chunk c uses fold_in(key, c).
+      out_dir: evaluation folder (created); an existing one is resumed when resume is True.
+      chunk: P, problems per chunk.
+      resume: reuse finished chunk files (else clear the folder's results first).
+      progress: tqdm bar over problems.
+      time_limit: seconds; stop before a chunk that would end past it (at least one chunk runs).
+      dt: seconds between waypoints (SPARC).
+      save_trajectories: keep chosen trajectories in the records.
+      meta: run settings stored in run.json and summary.json (a resume must match them).
+      pad_last_chunk: pad a short last chunk to P for plan_batch (one compiled shape).
+    Returns:
+      the summary dict (also in out_dir/summary.json); "complete" says whether every chunk is done.
+    """
+    if chunk < 1:
+        raise ValueError(f"evaluate: chunk must be >= 1, got {chunk}")
+    t_start = time.perf_counter()
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for p in out_dir.glob(".results_*.tmp"):  # a killed writer's leftovers; never read as results
+        p.unlink()
+    if not resume:
+        _clear(out_dir)
+    meta = dict(meta or {})
+    _run_manifest(out_dir, chunk, meta, resume)
+    N = len(problems)
+    digests = [problem_digest(s) for s in problems]
+    n_chunks = (N + chunk - 1) // chunk
+    ranges = [range(c * chunk, min(N, (c + 1) * chunk)) for c in range(n_chunks)]
+    done = [resume and read_chunk(chunk_path(out_dir, c), [(i, digests[i]) for i in r]) is not None
+            for c, r in enumerate(ranges)]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=N, initial=sum(len(r) for c, r in enumerate(ranges) if done[c]), unit="problem",
+                   desc="evaluate")
+    last_chunk_s, ran, stopped = 0.0, 0, False
+    try:
+        for c, r in enumerate(ranges):
+            if done[c]:
+                continue
+            elapsed = time.perf_counter() - t_start
+            if time_limit is not None and ran > 0 and elapsed + last_chunk_s > time_limit:
+                stopped = True
+                break
+            tc = time.perf_counter()
+            specs = [problems[i] for i in r]
+            results, errors, wall, compiled = _plan_chunk(planner, specs, key, c, chunk, pad_last_chunk)
+            recs = [_record(i, s, digests[i], c, res, wall / len(specs), compiled, dt=dt,
+                            save_trajectory=save_trajectories, error=err)
+                    for i, s, res, err in zip(r, specs, results, errors)]
+            write_chunk(out_dir, c, recs)
+            done[c] = True
+            ran += 1
+            last_chunk_s = time.perf_counter() - tc
+            if bar is not None:
+                bar.update(len(specs))
+    finally:
+        if bar is not None:
+            bar.close()
+    records = [rec for rec in read_results(out_dir) if rec["index"] < N and rec["digest"] == digests[rec["index"]]]
+    summary = summarize(records, total=N, meta=meta)
+    summary["complete"] = bool(all(done))
+    summary["stopped_by_time_limit"] = stopped
+    summary["chunk"] = chunk
+    summary["chunks_done"] = int(sum(done))
+    summary["chunks_total"] = n_chunks
+    summary["elapsed_s_this_call"] = time.perf_counter() - t_start
+    write_summary(out_dir, summary)
+    return summary
+
+
+# ----------------------------------------------------------------------------- aggregation
+
+
+def _pct(flags) -> float | None:
+    flags = list(flags)
+    return 100.0 * sum(bool(f) for f in flags) / len(flags) if flags else None
+
+
+def _vals(records, key) -> np.ndarray:
+    return np.array([r[key] for r in records if r.get(key) is not None], np.float64)
+
+
+def _stats(x: np.ndarray, *, percentile: bool = False) -> dict:
+    if x.size == 0:
+        out = {"n": 0, "mean": None, "median": None, "std": None}
+        if percentile:
+            out[f"p{TIME_PERCENTILE}"] = None
+        return out
+    out = {"n": int(x.size), "mean": float(np.mean(x)), "median": float(np.median(x)), "std": float(np.std(x))}
+    if percentile:
+        out[f"p{TIME_PERCENTILE}"] = float(np.percentile(x, TIME_PERCENTILE))  # numpy's linear interpolation
+    return out
+
+
+def aggregate(records: Sequence[dict]) -> dict:
+    """Group numbers of per-problem records (percentages in %, lengths in m / rad, times in s).
+
+    Success and within-threshold rates count problems whose planner raised as failures (n = all);
+    collision rates, SPARC, lengths and errors are over the problems that produced a trajectory.
+    Plan times skip problems of chunks during which the planner compiled (trace_count grew).
+    """
+    recs = list(records)
+    ok = [r for r in recs if r.get("error") is None]
+    succ = [r for r in recs if r.get("success_mpinets")]
+    timed = [r for r in ok if not r.get("compiled")]
+    steps = _vals(ok, "start_step")
+    return {
+        "n": len(recs),
+        "errors": len(recs) - len(ok),
+        "success_paper_pct": _pct(r.get("success_paper") for r in recs),
+        "success_mpinets_pct": _pct(r.get("success_mpinets") for r in recs),
+        "planner_success_pct": _pct(r.get("planner_success") for r in recs),
+        "within_1cm_pct": _pct(r.get("within_1cm") for r in recs),
+        "within_5cm_pct": _pct(r.get("within_5cm") for r in recs),
+        "within_15deg_pct": _pct(r.get("within_15deg") for r in recs),
+        "within_30deg_pct": _pct(r.get("within_30deg") for r in recs),
+        "env_collision_pct": _pct(not r.get("collision_free") for r in ok),
+        "self_collision_pct": _pct(not r.get("self_collision_free") for r in ok),
+        "joint_limit_violation_pct": _pct(not r.get("within_joint_limits") for r in ok),
+        "in_target_volume_pct": _pct(r.get("in_target_volume") for r in ok),
+        "mpinets_is_smooth_pct": _pct(r.get("mpinets_is_smooth") for r in ok),
+        "ik_failure_pct": _pct(r.get("goal_from_ik") and not r.get("ik_ok") for r in ok),
+        "sparc_joint": _stats(_vals(ok, "sparc_joint")),
+        "sparc_ee": _stats(_vals(ok, "sparc_ee")),
+        "position_error_m": _stats(_vals(ok, "position_error_m")),
+        "orientation_error_deg": _stats(_vals(ok, "orientation_error_deg")),
+        "ee_path_length_m": _stats(_vals(ok, "ee_path_length_m")),
+        "ee_path_length_m_successes": _stats(_vals(succ, "ee_path_length_m")),
+        "ee_orientation_path_length_deg_successes": _stats(_vals(succ, "ee_orientation_path_length_deg")),
+        "joint_path_length_rad": _stats(_vals(ok, "joint_path_length_rad")),
+        "plan_time_s": {**_stats(_vals(timed, "plan_time_s"), percentile=True),
+                        "excluded_compiling": len(ok) - len(timed)},
+        "start_step": {**_stats(steps),
+                       "min": float(steps.min()) if steps.size else None,
+                       "max": float(steps.max()) if steps.size else None,
+                       "never_pct": _pct(steps == 0) if steps.size else None},
+    }
+
+
+def _groups(records, key) -> dict:
+    out: dict = {}
+    for r in records:
+        out.setdefault(r.get(key), []).append(r)
+    return {k: aggregate(v) for k, v in sorted(out.items(), key=lambda kv: str(kv[0]))}
+
+
+def device_info() -> dict:
+    """socdiff_jax.provenance (machine, date, commit, versions) + device (platform x count) + card (device_kind)."""
+    import jax
+
+    from socdiff_jax import provenance
+
+    devs = jax.devices()
+    info = provenance.provenance()
+    info["device"] = f"{devs[0].platform} x{len(devs)}"
+    info["card"] = devs[0].device_kind
+    info["cpu"] = provenance.cpu_name()
+    return info
+
+
+def summarize(records: Sequence[dict], *, total: int | None = None, meta: dict | None = None) -> dict:
+    """The summary dict: overall, by_scene_type, by_problem_type, plus device / date / commit."""
+    recs = sorted(records, key=lambda r: r["index"])
+    return _jsonable({
+        "format": SUMMARY_FORMAT,
+        **device_info(),
+        "meta": meta or {},
+        "problems_done": len(recs),
+        "problems_total": len(recs) if total is None else total,
+        "overall": aggregate(recs),
+        "by_scene_type": _groups(recs, "scene_type"),
+        "by_problem_type": _groups(recs, "problem_type"),
+    })
+
+
+# ----------------------------------------------------------------------------- reports
+
+
+def _f(x, nd=2) -> str:
+    return "-" if x is None else f"{x:.{nd}f}"
+
+
+_TABLE_COLS = (
+    ("n", lambda g: str(g["n"])),
+    ("success paper %", lambda g: _f(g["success_paper_pct"])),
+    ("success M-pi-nets %", lambda g: _f(g["success_mpinets_pct"])),
+    ("1 cm %", lambda g: _f(g["within_1cm_pct"])),
+    ("5 cm %", lambda g: _f(g["within_5cm_pct"])),
+    ("15 deg %", lambda g: _f(g["within_15deg_pct"])),
+    ("30 deg %", lambda g: _f(g["within_30deg_pct"])),
+    ("env coll. %", lambda g: _f(g["env_collision_pct"])),
+    ("self coll. %", lambda g: _f(g["self_collision_pct"])),
+    ("SPARC joint", lambda g: _f(g["sparc_joint"]["mean"])),
+    ("SPARC EE", lambda g: _f(g["sparc_ee"]["mean"])),
+    ("EE path m", lambda g: _f(g["ee_path_length_m"]["mean"], 3)),
+    ("plan s mean", lambda g: _f(g["plan_time_s"]["mean"], 3)),
+    ("plan s median", lambda g: _f(g["plan_time_s"]["median"], 3)),
+    (f"plan s p{TIME_PERCENTILE}", lambda g: _f(g["plan_time_s"][f"p{TIME_PERCENTILE}"], 3)),
+    ("start step mean", lambda g: _f(g["start_step"]["mean"], 1)),
+)
+
+
+def markdown_table(rows: Sequence[tuple[str, dict]]) -> str:
+    """Markdown table, one row per (label, aggregate dict)."""
+    head = "| group | " + " | ".join(c for c, _ in _TABLE_COLS) + " |"
+    sep = "|---|" + "---|" * len(_TABLE_COLS)
+    body = ["| " + label + " | " + " | ".join(fn(g) for _, fn in _TABLE_COLS) + " |" for label, g in rows]
+    return "\n".join([head, sep, *body])
+
+
+def summary_markdown(summary: dict) -> str:
+    """summary.md text: header lines and the overall / per scene / per problem-type tables."""
+    m = summary.get("meta", {})
+    lines = [
+        f"# Evaluation: {m.get('set', '?')}",
+        "",
+        f"- problems: {summary['problems_done']} of {summary['problems_total']}"
+        + ("" if summary.get("complete", True) else " (INCOMPLETE: rerun to resume)"),
+        f"- device: {summary['device']}, card: {summary['card']}; {summary['cpu']}",
+        f"- date: {summary['date']}; commit: {summary['commit']}",
+        f"- settings: {json.dumps(m, sort_keys=True)}",
+        ("- success paper = no env / self collision (mesh check); success M-pi-nets = that and joint limits,"
+         " < 1 cm, < 15 deg, in target volume, outside negative volumes. Plan times exclude chunks that compiled"
+         f" ({summary['overall']['plan_time_s']['excluded_compiling']} problems). Plan time = the planner's"
+         f" timings['total']; with P = {summary.get('chunk', '?')} > 1 problems per plan_batch call the chain time"
+         " is shared by P (throughput, not single-problem latency: use --chunk 1 for latency)."),
+        "",
+        "## Overall",
+        "",
+        markdown_table([("all", summary["overall"])]),
+        "",
+        "## By scene type",
+        "",
+        markdown_table(list(summary["by_scene_type"].items())),
+        "",
+        "## By problem type",
+        "",
+        markdown_table(list(summary["by_problem_type"].items())),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def write_summary(out_dir, summary: dict) -> None:
+    """Write summary.json and summary.md atomically."""
+    out_dir = pathlib.Path(out_dir)
+    _atomic_write_text(out_dir / "summary.json", json.dumps(summary, indent=1) + "\n")
+    _atomic_write_text(out_dir / "summary.md", summary_markdown(summary))
+
+
+def print_table(summary: dict) -> str:
+    """A readable plain-text summary (the Markdown tables) for the terminal."""
+    return summary_markdown(summary)

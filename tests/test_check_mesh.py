@@ -1,0 +1,127 @@
+"""MeshChecker (MuJoCo CPU) against geometric constructions and pybullet closest points."""
+import numpy as np
+import pybullet as pb
+import pytest
+
+from socdiff_jax.check import MeshChecker, interpolate, within_limits
+from socdiff_jax.check.random_scenes import make_scene, random_configs, random_scene
+from socdiff_jax.robot import panda
+
+IDQ = np.array([1.0, 0, 0, 0])
+
+
+def _hand_position(q, frame="panda_hand"):
+    """World position of a frame by the JAX forward kinematics (independent of MuJoCo)."""
+    from socdiff_jax.robot import kinematics
+
+    return np.asarray(kinematics.frame_pose(kinematics.load_robot(), np.asarray(q, np.float32), frame))[:3, 3]
+
+
+def test_waypoints_free_but_segment_collides():
+    # Sweep joint 1 from -1 to +1 rad: the gripper passes through the x-z plane at q1 = 0.
+    q0 = panda.NEUTRAL.copy()
+    q0[0] = -1.0
+    q1 = q0.copy()
+    q1[0] = 1.0
+    qm = 0.5 * (q0 + q1)
+    p = _hand_position(qm)  # independent reference: JAX FK, not MuJoCo
+    # A thin post standing where the gripper is at the mid configuration only.
+    scene = make_scene(cuboids=[(p, np.array([0.03, 0.03, 0.03]), IDQ)])
+    checker = MeshChecker(scene)
+    r = checker.config_report(np.stack([q0, q1, qm]))
+    assert r["env_free"][0] and r["env_free"][1] and not r["env_free"][2]
+    rep = checker.check_trajectory(np.stack([q0, q1]))
+    assert not rep.collision_free and rep.self_collision_free and rep.within_joint_limits
+    assert rep.first_collision_waypoint == 0 and 0.2 < rep.first_collision_position < 0.5
+    assert rep.first_collision_kind == "env" and "cuboid0" in rep.first_collision_pair
+    # Checking only the two waypoints (coarser than the segment) misses it.
+    assert checker.check_trajectory(np.stack([q0, q1]), resolution_rad=10.0).collision_free
+
+
+def test_self_collision_folded_and_neutral():
+    checker = MeshChecker(None)
+    r = checker.config_report(np.stack([panda.NEUTRAL, np.zeros(7)]))
+    assert r["self_free"][0] and not r["self_free"][1]  # q = 0: wrist folds link7 into link5
+    assert set(r["self_pair"][1]) & {"panda_link5"}
+    assert r["env_free"].all()
+
+
+def test_joint_limits():
+    q = panda.NEUTRAL.copy()
+    q[3] = 0.0  # joint 4 upper limit is -0.0698
+    assert not within_limits(q[None])[0]
+    q2 = panda.NEUTRAL.copy()
+    q2[6] = panda.JOINT_LIMITS[6, 1] + 0.5 * panda.JOINT_LIMIT_TOLERANCE
+    assert within_limits(q2[None])[0]
+    assert not MeshChecker(None).configs_valid(q[None])[0]
+    rep = MeshChecker(None).check_trajectory(np.stack([panda.NEUTRAL, q]))
+    assert not rep.within_joint_limits
+
+
+def test_interpolate_resolution():
+    w = np.stack([np.zeros(7), np.full(7, 0.26), np.full(7, 0.26)])
+    qs, pos = interpolate(w, 0.05)
+    assert np.max(np.abs(np.diff(qs, axis=0))) <= 0.05 + 1e-12
+    np.testing.assert_allclose(qs[0], w[0])
+    np.testing.assert_allclose(qs[-1], w[-1])
+    assert pos[-1] == 2 and np.all(np.diff(pos) > 0)
+
+
+def _pybullet_env_free(scene, qs):
+    """Reference: pybullet closest points (< 0 = penetration), robot links 1.. vs obstacles."""
+    cid = pb.connect(pb.DIRECT)
+    try:
+        robot = pb.loadURDF(str(panda.urdf_path()), useFixedBase=True, physicsClientId=cid)
+        bodies = []
+        for c, d, q in zip(scene.cuboid_center[scene.cuboid_mask], scene.cuboid_dims[scene.cuboid_mask],
+                           scene.cuboid_quat[scene.cuboid_mask]):
+            s = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=d / 2, physicsClientId=cid)
+            bodies.append(pb.createMultiBody(0, s, basePosition=c, baseOrientation=[q[1], q[2], q[3], q[0]],
+                                             physicsClientId=cid))
+        out = []
+        joints = [0, 1, 2, 3, 4, 5, 6]
+        for q in qs:
+            for j, v in zip(joints, q):
+                pb.resetJointState(robot, j, v, physicsClientId=cid)
+            for j in (9, 10):
+                pb.resetJointState(robot, j, panda.FINGER_OPENING, physicsClientId=cid)
+            dmin = np.inf
+            for b in bodies:
+                for pt in pb.getClosestPoints(robot, b, 0.0, physicsClientId=cid):
+                    if pt[3] >= 0:  # link index; -1 = link0 (base), ignored
+                        dmin = min(dmin, pt[8])
+            out.append(not dmin < 0)
+        return np.array(out)
+    finally:
+        pb.disconnect(cid)
+
+
+def test_env_agrees_with_pybullet():
+    rng = np.random.default_rng(3)
+    scene = random_scene(rng, num_cuboids=8, num_cylinders=0)
+    qs = random_configs(rng, 60)
+    mine = MeshChecker(scene).config_report(qs)["env_free"]
+    ref = _pybullet_env_free(scene, qs)
+    assert 0 < mine.sum() < len(qs)  # the fixture exercises both outcomes
+    assert np.mean(mine == ref) >= 0.95, (mine, ref)
+
+
+def test_masked_out_and_link0_ignored():
+    # A box through link0 only (floor slab) and a masked-out box through the arm: both ignored.
+    scene = make_scene(cuboids=[(np.array([0, 0, 0.02]), np.array([0.4, 0.4, 0.04]), IDQ),
+                                (np.array([0.3, 0, 0.6]), np.array([0.5, 0.5, 0.5]), IDQ)])
+    scene = scene.replace(cuboid_mask=scene.cuboid_mask.copy())
+    scene.cuboid_mask[1] = False
+    assert MeshChecker(scene).config_report(panda.NEUTRAL[None])["env_free"][0]
+    scene.cuboid_mask[1] = True
+    assert not MeshChecker(scene).config_report(panda.NEUTRAL[None])["env_free"][0]
+
+
+def test_cylinder_size_is_radius_and_half_height():
+    # Cylinder centred below the gripper; its top reaches the gripper only with full height 2 * gap + margin.
+    p = _hand_position(panda.NEUTRAL, "panda_grasptarget")  # fingertips: the gripper's lowest point
+    base = p - np.array([0, 0, 0.30])
+    short = make_scene(cylinders=[(base, 0.03, 0.30, IDQ)])  # top at p.z - 0.15: free
+    tall = make_scene(cylinders=[(base, 0.03, 0.70, IDQ)])  # top at p.z + 0.05: collides
+    assert MeshChecker(short).config_report(panda.NEUTRAL[None])["env_free"][0]
+    assert not MeshChecker(tall).config_report(panda.NEUTRAL[None])["env_free"][0]

@@ -1,0 +1,377 @@
+"""evaluate: hand-counted aggregation, resume == uninterrupted, atomic chunk files, test-set loading, CLI.
+
+A fake planner returns hand-built trajectories whose outcomes are known by construction
+(exact / 3 cm off / through a box / 20 deg off); one test runs the real Planner with a tiny
+random U-Net (K=4, H=8, T=8).
+"""
+import json
+import os
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+import jax
+import numpy as np
+import pytest
+
+from socdiff_jax import evaluate as ev
+from socdiff_jax import metrics
+from socdiff_jax.check import MeshChecker
+from socdiff_jax.planner import PlanResult
+from socdiff_jax.robot import panda
+from socdiff_jax.scene import io
+from socdiff_jax.scene.io import forward_kinematics_np
+
+RG = panda.FRAME_INDEX["right_gripper"]
+H = 12
+
+
+def _axis_angle(axis, angle):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def _quat(R):
+    w = np.sqrt(1 + np.trace(R)) / 2
+    q = np.array([w, (R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w), (R[1, 0] - R[0, 1]) / (4 * w)])
+    return q / np.linalg.norm(q)
+
+
+def _traj(j, delta):
+    q = np.tile(panda.NEUTRAL, (H, 1))
+    q[:, j] += delta * np.linspace(0, 1, H) ** 2 * (3 - 2 * np.linspace(0, 1, H))  # smoothstep
+    return q
+
+
+# (id, scene, problem type, trajectory, goal offset m, goal rotation deg, box at the middle waypoint,
+#  start step, planner time s)
+CASES = [
+    ("exact", "tabletop", "neutral_start", _traj(0, 0.6), (0, 0, 0), 0.0, False, 10, 0.1),
+    ("3cm", "tabletop", "task_oriented", _traj(1, 0.3), (0.03, 0, 0), 0.0, False, 20, 0.2),
+    ("box", "cubby", "neutral_start", _traj(0, -0.5), (0, 0, 0), 0.0, True, 0, 0.3),
+    ("20deg", "dresser", "neutral_goal", _traj(2, 0.4), (0, 0, 0), 20.0, False, 40, 0.4),
+]
+
+
+def _spec(case):
+    cid, scene, ptype, traj, off, rot, box, *_ = case
+    T = forward_kinematics_np(traj)[:, RG]
+    goal_p = T[-1, :3, 3] + np.array(off, float)
+    q_goal = _quat(T[-1, :3, :3] @ _axis_angle([0.2, 0.9, -0.3], np.radians(rot)))
+    kw = {}
+    if box:  # a 12 cm cube around the gripper at the middle waypoint: that waypoint collides
+        kw = {"cuboid_centers": T[H // 2, :3, 3][None], "cuboid_dims": np.full((1, 3), 0.12),
+              "cuboid_quats": np.array([[1.0, 0, 0, 0]])}
+    return io.ProblemSpec(scene_type=scene, problem_type=ptype, start=traj[0], goal_position=goal_p,
+                          goal_quat_wxyz=q_goal, goal_q=None, target_volume=io.default_target_volume(goal_p, q_goal),
+                          extra={"fake_id": cid}, **kw)
+
+
+class FakePlanner:
+    """Returns each problem's hand-built trajectory; records calls; can raise on the n-th call."""
+
+    def __init__(self, raise_on_call=None, exc=KeyboardInterrupt, bad_ids=()):
+        self.by_id = {c[0]: c for c in CASES}
+        self.calls = []
+        self.raise_on_call, self.exc, self.bad_ids = raise_on_call, exc, set(bad_ids)
+
+    def _result(self, spec):
+        cid = spec.extra["fake_id"]
+        if cid in self.bad_ids:
+            raise ValueError(f"bad problem {cid}")
+        c = self.by_id[cid]
+        return PlanResult(trajectory=c[3].copy(), index=0, costs=np.array([1.5]), start_step=c[7],
+                          u_curve=np.zeros(3), u_ema_curve=np.zeros(3), success=True, num_checked=1,
+                          goal_q=c[3][-1], goal_from_ik=True, ik_ok=True,
+                          timings={"ik": 0.0, "chain": c[8], "check": 0.0, "total": c[8]}, message="fake")
+
+    def plan_batch(self, specs, key):
+        self.calls.append(([s.extra["fake_id"] for s in specs], np.asarray(key)))  # raw uint32 PRNGKey
+        if self.raise_on_call is not None and len(self.calls) == self.raise_on_call:
+            raise self.exc("killed")
+        return [self._result(s) for s in specs]
+
+    def plan(self, spec, key):
+        return self._result(spec)
+
+
+@pytest.fixture(scope="module")
+def specs():
+    return [_spec(c) for c in CASES]
+
+
+@pytest.fixture(scope="module")
+def reference_run(specs, tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref")
+    planner = FakePlanner()
+    s = ev.evaluate(specs, planner, jax.random.PRNGKey(0), out, chunk=2, progress=False, meta={"set": "fake"})
+    return out, s, planner
+
+
+def test_preconditions_by_independent_mesh_check(specs):
+    # the outcomes the hand counts assume, checked waypoint by waypoint with a fresh MuJoCo checker
+    for spec, c in zip(specs, CASES):
+        rep = MeshChecker(io.scene_from_spec(spec)).config_report(c[3])
+        assert rep["self_free"].all() and rep["within_limits"].all()
+        assert rep["env_free"].all() == (not c[6])
+
+
+def test_aggregation_equals_hand_counts(reference_run, specs):
+    out, s, _ = reference_run
+    o = s["overall"]
+    assert s["complete"] and s["problems_done"] == 4 and o["n"] == 4 and o["errors"] == 0
+    # exact: all good; 3cm: collision-free but misses; box: collides, ends on goal; 20deg: free, misses
+    assert o["success_paper_pct"] == 75.0 and o["success_mpinets_pct"] == 25.0
+    assert o["within_1cm_pct"] == 75.0 and o["within_5cm_pct"] == 100.0
+    assert o["within_15deg_pct"] == 75.0 and o["within_30deg_pct"] == 100.0
+    assert o["env_collision_pct"] == 25.0 and o["self_collision_pct"] == 0.0
+    assert o["planner_success_pct"] == 100.0 and o["ik_failure_pct"] == 0.0
+    # plan time: 0.1 .. 0.4 s; p98 by linear interpolation between the 3rd and 4th sorted values
+    t = o["plan_time_s"]
+    assert t["mean"] == pytest.approx(0.25) and t["median"] == pytest.approx(0.25)
+    assert t["p98"] == pytest.approx(0.3 + 0.94 * 0.1) and t["excluded_compiling"] == 0
+    st = o["start_step"]
+    assert st["mean"] == 17.5 and st["median"] == 15.0 and st["min"] == 0 and st["max"] == 40
+    assert st["never_pct"] == 25.0
+    # path lengths by direct FK sums; SPARC over the joint speed profile
+    ee = [np.sum(np.linalg.norm(np.diff(forward_kinematics_np(c[3])[:, RG, :3, 3], axis=0), axis=1)) for c in CASES]
+    assert o["ee_path_length_m"]["mean"] == pytest.approx(np.mean(ee), rel=1e-9)
+    assert o["ee_path_length_m_successes"]["mean"] == pytest.approx(ee[0], rel=1e-9)
+    jl = [abs(c[3][-1] - c[3][0]).sum() for c in CASES]  # one joint moves monotonically
+    assert o["joint_path_length_rad"]["mean"] == pytest.approx(np.mean(jl), rel=1e-9)
+    sp = [metrics.sparc(np.linalg.norm(np.diff(c[3], axis=0), axis=1) / 0.08, 0.08) for c in CASES]
+    assert o["sparc_joint"]["mean"] == pytest.approx(np.mean(sp), rel=1e-12)
+    # groups
+    by_scene = s["by_scene_type"]
+    assert set(by_scene) == {"tabletop", "cubby", "dresser"}
+    assert by_scene["tabletop"]["n"] == 2 and by_scene["tabletop"]["success_mpinets_pct"] == 50.0
+    assert by_scene["tabletop"]["success_paper_pct"] == 100.0 and by_scene["cubby"]["success_paper_pct"] == 0.0
+    assert by_scene["dresser"]["within_15deg_pct"] == 0.0
+    by_type = s["by_problem_type"]
+    assert by_type["neutral_start"]["n"] == 2 and by_type["neutral_start"]["env_collision_pct"] == 50.0
+    assert by_type["neutral_goal"]["success_paper_pct"] == 100.0
+    # files
+    saved = json.loads((out / "summary.json").read_text())
+    assert saved["overall"] == o and {"device", "card", "date", "commit", "machine"} <= set(saved)
+    md = (out / "summary.md").read_text()
+    assert "| all | 4 | 75.00 | 25.00 |" in md and "## By scene type" in md
+    assert sorted(p.name for p in out.glob("results_*.jsonl")) == ["results_0000.jsonl", "results_0001.jsonl"]
+
+
+def test_short_last_chunk_is_padded_to_P(specs, tmp_path):
+    planner = FakePlanner()
+    s = ev.evaluate(specs, planner, jax.random.PRNGKey(0), tmp_path, chunk=3, progress=False)
+    assert [len(ids) for ids, _ in planner.calls] == [3, 3]  # 3 + (1 padded to 3)
+    assert s["problems_done"] == 4 and len(ev.read_results(tmp_path)) == 4
+
+
+def _strip(summary):
+    return {k: summary[k] for k in ("overall", "by_scene_type", "by_problem_type", "problems_done", "complete")}
+
+
+def test_resume_after_kill_equals_uninterrupted(reference_run, specs, tmp_path):
+    ref_out, ref, ref_planner = reference_run
+    killed = FakePlanner(raise_on_call=2)
+    with pytest.raises(KeyboardInterrupt):
+        ev.evaluate(specs, killed, jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, meta={"set": "fake"})
+    assert (tmp_path / "results_0000.jsonl").is_file() and not (tmp_path / "results_0001.jsonl").exists()
+    assert not list(tmp_path.glob(".results_*")) and not (tmp_path / "summary.json").exists()
+    again = FakePlanner()
+    s = ev.evaluate(specs, again, jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, meta={"set": "fake"})
+    assert [ids for ids, _ in again.calls] == [["box", "20deg"]]  # only the missing chunk
+    np.testing.assert_array_equal(again.calls[0][1], ref_planner.calls[1][1])  # same chunk key
+    # chunk c is planned with fold_in(key, c): distinct per chunk, independent of what ran before
+    np.testing.assert_array_equal(ref_planner.calls[1][1], np.asarray(jax.random.fold_in(jax.random.PRNGKey(0), 1)))
+    assert not np.array_equal(ref_planner.calls[0][1], ref_planner.calls[1][1])
+    assert _strip(s) == _strip(ref)
+    assert ev.read_results(tmp_path) == ev.read_results(ref_out)
+
+
+def test_time_limit_stops_cleanly_after_a_chunk(reference_run, specs, tmp_path):
+    _, ref, _ = reference_run
+    s = ev.evaluate(specs, FakePlanner(), jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False,
+                    time_limit=0.0, meta={"set": "fake"})
+    assert not s["complete"] and s["stopped_by_time_limit"] and s["problems_done"] == 2 and s["chunks_done"] == 1
+    assert json.loads((tmp_path / "summary.json").read_text())["complete"] is False
+    s = ev.evaluate(specs, FakePlanner(), jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False,
+                    meta={"set": "fake"})
+    assert _strip(s) == _strip(ref)
+
+
+def test_chunk_file_is_never_half_written(reference_run, specs, tmp_path, monkeypatch):
+    ref_out, _, _ = reference_run
+    recs = ev.read_results(ref_out)
+    ev.write_chunk(tmp_path, 0, recs[:2])
+    good = (tmp_path / "results_0000.jsonl").read_bytes()
+
+    def crash(fd):  # the disk write "dies" after the data went to the temporary file
+        raise OSError("disk gone")
+
+    monkeypatch.setattr(os, "fsync", crash)
+    with pytest.raises(OSError):
+        ev.write_chunk(tmp_path, 0, recs[2:])  # rewriting an existing chunk
+    with pytest.raises(OSError):
+        ev.write_chunk(tmp_path, 1, recs[2:])  # writing a new one
+    monkeypatch.undo()
+    assert (tmp_path / "results_0000.jsonl").read_bytes() == good  # old content intact
+    assert not (tmp_path / "results_0001.jsonl").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary left
+
+
+def test_torn_or_foreign_chunk_file_is_replanned(reference_run, specs, tmp_path):
+    ref_out, ref, _ = reference_run
+    text = (ref_out / "results_0001.jsonl").read_text()
+    (tmp_path / "results_0001.jsonl").write_text(text[: len(text) // 2])  # torn by some other writer
+    (tmp_path / "results_0000.jsonl").write_text((ref_out / "results_0001.jsonl").read_text())  # wrong problems
+    planner = FakePlanner()
+    s = ev.evaluate(specs, planner, jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, meta={"set": "fake"})
+    assert len(planner.calls) == 2 and _strip(s) == _strip(ref)
+
+
+def test_resume_with_other_settings_is_refused(specs, tmp_path):
+    ev.evaluate(specs[:2], FakePlanner(), jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, meta={"k": 4})
+    with pytest.raises(ValueError, match="mix runs"):
+        ev.evaluate(specs[:2], FakePlanner(), jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False,
+                    meta={"k": 8})
+    s = ev.evaluate(specs[:2], FakePlanner(), jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False,
+                    meta={"k": 8}, resume=False)
+    assert s["complete"]
+
+
+def test_planner_errors_are_recorded_per_problem(specs, tmp_path):
+    with pytest.warns(UserWarning, match="plan_batch failed on chunk 0"):
+        s = ev.evaluate(specs, FakePlanner(bad_ids={"3cm"}), jax.random.PRNGKey(0), tmp_path, chunk=2,
+                        progress=False)
+    recs = ev.read_results(tmp_path)
+    assert [r["error"] is not None for r in recs] == [False, True, False, False]
+    assert "bad problem 3cm" in recs[1]["error"]
+    assert s["overall"]["errors"] == 1 and s["overall"]["success_paper_pct"] == 50.0
+
+
+def _write_testset(path, rule):
+    import h5py
+
+    n, C, Y = 2, 40, 40
+    rng = np.random.default_rng(0)
+    sol = np.tile(panda.NEUTRAL, (n, 50, 1)).astype(np.float32)
+    sol[:, :, 0] += np.linspace(0, 0.5, 50, dtype=np.float32)
+    hyb = sol.copy()
+    hyb[:, -1, 1] += 0.1
+    a = {
+        "global_solutions": sol, "hybrid_solutions": hyb, "start": sol[:, 0], "goal": sol[:, -1],
+        "goal_position": rng.normal(size=(n, 3)).astype(np.float32),
+        "goal_quaternion": np.tile(np.float32([0, 1, 0, 0]), (n, 1)),
+        "cuboid_centers": np.zeros((n, C, 3), np.float32), "cuboid_dims": np.zeros((n, C, 3), np.float32),
+        "cuboid_quaternions": np.tile(np.float32([1, 0, 0, 0]), (n, C, 1)),
+        "cylinder_centers": np.zeros((n, Y, 3), np.float32), "cylinder_radii": np.zeros((n, Y, 1), np.float32),
+        "cylinder_heights": np.zeros((n, Y, 1), np.float32),
+        "cylinder_quaternions": np.tile(np.float32([1, 0, 0, 0]), (n, Y, 1)),
+        "scene_type": np.array([1, -1], np.int8), "problem_type": np.array([2, 0], np.int8),
+        "problem_index": np.array([5, 9]),
+    }
+    a["cuboid_centers"][0, :2] = [[0.5, 0, 0.2], [0.6, 0.1, 0.3]]
+    a["cuboid_dims"][0, :2] = [[0.1, 0.2, 0.3], [0.05, 0.05, 0.05]]
+    a["cylinder_centers"][1, 0] = [0.4, -0.2, 0.1]
+    a["cylinder_radii"][1, 0], a["cylinder_heights"][1, 0] = 0.05, 0.2
+    with h5py.File(path, "w") as f:
+        for k, v in a.items():
+            f.create_dataset(k, data=v)
+        f.attrs["format"] = "socdiff.testset/1"
+        f.attrs["rule"] = rule
+        f.attrs["scene_types"] = json.dumps(["tabletop", "cubby", "merged_cubby", "dresser"])
+        f.attrs["problem_types"] = json.dumps(["task_oriented", "neutral_start", "neutral_goal"])
+    return a
+
+
+def test_load_testset_layout(tmp_path):
+    a = _write_testset(tmp_path / "hybrid.h5", "hybrid")
+    path = ev.resolve_set("hybrid", tmp_path)
+    specs = ev.load_problems(path)
+    assert len(specs) == 2 and all(s.goal_q is None for s in specs)
+    s0, s1 = specs
+    assert (s0.scene_type, s0.problem_type, s0.num_cuboids, s0.num_cylinders) == ("cubby", "neutral_goal", 2, 0)
+    assert (s1.scene_type, s1.extra["scene_family"], s1.problem_type, s1.num_cylinders) == (
+        "tabletop", "toy", "task_oriented", 1)
+    np.testing.assert_allclose(s0.goal_position, a["goal_position"][0], atol=1e-7)
+    np.testing.assert_allclose(s0.cuboid_dims, a["cuboid_dims"][0, :2], atol=1e-7)
+    assert s1.cylinder_radii[0] == pytest.approx(0.05) and s0.extra["problem_index"] == 5
+    with_q = ev.load_problems(path, 1, use_goal_q=True)
+    assert len(with_q) == 1
+    np.testing.assert_allclose(with_q[0].goal_q, a["hybrid_solutions"][0, -1], atol=1e-6)  # revised set: hybrid's
+    _write_testset(tmp_path / "global.h5", "global")
+    np.testing.assert_allclose(ev.load_problems(tmp_path / "global.h5", use_goal_q=True)[0].goal_q,
+                               a["global_solutions"][0, -1], atol=1e-6)
+    from socdiff_jax.cli import InputError
+
+    with pytest.raises(InputError, match="both.h5"):
+        ev.resolve_set("both", tmp_path)
+
+
+def test_cli_end_to_end_with_fake_planner(specs, tmp_path, monkeypatch, capsys):
+    from socdiff_jax import cli, planner
+
+    io.save_problem_set(specs, tmp_path / "set.jsonl")
+
+    class CliFake(FakePlanner):
+        def __init__(self, model_dir=None, cfg=None, **kw):
+            super().__init__()
+            self.schedule = type("S", (), {"T": 256})()
+            assert cfg.guidance.K == 4 and cfg.guidance.start == "off"  # --mode off
+
+    monkeypatch.setattr(planner, "Planner", CliFake)
+    argv = ["evaluate", "--set", str(tmp_path / "set.jsonl"), "--out", str(tmp_path / "ev"), "--chunk", "3",
+            "--k", "4", "--mode", "off", "--no-progress"]
+    assert cli.main(argv) == 0
+    text = capsys.readouterr().out
+    assert "| all | 4 | 75.00 | 25.00 |" in text
+    assert json.loads((tmp_path / "ev" / "summary.json").read_text())["meta"]["set"] == "set"
+    assert cli.main(["evaluate", "--set", "global", "--testsets-dir", str(tmp_path)]) == cli.EXIT_BAD_INPUT
+    with pytest.raises(SystemExit):
+        cli.main(["evaluate", "--set", "x", "--mode", "single:x"])
+
+
+@pytest.mark.slow  # ~75 s on 2 loaded cores: compiling the vmapped chain dominates
+def test_real_planner_tiny_model(tmp_path):
+    from socdiff_jax import checkpoint, diffusion, guidance, model, planner
+
+    K, Ht, T = 4, 8, 8
+    mcfg = model.UNetConfig(dims=(8, 16), horizon=Ht, groups=4, time_dim=8, num_res_blocks=1)
+    dcfg = diffusion.DiffusionConfig(T=T, kind="scaled_linear")
+    tiny = checkpoint.LoadedModel(params=model.init_params(mcfg, jax.random.PRNGKey(0)), model_cfg=mcfg,
+                                  schedule=diffusion.schedule_from_config(dcfg), diffusion_cfg=dcfg,
+                                  meta={"normalised": True})
+    cfg = planner.PlannerConfig(guidance=guidance.GuidanceConfig(K=K, clip_x0=True, start=T), horizon=Ht)
+    p = planner.Planner(cfg=cfg, model=tiny)
+    specs = []
+    for j, d in enumerate((0.5, -0.4)):
+        goal = panda.NEUTRAL.copy()
+        goal[0] += d
+        pos, quat = io.right_gripper_pose(goal)
+        specs.append(io.ProblemSpec(
+            scene_type="tabletop", problem_type="neutral_start", start=panda.NEUTRAL.copy(), goal_position=pos,
+            goal_quat_wxyz=quat, goal_q=goal, target_volume=io.default_target_volume(pos, quat),
+            cuboid_centers=np.array([[0.45, 0.3 * (-1) ** j, 0.45]]), cuboid_dims=np.full((1, 3), 0.15),
+            cuboid_quats=np.array([[1.0, 0, 0, 0]])))
+    s = ev.evaluate(specs, p, jax.random.PRNGKey(1), tmp_path, chunk=2, progress=False, save_trajectories=True)
+    recs = ev.read_results(tmp_path)
+    assert s["complete"] and len(recs) == 2 and recs[0]["compiled"]  # the first chunk traced the chain
+    for spec, r in zip(specs, recs):
+        w = np.asarray(r["trajectory"])
+        assert w.shape == (Ht, 7)
+        np.testing.assert_allclose(w[-1], spec.goal_q, atol=1e-5)  # goal inpainted: pose error ~0
+        assert r["within_1cm"] and r["orientation_error_deg"] < 0.1
+        # independent re-check of the chosen trajectory with a fresh MuJoCo checker
+        tr = MeshChecker(io.scene_from_spec(spec)).check_trajectory(w)
+        assert r["success_paper"] == (tr.collision_free and tr.self_collision_free)
+        assert r["planner_success"] == tr.valid
+    assert s["overall"]["plan_time_s"]["excluded_compiling"] == 2
+
+
+def test_wild_trajectory_check_is_capped(specs):
+    rng = np.random.default_rng(0)
+    wild = panda.NEUTRAL + rng.uniform(-300, 300, size=(H, 7))  # an untrained model's hundreds of radians
+    r = ev.score_trajectory(specs[0], wild)
+    assert r["num_checked_configurations"] <= ev.MAX_CHECKED_CONFIGS + H and r["check_resolution_rad"] > 0.05
+    assert not r["within_joint_limits"] and not r["success_mpinets"]
+    r = ev.score_trajectory(specs[0], CASES[0][3])  # an ordinary one keeps the default step
+    assert r["check_resolution_rad"] == 0.05 and r["success_mpinets"]
