@@ -12,42 +12,16 @@ import datetime
 import json
 import os
 import pathlib
-import platform
-import subprocess
 import time
 
 import numpy as np
 
+from socdiff_jax.provenance import commit, cpu_name, machine
 from socdiff_jax.check import MeshChecker, SphereChecker
 from socdiff_jax.check.random_scenes import random_configs, random_scene
 from socdiff_jax.robot import panda
 
 RESULTS = pathlib.Path(__file__).parent / "results"
-
-
-def machine() -> str:
-    try:
-        name = next(l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name"))
-    except (OSError, StopIteration):
-        name = platform.processor()
-    out = f"cpu: {name} x{os.cpu_count()} cores"
-    try:
-        import jax
-
-        if jax.default_backend() == "gpu":
-            out += f"; gpu: {jax.devices()[0].device_kind}"
-    except Exception:  # noqa: BLE001 - jax optional for the CPU part
-        pass
-    return out
-
-
-def commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              cwd=pathlib.Path(__file__).parent).stdout.strip()
-    except OSError:
-        return "unknown"
-
 
 #: CPU seconds of the process per timed call (median), keyed like the wall-clock numbers:
 #: on a shared, overloaded machine these are the numbers to compare.
@@ -182,9 +156,10 @@ def main() -> int:
     ap.add_argument("--mjx", action="store_true", help="also time MJX even on CPU (slow compile)")
     ap.add_argument("--K", type=int, default=500)
     ap.add_argument("--H", type=int, default=50)
+    ap.add_argument("--out", default=str(RESULTS), help="folder for the JSON result")
     args = ap.parse_args()
     rng = np.random.default_rng(0)
-    result = {"machine": machine(), "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    result = {"machine": machine(), "cpu_machine": cpu_name(), "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
               "commit": commit(), "load_average_1min": os.getloadavg()[0]}
     result["cpu"] = bench_cpu(rng)
     name = "bench_check.json"
@@ -197,8 +172,9 @@ def main() -> int:
     if on_gpu or args.mjx:
         result["mjx"] = bench_mjx(rng, args.K, args.H)
         name = f"bench_check_{result['mjx']['backend']}.json"
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / name).write_text(json.dumps(result, indent=1))
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / name).write_text(json.dumps(result, indent=1))
     print(json.dumps(result, indent=1))
     return 0
 

@@ -32,8 +32,9 @@ def main() -> int:
         same = bool(np.array_equal(r.trajectory, r2.trajectory))
         row = dict(problem=p, success=bool(r.success), start_step=int(r.start_step), index=int(r.index),
                    num_checked=int(r.num_checked), cost=float(r.costs[r.index]), min_cost=float(np.min(r.costs)),
-                   cold_s=cold, warm_s=warm, timings=r2.timings, deterministic=same, message=r.message)
-        print(json.dumps(row))
+                   cold_s=cold, warm_s=warm, timings=r2.timings, deterministic=same, message=r.message,
+                   u_curve=np.asarray(r.u_curve).tolist(), u_ema_curve=np.asarray(r.u_ema_curve).tolist())
+        print(json.dumps({k: v for k, v in row.items() if not k.startswith('u_')}))
         rows.append(row)
     json.dump(dict(provenance.provenance(), rows=rows), open(out, "w"), indent=1)
     return 0

@@ -1,0 +1,57 @@
+"""Evaluate one planner on several test sets in one process (one compile for every set).
+
+Usage: python3 benchmarks/device/eval_sets.py MODEL_DIR TESTSETS_DIR OUT_DIR N CHUNK TIME_LIMIT_S [variant ...]
+variant: dynamic (the paper's method, default), off (unguided), fixed:S, xt (guidance on x_t).
+Each variant runs on every set (global, both, hybrid) that exists in TESTSETS_DIR, as far as the
+time limit allows; summaries go to OUT_DIR/<variant>/<set>/summary.{json,md}.
+"""
+import json
+import pathlib
+import sys
+import time
+
+import jax
+
+from socdiff_jax import evaluate as ev
+from socdiff_jax import guidance, planner as planner_lib
+
+
+def gcfg(variant: str) -> guidance.GuidanceConfig:
+    if variant == "off":
+        return guidance.GuidanceConfig(start="off")
+    if variant.startswith("fixed:"):
+        return guidance.GuidanceConfig(start=int(variant.split(":")[1]))
+    if variant == "xt":
+        return guidance.GuidanceConfig(on="xt")
+    return guidance.GuidanceConfig()
+
+
+def main() -> int:
+    model_dir, ts_dir, out_dir = sys.argv[1], pathlib.Path(sys.argv[2]), pathlib.Path(sys.argv[3])
+    n, chunk, limit = int(sys.argv[4]), int(sys.argv[5]), float(sys.argv[6])
+    variants = sys.argv[7:] or ["dynamic"]
+    t0 = time.perf_counter()
+    for variant in variants:
+        p = planner_lib.Planner(model_dir=model_dir, cfg=planner_lib.PlannerConfig(guidance=gcfg(variant)))
+        for name in ("both", "global", "hybrid"):
+            path = ts_dir / f"{name}.h5"
+            if not path.is_file():
+                continue
+            left = limit - (time.perf_counter() - t0)
+            if left < 20:
+                print(f"time limit: skipping {variant}/{name}")
+                continue
+            problems = ev.load_problems(path, n)
+            meta = {"set": name, "set_file": str(path), "variant": variant, "model_dir": model_dir, "k": 500}
+            s = ev.evaluate(problems, p, jax.random.PRNGKey(0), out_dir / variant / name, chunk=chunk,
+                            progress=False, time_limit=left, meta=meta)
+            o = s["overall"]
+            print(json.dumps({"variant": variant, "set": name, "done": s["problems_done"],
+                              "success_paper": o.get("success_paper"), "success_mpinets": o.get("success_mpinets"),
+                              "plan_time": o.get("plan_time_s"), "start_step": o.get("start_step"),
+                              "elapsed_s": round(time.perf_counter() - t0, 1)}, default=str)[:600])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
