@@ -45,6 +45,8 @@ class PlannerConfig:
       ik_iv_tolerance: EDMP's IK filter, m^3 above the lowest IV volume.
       check_resolution_rad: interpolation step of the final mesh check.
       max_checks: at most this many candidates are mesh-checked (0: all K).
+      ik_mesh_filter: drop IK goal solutions that collide (mesh check, env and self) before
+        EDMP's IV filter, as M-pi-nets' IK does (default True; False is EDMP's filter alone).
     """
 
     guidance: guidance.GuidanceConfig = dataclasses.field(default_factory=guidance.GuidanceConfig)
@@ -54,6 +56,7 @@ class PlannerConfig:
     ik_iv_tolerance: float = 0.0008
     check_resolution_rad: float = 0.05
     max_checks: int = 0
+    ik_mesh_filter: bool = True
 
 
 @dataclasses.dataclass
@@ -187,6 +190,12 @@ class Planner:
         res = ik.solve_ik_jit(self.robot, T_target, key, num_seeds=self.cfg.ik_seeds)
         q = np.asarray(res.q, np.float64)
         ok = np.asarray(res.success & res.distinct)
+        if self.cfg.ik_mesh_filter and ok.any():
+            # M-pi-nets keeps only collision-free IK solutions (env and self): a goal in
+            # collision dooms all K candidates at the final check, and the IV filter cannot see
+            # self-collisions or contacts the boxes miss. Kept only if some solution passes.
+            free = ok & self._checker(problem.scene).configs_valid(q)
+            ok = free if free.any() else ok
         obstacles = costs_lib.obstacle_aabbs(problem.scene)
         iv = np.asarray(self._ik_iv(jnp.asarray(res.q), obstacles), np.float64)
         i = select_ik_goal(q, ok, iv, np.asarray(problem.start, np.float64), self.cfg.ik_iv_tolerance)

@@ -6,6 +6,7 @@ Each variant runs on every set (global, both, hybrid) that exists in TESTSETS_DI
 time limit allows; summaries go to OUT_DIR/<variant>/<set>/summary.{json,md}.
 """
 import json
+import os
 import pathlib
 import sys
 import time
@@ -16,14 +17,17 @@ from socdiff_jax import evaluate as ev
 from socdiff_jax import guidance, planner as planner_lib
 
 
+K = int(os.environ.get("SOCDIFF_EVAL_K", "500"))  # smaller only for CPU dry runs
+
+
 def gcfg(variant: str) -> guidance.GuidanceConfig:
     if variant == "off":
-        return guidance.GuidanceConfig(start="off")
+        return guidance.GuidanceConfig(K=K, start="off")
     if variant.startswith("fixed:"):
-        return guidance.GuidanceConfig(start=int(variant.split(":")[1]))
+        return guidance.GuidanceConfig(K=K, start=int(variant.split(":")[1]))
     if variant == "xt":
-        return guidance.GuidanceConfig(on="xt")
-    return guidance.GuidanceConfig()
+        return guidance.GuidanceConfig(K=K, on="xt")
+    return guidance.GuidanceConfig(K=K)
 
 
 def main() -> int:
@@ -42,12 +46,12 @@ def main() -> int:
                 print(f"time limit: skipping {variant}/{name}")
                 continue
             problems = ev.load_problems(path, n)
-            meta = {"set": name, "set_file": str(path), "variant": variant, "model_dir": model_dir, "k": 500}
+            meta = {"set": name, "set_file": str(path), "variant": variant, "model_dir": model_dir, "k": K}
             s = ev.evaluate(problems, p, jax.random.PRNGKey(0), out_dir / variant / name, chunk=chunk,
                             progress=False, time_limit=left, meta=meta)
             o = s["overall"]
             print(json.dumps({"variant": variant, "set": name, "done": s["problems_done"],
-                              "success_paper": o.get("success_paper"), "success_mpinets": o.get("success_mpinets"),
+                              "success_paper_pct": o.get("success_paper_pct"), "success_mpinets_pct": o.get("success_mpinets_pct"),
                               "plan_time": o.get("plan_time_s"), "start_step": o.get("start_step"),
                               "elapsed_s": round(time.perf_counter() - t0, 1)}, default=str)[:600])
     return 0
