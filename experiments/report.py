@@ -1,0 +1,137 @@
+"""Write the README's results section from the saved result files (never typed by hand).
+
+Reads experiments/results/eval_*/<set>/summary.json, experiments/results/training/*,
+benchmarks/results/*_gpu_*.json and the pilot test sets' card; writes
+experiments/results/summary.md and replaces the block between the RESULTS markers in README.md.
+Usage: python experiments/report.py
+"""
+from __future__ import annotations
+
+import json
+import pathlib
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+RES = ROOT / "experiments" / "results"
+BENCH = ROOT / "benchmarks" / "results"
+START, END = "<!-- RESULTS START (experiments/report.py) -->", "<!-- RESULTS END -->"
+#: The seed paper's Table 1 row for its method (labelled as the paper's wherever shown).
+PAPER = {"global": 94.22, "both": 96.88, "hybrid": 96.66}
+
+
+def _load(path):
+    return json.loads(pathlib.Path(path).read_text())
+
+
+def eval_section() -> list[str]:
+    out = []
+    for run in sorted(RES.glob("eval_*")):
+        sets = [s for s in ("global", "both", "hybrid") if (run / s / "summary.json").is_file()]
+        if not sets:
+            continue
+        first = _load(run / sets[0] / "summary.json")
+        out += [f"### Success on our test sets ({run.name})", "",
+                f"Card {first['card']}, {first['date']}, commit {first['commit']}; K = {first['meta'].get('k')}, "
+                "T = 256, dynamic start, guidance on the predicted trajectory. Test sets: the pilot sets in "
+                "`data/testsets/pilot/` (our experts, M-pi-nets' rules), first problems of each by index.", "",
+                "| set | n | success, paper's criterion % | success, M-pi-nets' criterion % | env coll. % | self coll. % "
+                "| start step mean | plan s / problem (batch of 10) | paper's reported success % (their M-pi-nets test set) |",
+                "|---|---|---|---|---|---|---|---|---|"]
+        for s in sets:
+            o = _load(run / s / "summary.json")["overall"]
+            out.append(f"| {s} | {o['n']} | {o['success_paper_pct']:.1f} | {o['success_mpinets_pct']:.1f} | "
+                       f"{o['env_collision_pct']:.1f} | {o['self_collision_pct']:.1f} | {o['start_step']['mean']:.1f} | "
+                       f"{o['plan_time_s']['mean']:.3f} | {PAPER[s]} |")
+        out += ["", "Each set lists its families in order (tabletop, cubby, merged cubby, dresser) and only the first "
+                "problems were evaluated, so these rows hold no dresser problem: see the breakdown.", "",
+                "By scene type:", "",
+                "| set | scene type | n | success paper % | success M-pi-nets % |", "|---|---|---|---|---|"]
+        for s in sets:
+            for scene, o in sorted(_load(run / s / "summary.json")["by_scene_type"].items()):
+                out.append(f"| {s} | {scene} | {o['n']} | {o['success_paper_pct']:.1f} | {o['success_mpinets_pct']:.1f} |")
+        out.append("")
+    return out
+
+
+def testset_section() -> list[str]:
+    card = ROOT / "data" / "testsets" / "pilot" / "testsets.json"
+    if not card.is_file():
+        return []
+    d = _load(card)
+    out = ["### The pilot test sets", "", "| set | problems | tabletop | cubby | merged cubby | dresser |",
+           "|---|---|---|---|---|---|"]
+    for s in ("global", "both", "hybrid"):
+        ps = d[s]["per_scene"]
+        cells = " | ".join(f"{ps[f]['kept']} of {ps[f]['wanted']}" for f in ("tabletop", "cubby", "merged_cubby", "dresser"))
+        out.append(f"| {s} | {d[s]['size']} | {cells} |")
+    return out + [""]
+
+
+def training_section() -> list[str]:
+    out = ["### Training", "", "| run | data (trajectories) | optimiser | compute | steps | final loss | samples/s | compile s | card |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for run in sorted((RES / "training").glob("*/summary.json")):
+        s, c = _load(run), _load(run.parent / "config.json")
+        tr = c.get("train", {})
+        n = run.parent.name.rsplit("_", 1)[-1]
+        out.append(f"| {run.parent.name} | {n} | {tr.get('optimizer')} lr {tr.get('lr')} | {c['model']['dtype']} | "
+                   f"{s['steps']} of {tr.get('steps')} | {s['final_loss']:.4f} | {s['samples_per_s']:,.0f} | "
+                   f"{s['compile_s']:.0f} | H100 |")
+    out += ["", "![loss](experiments/results/training/loss.png)", ""]
+    return out
+
+
+def speed_section() -> list[str]:
+    out = ["### Speed (each row one run on the card named)", "", "| what | value | card | file |", "|---|---|---|---|"]
+    for name in ("bench_train_gpu_h100_fp32.json", "bench_train_gpu_h100_bf16.json"):
+        p = BENCH / name
+        if p.is_file():
+            d = _load(p)
+            out.append(f"| unguided chain K=500, T=256, {d['dtype']} | {d['reverse_chain']['chain_s_median']:.3f} s | {d['machine']} | `{name}` |")
+            ts = d["train_step"]
+            out.append(f"| training step, batch {ts['batch']}, {d['dtype']} | {ts['step_s_median'] * 1e3:.1f} ms "
+                       f"({ts['samples_per_s']:,.0f} samples/s; 2,500 steps = {2500 * ts['step_s_median']:.0f} s + compile) "
+                       f"| {d['machine']} | `{name}` |")
+    p = BENCH / "costs_gpu_h100.json"
+    if p.is_file():
+        d = _load(p)
+        r = d["results"]
+        out.append(f"| sum of costs K=500, H=50, 40 boxes: value / value + gradient | {r['value_paper']['median_s'] * 1e3:.2f} / "
+                   f"{r['value_and_grad_paper']['median_s'] * 1e3:.2f} ms | {d['machine']} | `costs_gpu_h100.json` |")
+    p = BENCH / "plan_smoke_h100_first_model.json"
+    if p.is_file():
+        d = _load(p)
+        warm = sorted(r["timings"]["total"] for r in d["rows"])
+        out.append(f"| one plan, K=500, T=256, fp32 pilot model (IK + chain + check), warm | median "
+                   f"{warm[len(warm) // 2]:.2f} s over {len(warm)} problems | {d['machine']} | `plan_smoke_h100_first_model.json` |")
+    p = BENCH / "costs_cpu.json"
+    if p.is_file():
+        d = _load(p)
+        r = d["results"]
+        out.append(f"| sum of costs K=500: value / value + gradient | {r['value_paper']['median_s']:.2f} / "
+                   f"{r['value_and_grad_paper']['median_s']:.2f} s (load {d.get('load_average_1min', 0):.0f}) | {d['machine']} | `costs_cpu.json` |")
+    return out + [""]
+
+
+def main() -> int:
+    lines = ["## Results", "",
+             "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
+             "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
+             "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
+    lines += eval_section() + testset_section() + training_section() + speed_section()
+    text = "\n".join(lines).rstrip() + "\n"
+    (RES / "summary.md").write_text(text)
+    readme = ROOT / "README.md"
+    body = readme.read_text()
+    block = f"{START}\n{text}{END}"
+    if START in body:
+        head, rest = body.split(START, 1)
+        body = head + block + rest.split(END, 1)[1]
+    else:
+        body = body.replace("RESULTS_PLACEHOLDER", block)
+    readme.write_text(body)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
