@@ -6,39 +6,17 @@ import datetime
 import json
 import os
 import pathlib
-import subprocess
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from socdiff_jax import provenance
 from socdiff_jax.robot import geometry, ik, panda
 from socdiff_jax.robot.kinematics import forward_kinematics, load_robot
 
 RESULTS = pathlib.Path(__file__).parent / "results" / "robot_cpu.json"
-
-
-def _machine() -> str:
-    model = "unknown"
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"cpu: {model} x{os.cpu_count()} cores"
-
-
-def _commit() -> str:
-    try:
-        return subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True,
-            cwd=pathlib.Path(__file__).parent,
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def _time(fn, *args, repeats: int) -> dict:
@@ -75,9 +53,9 @@ def main(argv=None) -> int:
     # Gradient of a scalar of all box AABBs: the shape of the guidance cost's backward pass.
     aabb_grad = jax.jit(jax.grad(lambda qs: sum(jnp.sum(a) for a in jax.vmap(lambda q: geometry.link_box_aabbs(robot, boxes, q))(qs))))
     out = {
-        "machine": _machine(),
+        "machine": provenance.cpu_name(),
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "commit": _commit(),
+        "commit": provenance.commit(),
         "jax": jax.__version__,
         "load_average_at_start": list(os.getloadavg()),
         "configs": n,

@@ -14,8 +14,6 @@ import argparse
 import datetime
 import json
 import pathlib
-import platform
-import subprocess
 import time
 
 import mujoco
@@ -23,6 +21,7 @@ import numpy as np
 import pybullet as pb
 from tqdm import tqdm
 
+from socdiff_jax.provenance import commit, cpu_name as machine
 from socdiff_jax.check import MeshChecker
 from socdiff_jax.check.mujoco_model import EXCLUDED_SELF_PAIRS, obstacle_arrays
 from socdiff_jax.check.random_scenes import random_configs, random_scene
@@ -35,24 +34,6 @@ OUT = pathlib.Path(__file__).parent / "results" / "crossval_pybullet.json"
 #: compensated comparison adds these offsets to pybullet's distances; raw agreement is
 #: reported too.
 PB_OFFSET_M = {"env": 0.00077, "self": 0.00198}
-
-
-def machine() -> str:
-    try:
-        name = next(l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name"))
-    except (OSError, StopIteration):
-        name = platform.processor()
-    import os
-
-    return f"cpu: {name} x{os.cpu_count()} cores"
-
-
-def commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              cwd=pathlib.Path(__file__).parent).stdout.strip()
-    except OSError:
-        return "unknown"
 
 
 class PybulletScene:

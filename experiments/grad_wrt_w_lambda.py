@@ -11,17 +11,15 @@ Run: JAX_PLATFORMS=cpu python experiments/grad_wrt_w_lambda.py
 from __future__ import annotations
 
 import dataclasses
-import datetime
 import json
 import pathlib
-import platform
-import subprocess
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from socdiff_jax import provenance
 from socdiff_jax import diffusion, guidance
 
 
@@ -102,23 +100,8 @@ def main(cfg: ToyConfig = ToyConfig()) -> dict:
                              dsoftmin_dw=float(gmw), dsoftmin_dlam=float(gml), grad_seconds=grad_s))
             print(f"w={w:<5} lam={lam:<4} J={float(J):.4f} start~{float(s):5.1f} "
                   f"dJ/dw={float(gw):+.4f} (fd {float(fdw):+.4f}) dJ/dlam={float(gl):+.5f} (fd {float(fdl):+.5f})")
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                cwd=pathlib.Path(__file__).parent).stdout.strip()
-    except OSError:
-        commit = ""
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
     out = dict(
-        machine=f"{jax.default_backend()}: {cpu} x{jax.device_count() if jax.default_backend() != 'cpu' else __import__('os').cpu_count()} cores",
-        date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        commit=commit,
+        **provenance.provenance(),
         config=dataclasses.asdict(cfg),
         relaxation="p_t = sigmoid((epsilon - |dU~_t|) / (soft_tau_rel * epsilon)), m_t = 1 - prod_{t'>=t} (1 - p_t')",
         compile_seconds=compile_s,

@@ -126,7 +126,7 @@ def training_card() -> str:
         f"{m['dtype']}, weights stored as {cfg.get('params_dtype')} (`params.npz`, EMA weights: {cfg['meta']['use_ema']})",
         f"- diffusion: T = {cfg['diffusion']['T']}, {cfg['diffusion']['kind']} betas {cfg['diffusion']['beta_start']} .. "
         f"{cfg['diffusion']['beta_end']}, epsilon prediction, joints normalised to [-1, 1]: {cfg['normalised']}",
-        f"- data: 12,367 expert trajectories (50 x 7): 3,225 from the first device run (global + hybrid experts, "
+        "- data: 12,367 expert trajectories (50 x 7): 3,225 from the first device run (global + hybrid experts, "
         "seed 101, one scene per problem) and 9,142 generated on the CPU (seed 202, 16 problems per scene, "
         "`docs/data/local_cpu_seed202_card.md`)",
         f"- recipe: {tr.get('optimizer')} lr {tr.get('lr')}, batch {tr.get('batch')}, warm-up {tr.get('warmup')}, "

@@ -1,7 +1,6 @@
 """MeshChecker (MuJoCo CPU) against geometric constructions and pybullet closest points."""
 import numpy as np
 import pybullet as pb
-import pytest
 
 from socdiff_jax.check import MeshChecker, interpolate, within_limits
 from socdiff_jax.check.random_scenes import make_scene, random_configs, random_scene

@@ -6,7 +6,6 @@ import os
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 import numpy as np
-import pytest
 from scipy.interpolate import CubicSpline
 
 from socdiff_jax.data import smoothing

@@ -1,7 +1,6 @@
 """Sharded generation: kill-and-resume gives the uninterrupted run's trajectories; HDF5 keys
 follow M-pi-nets; every stored trajectory passes the problem's own final check."""
 import os
-import pathlib
 import signal
 import subprocess
 import sys
