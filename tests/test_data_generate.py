@@ -117,3 +117,24 @@ def test_testset_deterministic_and_checksummed(tmp_path):
     assert testsets.verify_checksums(tmp_path / "a")["global"] is False
     assert sum(testsets.scene_counts(1800).values()) == 1800
     assert testsets.scene_counts(1800) == {"tabletop": 600, "cubby": 300, "merged_cubby": 300, "dresser": 600}
+
+
+def test_per_scene_checkers_follow_each_problems_own_scene(monkeypatch):
+    """Regression: a scene slot filled from two scenes must not check problem 2 in scene 1."""
+    import pathlib
+
+    from socdiff_jax.check import MeshChecker
+    from socdiff_jax.data import generate as gen
+    from socdiff_jax.scene import generate as scene_generate, io
+
+    ex = pathlib.Path(__file__).resolve().parents[1] / "examples"
+    specs = [io.load_problem(ex / "cubby_task_oriented.json"), io.load_problem(ex / "dresser_task_oriented.json")]
+    monkeypatch.setattr(scene_generate, "generate_problems_per_scene", lambda *a, **k: list(specs))
+    cfg = gen.GenerationConfig(scenes=("cubby",), n=2, per_scene=2)
+    cache = gen._SlotCache(cfg)
+    probes = np.concatenate([s.start[None] for s in specs] + [s.goal_q[None] for s in specs])
+    for i, spec in enumerate(specs):
+        prob = cache.problem(i)[3]
+        own = MeshChecker(gen._NumpyScene(io.filtered_obstacles(spec)))
+        np.testing.assert_array_equal(prob.mesh.configs_valid(probes), own.configs_valid(probes))
+    assert len(cache.checkers) == 2

@@ -218,26 +218,38 @@ def make_problem(cfg: GenerationConfig, i: int):
 
 
 class _SlotCache:
-    """Per-scene runs: the problems and checkers of the last scene slot, built once."""
+    """Per-scene runs: the problems of the last scene slot and one pair of checkers per scene.
+
+    A slot is filled from several scenes when the first cannot serve all its problems, so the
+    checkers are keyed by the problem's own obstacles, never shared across scenes.
+    """
 
     def __init__(self, cfg: GenerationConfig):
-        self.cfg, self.slot, self.specs, self.checkers = cfg, None, None, None
+        self.cfg, self.slot, self.specs, self.checkers = cfg, None, None, {}
+
+    def checkers_for(self, spec):
+        from socdiff_jax import check
+        from socdiff_jax.scene import io
+
+        ob = io.filtered_obstacles(spec)
+        key = b"".join(np.ascontiguousarray(ob[k], np.float64).tobytes() for k in sorted(ob))
+        if key not in self.checkers:
+            sc = _NumpyScene(ob)
+            self.checkers[key] = (check.MeshChecker(sc), check.SphereChecker(sc))
+        return self.checkers[key]
 
     def problem(self, i: int):
-        from socdiff_jax import check
-        from socdiff_jax.scene import generate as scene_generate, io
+        from socdiff_jax.scene import generate as scene_generate
 
         m = self.cfg.per_scene
         j = i // m
         scene = slot_scene_type(self.cfg, j)
         if self.slot != j:
             self.specs = scene_generate.generate_problems_per_scene(scene, m, self.cfg.seed, m, start_index=j * m)
-            sc = _NumpyScene(io.filtered_obstacles(self.specs[0]))
-            self.checkers = (check.MeshChecker(sc), check.SphereChecker(sc))
-            self.slot = j
+            self.checkers, self.slot = {}, j
         spec = self.specs[i % m]
         rng = np.random.default_rng([self.cfg.seed, i, 2])
-        return scene, spec.problem_type, rng, _ScenePy(spec, self.cfg.mesh_resolution_rad, self.checkers)
+        return scene, spec.problem_type, rng, _ScenePy(spec, self.cfg.mesh_resolution_rad, self.checkers_for(spec))
 
 
 # ------------------------------------------------------------------ one shard
