@@ -490,5 +490,7 @@ def train(cfg: TrainConfig, data, out_dir, *, resume: bool = True, progress: boo
         samples_per_s=steady_n * cfg.batch / steady_t if steady_t > 0 else float("nan"),
         compile_s=compile_s, num_params=num_params, out_dir=str(out), model_dir=model_dir,
         stopped_early=stopped_early)
-    (out / "summary.json").write_text(json.dumps(dataclasses.asdict(summary), indent=2))
+    from socdiff_jax import provenance
+
+    (out / "summary.json").write_text(json.dumps(dict(dataclasses.asdict(summary), **provenance.provenance()), indent=2))
     return summary
