@@ -16,9 +16,7 @@ import dataclasses
 import hashlib
 import json
 import math
-import os
 import pathlib
-import tempfile
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -345,22 +343,10 @@ def chunk_path(out_dir, c: int) -> pathlib.Path:
 
 
 def _atomic_write_text(path: pathlib.Path, text: str) -> None:
-    """Write text to path through a temporary file in the same folder and os.replace (never torn)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=str(path.parent))
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    """Write text to path through a temporary file and os.replace (never torn): io's writer."""
+    from socdiff_jax.scene import io
+
+    io.atomic_write(path, lambda f: f.write(text))
 
 
 def write_chunk(out_dir, c: int, records: Sequence[dict]) -> pathlib.Path:

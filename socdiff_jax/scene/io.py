@@ -437,7 +437,7 @@ def _umask_mode() -> int:
     return 0o666 & ~mask
 
 
-def _atomic_write(path, write_fn, mode="w") -> None:
+def atomic_write(path, write_fn, mode="w") -> None:
     """Write through a temporary file in the same folder, then os.replace (no torn files)."""
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -480,7 +480,7 @@ def save_problem(spec: ProblemSpec, path) -> None:
     """Write one problem as JSON, atomically (tmp file + os.replace)."""
     spec = validate_spec(spec, str(path))
     text = json.dumps(spec_to_dict(spec), indent=1)
-    _atomic_write(path, lambda f: f.write(text + "\n"))
+    atomic_write(path, lambda f: f.write(text + "\n"))
 
 
 def _is_hdf5(path) -> bool:
@@ -515,7 +515,7 @@ def save_problem_set(specs: Iterable[ProblemSpec], path) -> None:
         _save_problem_set_hdf5(specs, path)
         return
     lines = [json.dumps(spec_to_dict(s), separators=(",", ":")) for s in specs]
-    _atomic_write(path, lambda f: f.write("".join(line + "\n" for line in lines)))
+    atomic_write(path, lambda f: f.write("".join(line + "\n" for line in lines)))
 
 
 # HDF5 layout (P problems, ragged lists padded, with counts so the round trip is exact):
@@ -792,4 +792,4 @@ def save_trajectory(path, waypoints, **meta) -> None:
     d = {"format": TRAJECTORY_FORMAT, "waypoints": w.tolist()}
     d.update({k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in meta.items()})
     text = json.dumps(d)
-    _atomic_write(path, lambda f: f.write(text + "\n"))
+    atomic_write(path, lambda f: f.write(text + "\n"))
