@@ -47,6 +47,8 @@ class PlannerConfig:
       max_checks: at most this many candidates are mesh-checked (0: all K).
       ik_mesh_filter: drop IK goal solutions that collide (mesh check, env and self) before
         EDMP's IV filter, as M-pi-nets' IK does (default True; False is EDMP's filter alone).
+      shard_problems: in plan_batch, spread the P problems over all local devices (when P is a
+        multiple of their number); results are identical to one device.
     """
 
     guidance: guidance.GuidanceConfig = dataclasses.field(default_factory=guidance.GuidanceConfig)
@@ -57,6 +59,7 @@ class PlannerConfig:
     check_resolution_rad: float = 0.05
     max_checks: int = 0
     ik_mesh_filter: bool = True
+    shard_problems: bool = True
 
 
 @dataclasses.dataclass
@@ -254,6 +257,20 @@ class Planner:
         timings = {"ik": t1 - t0, "chain": t2 - t1, "check": t3 - t2, "total": t3 - t0}
         return self._result(r, idx, ok, n, goal_q, from_ik, ik_ok, timings)
 
+    def _shard_problems(self, batch, P: int):
+        """Lay the problem axis of the batched inputs over every local device (SPMD by jit).
+
+        Each problem's chain is independent, so jit partitions the vmapped chain along P with no
+        communication but the while_loop's `done` test; results equal the one-device run's. Off
+        when there is one device, when P is not a multiple of the device count, or by config.
+        """
+        devices = jax.local_devices()
+        if not self.cfg.shard_problems or len(devices) < 2 or P % len(devices):
+            return batch
+        mesh = jax.sharding.Mesh(np.asarray(devices), ("problems",))
+        spec = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("problems"))
+        return jax.device_put(batch, spec)
+
     def plan_batch(self, problems, key) -> list[PlanResult]:
         """Plan P problems with one vmapped chain (one compile per P); key split P ways."""
         t0 = time.perf_counter()
@@ -270,6 +287,7 @@ class Planner:
                                            *[costs_lib.obstacle_aabbs(p.scene) for p in problems])
         starts = jnp.stack([jnp.asarray(p.start, jnp.float32) for p in problems])
         goal_qs = jnp.stack([jnp.asarray(g[0], jnp.float32) for g in goals])
+        starts, goal_qs, obstacles, chain_keys = self._shard_problems((starts, goal_qs, obstacles, chain_keys), P)
         r = jax.block_until_ready(
             self._chain_batch_jit(self.model.params, starts, goal_qs, obstacles, chain_keys, self.cfg.guidance))
         t2 = time.perf_counter()
