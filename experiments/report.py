@@ -49,6 +49,10 @@ def eval_section() -> list[str]:
             for scene, o in sorted(_load(run / s / "summary.json")["by_scene_type"].items()):
                 out.append(f"| {s} | {scene} | {o['n']} | {o['success_paper_pct']:.1f} | {o['success_mpinets_pct']:.1f} |")
         out.append("")
+        fig = run / "figure1_start_steps.png"
+        if fig.is_file():
+            out += ["Chosen guidance start steps per scene type (the paper's Figure 1, with our data; "
+                    "`experiments/figure1_start_steps.py`):", "", f"![start steps]({fig.relative_to(ROOT)})", ""]
     return out
 
 

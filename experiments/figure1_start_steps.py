@@ -1,0 +1,59 @@
+"""Figure 1 of the paper with our data: distribution of the chosen guidance start step per scene type.
+
+Reads the per-problem records of an evaluation (results_*.jsonl of one or more sets) and writes a
+histogram per scene type. Usage:
+  python experiments/figure1_start_steps.py experiments/results/eval_h100_20261213 --set both --out PNG
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def start_steps(eval_dir: pathlib.Path, sets) -> dict:
+    """{scene type: [start step, ...]} over the records of the given sets."""
+    out: dict = {}
+    for s in sets:
+        for path in sorted((eval_dir / s).glob("results_*.jsonl")):
+            for line in path.read_text().splitlines():
+                r = json.loads(line)
+                if r.get("error") is None and r.get("start_step") is not None:
+                    out.setdefault(r["scene_type"], []).append(int(r["start_step"]))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("eval_dir")
+    ap.add_argument("--set", action="append", default=None, help="set name(s) (default: both)")
+    ap.add_argument("--out", required=True)
+    args = ap.parse_args(argv)
+    eval_dir = pathlib.Path(args.eval_dir)
+    sets = args.set or ["both"]
+    steps = start_steps(eval_dir, sets)
+    meta = json.loads((eval_dir / sets[0] / "summary.json").read_text())
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    bins = np.arange(0, 258, 4)
+    for scene, v in sorted(steps.items()):
+        ax.hist(v, bins=bins, density=True, alpha=0.55, label=f"{scene} (n={len(v)})")
+    ax.set_xlim(150, 257)
+    ax.set_xlabel("guidance start step t (T = 256; guidance runs at t <= start)")
+    ax.set_ylabel("density")
+    ax.set_title(f"dynamic start, sets {'+'.join(sets)}; {meta['card']}", fontsize=8)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(args.out, dpi=120)
+    summary = {k: {"n": len(v), "mean": float(np.mean(v)), "min": int(min(v)), "max": int(max(v))} for k, v in steps.items()}
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
