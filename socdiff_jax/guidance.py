@@ -73,12 +73,13 @@ class GuidanceConfig:
       epsilon_rel: detector threshold, relative: epsilon = epsilon_rel * U~_t (epsilon_scale
         "ema", the default) or epsilon_rel * K ("K"). Default 5e-3.
       epsilon_scale: "ema" (static, default): fire when the EMA changes by less than a fraction
-        of its own level, |U~_t - U~_{t+1}| < epsilon_rel U~_t. Measured on the first trained
-        model (device run of 2026-12-13): J of the predicted trajectories spans several m^3 at
-        large t, so with lam = 0.1 the softmax is nearly one-hot, U stays near 1 and a threshold
-        scaled by K (0.5 at K = 500) is met at the first allowed step (every problem started at
-        t = 255). Scaling by U~ makes the test invariant to U's level: for a constant U it fires
-        once the EMA has settled (about 29 steps at gamma 0.9), and at the plateau otherwise.
+        of its own level, |U~_t - U~_{t+1}| < epsilon_rel U~_t. Observed on the first trained
+        model (device run of 2026-12-13): a threshold scaled by K (0.5 at K = 500) was met at the
+        first allowed step on every problem (all started at t = 255); our reading, not yet
+        measured from U_t curves, is that J spreads widely at large t, the softmax is nearly
+        one-hot and U stays near 1, where EMA steps are tiny. Scaling by U~ makes the test
+        invariant to U's level: for a constant U it fires once the EMA has settled (about 29
+        steps at gamma 0.9), and at the plateau otherwise.
       K: number of parallel samples (static).
       start: "dynamic", "off", or an int s (guidance at t <= s) (static).
       on: "x0" (cost and gradient on x0_hat, the paper) or "xt" (on the noisy x_t) (static).
