@@ -137,6 +137,7 @@ class Planner:
         self.robot = load_robot()
         self.boxes = geometry.link_boxes(self.robot)
         self._checker_factory = checker_factory
+        self._checkers: dict = {}
         self.trace_count = 0  # incremented each time the chain is traced (one per compile)
         self._chain_jit = jax.jit(self._chain)
         self._chain_batch_jit = jax.jit(jax.vmap(self._chain, in_axes=(None, 0, 0, 0, 0, None)))
@@ -176,11 +177,20 @@ class Planner:
         return io.to_problem(problem) if isinstance(problem, io.ProblemSpec) else problem
 
     def _checker(self, scene):
+        # One MuJoCo model per scene and plan call (building one costs ~0.1 s): the goal's IK
+        # filter and the final selection share it. The cache holds the scene itself, so an id
+        # is never reused while cached; plan() / plan_batch() empty it on entry.
+        hit = self._checkers.get(id(scene))
+        if hit is not None and hit[0] is scene:
+            return hit[1]
         if self._checker_factory is not None:
-            return self._checker_factory(scene)
-        from socdiff_jax.check import MeshChecker
+            checker = self._checker_factory(scene)
+        else:
+            from socdiff_jax.check import MeshChecker
 
-        return MeshChecker(scene)
+            checker = MeshChecker(scene)
+        self._checkers[id(scene)] = (scene, checker)
+        return checker
 
     def goal(self, problem, key) -> tuple[np.ndarray, bool, bool]:
         """Goal configuration (7,) of a Problem, whether IK made it, whether IK succeeded."""
@@ -242,6 +252,7 @@ class Planner:
     def plan(self, problem, key) -> PlanResult:
         """Plan one problem (ProblemSpec or Problem) with PRNG key."""
         t0 = time.perf_counter()
+        self._checkers = {}
         problem = self._as_problem(problem)
         key_ik, key_chain = jax.random.split(key)
         goal_q, from_ik, ik_ok = self.goal(problem, key_ik)
@@ -274,6 +285,7 @@ class Planner:
     def plan_batch(self, problems, key) -> list[PlanResult]:
         """Plan P problems with one vmapped chain (one compile per P); key split P ways."""
         t0 = time.perf_counter()
+        self._checkers = {}
         problems = [self._as_problem(p) for p in problems]
         P = len(problems)
         keys = jax.random.split(key, P)

@@ -167,3 +167,20 @@ def test_goal_pose_through_ik(tiny_model):
     pos2, quat2 = right_gripper_pose(r.goal_q)
     assert np.linalg.norm(pos2 - pos) < 1e-3
     np.testing.assert_allclose(r.trajectory[-1], r.goal_q, atol=1e-5)
+
+
+def test_one_checker_per_scene_and_plan_call(plan_and_planner):
+    p, spec, _ = plan_and_planner
+    built = []
+
+    def factory(scene):
+        built.append(scene)
+        return MeshChecker(scene)
+
+    p._checker_factory, p._checkers = factory, {}
+    try:
+        a, b = io.to_problem(spec).scene, io.to_problem(_spec(0.5)).scene
+        assert p._checker(a) is p._checker(a) and len(built) == 1  # IK filter and selection share it
+        assert p._checker(b) is not p._checker(a) and len(built) == 2
+    finally:
+        p._checker_factory, p._checkers = None, {}
