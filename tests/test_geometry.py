@@ -1,14 +1,13 @@
 """Robot boxes: sizes against EDMP's table, and containment of MuJoCo's world mesh vertices."""
 from __future__ import annotations
 
-import pathlib
-import re
-import tempfile
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+
+from mujoco_reference import raw_panda_model
 
 from socdiff_jax.robot import geometry, panda
 from socdiff_jax.robot.kinematics import load_robot
@@ -35,17 +34,7 @@ BODY_TO_BOX = {f"panda_link{i}": f"link{i}" for i in range(1, 8)} | {
 
 def _mujoco_model():
     """MuJoCo's own compile of the same URDF (collision meshes only, nothing fused)."""
-    import mujoco
-
-    text = panda.urdf_path().read_text().replace("package://", "")
-    compiler = (
-        f'<mujoco><compiler meshdir="{panda.pybullet_panda_dir()}" discardvisual="true" '
-        'fusestatic="false"/></mujoco>'
-    )
-    text = re.sub(r"(<robot[^>]*>)", lambda m: m.group(1) + compiler, text, count=1)
-    path = pathlib.Path(tempfile.mkdtemp()) / "panda.urdf"
-    path.write_text(text)
-    return mujoco.MjSpec.from_file(str(path)).compile()
+    return raw_panda_model()
 
 
 def _random_q(rng, n):

@@ -1,14 +1,13 @@
 """Forward kinematics against MuJoCo's and pytorch-kinematics' reading of the same URDF."""
 from __future__ import annotations
 
-import pathlib
-import re
-import tempfile
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+
+from mujoco_reference import raw_panda_model
 
 from socdiff_jax.robot import panda
 from socdiff_jax.robot.kinematics import forward_kinematics, frame_pose, load_robot
@@ -33,15 +32,7 @@ def _mujoco_poses(qs):
     """(N, F, 4, 4) poses of every FRAME_NAMES frame from MuJoCo's own kinematics (float64)."""
     import mujoco
 
-    text = panda.urdf_path().read_text().replace("package://", "")
-    compiler = (
-        f'<mujoco><compiler meshdir="{panda.pybullet_panda_dir()}" discardvisual="true" '
-        'fusestatic="false"/></mujoco>'
-    )
-    text = re.sub(r"(<robot[^>]*>)", lambda m: m.group(1) + compiler, text, count=1)
-    path = pathlib.Path(tempfile.mkdtemp()) / "panda.urdf"
-    path.write_text(text)
-    m = mujoco.MjSpec.from_file(str(path)).compile()
+    m = raw_panda_model()
     d = mujoco.MjData(m)
     arm = [m.joint(f"panda_joint{i}").qposadr[0] for i in range(1, 8)]
     fingers = [m.joint(n).qposadr[0] for n in ("panda_finger_joint1", "panda_finger_joint2")]
