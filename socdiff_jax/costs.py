@@ -258,6 +258,37 @@ def obstacle_aabbs(scene: Scene) -> ObstacleBoxes:
     return ObstacleBoxes(lo=lo, hi=hi, mask=mask)
 
 
+def bucket_size(count: int, multiple: int = 8) -> int:
+    """Smallest multiple of `multiple` (at least one multiple) that holds `count` boxes."""
+    if multiple < 1:
+        raise ValueError(f"bucket_size: multiple must be >= 1, got {multiple}")
+    return max(multiple, -(-int(count) // multiple) * multiple)
+
+
+def compact_obstacles(obstacles: ObstacleBoxes, size: int | None = None, multiple: int = 8) -> ObstacleBoxes:
+    """Real boxes first, padded to `size` (default: bucket_size of their count): host-side, numpy.
+
+    The costs loop over every padded box (masked ones add exactly 0), so a scene padded to
+    40 cuboids + 40 cylinders costs 80 boxes whatever it holds; M-pi-nets scenes hold 5 to 35.
+    Packing the real boxes into a bucket of B' = ceil(n / multiple) * multiple slots keeps the
+    costs' value (the same non-zero terms; only the float summation order may differ) at
+    B'/B of the work, with one compiled shape per bucket.
+    """
+    mask = np.asarray(obstacles.mask, bool)
+    assert mask.ndim == 1, mask.shape
+    idx = np.flatnonzero(mask)
+    B = bucket_size(idx.size, multiple) if size is None else int(size)
+    if B < idx.size:
+        raise ValueError(f"compact_obstacles: size {B} < {idx.size} real obstacles")
+    lo_src, hi_src = np.asarray(obstacles.lo), np.asarray(obstacles.hi)
+    lo = np.zeros((B, 3), lo_src.dtype)
+    hi = np.zeros((B, 3), hi_src.dtype)
+    lo[: idx.size], hi[: idx.size] = lo_src[idx], hi_src[idx]
+    m = np.zeros((B,), bool)
+    m[: idx.size] = True
+    return ObstacleBoxes(lo=jnp.asarray(lo), hi=jnp.asarray(hi), mask=jnp.asarray(m))
+
+
 def inflate(obstacles: ObstacleBoxes, clearance: jax.Array, expansion: jax.Array) -> ObstacleBoxes:
     """Inflate about each centre: sides = max(sides, expansion) + clearance (scalars)."""
     center = (obstacles.lo + obstacles.hi) / 2

@@ -45,7 +45,8 @@ class EvaluateConfig:
 
     Attributes:
       set: "global" | "both" | "hybrid" (looked up in testsets_dir) or a problem-set file path.
-      n: evaluate the first n problems (None: all).
+      n: evaluate n problems (None: all), chosen by `select`.
+      select: "first" (the first n) or "spread" (n evenly spaced: keeps the set's scene mix).
       chunk: P, problems per chunk (one plan_batch call and one results file each).
       testsets_dir: folder of the named sets (`<name>.h5`).
       time_limit: seconds; no new chunk starts once the next one would end after it (None: no limit).
@@ -59,6 +60,7 @@ class EvaluateConfig:
 
     set: str = "global"
     n: int | None = None
+    select: str = "first"
     chunk: int = 8
     testsets_dir: str = DEFAULT_TESTSETS_DIR
     time_limit: float | None = None
@@ -223,8 +225,21 @@ def _clip_start(io, spec, source):
     return io.validate_spec(spec.replace(**fix), source)
 
 
-def load_problems(path, n: int | None = None, *, use_goal_q: bool = False) -> list:
-    """Problems of a test-set file (socdiff.testset/1) or any file `scene.io.load_problem_set` reads."""
+def spread_indices(total: int, n: int) -> np.ndarray:
+    """n indices evenly spaced over range(total) (all of them if n >= total), ascending, distinct."""
+    if n >= total:
+        return np.arange(total)
+    return np.unique(np.round(np.linspace(0, total - 1, n)).astype(int))
+
+
+def load_problems(path, n: int | None = None, *, use_goal_q: bool = False, select: str = "first") -> list:
+    """Problems of a test-set file (socdiff.testset/1) or any file `scene.io.load_problem_set` reads.
+
+    select: with n, "first" keeps the first n problems; "spread" keeps n evenly spaced ones. Our sets
+    list their scene families in order (M-pi-nets' mix), so "spread" keeps that mix in a subset.
+    """
+    if select not in ("first", "spread"):
+        raise ValueError(f"load_problems: select must be 'first' or 'spread', got {select!r}")
     from socdiff_jax.scene import io
 
     path = pathlib.Path(path)
@@ -234,7 +249,11 @@ def load_problems(path, n: int | None = None, *, use_goal_q: bool = False) -> li
         specs = io.load_problem_set(path)
         if not use_goal_q:
             specs = [s.replace(goal_q=None) for s in specs]
-    return specs if n is None else specs[:n]
+    if n is None:
+        return specs
+    if select == "spread":
+        return [specs[i] for i in spread_indices(len(specs), n)]
+    return specs[:n]
 
 
 def problem_digest(spec) -> str:
@@ -464,6 +483,8 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
     Returns:
       the summary dict (also in out_dir/summary.json); "complete" says whether every chunk is done.
     """
+    import jax
+
     if chunk < 1:
         raise ValueError(f"evaluate: chunk must be >= 1, got {chunk}")
     t_start = time.perf_counter()
@@ -488,26 +509,75 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
         bar = tqdm(total=N, initial=sum(len(r) for c, r in enumerate(ranges) if done[c]), unit="problem",
                    desc="evaluate")
     last_chunk_s, ran, stopped = 0.0, 0, False
+    pipelined = chunk > 1 and hasattr(planner, "launch_batch") and hasattr(planner, "finish_batch")
+
+    def _store(c, r, specs, results, errors, wall, compiled):
+        recs = [_record(i, s, digests[i], c, res, wall / len(specs), compiled, dt=dt,
+                        save_trajectory=save_trajectories, error=err)
+                for i, s, res, err in zip(r, specs, results, errors)]
+        write_chunk(out_dir, c, recs)
+        done[c] = True
+        if bar is not None:
+            bar.update(len(specs))
+
     try:
-        for c, r in enumerate(ranges):
-            if done[c]:
-                continue
-            elapsed = time.perf_counter() - t_start
-            if time_limit is not None and ran > 0 and elapsed + last_chunk_s > time_limit:
-                stopped = True
-                break
-            tc = time.perf_counter()
-            specs = [problems[i] for i in r]
-            results, errors, wall, compiled = _plan_chunk(planner, specs, key, c, chunk, pad_last_chunk)
-            recs = [_record(i, s, digests[i], c, res, wall / len(specs), compiled, dt=dt,
-                            save_trajectory=save_trajectories, error=err)
-                    for i, s, res, err in zip(r, specs, results, errors)]
-            write_chunk(out_dir, c, recs)
-            done[c] = True
-            ran += 1
-            last_chunk_s = time.perf_counter() - tc
-            if bar is not None:
-                bar.update(len(specs))
+        if not pipelined:
+            for c, r in enumerate(ranges):
+                if done[c]:
+                    continue
+                elapsed = time.perf_counter() - t_start
+                if time_limit is not None and ran > 0 and elapsed + last_chunk_s > time_limit:
+                    stopped = True
+                    break
+                tc = time.perf_counter()
+                specs = [problems[i] for i in r]
+                results, errors, wall, compiled = _plan_chunk(planner, specs, key, c, chunk, pad_last_chunk)
+                _store(c, r, specs, results, errors, wall, compiled)
+                ran += 1
+                last_chunk_s = time.perf_counter() - tc
+        else:
+            # Two chunks in flight: chunk c+1's chain is dispatched (asynchronously) before chunk
+            # c's mesh checks run on the host, so the device never waits for the CPU check.
+            pending = None  # (c, r, specs, handle, compiled)
+            t_prev = time.perf_counter()
+            todo = [c for c in range(n_chunks) if not done[c]]
+            for pos in range(len(todo) + 1):
+                nxt = None
+                if pos < len(todo):
+                    c = todo[pos]
+                    elapsed = time.perf_counter() - t_start
+                    if time_limit is not None and ran > 0 and elapsed + last_chunk_s > time_limit:
+                        stopped = True
+                    else:
+                        r = ranges[c]
+                        specs = [problems[i] for i in r]
+                        batch = specs + [specs[-1]] * (chunk - len(specs)) if pad_last_chunk else specs
+                        traces0 = getattr(planner, "trace_count", None)
+                        try:
+                            handle = planner.launch_batch(batch, jax.random.fold_in(key, c))
+                        except Exception:  # noqa: BLE001  (planned one by one below, errors recorded)
+                            handle = None
+                        traces1 = getattr(planner, "trace_count", None)
+                        nxt = (c, r, specs, handle, traces0 is not None and traces1 is not None and traces1 > traces0)
+                if pending is not None:
+                    pc, pr, pspecs, phandle, pcompiled = pending
+                    results = None
+                    if phandle is not None:
+                        try:
+                            results = list(planner.finish_batch(phandle))[: len(pspecs)]
+                            errors = [None] * len(pspecs)
+                        except Exception:  # noqa: BLE001
+                            results = None
+                    if results is None:
+                        results, errors, _, _ = _plan_chunk(planner, pspecs, key, pc, 1, False)
+                    now = time.perf_counter()
+                    # steady-state wall time of a chunk: between consecutive finishes
+                    _store(pc, pr, pspecs, results, errors, now - t_prev, pcompiled)
+                    last_chunk_s, t_prev = now - t_prev, now
+                    ran += 1
+                pending = nxt
+                if nxt is None and pos < len(todo):
+                    break
     finally:
         if bar is not None:
             bar.close()

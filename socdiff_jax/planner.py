@@ -49,6 +49,10 @@ class PlannerConfig:
         EDMP's IV filter, as M-pi-nets' IK does (default True; False is EDMP's filter alone).
       shard_problems: in plan_batch, spread the P problems over all local devices (when P is a
         multiple of their number); results are identical to one device.
+      obstacle_bucket: pack a scene's real obstacle boxes into ceil(n / obstacle_bucket) *
+        obstacle_bucket slots (the max over a plan_batch) instead of the scene's 80 padded ones
+        (`costs.compact_obstacles`): the same costs at a fraction of the work, one compile per
+        bucket. 0 keeps the padded scene size.
     """
 
     guidance: guidance.GuidanceConfig = dataclasses.field(default_factory=guidance.GuidanceConfig)
@@ -60,6 +64,7 @@ class PlannerConfig:
     max_checks: int = 0
     ik_mesh_filter: bool = True
     shard_problems: bool = True
+    obstacle_bucket: int = 8
 
 
 @dataclasses.dataclass
@@ -192,6 +197,18 @@ class Planner:
         self._checkers[id(scene)] = (scene, checker)
         return checker
 
+    def obstacles(self, scenes) -> costs_lib.ObstacleBoxes:
+        """Obstacle AABBs of one scene (B',) or of a list of scenes stacked (P, B'), B' bucketed."""
+        one = not isinstance(scenes, (list, tuple))
+        boxes = [costs_lib.obstacle_aabbs(sc) for sc in ([scenes] if one else scenes)]
+        if self.cfg.obstacle_bucket:
+            count = max(int(np.sum(np.asarray(b.mask))) for b in boxes)
+            size = costs_lib.bucket_size(count, self.cfg.obstacle_bucket)
+            boxes = [costs_lib.compact_obstacles(b, size) for b in boxes]
+        if one:
+            return boxes[0]
+        return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *boxes)
+
     def goal(self, problem, key) -> tuple[np.ndarray, bool, bool]:
         """Goal configuration (7,) of a Problem, whether IK made it, whether IK succeeded."""
         if bool(problem.has_goal_q):
@@ -209,7 +226,7 @@ class Planner:
             # self-collisions or contacts the boxes miss. Kept only if some solution passes.
             free = ok & self._checker(problem.scene).configs_valid(q)
             ok = free if free.any() else ok
-        obstacles = costs_lib.obstacle_aabbs(problem.scene)
+        obstacles = self.obstacles(problem.scene)
         iv = np.asarray(self._ik_iv(jnp.asarray(res.q), obstacles), np.float64)
         i = select_ik_goal(q, ok, iv, np.asarray(problem.start, np.float64), self.cfg.ik_iv_tolerance)
         if i < 0:  # no IK success: the best-ranked try, flagged
@@ -257,7 +274,7 @@ class Planner:
         key_ik, key_chain = jax.random.split(key)
         goal_q, from_ik, ik_ok = self.goal(problem, key_ik)
         t1 = time.perf_counter()
-        obstacles = costs_lib.obstacle_aabbs(problem.scene)
+        obstacles = self.obstacles(problem.scene)
         r = self._chain_jit(self.model.params, jnp.asarray(problem.start, jnp.float32),
                             jnp.asarray(goal_q, jnp.float32), obstacles, key_chain, self.cfg.guidance)
         r = jax.block_until_ready(r)
@@ -283,29 +300,53 @@ class Planner:
         return jax.device_put(batch, spec)
 
     def plan_batch(self, problems, key) -> list[PlanResult]:
-        """Plan P problems with one vmapped chain (one compile per P); key split P ways."""
+        """Plan P problems with one vmapped chain (one compile per P and bucket); key split P ways."""
+        return self.finish_batch(self.launch_batch(problems, key))
+
+    def launch_batch(self, problems, key) -> dict:
+        """First half of plan_batch: goals (IK) and the chain, dispatched without waiting for it.
+
+        JAX runs the chain asynchronously, so a caller can do host work (the previous batch's mesh
+        checks, `finish_batch`) while the device computes. Returns a handle for `finish_batch`.
+        """
         t0 = time.perf_counter()
-        self._checkers = {}
         problems = [self._as_problem(p) for p in problems]
         P = len(problems)
+        if P == 0:
+            raise ValueError("plan_batch: no problems")
         keys = jax.random.split(key, P)
+        checkers: dict = {}
+        self._checkers = checkers
         goals = []
         for p, k in zip(problems, keys):
             key_ik, _ = jax.random.split(k)
             goals.append(self.goal(p, key_ik))
         t1 = time.perf_counter()
         chain_keys = jnp.stack([jax.random.split(k)[1] for k in keys])
-        obstacles = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs),
-                                           *[costs_lib.obstacle_aabbs(p.scene) for p in problems])
+        obstacles = self.obstacles([p.scene for p in problems])
         starts = jnp.stack([jnp.asarray(p.start, jnp.float32) for p in problems])
         goal_qs = jnp.stack([jnp.asarray(g[0], jnp.float32) for g in goals])
         starts, goal_qs, obstacles, chain_keys = self._shard_problems((starts, goal_qs, obstacles, chain_keys), P)
-        r = jax.block_until_ready(
-            self._chain_batch_jit(self.model.params, starts, goal_qs, obstacles, chain_keys, self.cfg.guidance))
+        r = self._chain_batch_jit(self.model.params, starts, goal_qs, obstacles, chain_keys, self.cfg.guidance)
+        return {"problems": problems, "goals": goals, "result": r, "checkers": checkers,
+                "t0": t0, "t1": t1, "t_launch": time.perf_counter()}
+
+    def finish_batch(self, handle: dict) -> list[PlanResult]:
+        """Second half of plan_batch: wait for the chain, then mesh-check and select per problem.
+
+        timings["chain"] is the batch's wall time from launch to the results being ready, shared
+        out evenly (it includes any host work the caller did in between).
+        """
+        problems, goals = handle["problems"], handle["goals"]
+        P = len(problems)
+        r = jax.block_until_ready(handle["result"])
         t2 = time.perf_counter()
+        self._checkers = handle["checkers"]
+        host = jax.tree_util.tree_map(np.asarray, r)  # one transfer of the whole batch
+        t0, t1 = handle["t0"], handle["t1"]
         out = []
         for i, p in enumerate(problems):
-            ri = jax.tree_util.tree_map(lambda a: a[i], r)
+            ri = jax.tree_util.tree_map(lambda a: a[i], host)
             tc = time.perf_counter()
             idx, ok, n = self._select(p.scene, np.asarray(ri.trajectories, np.float64), np.asarray(ri.cost))
             timings = {"ik": (t1 - t0) / P, "chain": (t2 - t1) / P, "check": time.perf_counter() - tc}

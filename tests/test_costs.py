@@ -511,3 +511,31 @@ def test_degenerate_everything_zero_is_nan_free(robot32):
         for t in (0, 1, 256):
             J, g = value_grad_j(traj, obs, t, cfg, robot, boxes)
             assert np.isfinite(float(J)) and np.all(np.isfinite(np.asarray(g)))
+
+
+def test_compact_obstacles_keeps_costs_and_gradient(robot32):
+    """Packing the real boxes into a small bucket: same J and gradient as the padded scene."""
+    robot, boxes = robot32
+    rng = np.random.default_rng(21)
+    traj = jnp.asarray(random_traj(rng, 8), jnp.float32)
+    lo, hi = obstacles_near_robot(rng, robot, boxes, np.asarray(traj), 5)
+    # real boxes scattered among 19 padding slots (as in a 40 + 40 padded scene)
+    slots = np.sort(rng.choice(24, 5, replace=False))
+    P_lo, P_hi, mask = np.zeros((24, 3)), np.zeros((24, 3)), np.zeros(24, bool)
+    P_lo[slots], P_hi[slots], mask[slots] = lo, hi, True
+    padded = make_obs(P_lo, P_hi, mask, jnp.float32)
+    small = costs.compact_obstacles(padded)
+    assert small.lo.shape == (8, 3) and int(np.sum(np.asarray(small.mask))) == 5
+    np.testing.assert_array_equal(np.asarray(small.lo)[:5], P_lo[slots].astype(np.float32))
+    assert costs.bucket_size(0) == 8 and costs.bucket_size(8) == 8 and costs.bucket_size(9) == 16
+    with pytest.raises(ValueError):
+        costs.compact_obstacles(padded, size=4)
+    cfg = costs.CostConfig.paper_default()
+    for t in (0, 120, 256):
+        a = value_grad_j(traj, padded, t, cfg, robot, boxes)
+        b = value_grad_j(traj, small, t, cfg, robot, boxes)
+        assert float(a[0]) > 0
+        assert float(b[0]) == pytest.approx(float(a[0]), rel=1e-6)
+        # float32 summation order differs (cancelling terms): compare at the array's scale
+        ga, gb = np.asarray(a[1]), np.asarray(b[1])
+        np.testing.assert_allclose(gb, ga, rtol=1e-5, atol=1e-6 * np.abs(ga).max())

@@ -61,7 +61,7 @@ def test_plan_selects_first_valid_in_cost_order(plan_and_planner):
     assert r.start_step == T and not r.goal_from_ik
     # independent re-check: re-run the chain's candidates through a fresh MuJoCo checker
     res = p._chain_jit(p.model.params, jnp.asarray(spec.start, jnp.float32), jnp.asarray(spec.goal_q, jnp.float32),
-                       planner.costs_lib.obstacle_aabbs(io.to_problem(spec).scene), jax.random.split(
+                       p.obstacles(io.to_problem(spec).scene), jax.random.split(
                            jax.random.PRNGKey(3))[1], p.cfg.guidance)
     checker = MeshChecker(io.to_problem(spec).scene)
     valid = [checker.check_trajectory(np.asarray(x, np.float64)).valid for x in res.trajectories]
@@ -106,7 +106,7 @@ def test_none_pass_returns_lowest_cost(plan_and_planner):
 def test_guidance_lowers_real_cost(tiny_model, plan_and_planner):
     p, spec, _ = plan_and_planner
     prob = io.to_problem(spec)
-    ob = planner.costs_lib.obstacle_aabbs(prob.scene)
+    ob = p.obstacles(prob.scene)  # the bucketed boxes plan() uses: the same executable
     start, goal = jnp.asarray(spec.start, jnp.float32), jnp.asarray(spec.goal_q, jnp.float32)
     got = []
     for w in (0.0, 0.5):

@@ -34,6 +34,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     t.add_argument("--size", type=int, default=1800, help="problems per test set")
     t.add_argument("--workers", type=int, default=1)
     t.add_argument("--time-limit", type=float, default=15.0, help="OMPL budget per problem (s)")
+    t.add_argument("--attempt-factor", type=float, default=1.5,
+                   help="problems generated per family = ceil(wanted x factor); a shortfall is reported")
     t.add_argument("--scenes", default=None, help=argparse.SUPPRESS)  # tests: e.g. "toy"
     t.set_defaults(func=run_testsets)
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
@@ -81,6 +83,7 @@ def run_testsets(args) -> int:
 
     mix = None if args.scenes is None else {s: 1 for s in args.scenes.split(",")}
     result = testsets.build_testsets(args.out, seed=args.seed, size=args.size, workers=args.workers,
-                                     time_limit=args.time_limit, mix=mix)
+                                     time_limit=args.time_limit, mix=mix,
+                                     attempt_factor=args.attempt_factor)
     print(json.dumps(result))
     return 0

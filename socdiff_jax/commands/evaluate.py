@@ -34,7 +34,9 @@ def register(parser) -> None:
     from socdiff_jax.evaluate import DEFAULT_TESTSETS_DIR
 
     parser.add_argument("--set", required=True, help="global, both, hybrid (in --testsets-dir) or a problem-set file")
-    parser.add_argument("--n", type=int, default=None, help="evaluate the first N problems (default: all)")
+    parser.add_argument("--n", type=int, default=None, help="evaluate N problems (default: all; see --select)")
+    parser.add_argument("--select", choices=("first", "spread"), default="first",
+                        help="with --n: the first N problems, or N evenly spaced ones (keeps the set's scene mix)")
     parser.add_argument("--testsets-dir", default=DEFAULT_TESTSETS_DIR,
                         help=f"folder of global.h5 / both.h5 / hybrid.h5 (default {DEFAULT_TESTSETS_DIR})")
     parser.add_argument("--out", default=None, help="evaluation folder (default runs/evaluate/<set>)")
@@ -75,13 +77,13 @@ def run(args) -> int:
         raise cli.InputError(f"--k: {args.k} must be >= 1")
     if args.n is not None and args.n < 1:
         raise cli.InputError(f"--n: {args.n} must be >= 1")
-    cfg = ev.EvaluateConfig(set=args.set, n=args.n, chunk=args.chunk, testsets_dir=args.testsets_dir,
+    cfg = ev.EvaluateConfig(set=args.set, n=args.n, select=args.select, chunk=args.chunk, testsets_dir=args.testsets_dir,
                             time_limit=args.time_limit, k=args.k, start=args.start, on=args.on, mode=args.mode,
                             w=args.w, lam=args.lam,
                             model_dir=args.model, seed=args.seed, use_goal_q=args.goal_q,
                             save_trajectories=args.save_trajectories)
     path = cfg.set_path()
-    problems = ev.load_problems(path, cfg.n, use_goal_q=cfg.use_goal_q)
+    problems = ev.load_problems(path, cfg.n, use_goal_q=cfg.use_goal_q, select=cfg.select)
     if not problems:
         raise cli.InputError(f"{path}: no problems")
     name = cfg.set if cfg.set in ev.NAMED_SETS else pathlib.Path(cfg.set).stem

@@ -1,0 +1,229 @@
+"""Planner speed: single-problem latency, batch throughput, the unguided floor, FLOPs, peak memory.
+
+Usage:
+  python benchmarks/bench_plan.py --set data/testsets/v1/global.h5 --out benchmarks/results/plan_X.json
+      [--model DIR] [--k 500] [--sections latency,floor,throughput,flops,peak]
+      [--buckets 0,8] [--P 8,16] [--n-latency 4] [--n-throughput 32] [--repeats 3] [--tag NAME]
+
+What each section measures (K samples, T = the model's steps, the full planner unless said):
+  latency    Planner.plan on n problems spread over the set (so every scene family is in), once
+             cold (compile) and `repeats` times warm with the same key: median total, chain, IK and
+             check seconds; whether the warm plans are bit-identical (determinism); for every
+             obstacle bucket in --buckets (0 = the scene's 80 padded boxes, 8 = real boxes packed).
+  floor      the same with guidance off (start="off"): the method's own speed floor.
+  throughput plan_batch with P problems per call over n problems, pipelined as `evaluate` runs
+             it (chunk c+1 launched before chunk c is checked); problems per second, warm only.
+  flops      XLA's FLOP count of one U-Net forward at batch K and of the costs (value; value and
+             gradient) at the measured bucket, combined into the FLOPs of one plan.
+  peak       measured bf16 and fp32 matmul rates of this device (8192^3), for the fraction of peak.
+Peak device memory (bytes in use, from the allocator) is read after every section.
+XLA_FLAGS in the environment are recorded, so variants (command buffers, deterministic ops) are
+separate runs of this script on the same machine.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import statistics
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from socdiff_jax import costs as costs_lib
+from socdiff_jax import evaluate as ev
+from socdiff_jax import guidance
+from socdiff_jax import planner as planner_lib
+from socdiff_jax.provenance import provenance
+
+
+def _peak_bytes() -> int | None:
+    stats = jax.local_devices()[0].memory_stats() or {}
+    return stats.get("peak_bytes_in_use")
+
+
+def _flops(compiled) -> float | None:
+    ca = compiled.cost_analysis()
+    if isinstance(ca, (list, tuple)):  # older jax: one dict per module
+        ca = ca[0] if ca else {}
+    return float(ca["flops"]) if ca and "flops" in ca else None
+
+
+def _median(xs):
+    return float(statistics.median(xs)) if xs else None
+
+
+def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynamic") -> dict:
+    """Cold and warm Planner.plan on each problem; medians over problems x repeats."""
+    cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=k, start=start), obstacle_bucket=bucket)
+    p = planner_lib.Planner(model_dir=model_dir, cfg=cfg)
+    rows = []
+    for i, spec in enumerate(problems):
+        key = jax.random.PRNGKey(100 + i)
+        t0 = time.perf_counter()
+        r0 = p.plan(spec, key)
+        cold = time.perf_counter() - t0
+        warm = [p.plan(spec, key) for _ in range(repeats)]
+        same = all(np.array_equal(w.trajectory, r0.trajectory) and np.array_equal(w.costs, r0.costs) for w in warm)
+        rows.append({
+            "scene": ev._scene_label(spec), "obstacles": int(np.sum(np.asarray(p.obstacles(
+                p._as_problem(spec).scene).mask))),
+            "cold_s": cold, "success": bool(r0.success), "start_step": int(r0.start_step),
+            "num_checked": int(r0.num_checked), "deterministic": bool(same),
+            "warm": [w.timings for w in warm],
+        })
+    flat = [t for r in rows for t in r["warm"]]
+    out = {"bucket": bucket, "start": start, "k": k, "rows": rows, "compiles": p.trace_count,
+           "median_total_s": _median([t["total"] for t in flat]),
+           "median_chain_s": _median([t["chain"] for t in flat]),
+           "median_ik_s": _median([t["ik"] for t in flat]),
+           "median_check_s": _median([t["check"] for t in flat]),
+           "deterministic": all(r["deterministic"] for r in rows),
+           "median_start_step": _median([r["start_step"] for r in rows]),
+           "peak_bytes": _peak_bytes()}
+    return out
+
+
+def throughput(model_dir, problems, k: int, P: int, bucket: int) -> dict:
+    """evaluate()'s pipelined batch loop over the problems twice: the second pass is all warm."""
+    import tempfile
+
+    cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=k), obstacle_bucket=bucket)
+    p = planner_lib.Planner(model_dir=model_dir, cfg=cfg)
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        ev.evaluate(problems, p, jax.random.PRNGKey(0), pathlib.Path(d) / "cold", chunk=P, progress=False)
+        cold = time.perf_counter() - t0
+        compiles = p.trace_count
+        t0 = time.perf_counter()
+        s = ev.evaluate(problems, p, jax.random.PRNGKey(0), pathlib.Path(d) / "warm", chunk=P, progress=False)
+        warm = time.perf_counter() - t0
+    assert p.trace_count == compiles, "the warm pass recompiled"
+    o = s["overall"]
+    return {"P": P, "bucket": bucket, "k": k, "problems": len(problems), "cold_pass_s": cold, "warm_pass_s": warm,
+            "problems_per_s": len(problems) / warm, "compiles": compiles,
+            "success_paper_pct": o.get("success_paper_pct"), "peak_bytes": _peak_bytes()}
+
+
+def flops(model_dir, k: int, bucket_sizes, start_step: float | None) -> dict:
+    """XLA FLOP counts: U-Net forward at batch k; costs value / value+grad at each bucket size."""
+    from socdiff_jax import checkpoint
+    from socdiff_jax import model as model_lib
+    from socdiff_jax.robot import geometry
+    from socdiff_jax.robot.kinematics import load_robot
+
+    m = checkpoint.load_model(model_dir or planner_lib.DEFAULT_MODEL_DIR)
+    H, T = 50, int(m.schedule.T)
+    x = jnp.zeros((k, H, 7), jnp.float32)
+    t = jnp.full((k,), T // 2, jnp.int32)
+    unet = _flops(jax.jit(lambda pr, x, t: model_lib.apply(pr, m.model_cfg, x, t)).lower(m.params, x, t).compile())
+    robot = load_robot()
+    boxes = geometry.link_boxes(robot)
+    ccfg = costs_lib.CostConfig.paper_default()
+    out = {"k": k, "T": T, "unet_forward": unet, "costs": {}}
+    for B in bucket_sizes:
+        ob = costs_lib.ObstacleBoxes(lo=jnp.zeros((B, 3)), hi=jnp.ones((B, 3)), mask=jnp.ones((B,), bool))
+        val = _flops(jax.jit(costs_lib.batched_sum_of_costs).lower(x, ob, 100, ccfg, robot, boxes).compile())
+        vg = _flops(jax.jit(costs_lib.batched_value_and_gradient).lower(x, ob, 100, ccfg, robot, boxes).compile())
+        entry = {"value": val, "value_and_grad": vg}
+        if None not in (unet, val, vg) and start_step is not None:
+            s = float(start_step)
+            # T forwards; the detector's value-only costs at the T - s unguided steps; value and
+            # gradient at the s guided steps; the final costs at t = 0.
+            entry["plan_flops"] = T * unet + (T - s + 1) * val + s * vg
+        out["costs"][str(B)] = entry
+    return out
+
+
+def peak() -> dict:
+    """Measured matmul rates (FLOP/s) at 8192^3, bf16 and fp32 (highest precision), median of 10."""
+    out = {}
+    n = 8192
+    for name, dt, prec in (("bf16", jnp.bfloat16, None), ("fp32", jnp.float32, jax.lax.Precision.HIGHEST)):
+        ka, kb = jax.random.split(jax.random.PRNGKey(0))
+        a = jax.random.normal(ka, (n, n), dt)
+        b = jax.random.normal(kb, (n, n), dt)
+        f = jax.jit(lambda a, b: jnp.dot(a, b, precision=prec))
+        jax.block_until_ready(f(a, b))
+        ts = []
+        for _ in range(10):
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(a, b))
+            ts.append(time.perf_counter() - t0)
+        out[f"matmul_{name}_flops_per_s"] = 2 * n**3 / statistics.median(ts)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--set", required=True, help="test-set file (problems are spread over it)")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--model", default=None, help="model directory (default: the shipped model)")
+    ap.add_argument("--k", type=int, default=500)
+    ap.add_argument("--sections", default="latency,floor,throughput,flops,peak")
+    ap.add_argument("--buckets", default="0,8", help="obstacle buckets for the latency section")
+    ap.add_argument("--P", default="8,16", help="problems per batch for the throughput section")
+    ap.add_argument("--n-latency", type=int, default=4)
+    ap.add_argument("--n-throughput", type=int, default=32)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--tag", default="default")
+    a = ap.parse_args(argv)
+    sections = a.sections.split(",")
+    res = dict(provenance(), tag=a.tag, xla_flags=os.environ.get("XLA_FLAGS", ""), set=a.set, k=a.k,
+               devices=[str(d) for d in jax.devices()])
+    out = pathlib.Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+
+    def save():
+        tmp = out.with_name(out.name + ".tmp")
+        tmp.write_text(json.dumps(res, indent=1, default=str))
+        os.replace(tmp, out)
+
+    lat_problems = ev.load_problems(a.set, a.n_latency, select="spread")
+    start_step = None
+    if "latency" in sections:
+        res["latency"] = []
+        for b in [int(x) for x in a.buckets.split(",")]:
+            r = latency(a.model, lat_problems, a.k, b, a.repeats)
+            res["latency"].append(r)
+            start_step = r["median_start_step"]
+            print(json.dumps({"section": "latency", "bucket": b, "total_s": r["median_total_s"],
+                              "chain_s": r["median_chain_s"], "ik_s": r["median_ik_s"], "check_s": r["median_check_s"],
+                              "deterministic": r["deterministic"], "start": start_step}), flush=True)
+            save()
+    if "floor" in sections:
+        b = int(a.buckets.split(",")[-1])
+        r = latency(a.model, lat_problems, a.k, b, a.repeats, start="off")
+        res["floor"] = r
+        print(json.dumps({"section": "floor", "bucket": b, "total_s": r["median_total_s"],
+                          "chain_s": r["median_chain_s"]}), flush=True)
+        save()
+    if "throughput" in sections:
+        res["throughput"] = []
+        tp_problems = ev.load_problems(a.set, a.n_throughput, select="spread")
+        b = int(a.buckets.split(",")[-1]) or 8
+        for P in [int(x) for x in a.P.split(",")]:
+            r = throughput(a.model, tp_problems, a.k, P, b)
+            res["throughput"].append(r)
+            print(json.dumps({"section": "throughput", **{k: r[k] for k in ("P", "bucket", "problems_per_s",
+                                                                                 "warm_pass_s", "compiles")}}), flush=True)
+            save()
+    if "flops" in sections:
+        res["flops"] = flops(a.model, a.k, (80, 8, 16, 24, 40), start_step)
+        print(json.dumps({"section": "flops", "unet": res["flops"]["unet_forward"],
+                          "plan_flops_B8": res["flops"]["costs"]["8"].get("plan_flops")}), flush=True)
+        save()
+    if "peak" in sections:
+        res["peak"] = peak()
+        print(json.dumps({"section": "peak", **res["peak"]}), flush=True)
+    res["peak_bytes_end"] = _peak_bytes()
+    save()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
