@@ -68,7 +68,9 @@ def _write_set(dest: pathlib.Path, arrays: dict, name: str, seed: int) -> None:
     tmp = dest.with_name(dest.name + ".tmp")
     with h5py.File(tmp, "w") as f:
         for k, v in arrays.items():
-            f.create_dataset(k, data=v)
+            # gzip: the padded obstacle arrays are mostly zeros (a 1,800-problem set shrinks ~5x);
+            # the checksum is over the arrays, so it does not depend on the compression
+            f.create_dataset(k, data=v, **({"compression": "gzip", "compression_opts": 6} if v.ndim else {}))
         f.attrs["format"] = "socdiff.testset/1"
         f.attrs["rule"] = name
         f.attrs["seed"] = seed
