@@ -1,7 +1,10 @@
 """Evaluate one planner on several test sets in one process (one compile for every set).
 
 Usage: python3 benchmarks/device/eval_sets.py MODEL_DIR TESTSETS_DIR OUT_DIR N CHUNK TIME_LIMIT_S [variant ...]
-variant: dynamic (the paper's method, default), off (unguided), fixed:S, xt (guidance on x_t).
+variant: dynamic (the paper's method, default), off (unguided), fixed:S, xt (guidance on x_t, dynamic
+start), xt:S (on x_t from a fixed start S, MPD-style), ensemble (EDMP-style), single:I (guide I only).
+N problems are spread evenly over each set (its scene mix kept). Env: SOCDIFF_EVAL_K, SOCDIFF_BUCKET,
+SOCDIFF_SETS (comma list, default both,global,hybrid).
 Each variant runs on every set (global, both, hybrid) that exists in TESTSETS_DIR, as far as the
 time limit allows; summaries go to OUT_DIR/<variant>/<set>/summary.{json,md}.
 """
@@ -18,6 +21,8 @@ from socdiff_jax import guidance, planner as planner_lib
 
 
 K = int(os.environ.get("SOCDIFF_EVAL_K", "500"))  # smaller only for CPU dry runs
+BUCKET = int(os.environ.get("SOCDIFF_BUCKET", "16"))  # obstacle bucket (PlannerConfig.obstacle_bucket)
+SETS = os.environ.get("SOCDIFF_SETS", "both,global,hybrid").split(",")
 
 
 def gcfg(variant: str) -> guidance.GuidanceConfig:
@@ -27,6 +32,12 @@ def gcfg(variant: str) -> guidance.GuidanceConfig:
         return guidance.GuidanceConfig(K=K, start=int(variant.split(":")[1]))
     if variant == "xt":
         return guidance.GuidanceConfig(K=K, on="xt")
+    if variant.startswith("xt:"):  # guidance on x_t from a fixed start (MPD-style)
+        return guidance.GuidanceConfig(K=K, on="xt", start=int(variant.split(":")[1]))
+    if variant == "ensemble":
+        return guidance.GuidanceConfig(K=K, mode="ensemble")
+    if variant.startswith("single:"):  # one guide's cost only, e.g. single:0
+        return guidance.GuidanceConfig(K=K, mode=variant)
     return guidance.GuidanceConfig(K=K)
 
 
@@ -36,8 +47,9 @@ def main() -> int:
     variants = sys.argv[7:] or ["dynamic"]
     t0 = time.perf_counter()
     for variant in variants:
-        p = planner_lib.Planner(model_dir=model_dir, cfg=planner_lib.PlannerConfig(guidance=gcfg(variant)))
-        for name in ("both", "global", "hybrid"):
+        p = planner_lib.Planner(model_dir=model_dir, cfg=planner_lib.PlannerConfig(guidance=gcfg(variant),
+                                                                                    obstacle_bucket=BUCKET))
+        for name in SETS:
             path = ts_dir / f"{name}.h5"
             if not path.is_file():
                 continue
@@ -45,8 +57,9 @@ def main() -> int:
             if left < 20:
                 print(f"time limit: skipping {variant}/{name}")
                 continue
-            problems = ev.load_problems(path, n)
-            meta = {"set": name, "set_file": str(path), "variant": variant, "model_dir": model_dir, "k": K}
+            problems = ev.load_problems(path, n, select="spread")
+            meta = {"set": name, "set_file": str(path), "variant": variant, "model_dir": model_dir, "k": K,
+                    "select": "spread", "obstacle_bucket": BUCKET}
             s = ev.evaluate(problems, p, jax.random.PRNGKey(0), out_dir / variant / name, chunk=chunk,
                             progress=False, time_limit=left, meta=meta)
             o = s["overall"]
