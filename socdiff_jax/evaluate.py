@@ -429,6 +429,13 @@ def _clear(out_dir: pathlib.Path) -> None:
             p.unlink()
 
 
+def _warn_batch(c: int, exc: Exception) -> None:
+    import warnings
+
+    warnings.warn(f"evaluate: plan_batch failed on chunk {c} ({type(exc).__name__}: {exc}); "
+                  "planning its problems one by one", stacklevel=3)
+
+
 def _plan_chunk(planner, specs: list, key, c: int, P: int, pad: bool):
     """Plan one chunk -> (results or None each, errors each, wall seconds, compiled flag)."""
     import jax
@@ -445,10 +452,7 @@ def _plan_chunk(planner, specs: list, key, c: int, P: int, pad: bool):
         try:
             results = list(planner.plan_batch(batch, key_c))[: len(specs)]
         except Exception as exc:  # noqa: BLE001  (one bad problem spoils the batch: plan them one by one below)
-            import warnings
-
-            warnings.warn(f"evaluate: plan_batch failed on chunk {c} ({type(exc).__name__}: {exc}); "
-                          "planning its problems one by one", stacklevel=2)
+            _warn_batch(c, exc)
             batched = False
     if not batched:
         for j, s in enumerate(specs):
@@ -555,7 +559,8 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
                         traces0 = getattr(planner, "trace_count", None)
                         try:
                             handle = planner.launch_batch(batch, jax.random.fold_in(key, c))
-                        except Exception:  # noqa: BLE001  (planned one by one below, errors recorded)
+                        except Exception as exc:  # noqa: BLE001  (planned one by one below, errors recorded)
+                            _warn_batch(c, exc)
                             handle = None
                         traces1 = getattr(planner, "trace_count", None)
                         nxt = (c, r, specs, handle, traces0 is not None and traces1 is not None and traces1 > traces0)
@@ -566,7 +571,8 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
                         try:
                             results = list(planner.finish_batch(phandle))[: len(pspecs)]
                             errors = [None] * len(pspecs)
-                        except Exception:  # noqa: BLE001
+                        except Exception as exc:  # noqa: BLE001
+                            _warn_batch(pc, exc)
                             results = None
                     if results is None:
                         results, errors, _, _ = _plan_chunk(planner, pspecs, key, pc, 1, False)

@@ -95,6 +95,23 @@ class FakePlanner:
         return self._result(spec)
 
 
+class PipelinedFake(FakePlanner):
+    """FakePlanner with evaluate's two-phase interface; records the launch/finish order."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.events = []
+
+    def launch_batch(self, specs, key):
+        ids = [s.extra["fake_id"] for s in specs]
+        self.events.append(("launch", ids))
+        return {"out": self.plan_batch(specs, key), "ids": ids}
+
+    def finish_batch(self, handle):
+        self.events.append(("finish", handle["ids"]))
+        return handle["out"]
+
+
 @pytest.fixture(scope="module")
 def specs():
     return [_spec(c) for c in CASES]
@@ -375,3 +392,29 @@ def test_wild_trajectory_check_is_capped(specs):
     assert not r["within_joint_limits"] and not r["success_mpinets"]
     r = ev.score_trajectory(specs[0], CASES[0][3])  # an ordinary one keeps the default step
     assert r["check_resolution_rad"] == 0.05 and r["success_mpinets"]
+
+
+def test_pipelined_evaluation_equals_plain(reference_run, specs, tmp_path):
+    """launch/finish planners: chunk c+1 is launched before chunk c is finished; same records."""
+    _, ref_summary, ref_planner = reference_run
+    p = PipelinedFake()
+    s = ev.evaluate(specs, p, jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, meta={"set": "fake"})
+    assert [e[0] for e in p.events] == ["launch", "launch", "finish", "finish"]
+    assert p.events[1][1] != p.events[2][1]  # the second launch precedes the first finish
+    assert [ids for ids, _ in p.calls] == [ids for ids, _ in ref_planner.calls]
+    for a, b in zip(p.calls, ref_planner.calls):
+        np.testing.assert_array_equal(a[1], b[1])  # the same per-chunk keys
+    assert s["overall"]["success_paper_pct"] == ref_summary["overall"]["success_paper_pct"]
+    ref_recs = ev.read_results(reference_run[0])
+    recs = ev.read_results(tmp_path)
+    keys = ("index", "digest", "success_paper", "success_mpinets", "start_step")
+    assert [{k: r.get(k) for k in keys} for r in recs] == [{k: r.get(k) for k in keys} for r in ref_recs]
+
+
+def test_pipelined_errors_fall_back_per_problem(specs, tmp_path):
+    with pytest.warns(UserWarning, match="plan_batch failed on chunk 0"):
+        s = ev.evaluate(specs, PipelinedFake(bad_ids={"3cm"}), jax.random.PRNGKey(0), tmp_path, chunk=2,
+                        progress=False)
+    recs = ev.read_results(tmp_path)
+    assert [r["error"] is not None for r in recs] == [False, True, False, False]
+    assert s["overall"]["errors"] == 1
