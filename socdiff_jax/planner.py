@@ -83,6 +83,7 @@ class PlanResult:
       goal_from_ik: the goal came from IK; ik_ok: IK found a solution (else the best try).
       timings: seconds per stage: "ik", "chain", "check", "total".
       message: a one-line summary (says when no candidate passed).
+      candidates: (K, H, 7) radians, float32, every sample of the chain (what the viewer draws).
     """
 
     trajectory: np.ndarray
@@ -98,6 +99,7 @@ class PlanResult:
     ik_ok: bool
     timings: dict
     message: str
+    candidates: np.ndarray | None = None
 
 
 def config_intersection_volume(robot, boxes, q: jax.Array, obstacles: costs_lib.ObstacleBoxes) -> jax.Array:
@@ -264,7 +266,7 @@ class Planner:
             trajectory=np.asarray(r.trajectories[idx], np.float64), index=idx, costs=cost,
             start_step=int(r.start_step), u_curve=np.asarray(r.u_curve), u_ema_curve=np.asarray(r.u_ema_curve),
             success=ok, num_checked=n, goal_q=goal_q, goal_from_ik=from_ik, ik_ok=ik_ok, timings=timings,
-            message=msg)
+            message=msg, candidates=np.asarray(r.trajectories, np.float32))
 
     def plan(self, problem, key) -> PlanResult:
         """Plan one problem (ProblemSpec or Problem) with PRNG key."""

@@ -7,7 +7,11 @@ endpoints the input is clean, so there is no noise to predict).
 
 Parallelism: a 1-D Mesh over jax.devices() with axis "data"; the data set and the
 TrainState are replicated, each batch is sharded on its leading axis, and XLA inserts
-the gradient all-reduce. The same code runs on one device.
+the gradient all-reduce. The same code runs on one device, and on several processes
+(hosts) after socdiff_jax.distributed.initialize(): the mesh then spans every process's
+devices, every process runs the same steps, and process 0 alone writes the shared files
+(config.json, metrics.jsonl, the export, summary.json); orbax checkpoints are written
+by all processes together.
 
 Determinism and resume: every random draw (batch indices, t, noise) comes from
 TrainState.key, which is checkpointed with step, params, opt_state and ema_params; a
@@ -20,6 +24,7 @@ import dataclasses
 import functools
 import json
 import math
+import os
 import pathlib
 import time
 
@@ -202,9 +207,26 @@ def sample_batch(data: jax.Array, key: jax.Array, batch: int) -> jax.Array:
 
 
 def make_mesh(devices=None) -> Mesh:
-    """1-D data-parallel mesh (axis "data") over devices (default: all local devices)."""
-    devices = jax.local_devices() if devices is None else devices
+    """1-D data-parallel mesh (axis "data") over devices (default: every device of every process)."""
+    devices = jax.devices() if devices is None else devices
     return Mesh(np.asarray(devices), ("data",))
+
+
+def _sync(name: str) -> None:
+    """Barrier across processes (no-op in one process): files written before it are complete after it."""
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices(name)
+
+
+def _over_time(over: bool) -> bool:
+    """Process 0's time-limit decision, shared by all: hosts whose clocks disagree must stop together."""
+    if jax.process_count() == 1:
+        return over
+    from jax.experimental import multihost_utils
+
+    return bool(multihost_utils.broadcast_one_to_all(np.asarray(over)))
 
 
 @functools.lru_cache(maxsize=8)
@@ -366,7 +388,7 @@ def train(cfg: TrainConfig, data, out_dir, *, resume: bool = True, progress: boo
       stop_at_step: stop (with a checkpoint) when this step is reached, before cfg.steps.
       time_limit_s: stop (with a checkpoint) after this much wall time, e.g. a job limit.
       data_key: HDF5/npz field (see load_trajectories).
-      devices: devices of the data-parallel mesh (default all local devices).
+      devices: devices of the data-parallel mesh (default every device of every process).
     Returns:
       TrainSummary.
     """
@@ -374,6 +396,7 @@ def train(cfg: TrainConfig, data, out_dir, *, resume: bool = True, progress: boo
     from tqdm.auto import tqdm
 
     t_start = time.perf_counter()
+    primary = jax.process_index() == 0  # the one writer of the files all processes share
     out = pathlib.Path(out_dir).absolute()
     out.mkdir(parents=True, exist_ok=True)
     if isinstance(data, (str, pathlib.Path)):
@@ -394,9 +417,11 @@ def train(cfg: TrainConfig, data, out_dir, *, resume: bool = True, progress: boo
         raise InputError(f"file {ckdir}: checkpoints exist; pass resume or use a new out dir")
     if latest is not None and cfg_path.is_file():
         _check_resumable(json.loads(cfg_path.read_text()).get("train", {}), cfg, cfg_path)
+    _sync("socdiff_train_config_read")  # every process has read the old config before it is replaced
 
     meta = {"normalised": cfg.normalise, "horizon": cfg.model.horizon}
-    checkpoint.write_config(cfg_path, cfg.model, cfg.diffusion, meta, train=cfg.to_dict())
+    if primary:
+        checkpoint.write_config(cfg_path, cfg.model, cfg.diffusion, meta, train=cfg.to_dict())
 
     mesh = make_mesh(devices)
     repl = NamedSharding(mesh, P())
@@ -413,17 +438,19 @@ def train(cfg: TrainConfig, data, out_dir, *, resume: bool = True, progress: boo
 
     metrics_path = out / "metrics.jsonl"
     records = _read_metrics(metrics_path, start_step)
-    metrics_path.write_text("".join(json.dumps(r) + "\n" for r in records))
+    _sync("socdiff_train_metrics_read")
+    if primary:
+        metrics_path.write_text("".join(json.dumps(r) + "\n" for r in records))
     end_step = cfg.steps if stop_at_step is None else min(cfg.steps, stop_at_step)
 
     num_params = model.count_params(state.params)
     window, run_records = [], []
     compile_s, steady_t, steady_n = 0.0, 0.0, 0
     t_window = time.perf_counter()
-    bar = tqdm(total=cfg.steps, initial=start_step, disable=not progress, desc="train", unit="step")
+    bar = tqdm(total=cfg.steps, initial=start_step, disable=not progress or not primary, desc="train", unit="step")
     step = start_step
     stopped_early = False
-    with open(metrics_path, "a") as mf:
+    with open(metrics_path if primary else os.devnull, "a") as mf:
         while step < end_step:
             t0 = time.perf_counter()
             state, m = iteration(state, data_dev)
@@ -462,7 +489,8 @@ def train(cfg: TrainConfig, data, out_dir, *, resume: bool = True, progress: boo
             if not window:
                 t_window = time.perf_counter()  # checkpoint time stays out of samples/s
             bar.update(1)
-            if time_limit_s is not None and time.perf_counter() - t_start > time_limit_s and step < end_step:
+            if (time_limit_s is not None and step < end_step
+                    and _over_time(time.perf_counter() - t_start > time_limit_s)):
                 stopped_early = True
                 break
     bar.close()
@@ -478,9 +506,12 @@ def train(cfg: TrainConfig, data, out_dir, *, resume: bool = True, progress: boo
     model_dir = None
     if step > 0:
         final = state.ema_params if cfg.ema_decay else state.params
-        model_dir = str(checkpoint.save_model(out / checkpoint.EXPORT_DIR, final, cfg.model, cfg.diffusion,
-                                              dict(meta, step=step, use_ema=bool(cfg.ema_decay),
-                                                   complete=not stopped_early)))
+        model_dir = str(out / checkpoint.EXPORT_DIR)
+        if primary:
+            model_dir = str(checkpoint.save_model(out / checkpoint.EXPORT_DIR, final, cfg.model, cfg.diffusion,
+                                                  dict(meta, step=step, use_ema=bool(cfg.ema_decay),
+                                                       complete=not stopped_early)))
+        _sync("socdiff_train_export")  # no process returns before the export exists
     all_recs = records + run_records
     summary = TrainSummary(
         steps=step, resumed_from=start_step,
@@ -492,5 +523,7 @@ def train(cfg: TrainConfig, data, out_dir, *, resume: bool = True, progress: boo
         stopped_early=stopped_early)
     from socdiff_jax import provenance
 
-    (out / "summary.json").write_text(json.dumps(dict(dataclasses.asdict(summary), **provenance.provenance()), indent=2))
+    if primary:
+        (out / "summary.json").write_text(json.dumps(dict(dataclasses.asdict(summary), **provenance.provenance()),
+                                                     indent=2))
     return summary

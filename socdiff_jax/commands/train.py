@@ -47,8 +47,14 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    from socdiff_jax import cli, diffusion, model, train
+    from socdiff_jax import cli, diffusion, distributed, model, train
 
+    try:
+        # A multi-host job (SOCDIFF_COORDINATOR / _NUM_PROCESSES / _PROCESS_ID, docs/multihost.md)
+        # must be joined before the first JAX computation; a no-op when they are unset.
+        dist = distributed.initialize()
+    except ValueError as exc:
+        raise cli.InputError(f"environment: {exc}") from exc
     d = train.TrainConfig()
 
     def pick(value, default):
@@ -78,7 +84,11 @@ def run(args) -> int:
     except FloatingPointError as exc:
         print(f"socdiff train: {exc}; see {args.out}/metrics.jsonl (resume restarts from the last checkpoint)")
         return cli.EXIT_NUMERICAL
+    if not dist.is_primary:
+        return cli.EXIT_OK  # process 0 prints the report
     print(f"socdiff train: {args.out}")
+    if dist.process_count > 1:
+        print(f"  processes   {dist.process_count}, {dist.global_device_count} devices")
     print(f"  data        {args.data}: {data.shape[0]} trajectories x {data.shape[1]} waypoints")
     print(f"  model       dims {list(cfg.model.dims)}, {s.num_params:,} parameters, {cfg.model.dtype}")
     print(f"  diffusion   T={cfg.diffusion.T} {cfg.diffusion.kind}, "
