@@ -13,13 +13,13 @@ import sys
 #: (subcommand, module, one-line help), in pipeline order.
 COMMANDS = (
     ("problems", "socdiff_jax.commands.problems", "generate and inspect planning problems"),
-    ("render", "socdiff_jax.commands.render", "draw a problem (and a trajectory) to PNG"),
+    ("render", "socdiff_jax.commands.render", "draw a problem (and a trajectory) to PNG or an animated GIF"),
     ("check", "socdiff_jax.commands.check", "mesh-check a trajectory against a problem"),
     ("data", "socdiff_jax.commands.data", "generate expert trajectories and test sets"),
     ("train", "socdiff_jax.commands.train", "train the diffusion model"),
     ("plan", "socdiff_jax.commands.plan", "plan a problem with the guided diffusion planner"),
     ("evaluate", "socdiff_jax.commands.evaluate", "evaluate the planner on a test set"),
-    ("bench", "socdiff_jax.commands.bench", "time the planner's stages"),
+    ("bench", "socdiff_jax.commands.bench", "run a benchmark (planner latency and throughput, costs, checks, training)"),
     ("view", "socdiff_jax.commands.view", "web viewer of a problem and its plan"),
 )
 
