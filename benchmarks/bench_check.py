@@ -128,7 +128,7 @@ def sphere_agreement(rng, scenes: int = 10, configs: int = 400) -> dict:
     return out
 
 
-def bench_mjx(rng, K: int, H: int) -> dict:
+def bench_mjx(rng, K: int, H: int, save=None) -> dict:
     import jax
     import jax.numpy as jnp
 
@@ -137,7 +137,7 @@ def bench_mjx(rng, K: int, H: int) -> dict:
     scene = random_scene(rng, num_cuboids=20, num_cylinders=5)
     qs = jnp.asarray(random_configs(rng, K * H).reshape(K, H, 7), jnp.float32)
     out = {"backend": jax.default_backend(), "K": K, "H": H}
-    for simplified in (False, True):
+    for simplified in (True, False):  # simplified first: it compiles faster, and a cut run keeps it
         tag = "simplified" if simplified else "full"
         ms = mjx_check.make_mjx_scene(scene, simplified=simplified)
         t = time.perf_counter()
@@ -148,12 +148,15 @@ def bench_mjx(rng, K: int, H: int) -> dict:
         ref = MeshChecker(scene, simplified=simplified).config_report(np.asarray(qs).reshape(-1, 7))
         out[f"{tag}_env_agreement_with_mujoco_cpu"] = float(np.mean(np.asarray(env).reshape(-1) == ref["env_free"]))
         out[f"{tag}_self_agreement_with_mujoco_cpu"] = float(np.mean(np.asarray(slf).reshape(-1) == ref["self_free"]))
+        if save is not None:
+            save(out)
     return out
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mjx", action="store_true", help="also time MJX even on CPU (slow compile)")
+    ap.add_argument("--mjx-only", action="store_true", help="skip the CPU section (device runs)")
     ap.add_argument("--K", type=int, default=500)
     ap.add_argument("--H", type=int, default=50)
     ap.add_argument("--out", default=str(RESULTS), help="folder for the JSON result")
@@ -161,7 +164,8 @@ def main() -> int:
     rng = np.random.default_rng(0)
     result = {"machine": machine(), "cpu_machine": cpu_name(), "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
               "commit": commit(), "load_average_1min": os.getloadavg()[0]}
-    result["cpu"] = bench_cpu(rng)
+    if not args.mjx_only:
+        result["cpu"] = bench_cpu(rng)
     name = "bench_check.json"
     try:
         import jax
@@ -169,9 +173,18 @@ def main() -> int:
         on_gpu = jax.default_backend() == "gpu"
     except Exception:  # noqa: BLE001
         on_gpu = False
-    if on_gpu or args.mjx:
-        result["mjx"] = bench_mjx(rng, args.K, args.H)
-        name = f"bench_check_{result['mjx']['backend']}.json"
+    if on_gpu or args.mjx or args.mjx_only:
+        import jax
+
+        name = f"bench_check_{jax.default_backend()}.json"
+
+        def save(part):
+            result["mjx"] = part
+            out = pathlib.Path(args.out)
+            out.mkdir(parents=True, exist_ok=True)
+            (out / name).write_text(json.dumps(result, indent=1))
+
+        result["mjx"] = bench_mjx(rng, args.K, args.H, save)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / name).write_text(json.dumps(result, indent=1))

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Session 2, device call A: the full training recipe (Adam, bf16, 2,500 steps at batch 16,384) and its
-# wall time; normalised vs raw joint space at an equal 1,000-step budget, each evaluated on the pilot
-# global set (60 problems, K = 500). CPU cores 4-15 finish the v1 test sets meanwhile (the dresser
+# wall time; normalised vs raw joint space at an equal 800-step budget, each evaluated on the pilot
+# global set (60 problems, K = 500); then MJX 500 x 50 with simplified and full hulls (#4). CPU cores 4-15 finish the v1 test sets meanwhile (the dresser
 # family; the other families' shards are carried). Results persist in .devcache/ for the next call
 # on a warm machine and are packed into $OUT after every stage.
 source benchmarks/device/common.sh
@@ -9,7 +9,7 @@ ROOT=$PWD; C=$ROOT/.devcache; mkdir -p $C
 export PYTHONPATH=$ROOT/.devcarry/src:/tmp/site
 cd .devcarry/src
 mkdir -p $C/v1 && tar xzf $ROOT/.devcarry/v1runs.tgz -C $C/v1
-( JAX_PLATFORMS=cpu OMP_NUM_THREADS=1 taskset -c 4-15 timeout ${TS_S:-560} python3 -m socdiff_jax data testsets \
+( JAX_PLATFORMS=cpu OMP_NUM_THREADS=1 taskset -c 4-15 timeout ${TS_S:-575} python3 -m socdiff_jax data testsets \
     --out $C/v1 --size 1800 --workers 12 --attempt-factor 1.6 > $W/logs/testsets.log 2>&1; \
   echo "testsets rc=$?" >> $W/logs/testsets.log ) &
 python3 benchmarks/device/prep_data.py /tmp/train.npy $ROOT/.devdata/*.npz 2>&1 | tail -1
@@ -25,16 +25,19 @@ tr() {  # name, extra args
 }
 tr full --time-limit ${FULL_S:-240}
 tar czf "$OUT/model_full.tgz" -C $C/models full; pack
-tr norm1k --steps 1000 --time-limit 100
-tr raw1k --steps 1000 --raw --time-limit 100
+tr norm1k --steps 800 --time-limit 80
+tr raw1k --steps 800 --raw --time-limit 80
 pack
 mkdir -p /tmp/pilotg && ln -sf $ROOT/data/testsets/pilot/global.h5 /tmp/pilotg/global.h5
 for m in norm1k raw1k; do
-  SOCDIFF_SETS=global taskset -c 0-3 timeout ${EVAL_S:-75} python3 benchmarks/device/eval_sets.py $C/models/$m /tmp/pilotg \
-    $W/eval_space/$m 60 20 $(( ${EVAL_S:-75} - 8 )) dynamic 2>&1 | grep '^{\|limit\|Error' | cut -c1-400
+  SOCDIFF_SETS=global taskset -c 0-3 timeout ${EVAL_S:-60} python3 benchmarks/device/eval_sets.py $C/models/$m /tmp/pilotg \
+    $W/eval_space/$m 60 20 $(( ${EVAL_S:-60} - 8 )) dynamic 2>&1 | grep '^{\|limit\|Error' | cut -c1-400
   echo "eval $m done at $(elapsed) s"
 done
 pack
+LEFT=$(( 585 - $(elapsed) )); echo "mjx with ${LEFT} s left"
+[ $LEFT -gt 60 ] && taskset -c 0-3 timeout $LEFT python3 benchmarks/bench_check.py --mjx-only --out $W/bench > $W/logs/mjx.log 2>&1
+grep -A12 '"mjx"' $W/bench/bench_check_gpu.json | head -14; pack
 wait; tail -c 300 $W/logs/testsets.log; echo
 for s in global both hybrid; do cp $C/v1/$s.h5 $W/ 2>/dev/null; done; cp $C/v1/*.json $W/ 2>/dev/null
 pack; echo "total $(elapsed) s"
