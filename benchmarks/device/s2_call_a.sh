@@ -1,17 +1,12 @@
 #!/usr/bin/env bash
 # Session 2, device call A: the full training recipe (Adam, bf16, 2,500 steps at batch 16,384) and its
 # wall time; normalised vs raw joint space at an equal 800-step budget, each evaluated on the pilot
-# global set (60 problems, K = 500); then MJX 500 x 50 with simplified and full hulls (#4). CPU cores 4-15 finish the v1 test sets meanwhile (the dresser
-# family; the other families' shards are carried). Results persist in .devcache/ for the next call
+# global set (60 problems, K = 500); then MJX 500 x 50 with simplified and full hulls (#4). (The v1 test sets are built on the CPU machine.) Results persist in .devcache/ for the next call
 # on a warm machine and are packed into $OUT after every stage.
 source benchmarks/device/common.sh
 ROOT=$PWD; C=$ROOT/.devcache; mkdir -p $C
 export PYTHONPATH=$ROOT/.devcarry/src:/tmp/site
 cd .devcarry/src
-mkdir -p $C/v1 && tar xzf $ROOT/.devcarry/v1runs.tgz -C $C/v1
-( JAX_PLATFORMS=cpu OMP_NUM_THREADS=1 taskset -c 4-15 timeout ${TS_S:-575} python3 -m socdiff_jax data testsets \
-    --out $C/v1 --size 1800 --workers 12 --attempt-factor 1.6 > $W/logs/testsets.log 2>&1; \
-  echo "testsets rc=$?" >> $W/logs/testsets.log ) &
 python3 benchmarks/device/prep_data.py /tmp/train.npy $ROOT/.devdata/*.npz 2>&1 | tail -1
 tr() {  # name, extra args
   local name=$1; shift
@@ -38,6 +33,4 @@ pack
 LEFT=$(( 585 - $(elapsed) )); echo "mjx with ${LEFT} s left"
 [ $LEFT -gt 60 ] && taskset -c 0-3 timeout $LEFT python3 benchmarks/bench_check.py --mjx-only --out $W/bench > $W/logs/mjx.log 2>&1
 grep -A12 '"mjx"' $W/bench/bench_check_gpu.json | head -14; pack
-wait; tail -c 300 $W/logs/testsets.log; echo
-for s in global both hybrid; do cp $C/v1/$s.h5 $W/ 2>/dev/null; done; cp $C/v1/*.json $W/ 2>/dev/null
 pack; echo "total $(elapsed) s"
