@@ -368,10 +368,36 @@ def _read_metrics(path: pathlib.Path, upto: int) -> list[dict]:
     recs = []
     for line in path.read_text().splitlines():
         if line.strip():
-            r = json.loads(line)
-            if r["step"] <= upto:
+            try:
+                r = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # torn by a kill mid-append; steps after the checkpoint are re-logged anyway
+            if isinstance(r, dict) and isinstance(r.get("step"), int) and r["step"] <= upto:
                 recs.append(r)
     return recs
+
+
+def _restore_newest_readable(mngr, target, ckdir) -> tuple[int | None, dict | None]:
+    """(step, raw) of the newest checkpoint that restores; torn newer ones are warned about and deleted."""
+    import warnings
+
+    import orbax.checkpoint as ocp
+
+    steps = sorted(mngr.all_steps(), reverse=True)
+    for i, s in enumerate(steps):
+        try:
+            raw = mngr.restore(s, args=ocp.args.StandardRestore(target))
+        except Exception as exc:  # noqa: BLE001 - orbax/tensorstore raise many types for a torn checkpoint
+            warnings.warn(f"{ckdir}/{s}: cannot restore ({type(exc).__name__}: {exc}); trying an older one",
+                          stacklevel=2)
+            continue
+        for torn in steps[:i]:  # the resumed run saves these steps again: clear the torn copies
+            mngr.delete(torn)
+        return s, raw
+    if steps:
+        raise InputError(f"file {ckdir}: none of the checkpoints {steps} can be restored (torn?); "
+                         "use a new out dir or delete them")
+    return None, None
 
 
 def train(cfg: TrainConfig, data, out_dir, *, resume: bool = True, progress: bool = True,
@@ -429,7 +455,11 @@ def train(cfg: TrainConfig, data, out_dir, *, resume: bool = True, progress: boo
     state = template
     if latest is not None:
         target = jax.device_put(_state_to_ckpt(template), repl)
-        raw = mngr.restore(latest, args=ocp.args.StandardRestore(target))
+        try:
+            latest, raw = _restore_newest_readable(mngr, target, ckdir)
+        except InputError:
+            mngr.close()
+            raise
         state = _ckpt_to_state(raw, template)
     start_step = int(state.step)
     state = jax.device_put(state, repl)
@@ -440,7 +470,9 @@ def train(cfg: TrainConfig, data, out_dir, *, resume: bool = True, progress: boo
     records = _read_metrics(metrics_path, start_step)
     _sync("socdiff_train_metrics_read")
     if primary:
-        metrics_path.write_text("".join(json.dumps(r) + "\n" for r in records))
+        from socdiff_jax.scene.io import atomic_write
+
+        atomic_write(metrics_path, lambda f: f.write("".join(json.dumps(r) + "\n" for r in records)))
     end_step = cfg.steps if stop_at_step is None else min(cfg.steps, stop_at_step)
 
     num_params = model.count_params(state.params)
@@ -524,6 +556,8 @@ def train(cfg: TrainConfig, data, out_dir, *, resume: bool = True, progress: boo
     from socdiff_jax import provenance
 
     if primary:
-        (out / "summary.json").write_text(json.dumps(dict(dataclasses.asdict(summary), **provenance.provenance()),
-                                                     indent=2))
+        from socdiff_jax.scene.io import atomic_write
+
+        text = json.dumps(dict(dataclasses.asdict(summary), **provenance.provenance()), indent=2)
+        atomic_write(out / "summary.json", lambda f: f.write(text))
     return summary

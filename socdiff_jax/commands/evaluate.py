@@ -87,6 +87,8 @@ def run(args) -> int:
     if not problems:
         raise cli.InputError(f"{path}: no problems")
     name = cfg.set if cfg.set in ev.NAMED_SETS else pathlib.Path(cfg.set).stem
+    if name.strip(".") == "":  # a set file named '...jsonl' must not make runs/evaluate/.. the folder
+        name = "set"
     out = pathlib.Path(args.out) if args.out else pathlib.Path("runs") / "evaluate" / name
     from socdiff_jax import planner as planner_lib
 

@@ -3,6 +3,12 @@
 Writes the chosen trajectory as `socdiff.trajectory/1` JSON (with the plan's metadata) and
 prints a summary. Exit status: 0 if the chosen candidate passed the mesh check, 1 if none
 of the K did (the lowest-J candidate is still written), 3 for bad input, 4 on NaN.
+
+Bad input (exit 3, message naming file and field, nothing written): a malformed problem
+file (`scene.io.load_problem`), a start or goal configuration in collision, a goal pose out of
+the arm's reach or one IK cannot reach, a bad model directory (`checkpoint.CheckpointError`),
+option values that cannot plan (K < 1, lam <= 0, non-finite w), an --out that is a folder.
+A NaN in the chosen trajectory is exit 4 and writes nothing.
 """
 from __future__ import annotations
 
@@ -34,19 +40,62 @@ def register(parser) -> None:
     parser.add_argument("--lam", type=float, default=0.1, help="softmax temperature (default 0.1)")
     parser.add_argument("--model", default=None, help="model directory (default: the shipped model)")
     parser.add_argument("--seed", type=int, default=0, help="PRNG seed (same seed, same plan)")
+    parser.add_argument("--no-feasibility-check", action="store_true",
+                        help="plan even if the start / goal collide or IK finds no exact goal")
     parser.set_defaults(func=run)
 
 
+def _check_options(args, cli) -> None:
+    """InputError naming the option when a value cannot give a meaningful plan."""
+    import math
+    import pathlib
+
+    if args.k < 1:
+        raise cli.InputError(f"--k: {args.k} must be >= 1")
+    if not math.isfinite(args.w):
+        raise cli.InputError(f"--w: {args.w} must be finite")
+    if not (math.isfinite(args.lam) and args.lam > 0):
+        raise cli.InputError(f"--lam: {args.lam} must be finite and > 0 (it divides the costs)")
+    if not 0 <= args.seed < 2**32:
+        raise cli.InputError(f"--seed: {args.seed} must be in [0, 2^32)")
+    if args.steps is not None and args.steps < 1:
+        raise cli.InputError(f"--steps: {args.steps} must be >= 1")
+    if pathlib.Path(args.out).is_dir():
+        raise cli.InputError(f"--out: {args.out} is a folder; give a file name")
+
+
+def _check_feasible(p, spec, key, source) -> None:
+    """InputError when the start / goal q collides, or the goal pose is out of reach or IK fails.
+
+    IK runs with the planner's own goal key (the same split as `Planner.plan`), so the goal
+    checked is the goal planned to.
+    """
+    import jax
+
+    from socdiff_jax import cli
+    from socdiff_jax.scene import io
+
+    io.validate_feasible(spec, str(source))
+    if spec.goal_q is None:
+        key_ik, _ = jax.random.split(key)
+        _, _, ok = p.goal(io.to_problem(spec), key_ik)
+        if not ok:
+            raise cli.InputError(f"{source}: field 'goal.pose': IK found no configuration reaching it "
+                                 "(1 mm, 1 deg) within the joint limits; pass --no-feasibility-check to plan "
+                                 "to the best try")
+
+
 def run(args) -> int:
+    import sys
+
     import jax
     import numpy as np
 
     from socdiff_jax import cli, guidance, planner
     from socdiff_jax.scene import io
 
+    _check_options(args, cli)
     spec = io.load_problem(args.problem)
-    if args.k < 1:
-        raise cli.InputError(f"--k: {args.k} must be >= 1")
     gcfg = guidance.GuidanceConfig(K=args.k, w=args.w, lam=args.lam, start=args.start, on=args.on)
     try:
         p = planner.Planner(model_dir=args.model, cfg=planner.PlannerConfig(guidance=gcfg))
@@ -57,14 +106,25 @@ def run(args) -> int:
         raise cli.InputError(f"--steps: {args.steps} differs from the model's T={T} (file {args.model})")
     if isinstance(args.start, int) and args.start > T:
         raise cli.InputError(f"--start: {args.start} > T={T}")
-    r = p.plan(spec, jax.random.PRNGKey(args.seed))
+    key = jax.random.PRNGKey(args.seed)
+    if not args.no_feasibility_check:
+        _check_feasible(p, spec, key, args.problem)
+    r = p.plan(spec, key)
     if not np.all(np.isfinite(r.trajectory)):
-        print(f"socdiff plan: NaN in the planned trajectory ({args.problem})")
+        # The guard: a NaN trajectory is never written (the planner prefers finite candidates, so one
+        # reaches here only when no candidate is finite).
+        print(f"socdiff plan: numerical failure: NaN/inf in the chosen trajectory of {args.problem} "
+              f"(J finite for {int(np.sum(np.isfinite(r.costs)))} of {len(r.costs)} candidates); "
+              "nothing written", file=sys.stderr)
         return cli.EXIT_NUMERICAL
-    io.save_trajectory(
-        args.out, r.trajectory, planner="socdiff_jax", success=bool(r.success), index=r.index,
-        cost=float(r.costs[r.index]), start_step=r.start_step, num_checked=r.num_checked, seed=args.seed,
-        k=args.k, guidance_start=str(args.start), on=args.on, timings=r.timings, problem=str(args.problem))
+    try:
+        io.save_trajectory(
+            args.out, r.trajectory, planner="socdiff_jax", success=bool(r.success), index=r.index,
+            cost=float(r.costs[r.index]) if np.isfinite(r.costs[r.index]) else None, start_step=r.start_step,
+            num_checked=r.num_checked, seed=args.seed, k=args.k, guidance_start=str(args.start), on=args.on,
+            timings=r.timings, problem=str(args.problem))
+    except OSError as exc:
+        raise cli.InputError(f"--out: cannot write {args.out} ({exc})") from None
     print(f"plan {args.problem}: {'success' if r.success else 'FAILED'}; {r.message}")
     print(f"  guidance start step {r.start_step} of T={T}; J min {np.min(r.costs):.4g}, "
           f"median {np.median(r.costs):.4g}; goal {'from IK' if r.goal_from_ik else 'given'}")

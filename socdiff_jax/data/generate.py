@@ -433,7 +433,11 @@ def generate(cfg: GenerationConfig, out, *, workers: int = 1, progress: bool = T
     out.mkdir(parents=True, exist_ok=True)
     cfg_path = out / "config.json"
     if cfg_path.exists():
-        old = json.loads(cfg_path.read_text())
+        try:
+            old = json.loads(cfg_path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ValueError(f"{cfg_path}: cannot read this run's configuration ({exc}); "
+                             "use a new --out, or delete the file to start the run over") from None
         if old != cfg.to_json():
             raise ValueError(f"{cfg_path}: a different configuration was used in this directory: {old}")
     else:
@@ -469,9 +473,15 @@ def merge(out, dest=None) -> pathlib.Path:
     paths = sorted((out / "shards").glob("shard_*.h5"))
     data: dict = {}
     for p in paths:
-        with h5py.File(p, "r") as f:
-            for key in f.keys():
-                data.setdefault(key, []).append(f[key][()])
+        try:
+            with h5py.File(p, "r") as f:
+                for key in f.keys():
+                    data.setdefault(key, []).append(f[key][()])
+        except (OSError, KeyError, ValueError) as exc:
+            from socdiff_jax.cli import InputError
+
+            raise InputError(f"{p}: unreadable shard (torn, or not written by this run): {exc}; delete it "
+                             "and rerun `socdiff data generate` with the same options to regenerate it") from None
     tmp = dest.with_name(dest.name + ".tmp")
     with h5py.File(tmp, "w") as f:
         for key, parts in data.items():
@@ -543,8 +553,11 @@ def data_card(out, cfg: GenerationConfig, *, workers: int = 1) -> dict:
         "hybrid_solved": sum(d["hybrid_solved"] for d in per.values()),
         "hybrid_failure_reasons": _sum_failures({k: {"failures": d["hybrid_failures"]} for k, d in per.items()}),
     }
-    (out / "data_card.json").write_text(json.dumps(card, indent=1))
-    (out / "data_card.md").write_text(_card_markdown(card))
+    from socdiff_jax.scene.io import atomic_write
+
+    text = json.dumps(card, indent=1)
+    atomic_write(out / "data_card.json", lambda f: f.write(text))
+    atomic_write(out / "data_card.md", lambda f: f.write(_card_markdown(card)))
     return card
 
 

@@ -123,8 +123,10 @@ def build_testsets(out, *, seed: int = 0, size: int = 1800, workers: int = 1, ti
         checksums[name] = array_checksum(arrays)
         result[name] = {"file": str(dest), "checksum": checksums[name], "size": int(len(arrays["start"])),
                         "per_scene": report[name]}
-    (out / "checksums.json").write_text(json.dumps(checksums, indent=1))
-    (out / "testsets.json").write_text(json.dumps(result, indent=1))
+    from socdiff_jax.scene.io import atomic_write
+
+    atomic_write(out / "checksums.json", lambda f: f.write(json.dumps(checksums, indent=1)))
+    atomic_write(out / "testsets.json", lambda f: f.write(json.dumps(result, indent=1)))
     return result
 
 

@@ -30,7 +30,8 @@ import json
 import os
 import pathlib
 import tempfile
-from typing import Any, Iterable, Sequence
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -62,6 +63,7 @@ _KNOWN_KEYS = (
     "obstacles",
 )
 _IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
+_F32_MAX = float(np.finfo(np.float32).max)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -121,7 +123,7 @@ class ProblemSpec:
     def num_cylinders(self) -> int:
         return int(self.cylinder_centers.shape[0])
 
-    def replace(self, **changes) -> "ProblemSpec":
+    def replace(self, **changes) -> ProblemSpec:
         """A copy with some fields changed."""
         return dataclasses.replace(self, **changes)
 
@@ -193,6 +195,9 @@ def _array(value, shape, source, field, *, allow_none=False) -> np.ndarray | Non
         raise InputError(f"{_where(source, field)}: expected shape {want}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise InputError(f"{_where(source, field)}: contains NaN or inf")
+    if arr.size and np.max(np.abs(arr)) > _F32_MAX:
+        # finite in float64, but inf once the planner casts the problem to float32
+        raise InputError(f"{_where(source, field)}: {np.max(np.abs(arr)):.3g} exceeds the float32 range")
     return arr
 
 
@@ -292,6 +297,59 @@ def _box(box, source, field) -> Box:
         dims=dims,
         quat_wxyz=_quat(box.quat_wxyz, source, f"{field}.quaternion_wxyz"),
     )
+
+
+# ----------------------------------------------------------------------------- feasibility
+
+
+def reach_bound() -> tuple[np.ndarray, float]:
+    """(origin (3,), radius m): every right_gripper position lies within radius of origin.
+
+    origin is the panda_link1 frame origin (fixed: it does not move with any joint); the
+    radius is the sum of the frame offsets from panda_link2 down to right_gripper (the
+    triangle inequality), so a goal position outside it is unreachable by any configuration.
+    """
+    T_po, _, _, parent = _fk_tables()
+    f, radius = panda.FRAME_INDEX["right_gripper"], 0.0
+    link1 = panda.FRAME_INDEX["panda_link1"]
+    while f != link1:
+        radius += float(np.linalg.norm(T_po[f][:3, 3]))
+        f = parent[f]
+    origin = np.asarray(T_po[panda.FRAME_INDEX["panda_link0"]] @ T_po[link1])[:3, 3]
+    return origin, radius
+
+
+def _collision_message(report: dict, i: int) -> str | None:
+    if not report["env_free"][i]:
+        pair = report["env_pair"][i]
+        return f"collides with the scene ({pair[0]} touches {pair[1]})" if pair else "collides with the scene"
+    if not report["self_free"][i]:
+        pair = report["self_pair"][i]
+        return f"collides with itself ({pair[0]} touches {pair[1]})" if pair else "collides with itself"
+    return None
+
+
+def validate_feasible(spec: ProblemSpec, source: str = "<spec>", *, checker=None) -> None:
+    """InputError unless the start (and a given goal q) is collision-free and the goal pose is in reach.
+
+    The mesh check is the MuJoCo one of `socdiff check` (`check.MeshChecker`, built for the
+    spec's scene unless given). Joint limits and formats are `validate_spec`'s job.
+    """
+    origin, radius = reach_bound()
+    d = float(np.linalg.norm(np.asarray(spec.goal_position, float) - origin))
+    if d > radius:
+        raise InputError(f"{_where(source, 'goal.pose.position')}: {d:.3f} m from the shoulder, beyond the "
+                         f"arm's reach ({radius:.3f} m): no configuration reaches it")
+    if checker is None:
+        from socdiff_jax.check import MeshChecker, report
+
+        checker = MeshChecker(report.problem_fields(spec)["scene"])  # as `socdiff check` builds it
+    qs = [("start", spec.start)] + ([("goal.q", spec.goal_q)] if spec.goal_q is not None else [])
+    report = checker.config_report(np.stack([q for _, q in qs]))
+    for i, (field, _) in enumerate(qs):
+        msg = _collision_message(report, i)
+        if msg:
+            raise InputError(f"{_where(source, field)}: configuration {msg} (MuJoCo mesh check)")
 
 
 # ----------------------------------------------------------------------------- dict <-> spec
@@ -458,17 +516,28 @@ def atomic_write(path, write_fn, mode="w") -> None:
 
 
 def _read_json(path) -> Any:
-    path = pathlib.Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc})") from None
+    text = _read_text(path)
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"{path}: not valid JSON ({exc})") from None
+    except RecursionError:
+        raise InputError(f"{path}: not valid JSON (nested too deeply)") from None
+
+
+def _read_text(path) -> str:
+    """A file's UTF-8 text, or InputError saying why not (missing, a folder, unreadable, not text)."""
+    path = pathlib.Path(path)
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a folder, not a file") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc})") from None
 
 
 def load_problem(path) -> ProblemSpec:
@@ -492,10 +561,7 @@ def load_problem_set(path) -> list[ProblemSpec]:
     path = pathlib.Path(path)
     if _is_hdf5(path):
         return _load_problem_set_hdf5(path)
-    try:
-        lines = path.read_text().splitlines()
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
+    lines = _read_text(path).splitlines()
     specs = []
     for i, line in enumerate(lines):
         if not line.strip():
@@ -504,6 +570,8 @@ def load_problem_set(path) -> list[ProblemSpec]:
             d = json.loads(line)
         except json.JSONDecodeError as exc:
             raise InputError(f"{path}: line {i + 1}: not valid JSON ({exc})") from None
+        except RecursionError:
+            raise InputError(f"{path}: line {i + 1}: not valid JSON (nested too deeply)") from None
         specs.append(spec_from_dict(d, f"{path}: line {i + 1}"))
     return specs
 
@@ -614,20 +682,33 @@ def _load_problem_set_hdf5(path) -> list[ProblemSpec]:
     except OSError as exc:
         raise InputError(f"{path}: not a readable HDF5 file ({exc})") from None
     with h:
-        need = (
-            "start goal_position goal_quat_wxyz goal_q has_goal_q target_center target_dims target_quat "
-            "negative_center negative_dims negative_quat num_negative cuboid_centers cuboid_dims "
-            "cuboid_quaternions num_cuboids cylinder_centers cylinder_radii cylinder_heights "
-            "cylinder_quaternions num_cylinders scene_type problem_type extra"
-        ).split()
+        need = ["start", "goal_position", "goal_quat_wxyz", "goal_q", "has_goal_q", "target_center", "target_dims", "target_quat", "negative_center", "negative_dims", "negative_quat", "num_negative", "cuboid_centers", "cuboid_dims", "cuboid_quaternions", "num_cuboids", "cylinder_centers", "cylinder_radii", "cylinder_heights", "cylinder_quaternions", "num_cylinders", "scene_type", "problem_type", "extra"]
         for k in need:
-            if k not in h:
+            if k not in h or not isinstance(h[k], h5py.Dataset):
                 raise InputError(f"{_where(path, k)}: missing dataset")
-        a = {k: h[k][()] for k in need}
+        try:
+            a = {k: h[k][()] for k in need}
+        except (OSError, ValueError, TypeError) as exc:  # a torn file opens, then fails on read
+            raise InputError(f"{path}: cannot read the datasets (truncated?): {exc}") from None
+    P = np.shape(a["start"])[0] if np.ndim(a["start"]) else 0
+    bad = [k for k in need if np.ndim(a[k]) < 1 or np.shape(a[k])[0] != P]
+    if bad:
+        raise InputError(f"{_where(path, bad[0])}: {np.shape(a[bad[0]])[:1]} rows, 'start' has {P}")
+    try:
+        return _specs_from_arrays(a, P, path)
+    except (IndexError, ValueError, TypeError) as exc:  # counts or paddings that do not fit the arrays
+        raise InputError(f"{path}: inconsistent problem-set arrays ({type(exc).__name__}: {exc})") from None
+
+
+def _specs_from_arrays(a: dict, P: int, path) -> list[ProblemSpec]:
     specs = []
-    for i in range(a["start"].shape[0]):
+    for i in range(P):
         n, m, k = int(a["num_cuboids"][i]), int(a["num_cylinders"][i]), int(a["num_negative"][i])
-        dec = lambda v: v.decode() if isinstance(v, bytes) else str(v)  # noqa: E731
+        for count, value, arr in (("num_cuboids", n, "cuboid_centers"), ("num_cylinders", m, "cylinder_centers"),
+                                  ("num_negative", k, "negative_center")):
+            if not 0 <= value <= np.shape(a[arr])[1]:
+                raise InputError(f"{_where(path, f'{count}[{i}]')}: {value} is not in [0, {np.shape(a[arr])[1]}]")
+        dec = lambda v: v.decode() if isinstance(v, bytes) else str(v)
         try:
             extra = json.loads(dec(a["extra"][i]))
         except json.JSONDecodeError as exc:
@@ -701,8 +782,8 @@ def scene_from_spec(spec: ProblemSpec, dtype=np.float32):
         raise InputError(f"field 'obstacles.cuboids': {n} cuboids of positive volume, more than MAX_CUBOIDS={MAX_CUBOIDS}")
     if m > MAX_CYLINDERS:
         raise InputError(f"field 'obstacles.cylinders': {m} cylinders of positive volume, more than MAX_CYLINDERS={MAX_CYLINDERS}")
-    quat_pad = lambda q, k: np.concatenate([q, np.tile(_IDENTITY_QUAT, (k - q.shape[0], 1))])  # noqa: E731
-    j = lambda a: jnp.asarray(a, dtype=dtype)  # noqa: E731
+    quat_pad = lambda q, k: np.concatenate([q, np.tile(_IDENTITY_QUAT, (k - q.shape[0], 1))])
+    j = lambda a: jnp.asarray(a, dtype=dtype)
     return Scene(
         cuboid_center=j(_pad(ob["cuboid_centers"], MAX_CUBOIDS)),
         cuboid_dims=j(_pad(ob["cuboid_dims"], MAX_CUBOIDS)),
@@ -726,7 +807,7 @@ def to_problem(spec: ProblemSpec, dtype=np.float32):
     k = len(spec.negative_volumes)
     if k > MAX_NEGATIVE_VOLUMES:
         raise InputError(f"field 'negative_volumes': {k} volumes, more than MAX_NEGATIVE_VOLUMES={MAX_NEGATIVE_VOLUMES}")
-    j = lambda a: jnp.asarray(a, dtype=dtype)  # noqa: E731
+    j = lambda a: jnp.asarray(a, dtype=dtype)
     neg_c = np.zeros((MAX_NEGATIVE_VOLUMES, 3))
     neg_d = np.zeros((MAX_NEGATIVE_VOLUMES, 3))
     neg_q = np.tile(_IDENTITY_QUAT, (MAX_NEGATIVE_VOLUMES, 1))

@@ -130,7 +130,8 @@ def render_problem(spec: ProblemSpec, out_path, *, trajectory: np.ndarray | None
     ax.set_title(title or f"{spec.scene_type} / {spec.problem_type}")
     out_path = pathlib.Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_path, dpi=dpi, bbox_inches="tight")
+    fmt = out_path.suffix.lstrip(".").lower() or "png"
+    io.atomic_write(out_path, lambda f: fig.savefig(f, format=fmt, dpi=dpi, bbox_inches="tight"), mode="wb")
     plt.close(fig)
     return out_path
 
@@ -409,7 +410,7 @@ def render_plan_png(spec: ProblemSpec, out_path, trajectory: np.ndarray | None =
         r.close()
     out_path = pathlib.Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(img).save(out_path)
+    io.atomic_write(out_path, lambda f: Image.fromarray(img).save(f, format="PNG"), mode="wb")
     return out_path
 
 
@@ -441,6 +442,7 @@ def save_animation(images: np.ndarray, out_path, fps: float = 10.0) -> pathlib.P
     # One shared adaptive palette: small files and no per-frame colour flicker.
     first = Image.fromarray(images[0]).quantize(colors=128, method=Image.Quantize.MEDIANCUT)
     frames = [Image.fromarray(im).quantize(palette=first, dither=Image.Dither.NONE) for im in images]
-    frames[0].save(out_path, save_all=True, append_images=frames[1:], duration=round(1000 / fps), loop=0,
-                   optimize=True, disposal=1)
+    io.atomic_write(out_path, lambda f: frames[0].save(f, format="GIF", save_all=True, append_images=frames[1:],
+                                                       duration=round(1000 / fps), loop=0, optimize=True, disposal=1),
+                    mode="wb")
     return out_path

@@ -1,0 +1,1 @@
+"""Reliability suite (issue #12): bad input, faults, numerics, fuzzing, determinism, security, memory."""
