@@ -22,28 +22,39 @@ def _load(path):
     return json.loads(pathlib.Path(path).read_text())
 
 
+def _set_label(meta: dict) -> str:
+    f = str(meta.get("set_file", ""))
+    if "/v1/" in f:
+        return "the 1,800-problem v1 sets in `data/testsets/v1/`"
+    return "the pilot sets in `data/testsets/pilot/`"
+
+
 def eval_section() -> list[str]:
     out = []
-    for run in sorted(RES.glob("eval_*")):
+    for run in sorted(RES.glob("eval_*"), reverse=True):  # newest first
         sets = [s for s in ("global", "both", "hybrid") if (run / s / "summary.json").is_file()]
         if not sets:
             continue
         first = _load(run / sets[0] / "summary.json")
+        meta = first["meta"]
+        spread = meta.get("select") == "spread"
+        model = pathlib.Path(str(meta.get("model_dir", ""))).name
         out += [f"### Success on our test sets ({run.name})", "",
-                f"Card {first['card']}, {first['date']}, commit {first['commit']}; K = {first['meta'].get('k')}, "
-                "T = 256, dynamic start, guidance on the predicted trajectory. Test sets: the pilot sets in "
-                "`data/testsets/pilot/` (our experts, M-pi-nets' rules), first problems of each by index.", "",
+                f"Card {first['card']}, {first['date']}, commit {first['commit']}; K = {meta.get('k')}, T = 256, "
+                f"dynamic start, guidance on the predicted trajectory; model `{model}`"
+                f"{' (the shipped default)' if model in ('default_model', 'ship_adam') else ''}. Problems: {_set_label(meta)}, "
+                + ("n problems evenly spaced over each set (its scene mix kept), evaluated in that order in chunks of "
+                   f"{first.get('chunk')} until the call's time limit" if spread else "the first problems of each set by index")
+                + ".", "",
                 "| set | n | success, paper's criterion % | success, M-pi-nets' criterion % | env coll. % | self coll. % "
-                "| start step mean | plan s / problem (batch of 10) | paper's reported success % (their M-pi-nets test set) |",
+                f"| start step mean | plan s / problem (chunks of {first.get('chunk')}) | paper's reported success % (their M-pi-nets test set) |",
                 "|---|---|---|---|---|---|---|---|---|"]
         for s in sets:
             o = _load(run / s / "summary.json")["overall"]
             out.append(f"| {s} | {o['n']} | {o['success_paper_pct']:.1f} | {o['success_mpinets_pct']:.1f} | "
                        f"{o['env_collision_pct']:.1f} | {o['self_collision_pct']:.1f} | {o['start_step']['mean']:.1f} | "
                        f"{o['plan_time_s']['mean']:.3f} | {PAPER[s]} |")
-        out += ["", "Each set lists its families in order (tabletop, cubby, merged cubby, dresser) and only the first "
-                "problems were evaluated, so these rows hold no dresser problem: see the breakdown.", "",
-                "By scene type:", "",
+        out += ["", "By scene type:", "",
                 "| set | scene type | n | success paper % | success M-pi-nets % |", "|---|---|---|---|---|"]
         for s in sets:
             for scene, o in sorted(_load(run / s / "summary.json")["by_scene_type"].items()):
@@ -57,29 +68,35 @@ def eval_section() -> list[str]:
 
 
 def testset_section() -> list[str]:
-    card = ROOT / "data" / "testsets" / "pilot" / "testsets.json"
-    if not card.is_file():
-        return []
-    d = _load(card)
-    out = ["### The pilot test sets", "", "| set | problems | tabletop | cubby | merged cubby | dresser |",
-           "|---|---|---|---|---|---|"]
-    for s in ("global", "both", "hybrid"):
-        ps = d[s]["per_scene"]
-        cells = " | ".join(f"{ps[f]['kept']} of {ps[f]['wanted']}" for f in ("tabletop", "cubby", "merged_cubby", "dresser"))
-        out.append(f"| {s} | {d[s]['size']} | {cells} |")
-    return out + [""]
+    out = []
+    for version in ("v1", "pilot"):
+        card = ROOT / "data" / "testsets" / version / "testsets.json"
+        if not card.is_file():
+            continue
+        d = _load(card)
+        out += [f"### The {version} test sets (`data/testsets/{version}/`)", "",
+                "| set | problems | tabletop | cubby | merged cubby | dresser |", "|---|---|---|---|---|---|"]
+        for s in ("global", "both", "hybrid"):
+            ps = d[s]["per_scene"]
+            cells = " | ".join(f"{ps[f]['kept']} of {ps[f]['wanted']}" for f in ("tabletop", "cubby", "merged_cubby", "dresser"))
+            out.append(f"| {s} | {d[s]['size']} | {cells} |")
+        out.append("")
+        if (ROOT / "docs" / "data" / f"testsets_{version}_card.md").is_file():
+            out += [f"Data card with solve rates and throughput: `docs/data/testsets_{version}_card.md`.", ""]
+    return out
 
 
 def training_section() -> list[str]:
-    out = ["### Training", "", "| run | data (trajectories) | optimiser | compute | steps | final loss | samples/s | compile s | card |",
-           "|---|---|---|---|---|---|---|---|---|"]
+    out = ["### Training", "", "| run | data (trajectories) | optimiser | compute | steps | final loss | samples/s | compile s | wall s | card |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
     for run in sorted((RES / "training").glob("*/summary.json")):
         s, c = _load(run), _load(run.parent / "config.json")
         tr = c.get("train", {})
         n = run.parent.name.rsplit("_", 1)[-1]
+        card = str(s.get("card", "gpu: NVIDIA H100 80GB HBM3")).replace("gpu: ", "")
         out.append(f"| {run.parent.name} | {n} | {tr.get('optimizer')} lr {tr.get('lr')} | {c['model']['dtype']} | "
                    f"{s['steps']} of {tr.get('steps')} | {s['final_loss']:.4f} | {s['samples_per_s']:,.0f} | "
-                   f"{s['compile_s']:.0f} | H100 |")
+                   f"{s['compile_s']:.0f} | {s['wall_s']:.0f} | {card} |")
     out += ["", "![loss](experiments/results/training/loss.png)", ""]
     return out
 
@@ -101,6 +118,18 @@ def speed_section() -> list[str]:
         r = d["results"]
         out.append(f"| sum of costs K=500, H=50, 40 boxes: value / value + gradient | {r['value_paper']['median_s'] * 1e3:.2f} / "
                    f"{r['value_and_grad_paper']['median_s'] * 1e3:.2f} ms | {d['machine']} | `costs_gpu_h100.json` |")
+    for p in sorted(BENCH.glob("plan_h*_2026*.json")):
+        d = _load(p)
+        for lat in d.get("latency", []):
+            b = lat["bucket"]
+            what = "80 padded obstacle slots" if b == 0 else f"real obstacles packed in buckets of {b}"
+            out.append(f"| one plan, K={d['k']}, T=256, shipped model (IK + chain + check), {what}, warm | median "
+                       f"{lat['median_total_s']:.3f} s (chain {lat['median_chain_s']:.3f} s) over {len(lat['rows'])} problems "
+                       f"x {len(lat['rows'][0]['warm'])} | {d['card']} | `{p.name}` |")
+        if "floor" in d:
+            f = d["floor"]
+            out.append(f"| one plan with guidance off (the method's floor), warm | median {f['median_total_s']:.3f} s "
+                       f"(chain {f['median_chain_s']:.3f} s) | {d['card']} | `{p.name}` |")
     p = BENCH / "plan_smoke_h100_first_model.json"
     if p.is_file():
         d = _load(p)
