@@ -35,7 +35,12 @@ class InputError(Exception):
     """A user input is malformed; the message names the file and the field."""
 
 
-def build_parser() -> argparse.ArgumentParser:
+CONFIG_HELP = ("JSON file of this command's options ({\"k\": 64, \"steps\": 2500, ...}; names as the long "
+               "flags with - written _); flags given on the command line override it")
+
+
+def build_parser(subparsers: dict | None = None) -> argparse.ArgumentParser:
+    """The socdiff parser; `subparsers` (if given) is filled with name -> subcommand parser."""
     parser = argparse.ArgumentParser(
         prog="socdiff",
         description="Sum-of-Costs Diffusion with Dynamic Guidance: Panda motion planning in JAX.",
@@ -48,12 +53,69 @@ def build_parser() -> argparse.ArgumentParser:
             if exc.name == module:
                 continue  # stage not built yet
             raise
-        mod.register(sub.add_parser(name, help=help_text, description=help_text))
+        sp = sub.add_parser(name, help=help_text, description=help_text)
+        mod.register(sp)
+        if name != "bench":  # bench hands every argument to the benchmark script
+            sp.add_argument("--config", default=None, metavar="FILE.json", help=CONFIG_HELP)
+        if subparsers is not None:
+            subparsers[name] = sp
     return parser
 
 
+def _apply_config(sp: argparse.ArgumentParser, path: str) -> None:
+    """Set the subcommand's defaults from a JSON file; unknown names and bad files are InputError."""
+    import json
+    import pathlib
+
+    p = pathlib.Path(path)
+    try:
+        cfg = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise InputError(f"--config {p}: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"--config {p}: not a JSON file ({exc})") from None
+    if not isinstance(cfg, dict):
+        raise InputError(f"--config {p}: expected a JSON object of option names, got {type(cfg).__name__}")
+    actions = {a.dest: a for a in sp._actions if a.option_strings and a.dest not in ("help", "config")}
+    unknown = sorted(set(cfg) - set(actions))
+    if unknown:
+        raise InputError(f"--config {p}: unknown option(s) {unknown}; known: {sorted(actions)}")
+    for k, v in cfg.items():
+        a = actions[k]
+        if a.type is not None and isinstance(v, str):  # a string is parsed as the flag would parse it
+            try:
+                v = a.type(v)
+            except (TypeError, ValueError, argparse.ArgumentTypeError) as exc:
+                raise InputError(f"--config {p}: field '{k}': {exc}") from None
+            cfg[k] = v
+        if a.choices is not None and v not in a.choices:
+            raise InputError(f"--config {p}: field '{k}': {v!r} is not one of {list(a.choices)}")
+        a.required = False  # a required flag may come from the file
+    sp.set_defaults(**cfg)
+
+
+def _config_arg(argv: list, commands: dict) -> tuple[str | None, str | None]:
+    """(subcommand, --config value) found in argv before parsing (so a file can fill required flags)."""
+    cmd = next((a for a in argv if a in commands), None)
+    for i, a in enumerate(argv):
+        if a == "--config" and i + 1 < len(argv):
+            return cmd, argv[i + 1]
+        if a.startswith("--config="):
+            return cmd, a.split("=", 1)[1]
+    return cmd, None
+
+
 def main(argv=None) -> int:
-    parser = build_parser()
+    subparsers: dict = {}
+    parser = build_parser(subparsers)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    cmd, config = _config_arg(argv, subparsers)
+    if cmd is not None and config is not None and cmd != "bench":
+        try:
+            _apply_config(subparsers[cmd], config)
+        except InputError as exc:
+            print(f"socdiff {cmd}: error: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
