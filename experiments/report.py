@@ -145,6 +145,37 @@ def speed_section() -> list[str]:
     return out + [""]
 
 
+def peers_section() -> list[str]:
+    files = sorted((RES / "ompl_baseline").glob("*.json"))
+    if not files:
+        return []
+    out = ["### Classical peers: OMPL on our problems (one CPU core)", "",
+           "`experiments/ompl_baseline.py`: each problem gets the start and the goal pose; the goal goes through "
+           "the same IK as our planner (64 seeds, collision-free distinct solutions as OMPL goal states), the path "
+           "through our expert's shortcutting and time parameterisation, and the result through the same final "
+           "mesh check. Time is the whole pipeline (IK + planning + smoothing) in one single-threaded process on "
+           "the CPU machine named. These are n problems spread over each set, not the problems of the GPU "
+           "evaluation above (whose time limit cut the global and hybrid runs short), so compare rates with care. "
+           "The global set holds only problems our OMPL RRT-Connect expert solved with a 15 s budget, which "
+           "favours OMPL there; with 1 s it misses most where it struggled (dresser).", "",
+           "| set | planner | budget s | n | success paper % | success M-pi-nets % | time s mean | time s median | machine |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for f in files:
+        d = _load(f)
+        out.append(f"| {pathlib.Path(d['set']).stem} | {d['planner']} | {d['budget_s']:g} | {d['n']} | "
+                   f"{d['success_paper_pct']:.1f} | {d['success_mpinets_pct']:.1f} | {d['time_s_mean']:.3f} | "
+                   f"{d['time_s_median']:.3f} | {d['machine']} |")
+    out += ["", "By scene type (success paper %):", "", "| set | planner | " + " | ".join(
+        ("tabletop", "cubby", "merged_cubby", "dresser")) + " |", "|---|---|---|---|---|---|"]
+    for f in files:
+        d = _load(f)
+        ps = d["per_scene"]
+        cells = " | ".join(f"{ps[k]['success_paper_pct']:.0f} ({ps[k]['n']})" if k in ps else "-"
+                           for k in ("tabletop", "cubby", "merged_cubby", "dresser"))
+        out.append(f"| {pathlib.Path(d['set']).stem} | {d['planner']} | {cells} |")
+    return out + [""]
+
+
 def training_card() -> str:
     """The card beside the shipped model: data, recipe, steps, wall time, card, final loss."""
     model_dir = ROOT / "socdiff_jax" / "assets" / "default_model"
@@ -178,7 +209,7 @@ def main() -> int:
              "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
              "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
              "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
-    lines += eval_section() + testset_section() + training_section() + speed_section()
+    lines += eval_section() + peers_section() + testset_section() + training_section() + speed_section()
     text = "\n".join(lines).rstrip() + "\n"
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"
