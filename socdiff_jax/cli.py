@@ -35,6 +35,23 @@ class InputError(Exception):
     """A user input is malformed; the message names the file and the field."""
 
 
+#: Commands whose GPU results can depend on the order of floating-point reductions.
+DETERMINISTIC_COMMANDS = ("plan", "evaluate", "train")
+DETERMINISTIC_FLAG = "--xla_gpu_deterministic_ops=true"
+DETERMINISTIC_HELP = (f"GPU: ask XLA for deterministic reductions ({DETERMINISTIC_FLAG} in XLA_FLAGS) so the same "
+                      "key gives the same plan bit for bit (on the CPU runs are deterministic anyway; its cost on "
+                      "the GPU is not measured yet)")
+
+
+def enable_deterministic() -> None:
+    """Add XLA's deterministic-ops flag to XLA_FLAGS; effective only before JAX starts its backend."""
+    import os
+
+    flags = os.environ.get("XLA_FLAGS", "")
+    if DETERMINISTIC_FLAG.split("=")[0] not in flags:
+        os.environ["XLA_FLAGS"] = (flags + " " + DETERMINISTIC_FLAG).strip()
+
+
 CONFIG_HELP = ("JSON file of this command's options ({\"k\": 64, \"steps\": 2500, ...}; names as the long "
                "flags with - written _); flags given on the command line override it")
 
@@ -57,6 +74,8 @@ def build_parser(subparsers: dict | None = None) -> argparse.ArgumentParser:
         mod.register(sp)
         if name != "bench":  # bench hands every argument to the benchmark script
             sp.add_argument("--config", default=None, metavar="FILE.json", help=CONFIG_HELP)
+        if name in DETERMINISTIC_COMMANDS:
+            sp.add_argument("--deterministic", action="store_true", help=DETERMINISTIC_HELP)
         if subparsers is not None:
             subparsers[name] = sp
     return parser
@@ -117,6 +136,8 @@ def main(argv=None) -> int:
             print(f"socdiff {cmd}: error: {exc}", file=sys.stderr)
             return EXIT_BAD_INPUT
     args = parser.parse_args(argv)
+    if getattr(args, "deterministic", False):
+        enable_deterministic()
     if not getattr(args, "func", None):
         parser.print_help()
         return EXIT_USAGE

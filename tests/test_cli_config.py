@@ -32,3 +32,16 @@ def test_bad_config_files_exit_3(tmp_path, capsys):
     (tmp_path / "torn.json").write_text('{"k": ')
     assert cli.main(["evaluate", "--config", str(tmp_path / "torn.json")]) == cli.EXIT_BAD_INPUT
     assert cli.main(["evaluate", "--config", str(tmp_path / "missing.json")]) == cli.EXIT_BAD_INPUT
+
+
+def test_deterministic_flag_reaches_xla_flags(monkeypatch):
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+    subs: dict = {}
+    parser = cli.build_parser(subs)
+    assert parser.parse_args(["plan", "p.json", "--out", "t.json", "--deterministic"]).deterministic
+    cli.enable_deterministic()
+    cli.enable_deterministic()  # idempotent
+    import os
+
+    flags = os.environ["XLA_FLAGS"].split()
+    assert flags == ["--xla_force_host_platform_device_count=1", cli.DETERMINISTIC_FLAG]
