@@ -466,9 +466,22 @@ def _plan_chunk(planner, specs: list, key, c: int, P: int, pad: bool):
     return results, errors, wall, compiled
 
 
+def bucket_order(problems: Sequence, multiple: int) -> list[int]:
+    """Problem indices sorted (stably) by the obstacle bucket of each scene (`costs.bucket_size`).
+
+    A chunk's chain runs every member at the largest member's bucket, so chunks of like-sized
+    scenes waste less; the order is a pure function of the problems, so a resume sees the same chunks.
+    """
+    from socdiff_jax.costs import bucket_size
+
+    keys = [bucket_size(p.num_cuboids + p.num_cylinders, multiple) for p in problems]
+    return sorted(range(len(problems)), key=lambda i: (keys[i], i))
+
+
 def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resume: bool = True,
              progress: bool = True, time_limit: float | None = None, dt: float = metrics_lib.DT,
-             save_trajectories: bool = False, meta: dict | None = None, pad_last_chunk: bool = True) -> dict:
+             save_trajectories: bool = False, meta: dict | None = None, pad_last_chunk: bool = True,
+             order_bucket: int = 0) -> dict:
     """Plan, check and score every problem in chunks of P; write chunk files, summary.json and summary.md.
 
     Args:
@@ -484,6 +497,8 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
       save_trajectories: keep chosen trajectories in the records.
       meta: run settings stored in run.json and summary.json (a resume must match them).
       pad_last_chunk: pad a short last chunk to P for plan_batch (one compiled shape).
+      order_bucket: if > 0, chunk the problems in order of their obstacle bucket of this size
+        (`bucket_order`; records keep each problem's index); 0 keeps the given order.
     Returns:
       the summary dict (also in out_dir/summary.json); "complete" says whether every chunk is done.
     """
@@ -499,11 +514,14 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
     if not resume:
         _clear(out_dir)
     meta = dict(meta or {})
+    if order_bucket:
+        meta.setdefault("order_bucket", int(order_bucket))  # a resume must chunk the same way
     _run_manifest(out_dir, chunk, meta, resume)
     N = len(problems)
     digests = [problem_digest(s) for s in problems]
     n_chunks = (N + chunk - 1) // chunk
-    ranges = [range(c * chunk, min(N, (c + 1) * chunk)) for c in range(n_chunks)]
+    order = bucket_order(problems, order_bucket) if order_bucket else list(range(N))
+    ranges = [order[c * chunk: min(N, (c + 1) * chunk)] for c in range(n_chunks)]
     done = [resume and read_chunk(chunk_path(out_dir, c), [(i, digests[i]) for i in r]) is not None
             for c, r in enumerate(ranges)]
     bar = None

@@ -418,3 +418,24 @@ def test_pipelined_errors_fall_back_per_problem(specs, tmp_path):
     recs = ev.read_results(tmp_path)
     assert [r["error"] is not None for r in recs] == [False, True, False, False]
     assert s["overall"]["errors"] == 1
+
+
+def test_bucket_order_groups_like_scenes_and_keeps_indices(reference_run, specs, tmp_path):
+    def with_boxes(spec, n):
+        z = np.zeros((n, 3))
+        return spec.replace(cuboid_centers=z, cuboid_dims=z + 0.1, cuboid_quats=np.tile([1.0, 0, 0, 0], (n, 1)))
+
+    synth = [with_boxes(specs[0], n) for n in (9, 1, 17, 2, 8)]
+    assert ev.bucket_order(synth, 8) == [1, 3, 4, 0, 2]  # buckets 16, 8, 24, 8, 8 -> stable by bucket
+    # the fixture's specs reordered so that chunks change: the box-less ones first
+    order = ev.bucket_order([with_boxes(s, 9 if i % 2 == 0 else 1) for i, s in enumerate(specs)], 8)
+    assert order == [1, 3, 0, 2]
+    p = FakePlanner()
+    boxed = [with_boxes(s, 9 if i % 2 == 0 else 1) for i, s in enumerate(specs)]
+    s = ev.evaluate(boxed, p, jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, order_bucket=8)
+    by_id = {c[0]: i for i, c in enumerate(CASES)}
+    assert [by_id[cid] for ids, _ in p.calls for cid in ids] == order
+    recs = ev.read_results(tmp_path)
+    assert sorted(r["index"] for r in recs) == list(range(len(specs)))
+    assert [r["index"] for r in recs if r["chunk"] == 0] == [1, 3]
+    assert s["meta"]["order_bucket"] == 8

@@ -23,6 +23,7 @@ from socdiff_jax import guidance, planner as planner_lib
 K = int(os.environ.get("SOCDIFF_EVAL_K", "500"))  # smaller only for CPU dry runs
 BUCKET = int(os.environ.get("SOCDIFF_BUCKET", "16"))  # obstacle bucket (PlannerConfig.obstacle_bucket)
 SETS = os.environ.get("SOCDIFF_SETS", "both,global,hybrid").split(",")
+ORDER_BUCKET = int(os.environ.get("SOCDIFF_ORDER_BUCKET", "0"))  # evaluate(order_bucket=...)
 
 
 def gcfg(variant: str) -> guidance.GuidanceConfig:
@@ -61,7 +62,7 @@ def main() -> int:
             meta = {"set": name, "set_file": str(path), "variant": variant, "model_dir": model_dir, "k": K,
                     "select": "spread", "obstacle_bucket": BUCKET}
             s = ev.evaluate(problems, p, jax.random.PRNGKey(0), out_dir / variant / name, chunk=chunk,
-                            progress=False, time_limit=left, meta=meta)
+                            progress=False, time_limit=left, meta=meta, order_bucket=ORDER_BUCKET)
             o = s["overall"]
             print(json.dumps({"variant": variant, "set": name, "done": s["problems_done"],
                               "success_paper_pct": o.get("success_paper_pct"), "success_mpinets_pct": o.get("success_mpinets_pct"),
