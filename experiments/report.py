@@ -118,7 +118,7 @@ def speed_section() -> list[str]:
         r = d["results"]
         out.append(f"| sum of costs K=500, H=50, 40 boxes: value / value + gradient | {r['value_paper']['median_s'] * 1e3:.2f} / "
                    f"{r['value_and_grad_paper']['median_s'] * 1e3:.2f} ms | {d['machine']} | `costs_gpu_h100.json` |")
-    for p in sorted(BENCH.glob("plan_h*_2026*.json")):
+    for p in sorted(BENCH.glob("plan_*_2026*.json")):
         d = _load(p)
         for lat in d.get("latency", []):
             b = lat["bucket"]
@@ -128,7 +128,7 @@ def speed_section() -> list[str]:
                        f"x {len(lat['rows'][0]['warm'])} | {d['card']} | `{p.name}` |")
         if "floor" in d:
             f = d["floor"]
-            out.append(f"| one plan with guidance off (the method's floor), warm | median {f['median_total_s']:.3f} s "
+            out.append(f"| one plan, K={d['k']}, guidance off (the method's floor), warm | median {f['median_total_s']:.3f} s "
                        f"(chain {f['median_chain_s']:.3f} s) | {d['card']} | `{p.name}` |")
     p = BENCH / "plan_smoke_h100_first_model.json"
     if p.is_file():
