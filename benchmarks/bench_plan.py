@@ -75,6 +75,8 @@ def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynam
             "cold_s": cold, "success": bool(r0.success), "start_step": int(r0.start_step),
             "num_checked": int(r0.num_checked), "deterministic": bool(same),
             "warm": [w.timings for w in warm],
+            # the paper's Figure 2 material: U_t and its EMA over the chain (index t - 1)
+            "u_curve": np.asarray(r0.u_curve).tolist(), "u_ema_curve": np.asarray(r0.u_ema_curve).tolist(),
         })
     flat = [t for r in rows for t in r["warm"]]
     out = {"bucket": bucket, "start": start, "k": k, "rows": rows, "compiles": p.trace_count,
