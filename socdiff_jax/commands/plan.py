@@ -40,6 +40,7 @@ def register(parser) -> None:
     parser.add_argument("--lam", type=float, default=0.1, help="softmax temperature (default 0.1)")
     parser.add_argument("--model", default=None, help="model directory (default: the shipped model)")
     parser.add_argument("--seed", type=int, default=0, help="PRNG seed (same seed, same plan)")
+    parser.add_argument("--quiet", action="store_true", help="no elapsed-time line while planning")
     parser.add_argument("--no-feasibility-check", action="store_true",
                         help="plan even if the start / goal collide or IK finds no exact goal")
     parser.set_defaults(func=run)
@@ -85,6 +86,39 @@ def _check_feasible(p, spec, key, source) -> None:
                                  "to the best try")
 
 
+class _elapsed_bar:
+    """A tqdm line that ticks the elapsed seconds while one opaque call runs (the jitted chain has no
+    steps the host can see without a device-to-host callback per step, which would slow the GPU)."""
+
+    def __init__(self, desc: str, enabled: bool):
+        self.desc, self.enabled = desc, enabled and sys.stderr.isatty()
+
+    def __enter__(self):
+        if not self.enabled:
+            return self
+        import threading
+
+        from tqdm import tqdm
+
+        self.bar = tqdm(desc=self.desc + " (the first plan compiles)", bar_format="{desc}: {elapsed}", file=sys.stderr)
+        self.stop = threading.Event()
+
+        def tick():
+            while not self.stop.wait(1.0):
+                self.bar.refresh()
+
+        self.thread = threading.Thread(target=tick, daemon=True)
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        if self.enabled:
+            self.stop.set()
+            self.thread.join()
+            self.bar.close()
+        return False
+
+
 def run(args) -> int:
     import sys
 
@@ -109,7 +143,8 @@ def run(args) -> int:
     key = jax.random.PRNGKey(args.seed)
     if not args.no_feasibility_check:
         _check_feasible(p, spec, key, args.problem)
-    r = p.plan(spec, key)
+    with _elapsed_bar(f"plan K={args.k}, T={T} on {jax.default_backend()}", not args.quiet):
+        r = p.plan(spec, key)
     if not np.all(np.isfinite(r.trajectory)):
         # The guard: a NaN trajectory is never written (the planner prefers finite candidates, so one
         # reaches here only when no candidate is finite).
