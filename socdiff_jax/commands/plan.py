@@ -12,6 +12,8 @@ A NaN in the chosen trajectory is exit 4 and writes nothing.
 """
 from __future__ import annotations
 
+import sys
+
 
 def _start(value: str):
     if value in ("dynamic", "off"):
