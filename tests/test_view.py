@@ -197,8 +197,13 @@ def test_page_in_headless_chromium():
     from PIL import Image
 
     v = _view_with_plan()
+
+    def drawn(png):  # the played path's magenta is on screen (the scene is drawn, not just the panel)
+        im = np.asarray(Image.open(pyio.BytesIO(png)).convert("RGB")).astype(int)
+        return (np.abs(im - np.asarray(COLORS["chosen_path"])).max(-1) < 40).sum() > 30
+
     out = browser.screenshot_view(v, os.environ.get("SOCDIFF_VIEWER_SCREENSHOT"), width=800, height=600,
-                                  port=browser._free_port(), settle_s=3.0)
+                                  port=browser._free_port(), settle_s=3.0, timeout=90.0, until=drawn)
     assert out["title"] == "Viser"
     text = out["text"]
     assert server.PANEL_HEADING in text and v.title in text and "K = 6 candidates" in text

@@ -127,9 +127,13 @@ class Page:
 
 
 def screenshot_view(view, out_png=None, *, width: int = 1100, height: int = 750, port: int = 8097, step: int = 0,
-                    settle_s: float = 4.0, timeout: float = 120.0) -> dict:
+                    settle_s: float = 4.0, timeout: float = 120.0, until=None) -> dict:
     """Serve a ViewScene with the robot at waypoint `step`, load it in headless Chromium, return
-    {"title", "text", "png"} (and save the png)."""
+    {"title", "text", "png"} (and save the png).
+
+    until: optional predicate on the PNG bytes; screenshots are retaken (once a second, within
+    `timeout`) until it holds, since a loaded machine's software WebGL may draw the scene late.
+    """
     import pathlib
 
     from socdiff_jax.viewer import server
@@ -148,8 +152,13 @@ def screenshot_view(view, out_png=None, *, width: int = 1100, height: int = 750,
             page.evaluate("document.querySelectorAll('.mantine-Notification-closeButton, "
                           "[class*=Notification] button').forEach(b => b.click())")
             time.sleep(settle_s)  # meshes arrive after the panel; SwiftShader draws slowly
+            png = page.screenshot_png()
+            deadline = time.monotonic() + timeout
+            while until is not None and not until(png) and time.monotonic() < deadline:
+                time.sleep(1.0)
+                png = page.screenshot_png()
             out = {"title": page.evaluate("document.title"),
-                   "text": page.evaluate("document.body.innerText"), "png": page.screenshot_png()}
+                   "text": page.evaluate("document.body.innerText"), "png": png}
     finally:
         viewer.stop()
     if out_png is not None:
