@@ -176,6 +176,26 @@ def peers_section() -> list[str]:
     return out + [""]
 
 
+def normalisation_section() -> list[str]:
+    f = RES / "normalisation" / "normalisation.json"
+    if not f.is_file():
+        return []
+    d = _load(f)
+    out = ["### Joint space: normalised [-1, 1] against raw radians (`experiments/normalisation.py`)", "",
+           f"Same data ({d['trajectories']:,} trajectories), seed, steps ({d['steps']}), batch ({d['batch']}) and a small "
+           f"U-Net (dims {tuple(d['dims'])}) on {d['machine']}; then {d['k']} unguided samples (plain DDPM, T = 256, "
+           f"endpoints inpainted) on each of {d['problems']} problems spread over the v1 global set, scored by the "
+           "final mesh check. A CPU-scale measurement: it says which space learns faster at this budget, not "
+           "what the full recipe reaches.", "",
+           "| joint space | final loss | samples within limits % | mesh-valid samples % | problems with a valid "
+           "sample % | mean sq. 2nd difference / expert's | train s |", "|---|---|---|---|---|---|---|"]
+    for name, r in d["runs"].items():
+        out.append(f"| {name} | {r['final_loss']:.4f} | {r['within_limits_pct']:.1f} | {r['mesh_valid_pct']:.1f} | "
+                   f"{r['problems_with_a_valid_sample_pct']:.1f} | {r['mean_sq_second_difference_over_expert']:.0f} | "
+                   f"{r['train_wall_s']:.0f} |")
+    return out + [""]
+
+
 def training_card() -> str:
     """The card beside the shipped model: data, recipe, steps, wall time, card, final loss."""
     model_dir = ROOT / "socdiff_jax" / "assets" / "default_model"
@@ -209,7 +229,7 @@ def main() -> int:
              "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
              "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
              "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
-    lines += eval_section() + peers_section() + testset_section() + training_section() + speed_section()
+    lines += eval_section() + peers_section() + testset_section() + training_section() + normalisation_section() + speed_section()
     text = "\n".join(lines).rstrip() + "\n"
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"
