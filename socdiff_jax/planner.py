@@ -211,8 +211,11 @@ class Planner:
             return boxes[0]
         return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *boxes)
 
-    def goal(self, problem, key) -> tuple[np.ndarray, bool, bool]:
-        """Goal configuration (7,) of a Problem, whether IK made it, whether IK succeeded."""
+    def goal(self, problem, key, obstacles: costs_lib.ObstacleBoxes | None = None) -> tuple[np.ndarray, bool, bool]:
+        """Goal configuration (7,) of a Problem, whether IK made it, whether IK succeeded.
+
+        obstacles: the scene's `self.obstacles(problem.scene)` when the caller has them already.
+        """
         if bool(problem.has_goal_q):
             return np.asarray(problem.goal_q, np.float64), False, True
         from socdiff_jax.robot import ik
@@ -228,7 +231,8 @@ class Planner:
             # self-collisions or contacts the boxes miss. Kept only if some solution passes.
             free = ok & self._checker(problem.scene).configs_valid(q)
             ok = free if free.any() else ok
-        obstacles = self.obstacles(problem.scene)
+        if obstacles is None:
+            obstacles = self.obstacles(problem.scene)
         iv = np.asarray(self._ik_iv(jnp.asarray(res.q), obstacles), np.float64)
         i = select_ik_goal(q, ok, iv, np.asarray(problem.start, np.float64), self.cfg.ik_iv_tolerance)
         if i < 0:  # no IK success: the best-ranked try, flagged
@@ -274,9 +278,9 @@ class Planner:
         self._checkers = {}
         problem = self._as_problem(problem)
         key_ik, key_chain = jax.random.split(key)
-        goal_q, from_ik, ik_ok = self.goal(problem, key_ik)
+        obstacles = self.obstacles(problem.scene)  # shared by the IK filter and the chain
+        goal_q, from_ik, ik_ok = self.goal(problem, key_ik, obstacles)
         t1 = time.perf_counter()
-        obstacles = self.obstacles(problem.scene)
         r = self._chain_jit(self.model.params, jnp.asarray(problem.start, jnp.float32),
                             jnp.asarray(goal_q, jnp.float32), obstacles, key_chain, self.cfg.guidance)
         r = jax.block_until_ready(r)
