@@ -83,16 +83,15 @@ def build_parser(subparsers: dict | None = None) -> argparse.ArgumentParser:
 
 def _apply_config(sp: argparse.ArgumentParser, path: str) -> None:
     """Set the subcommand's defaults from a JSON file; unknown names and bad files are InputError."""
-    import json
     import pathlib
+
+    from socdiff_jax.scene import io
 
     p = pathlib.Path(path)
     try:
-        cfg = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise InputError(f"--config {p}: no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"--config {p}: not a JSON file ({exc})") from None
+        cfg = io.read_json(p)  # the problem files' reader: missing, folder, not UTF-8, not JSON, too deep
+    except InputError as exc:
+        raise InputError(f"--config {exc}") from None
     if not isinstance(cfg, dict):
         raise InputError(f"--config {p}: expected a JSON object of option names, got {type(cfg).__name__}")
     actions = {a.dest: a for a in sp._actions if a.option_strings and a.dest not in ("help", "config")}

@@ -515,7 +515,8 @@ def atomic_write(path, write_fn, mode="w") -> None:
         raise
 
 
-def _read_json(path) -> Any:
+def read_json(path) -> Any:
+    """A JSON file's document, or InputError saying why not (missing, a folder, not UTF-8, not JSON, too deep)."""
     text = _read_text(path)
     try:
         return json.loads(text)
@@ -542,7 +543,7 @@ def _read_text(path) -> str:
 
 def load_problem(path) -> ProblemSpec:
     """Read and validate one `socdiff.problem/1` JSON file."""
-    return spec_from_dict(_read_json(path), str(path))
+    return spec_from_dict(read_json(path), str(path))
 
 
 def save_problem(spec: ProblemSpec, path) -> None:
@@ -846,7 +847,7 @@ def stack_problems(problems: Sequence) -> Any:
 
 def load_trajectory(path) -> np.ndarray:
     """Read a `socdiff.trajectory/1` JSON file -> waypoints (H, 7) float64."""
-    d = _read_json(path)
+    d = read_json(path)
     if not isinstance(d, dict):
         raise InputError(f"{path}: expected a JSON object")
     fmt = d.get("format")
