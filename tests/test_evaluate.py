@@ -255,9 +255,10 @@ def test_resume_with_other_settings_is_refused(specs, tmp_path):
     assert s["complete"]
 
 
-def test_planner_errors_are_recorded_per_problem(specs, tmp_path):
+@pytest.mark.parametrize("planner_cls", [FakePlanner, PipelinedFake])  # plain and launch/finish paths
+def test_planner_errors_are_recorded_per_problem(specs, tmp_path, planner_cls):
     with pytest.warns(UserWarning, match="plan_batch failed on chunk 0"):
-        s = ev.evaluate(specs, FakePlanner(bad_ids={"3cm"}), jax.random.PRNGKey(0), tmp_path, chunk=2,
+        s = ev.evaluate(specs, planner_cls(bad_ids={"3cm"}), jax.random.PRNGKey(0), tmp_path, chunk=2,
                         progress=False)
     recs = ev.read_results(tmp_path)
     assert [r["error"] is not None for r in recs] == [False, True, False, False]
@@ -349,14 +350,12 @@ def test_cli_end_to_end_with_fake_planner(specs, tmp_path, monkeypatch, capsys):
 
 @pytest.mark.slow  # ~75 s on 2 loaded cores: compiling the vmapped chain dominates
 def test_real_planner_tiny_model(tmp_path):
-    from socdiff_jax import checkpoint, diffusion, guidance, model, planner
+    from tiny_model import tiny_loaded_model
+
+    from socdiff_jax import guidance, planner
 
     K, Ht, T = 4, 8, 8
-    mcfg = model.UNetConfig(dims=(8, 16), horizon=Ht, groups=4, time_dim=8, num_res_blocks=1)
-    dcfg = diffusion.DiffusionConfig(T=T, kind="scaled_linear")
-    tiny = checkpoint.LoadedModel(params=model.init_params(mcfg, jax.random.PRNGKey(0)), model_cfg=mcfg,
-                                  schedule=diffusion.schedule_from_config(dcfg), diffusion_cfg=dcfg,
-                                  meta={"normalised": True})
+    tiny = tiny_loaded_model(Ht, T)
     cfg = planner.PlannerConfig(guidance=guidance.GuidanceConfig(K=K, clip_x0=True, start=T), horizon=Ht)
     p = planner.Planner(cfg=cfg, model=tiny)
     specs = []
@@ -410,14 +409,6 @@ def test_pipelined_evaluation_equals_plain(reference_run, specs, tmp_path):
     keys = ("index", "digest", "success_paper", "success_mpinets", "start_step")
     assert [{k: r.get(k) for k in keys} for r in recs] == [{k: r.get(k) for k in keys} for r in ref_recs]
 
-
-def test_pipelined_errors_fall_back_per_problem(specs, tmp_path):
-    with pytest.warns(UserWarning, match="plan_batch failed on chunk 0"):
-        s = ev.evaluate(specs, PipelinedFake(bad_ids={"3cm"}), jax.random.PRNGKey(0), tmp_path, chunk=2,
-                        progress=False)
-    recs = ev.read_results(tmp_path)
-    assert [r["error"] is not None for r in recs] == [False, True, False, False]
-    assert s["overall"]["errors"] == 1
 
 
 def test_bucket_order_groups_like_scenes_and_keeps_indices(reference_run, specs, tmp_path):

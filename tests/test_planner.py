@@ -11,21 +11,18 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from socdiff_jax import checkpoint, diffusion, guidance, model, planner
+from socdiff_jax import guidance, planner
 from socdiff_jax.check import MeshChecker
 from socdiff_jax.robot import panda
 from socdiff_jax.scene import io
+from tiny_model import tiny_loaded_model
 
 K, H, T = 4, 8, 8
 
 
 @pytest.fixture(scope="module")
 def tiny_model():
-    mcfg = model.UNetConfig(dims=(8, 16), horizon=H, groups=4, time_dim=8, num_res_blocks=1)
-    params = model.init_params(mcfg, jax.random.PRNGKey(0))
-    dcfg = diffusion.DiffusionConfig(T=T, kind="scaled_linear")
-    return checkpoint.LoadedModel(params=params, model_cfg=mcfg, schedule=diffusion.schedule_from_config(dcfg),
-                                  diffusion_cfg=dcfg, meta={"normalised": True})
+    return tiny_loaded_model(H, T)
 
 
 def _spec(box_x=0.45, goal_offset=0.6):

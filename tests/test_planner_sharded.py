@@ -17,11 +17,9 @@ SCRIPT = textwrap.dedent(
     sys_path = {path!r}
     import sys; sys.path.insert(0, sys_path)
     from test_planner import _spec, _cfg, T
-    from socdiff_jax import checkpoint, diffusion, model, planner
-    mcfg = model.UNetConfig(dims=(8, 16), horizon=8, groups=4, time_dim=8, num_res_blocks=1)
-    dcfg = diffusion.DiffusionConfig(T=T, kind="scaled_linear")
-    m = checkpoint.LoadedModel(params=model.init_params(mcfg, jax.random.PRNGKey(0)), model_cfg=mcfg,
-                               schedule=diffusion.schedule_from_config(dcfg), diffusion_cfg=dcfg, meta={{"normalised": True}})
+    from tiny_model import tiny_loaded_model
+    from socdiff_jax import planner
+    m = tiny_loaded_model(8, T)
     specs = [_spec(0.45, 0.6), _spec(0.5, -0.5)]
     key = jax.random.PRNGKey(1)
     cfg = _cfg(w=0.5, start=T)

@@ -10,6 +10,7 @@ from socdiff_jax.robot import panda
 from socdiff_jax.scene import io
 from socdiff_jax.scene.io import Box, ProblemSpec
 from socdiff_jax.scene.types import MAX_CUBOIDS, MAX_NEGATIVE_VOLUMES
+from json_edit import DELETE as _DELETE, set_path as _set  # shared by the input tests
 
 
 def _unit(rng, n=None):
@@ -114,20 +115,6 @@ def _base_dict():
     return io.spec_to_dict(random_spec(rng))
 
 
-def _set(d, path, value):
-    keys = path.split(".")
-    for k in keys[:-1]:
-        d = d[int(k)] if isinstance(d, list) else d[k]
-    last = keys[-1]
-    if value is _DELETE:
-        del d[last]
-    elif isinstance(d, list):
-        d[int(last)] = value
-    else:
-        d[last] = value
-
-
-_DELETE = object()
 
 
 @pytest.mark.parametrize(

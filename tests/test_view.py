@@ -16,11 +16,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from socdiff_jax import checkpoint, cli, costs, diffusion, guidance, model, planner
+from socdiff_jax import cli, costs, guidance, planner
 from socdiff_jax.check import mujoco_model
 from socdiff_jax.robot import panda
 from socdiff_jax.scene import io
 from socdiff_jax.viewer import COLORS, browser, build_view, cost_colors, plan_with_candidates, server
+from tiny_model import tiny_loaded_model
 
 
 def _spec():
@@ -127,11 +128,7 @@ def test_plan_with_candidates_shape_checks():
 @pytest.mark.slow
 def test_plan_with_candidates_returns_the_chains_k():
     K, H, T = 4, 8, 8
-    mcfg = model.UNetConfig(dims=(8, 16), horizon=H, groups=4, time_dim=8, num_res_blocks=1)
-    dcfg = diffusion.DiffusionConfig(T=T, kind="scaled_linear")
-    tiny = checkpoint.LoadedModel(params=model.init_params(mcfg, jax.random.PRNGKey(0)), model_cfg=mcfg,
-                                  schedule=diffusion.schedule_from_config(dcfg), diffusion_cfg=dcfg,
-                                  meta={"normalised": True})
+    tiny = tiny_loaded_model(H, T)
     p = planner.Planner(cfg=planner.PlannerConfig(guidance=guidance.GuidanceConfig(K=K, clip_x0=True, start=T),
                                                   horizon=H), model=tiny)
     spec = _spec()

@@ -19,21 +19,8 @@ from socdiff_jax import cli
 from socdiff_jax.robot import panda
 
 from .conftest import EXAMPLE, run_cli, straight_line, write_json
+from json_edit import DELETE as _DELETE, set_path as _set  # shared by the input tests
 
-_DELETE = object()
-
-
-def _set(d, path, value):
-    keys = path.split(".")
-    for k in keys[:-1]:
-        d = d[int(k)] if isinstance(d, list) else d[k]
-    last = keys[-1]
-    if value is _DELETE:
-        del d[last]
-    elif isinstance(d, list):
-        d[int(last)] = value
-    else:
-        d[last] = value
 
 
 def _assert_bad_input(rc, out, err, *needles):
