@@ -52,27 +52,55 @@ def timeit(fn, args, repeats: int) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", default=str(pathlib.Path(__file__).parent / "results" / "costs_cpu.json"))
-    p.add_argument("--K", type=int, default=500)
+    p.add_argument("--K", default="500", help="samples, comma list (P problems x K = 500 is P * 500)")
     p.add_argument("--H", type=int, default=50)
-    p.add_argument("--B", type=int, default=40)
+    p.add_argument("--B", default="40", help="obstacle slots, comma list")
+    p.add_argument("--kernels", default="xla", help="comma list of CostConfig.kernel values (xla, pallas, interpret)")
     p.add_argument("--repeats", type=int, default=5)
     args = p.parse_args(argv)
 
     robot = kinematics.load_robot(jnp.float32)
     boxes = geometry.link_boxes(robot)
-    trajs, obs = fixture(args.K, args.H, args.B)
     t = jnp.asarray(120, jnp.int32)
-    results = {}
-    cases = {
-        "value_paper": (costs.CostConfig.paper_default(), costs.batched_sum_of_costs),
-        "value_and_grad_paper": (costs.CostConfig.paper_default(), costs.batched_value_and_gradient),
-        "value_and_grad_edmp_normalised": (costs.CostConfig.edmp(), costs.batched_value_and_gradient),
-        "all_costs": (costs.CostConfig.paper_default(), costs.batched_costs),
-    }
-    for name, (cfg, fn) in cases.items():
-        jf = jax.jit(lambda x, o, tt, fn=fn, cfg=cfg: fn(x, o, tt, cfg, robot, boxes))
-        results[name] = timeit(jf, (trajs, obs, t), args.repeats)
+    Ks = [int(k) for k in str(args.K).split(",")]
+    Bs = [int(b) for b in str(args.B).split(",")]
+    kernels = args.kernels.split(",")
+    results, checks = {}, {}
+    for K in Ks:
+        for B in Bs:
+            trajs, obs = fixture(K, args.H, B)
+            ref = None
+            for kernel in kernels:
+                cfg = costs.CostConfig(kernel=kernel)
+                cases = {"value_paper": (cfg, costs.batched_sum_of_costs),
+                         "value_and_grad_paper": (cfg, costs.batched_value_and_gradient)}
+                if kernel == "xla" and K == Ks[0] and B == Bs[0]:
+                    cases["value_and_grad_edmp_normalised"] = (costs.CostConfig.edmp(), costs.batched_value_and_gradient)
+                    cases["all_costs"] = (costs.CostConfig.paper_default(), costs.batched_costs)
+                for name, (c, fn) in cases.items():
+                    jf = jax.jit(lambda x, o, tt, fn=fn, c=c: fn(x, o, tt, c, robot, boxes))
+                    key = name if len(Ks) == len(Bs) == len(kernels) == 1 else f"{name}/{kernel}/K{K}/B{B}"
+                    try:
+                        results[key] = timeit(jf, (trajs, obs, t), args.repeats)
+                    except Exception as e:  # a kernel that does not compile here: recorded, not fatal
+                        results[key] = {"error": f"{type(e).__name__}: {str(e)[:2000]}"}
+                        print(f"{key}: {results[key]['error'][:600]}", flush=True)
+                        break
+                    if name == "value_and_grad_paper":
+                        a, b = jf(trajs, obs, t), jf(trajs, obs, t)
+                        same = all(bool(np.array_equal(np.asarray(x), np.asarray(y))) for x, y in zip(a, b))
+                        chk = {"bit_identical_rerun": same}
+                        if ref is None:
+                            ref = a
+                        else:  # against the first kernel listed (the reference when it is xla)
+                            chk["max_rel_value_diff"] = float(np.max(np.abs(np.asarray(a[0]) - np.asarray(ref[0]))
+                                                                     / np.maximum(np.abs(np.asarray(ref[0])), 1e-12)))
+                            scale = float(np.max(np.abs(np.asarray(ref[1]))))
+                            chk["max_grad_diff_over_max_grad"] = float(np.max(np.abs(np.asarray(a[1]) - np.asarray(ref[1])))
+                                                                       / max(scale, 1e-12))
+                        checks[f"{kernel}/K{K}/B{B}"] = chk
     # sanity: the fixture overlaps (else the benchmark would time a trivial case)
+    trajs, obs = fixture(Ks[0], args.H, Bs[0])
     J = np.asarray(jax.jit(lambda x, o, tt: costs.batched_sum_of_costs(x, o, tt, costs.CostConfig(), robot, boxes))(trajs, obs, t))
     try:
         load = os.getloadavg()[0]
@@ -84,16 +112,19 @@ def main(argv=None) -> int:
         "commit": commit(),
         "jax": jax.__version__,
         "backend": jax.default_backend(),
-        "shape": {"K": args.K, "H": args.H, "L": boxes.num_boxes, "B": args.B, "guides": costs.NUM_GUIDES, "t": int(t)},
+        "shape": {"K": Ks if len(Ks) > 1 else Ks[0], "H": args.H, "L": boxes.num_boxes,
+                  "B": Bs if len(Bs) > 1 else Bs[0], "guides": costs.NUM_GUIDES, "t": int(t), "kernels": kernels},
         "load_average_1min": load,
         "fraction_samples_with_overlap": float(np.mean(J > 0)),
         "results": results,
+        "checks": checks,
     }
     path = pathlib.Path(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(out, indent=2) + "\n")
-    summary = ", ".join(f"{k} {v['median_s'] * 1e3:.1f} ms" for k, v in results.items())
-    print(f"bench_costs [{out['machine']}] K={args.K} H={args.H} B={args.B}: {summary} -> {path}")
+    summary = ", ".join(f"{k} {v['median_s'] * 1e3:.2f} ms" for k, v in results.items() if "median_s" in v)
+    print(f"bench_costs [{out['machine']}] H={args.H}: {summary} -> {path}")
+    print("checks", json.dumps(checks))
     return 0
 
 

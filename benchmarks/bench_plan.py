@@ -4,6 +4,7 @@ Usage:
   python benchmarks/bench_plan.py --set data/testsets/v1/global.h5 --out benchmarks/results/plan_X.json
       [--model DIR] [--k 500] [--sections latency,floor,throughput,flops,peak]
       [--buckets 0,8] [--P 8,16] [--n-latency 4] [--n-throughput 32] [--repeats 3] [--tag NAME]
+      [--kernel xla|pallas] [--order-bucket 8]
 
 What each section measures (K samples, T = the model's steps, the full planner unless said):
   latency    Planner.plan on n problems spread over the set (so every scene family is in), once
@@ -57,9 +58,17 @@ def _median(xs):
     return float(statistics.median(xs)) if xs else None
 
 
+KERNEL = "xla"  # CostConfig.kernel of every section (--kernel)
+
+
+def _costs_cfg() -> costs_lib.CostConfig:
+    return costs_lib.CostConfig(kernel=KERNEL)
+
+
 def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynamic") -> dict:
     """Cold and warm Planner.plan on each problem; medians over problems x repeats."""
-    cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=k, start=start), obstacle_bucket=bucket)
+    cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=k, start=start), obstacle_bucket=bucket,
+                                    costs=_costs_cfg())
     p = planner_lib.Planner(model_dir=model_dir, cfg=cfg)
     rows = []
     for i, spec in enumerate(problems):
@@ -90,23 +99,26 @@ def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynam
     return out
 
 
-def throughput(model_dir, problems, k: int, P: int, bucket: int) -> dict:
+def throughput(model_dir, problems, k: int, P: int, bucket: int, order_bucket: int = 0) -> dict:
     """evaluate()'s pipelined batch loop over the problems twice: the second pass is all warm."""
     import tempfile
 
-    cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=k), obstacle_bucket=bucket)
+    cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=k), obstacle_bucket=bucket,
+                                    costs=_costs_cfg())
     p = planner_lib.Planner(model_dir=model_dir, cfg=cfg)
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
-        ev.evaluate(problems, p, jax.random.PRNGKey(0), pathlib.Path(d) / "cold", chunk=P, progress=False)
+        ev.evaluate(problems, p, jax.random.PRNGKey(0), pathlib.Path(d) / "cold", chunk=P, progress=False,
+                    order_bucket=order_bucket)
         cold = time.perf_counter() - t0
         compiles = p.trace_count
         t0 = time.perf_counter()
-        s = ev.evaluate(problems, p, jax.random.PRNGKey(0), pathlib.Path(d) / "warm", chunk=P, progress=False)
+        s = ev.evaluate(problems, p, jax.random.PRNGKey(0), pathlib.Path(d) / "warm", chunk=P, progress=False,
+                        order_bucket=order_bucket)
         warm = time.perf_counter() - t0
     assert p.trace_count == compiles, "the warm pass recompiled"
     o = s["overall"]
-    return {"P": P, "bucket": bucket, "k": k, "problems": len(problems), "cold_pass_s": cold, "warm_pass_s": warm,
+    return {"P": P, "bucket": bucket, "order_bucket": order_bucket, "k": k, "problems": len(problems), "cold_pass_s": cold, "warm_pass_s": warm,
             "problems_per_s": len(problems) / warm, "compiles": compiles,
             "success_paper_pct": o.get("success_paper_pct"), "peak_bytes": _peak_bytes()}
 
@@ -125,7 +137,7 @@ def flops(model_dir, k: int, bucket_sizes, start_step: float | None) -> dict:
     unet = _flops(jax.jit(lambda pr, x, t: model_lib.apply(pr, m.model_cfg, x, t)).lower(m.params, x, t).compile())
     robot = load_robot()
     boxes = geometry.link_boxes(robot)
-    ccfg = costs_lib.CostConfig.paper_default()
+    ccfg = costs_lib.CostConfig.paper_default()  # XLA's count of the reference path (a kernel has none)
     out = {"k": k, "T": T, "unet_forward": unet, "costs": {}}
     for B in bucket_sizes:
         ob = costs_lib.ObstacleBoxes(lo=jnp.zeros((B, 3)), hi=jnp.ones((B, 3)), mask=jnp.ones((B,), bool))
@@ -173,9 +185,13 @@ def main(argv=None) -> int:
     ap.add_argument("--n-throughput", type=int, default=32)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--tag", default="default")
+    ap.add_argument("--kernel", default="xla", help="CostConfig.kernel: xla, pallas, auto")
+    ap.add_argument("--order-bucket", type=int, default=8, help="throughput: sort problems by bucket (0 = off)")
     a = ap.parse_args(argv)
+    global KERNEL
+    KERNEL = a.kernel
     sections = a.sections.split(",")
-    res = dict(provenance(), tag=a.tag, xla_flags=os.environ.get("XLA_FLAGS", ""), set=a.set, k=a.k,
+    res = dict(provenance(), tag=a.tag, kernel=a.kernel, xla_flags=os.environ.get("XLA_FLAGS", ""), set=a.set, k=a.k,
                devices=[str(d) for d in jax.devices()])
     out = pathlib.Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -209,10 +225,11 @@ def main(argv=None) -> int:
         tp_problems = ev.load_problems(a.set, a.n_throughput, select="spread")
         b = int(a.buckets.split(",")[-1]) or 8
         for P in [int(x) for x in a.P.split(",")]:
-            r = throughput(a.model, tp_problems, a.k, P, b)
+            r = throughput(a.model, tp_problems, a.k, P, b, a.order_bucket)
             res["throughput"].append(r)
             print(json.dumps({"section": "throughput", **{k: r[k] for k in ("P", "bucket", "problems_per_s",
-                                                                                 "warm_pass_s", "compiles")}}), flush=True)
+                                                                                 "warm_pass_s", "compiles",
+                                                                                 "success_paper_pct")}}), flush=True)
             save()
     if "flops" in sections:
         res["flops"] = flops(a.model, a.k, (80, 8, 16, 24, 40), start_step)

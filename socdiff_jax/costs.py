@@ -162,6 +162,10 @@ class CostConfig:
         normalising (they are re-imposed by inpainting anyway; affects only the norm).
       T: our number of diffusion steps (t in 1..T).
       edmp_T: the T EDMP's schedules were written for.
+      kernel: how J and dJ/dtraj are computed (not the per-guide costs): "xla" (jnp, the
+        reference), "pallas" (the fused kernel of `costs_kernel`, GPUs), "interpret" (that
+        kernel in Pallas's interpreter, for CPU tests) or "auto" (pallas on a GPU, else xla).
+        The same sums; only the float summation order differs.
     """
 
     guides: tuple = struct.field(pytree_node=False, default_factory=edmp_guides)
@@ -171,6 +175,17 @@ class CostConfig:
     grad_interior_only: bool = struct.field(pytree_node=False, default=False)
     T: int = struct.field(pytree_node=False, default=256)
     edmp_T: int = struct.field(pytree_node=False, default=255)
+    kernel: str = struct.field(pytree_node=False, default="xla")
+
+    def use_kernel(self) -> str | None:
+        """None for XLA's path, else "pallas" or "interpret" (how J and its gradient are computed)."""
+        if self.kernel not in ("xla", "pallas", "interpret", "auto"):
+            raise ValueError(f"CostConfig.kernel must be xla, pallas, interpret or auto, got {self.kernel!r}")
+        if self.kernel == "auto":
+            from socdiff_jax import costs_kernel
+
+            return "pallas" if costs_kernel.available() else None
+        return None if self.kernel == "xla" else self.kernel
 
     @classmethod
     def paper_default(cls) -> "CostConfig":
@@ -412,10 +427,12 @@ def _costs_for(lo, hi, obstacles: ObstacleBoxes, t, cfg: CostConfig, indices: tu
         g = cfg.guides[i]
         groups.setdefault((g.kind, g.include_endpoints), []).append(pos)
     for (kind, endpoints), pos in groups.items():
-        pos_arr = np.asarray(pos)
-        o_lo, o_hi = obs.lo[pos_arr], obs.hi[pos_arr]  # (G', B, 3)
+        # Static slices stacked, not a gather with an index array: a gather's transpose is a
+        # scatter-add, which GPUs run with atomics in no fixed order (not bit-reproducible).
+        pick = lambda a: jnp.stack([a[p] for p in pos])
+        o_lo, o_hi = pick(obs.lo), pick(obs.hi)  # (G', B, 3)
         if per_guide_robot:
-            r_lo, r_hi = _robot_set(lo[pos_arr], hi[pos_arr], kind, endpoints)  # (G', N, 3)
+            r_lo, r_hi = _robot_set(pick(lo), pick(hi), kind, endpoints)  # (G', N, 3)
             vals = jax.vmap(_overlap_sum, in_axes=(0, 0, 0, 0, None))(r_lo, r_hi, o_lo, o_hi, obs.mask)
         else:
             r_lo, r_hi = _robot_set(lo, hi, kind, endpoints)  # (N, 3)
@@ -423,6 +440,25 @@ def _costs_for(lo, hi, obstacles: ObstacleBoxes, t, cfg: CostConfig, indices: tu
         for k, p in enumerate(pos):
             out[p] = vals[k]
     return jnp.stack(out)
+
+
+def _weighted_total(lo, hi, obstacles: ObstacleBoxes, t, cfg: CostConfig, indices: tuple, kernel: str) -> jax.Array:
+    """sum_i coef_i C_i through the fused kernel: robot AABBs (H, L, 3) x2 -> ()."""
+    from socdiff_jax import costs_kernel
+
+    obs = guide_obstacles(obstacles, t, cfg, indices)
+    coef = guide_coefficients(t, cfg, indices).astype(lo.dtype)
+    groups: dict = {}
+    for pos, i in enumerate(indices):
+        g = cfg.guides[i]
+        groups.setdefault((g.kind, g.include_endpoints), []).append(pos)
+    total = jnp.zeros((), lo.dtype)
+    for (kind, endpoints), pos in groups.items():
+        pick = lambda a: jnp.stack([a[p] for p in pos])
+        o_lo, o_hi = costs_kernel.dead_obstacles(pick(obs.lo), pick(obs.hi), obs.mask)
+        r_lo, r_hi = _robot_set(lo, hi, kind, endpoints)
+        total = total + costs_kernel.weighted_overlap_sum(r_lo, r_hi, o_lo, o_hi, pick(coef), kernel == "interpret")
+    return total
 
 
 def costs_from_aabbs(lo: jax.Array, hi: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig) -> jax.Array:
@@ -464,6 +500,9 @@ def sum_of_costs(traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: C
     if not idx:
         return jnp.zeros((), traj.dtype)
     lo, hi = robot_aabbs(robot, boxes, traj)
+    kernel = cfg.use_kernel()
+    if kernel is not None:
+        return _weighted_total(lo, hi, obstacles, t, cfg, idx, kernel)
     vals = _costs_for(lo, hi, obstacles, t, cfg, idx, False)
     return jnp.sum(guide_coefficients(t, cfg, idx).astype(vals.dtype) * vals)
 
@@ -500,7 +539,11 @@ def value_and_guidance_gradient(
     normalising = cfg.apply_normalization and any(cfg.guides[i].normalize != 0.0 for i in idx)
     row_mask = jnp.ones((H, 1), traj.dtype).at[0].set(0).at[-1].set(0)
     if not normalising:
+        kernel = cfg.use_kernel()
+
         def J_of(lo_, hi_):
+            if kernel is not None:
+                return _weighted_total(lo_, hi_, obstacles, t, cfg, idx, kernel)
             return jnp.sum(coef * _costs_for(lo_, hi_, obstacles, t, cfg, idx, False))
 
         J, (glo, ghi) = jax.value_and_grad(J_of, argnums=(0, 1))(lo, hi)

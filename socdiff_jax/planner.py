@@ -169,8 +169,10 @@ class Planner:
             return costs_lib.value_and_guidance_gradient(q, obstacles, t, ccfg, robot, boxes)
 
         def guide_cost_fn(q, t, i):
-            # every guide's raw volume shares one FK; the traced index picks one
-            return costs_lib.all_costs(q, obstacles, t, ccfg, robot, boxes)[i]
+            # every guide's raw volume shares one FK; the traced index picks one (a one-hot dot,
+            # not an index: an index's transpose is a scatter-add, not bit-reproducible on GPUs)
+            vals = costs_lib.all_costs(q, obstacles, t, ccfg, robot, boxes)
+            return jnp.dot(jax.nn.one_hot(i, vals.shape[0], dtype=vals.dtype), vals)
 
         return guidance.sample_chain(
             eps_fn, cost_fn, self.schedule, m.to_model_space(start_q), m.to_model_space(goal_q), key, gcfg,

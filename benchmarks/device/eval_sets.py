@@ -4,7 +4,7 @@ Usage: python3 benchmarks/device/eval_sets.py MODEL_DIR TESTSETS_DIR OUT_DIR N C
 variant: dynamic (the paper's method, default), off (unguided), fixed:S, xt (guidance on x_t, dynamic
 start), xt:S (on x_t from a fixed start S, MPD-style), ensemble (EDMP-style), single:I (guide I only).
 N problems are spread evenly over each set (its scene mix kept). Env: SOCDIFF_EVAL_K, SOCDIFF_BUCKET,
-SOCDIFF_SETS (comma list, default both,global,hybrid).
+SOCDIFF_SETS (comma list, default both,global,hybrid), SOCDIFF_KERNEL (CostConfig.kernel), SOCDIFF_ORDER_BUCKET.
 Each variant runs on every set (global, both, hybrid) that exists in TESTSETS_DIR, as far as the
 time limit allows; summaries go to OUT_DIR/<variant>/<set>/summary.{json,md}.
 """
@@ -17,6 +17,7 @@ import time
 import jax
 
 from socdiff_jax import evaluate as ev
+from socdiff_jax import costs as costs_lib
 from socdiff_jax import guidance, planner as planner_lib
 
 
@@ -24,6 +25,7 @@ K = int(os.environ.get("SOCDIFF_EVAL_K", "500"))  # smaller only for CPU dry run
 BUCKET = int(os.environ.get("SOCDIFF_BUCKET", "16"))  # obstacle bucket (PlannerConfig.obstacle_bucket)
 SETS = os.environ.get("SOCDIFF_SETS", "both,global,hybrid").split(",")
 ORDER_BUCKET = int(os.environ.get("SOCDIFF_ORDER_BUCKET", "0"))  # evaluate(order_bucket=...)
+KERNEL = os.environ.get("SOCDIFF_KERNEL", "xla")  # costs.CostConfig.kernel
 
 
 def gcfg(variant: str) -> guidance.GuidanceConfig:
@@ -48,8 +50,9 @@ def main() -> int:
     variants = sys.argv[7:] or ["dynamic"]
     t0 = time.perf_counter()
     for variant in variants:
+        ccfg = costs_lib.CostConfig(kernel=KERNEL)
         p = planner_lib.Planner(model_dir=model_dir, cfg=planner_lib.PlannerConfig(guidance=gcfg(variant),
-                                                                                    obstacle_bucket=BUCKET))
+                                                                                    obstacle_bucket=BUCKET, costs=ccfg))
         for name in SETS:
             path = ts_dir / f"{name}.h5"
             if not path.is_file():
@@ -60,7 +63,8 @@ def main() -> int:
                 continue
             problems = ev.load_problems(path, n, select="spread")
             meta = {"set": name, "set_file": str(path), "variant": variant, "model_dir": model_dir, "k": K,
-                    "select": "spread", "obstacle_bucket": BUCKET}
+                    "select": "spread", "obstacle_bucket": BUCKET, "cost_kernel": KERNEL,
+                    "order_bucket": ORDER_BUCKET}
             s = ev.evaluate(problems, p, jax.random.PRNGKey(0), out_dir / variant / name, chunk=chunk,
                             progress=False, time_limit=left, meta=meta, order_bucket=ORDER_BUCKET)
             o = s["overall"]

@@ -165,7 +165,11 @@ def link_box_poses(robot: Robot, boxes: LinkBoxes, q: jax.Array) -> jax.Array:
     """World pose of each box centre for one configuration: q (7,) -> T_world_box (L, 4, 4)."""
     assert q.shape == (7,), q.shape
     T_world_frame = forward_kinematics(robot, q)
-    T_world_box = T_world_frame[np.asarray(boxes.frame)] @ boxes.T_frame_box
+    # Static integer indices, not a gather with an index array: the gather's transpose is a
+    # scatter-add, and boxes sharing a frame (the hand and fingers) make it collide, which
+    # GPUs resolve with atomics in no fixed order (guided plans were not bit-reproducible).
+    T_sel = jnp.stack([T_world_frame[int(f)] for f in boxes.frame])
+    T_world_box = T_sel @ boxes.T_frame_box
     assert T_world_box.shape == (boxes.num_boxes, 4, 4), T_world_box.shape
     return T_world_box
 

@@ -78,3 +78,51 @@ def test_socdiff_plan_in_two_processes_writes_identical_waypoints(tmp_path, prob
     a, b = outs
     assert a["waypoints"] == b["waypoints"]  # JSON floats: repr round-trips float64 exactly
     assert (a["cost"], a["index"], a["start_step"]) == (b["cost"], b["index"], b["start_step"])
+
+
+def _primitives(jaxpr) -> set:
+    """Names of every primitive in a closed jaxpr, sub-jaxprs (while, cond, custom_vjp) included."""
+    names = set()
+
+    def walk(j):
+        for eqn in j.eqns:
+            names.add(eqn.primitive.name)
+            for v in eqn.params.values():
+                for sub in (v if isinstance(v, (tuple, list)) else (v,)):
+                    if hasattr(sub, "jaxpr") and hasattr(sub.jaxpr, "eqns"):
+                        walk(sub.jaxpr)
+                    elif hasattr(sub, "eqns"):
+                        walk(sub)
+
+    walk(jaxpr.jaxpr)
+    return names
+
+
+@pytest.mark.parametrize("mode", ["sum", "ensemble", "single:3", "xt", "edmp_costs"])
+def test_guided_chain_has_no_scatter_add(mode):
+    """No scatter-add anywhere in the planner's guided chain, gradients included.
+
+    A gather with an index array transposes to a scatter-add; where indices collide (two robot
+    boxes on one frame) GPUs sum with atomics in no fixed order, which made guided plans differ
+    bit-wise between runs on an H200 (benchmarks/results/plan_h200_20261213.json). The chain is
+    traced, not compiled, so this takes seconds on the CPU.
+    """
+    import dataclasses
+
+    import jax.numpy as jnp
+
+    from socdiff_jax import costs, planner
+    from socdiff_jax.scene import io
+
+    kw = {"on": "xt"} if mode == "xt" else ({} if mode == "edmp_costs" else {"mode": mode})
+    cfg = planner_config(w=0.5, start=3, **kw)
+    if mode == "edmp_costs":  # per-guide normalisation: one backward pass per guide
+        cfg = dataclasses.replace(cfg, costs=costs.CostConfig.edmp())
+    p = planner.Planner(cfg=cfg, model=tiny_model())
+    obstacles = p.obstacles(io.to_problem(simple_spec()).scene)
+    jaxpr = jax.make_jaxpr(
+        lambda k: p._chain(p.model.params, jnp.zeros(7), jnp.full(7, 0.3), obstacles, k, cfg.guidance))(
+        jax.random.PRNGKey(0))
+    names = _primitives(jaxpr)
+    assert "while" in names and any("custom_vjp" in n for n in names), sorted(names)  # the walk reached the loop body
+    assert "scatter-add" not in names, sorted(n for n in names if "scatter" in n or "gather" in n)

@@ -1,0 +1,168 @@
+"""A fused Pallas (Triton) kernel for the guidance cost's hot loop: the weighted overlap sum of
+N robot boxes against G inflated copies of B obstacle boxes, and its gradient, in one pass.
+
+XLA evaluates `costs._overlap_sum` and its hand-written VJP as several reductions over
+(N, B) pair arrays per guide, each recomputing the pair terms; at K = 500 samples that is
+launch- and memory-bound (benchmarks/NOTES.md). Here one program takes a block of robot
+boxes, loops over the guides, and keeps the value and the six box-corner gradients in
+registers: the pairs are never stored. It computes what the XLA path computes (same tie
+rule: min/max ties split the gradient 1/2 : 1/2; a pair counts only where all three
+overlaps are > 0); only the float summation order differs.
+
+Written for ONE trajectory's boxes and vmapped by the caller (Pallas adds a grid axis per
+vmap). On a CPU the kernel runs only in Pallas's interpreter (slow; for tests): the
+costs pick it with `CostConfig(kernel="pallas")`, "auto" takes it on GPUs only.
+
+Shapes: N robot boxes (rows), G guides of one kind, B obstacle boxes.
+"""
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+#: Coordinates of a dead (padding) box: it overlaps nothing, so it adds exactly 0.
+_DEAD_LO, _DEAD_HI = 1.0e6, -1.0e6
+
+
+def _pow2(n: int) -> int:
+    return 1 << max(0, int(n - 1).bit_length())
+
+
+def _block_rows(b_pad: int) -> int:
+    """Rows per program: about 2,048 pair terms in flight (registers), 16 rows at least."""
+    return max(16, min(256, 2048 // b_pad))
+
+
+def _kernel(*refs, num_guides: int, with_grad: bool):
+    r = [refs[k][...] for k in range(6)]  # rl x, y, z, rh x, y, z: (BM,)
+    o = refs[6:12]  # ol x, y, z, oh x, y, z: (G, Bp) refs
+    coef_ref = refs[12]  # (G, Bp): the guide's weight in every column
+    outs = refs[13:]
+    rl, rh = r[:3], r[3:]
+    acc_v = jnp.zeros_like(rl[0])
+    acc_gl = [jnp.zeros_like(rl[0]) for _ in range(3)]
+    acc_gh = [jnp.zeros_like(rl[0]) for _ in range(3)]
+    for g in range(num_guides):
+        ol = [o[k][g, :] for k in range(3)]  # (Bp,)
+        oh = [o[3 + k][g, :] for k in range(3)]
+        c = coef_ref[g, :][None, :]  # (1, Bp)
+        d = [jnp.minimum(rh[k][:, None], oh[k][None, :]) - jnp.maximum(rl[k][:, None], ol[k][None, :])
+             for k in range(3)]  # (BM, Bp)
+        live = (d[0] > 0) & (d[1] > 0) & (d[2] > 0)
+        acc_v = acc_v + jnp.sum(jnp.where(live, d[0] * d[1] * d[2] * c, 0.0), axis=1)
+        if not with_grad:
+            continue
+        for k in range(3):
+            w = jnp.where(live, d[(k + 1) % 3] * d[(k + 2) % 3] * c, 0.0)  # dV / d(overlap length k)
+            rhk, ohk = rh[k][:, None], oh[k][None, :]
+            rlk, olk = rl[k][:, None], ol[k][None, :]
+            sel_hi = jnp.where(rhk < ohk, 1.0, jnp.where(rhk == ohk, 0.5, 0.0))  # d min(rh, oh) / d rh
+            sel_lo = jnp.where(rlk > olk, 1.0, jnp.where(rlk == olk, 0.5, 0.0))  # d max(rl, ol) / d rl
+            acc_gh[k] = acc_gh[k] + jnp.sum(w * sel_hi, axis=1)
+            acc_gl[k] = acc_gl[k] - jnp.sum(w * sel_lo, axis=1)
+    outs[0][...] = acc_v
+    if with_grad:
+        for k in range(3):
+            outs[1 + k][...] = acc_gl[k]
+            outs[4 + k][...] = acc_gh[k]
+
+
+def _pack_obstacles(o_lo: jax.Array, o_hi: jax.Array, coef: jax.Array):
+    """(G, B, 3) x2, (G,) -> six (G', Bp) coordinate planes and (G', Bp) weights, padded dead."""
+    G, B = o_lo.shape[:2]
+    Gp, Bp = _pow2(G), max(8, _pow2(B))
+    planes = []
+    for arr, dead in ((o_lo, _DEAD_LO), (o_hi, _DEAD_HI)):
+        for k in range(3):
+            planes.append(jnp.pad(arr[..., k], ((0, Gp - G), (0, Bp - B)), constant_values=dead))
+    c = jnp.pad(jnp.broadcast_to(coef[:, None].astype(o_lo.dtype), (G, B)), ((0, Gp - G), (0, Bp - B)))
+    return planes, c, Gp, Bp
+
+
+def _call(r_lo, r_hi, o_lo, o_hi, coef, *, with_grad: bool, interpret: bool):
+    """Run the kernel on one set of rows: (N, 3) x2 boxes -> value (N,) [and grads (N, 3) x2]."""
+    from jax.experimental import pallas as pl
+
+    N = r_lo.shape[0]
+    planes, c, Gp, Bp = _pack_obstacles(o_lo, o_hi, coef)
+    BM = _block_rows(Bp)
+    Np = -(-N // BM) * BM
+    rows = []
+    for arr, dead in ((r_lo, _DEAD_LO), (r_hi, _DEAD_HI)):
+        for k in range(3):
+            rows.append(jnp.pad(arr[:, k], (0, Np - N), constant_values=dead))
+    dtype = r_lo.dtype
+    n_out = 7 if with_grad else 1
+    row_spec = pl.BlockSpec((BM,), lambda i: (i,))
+    full_spec = pl.BlockSpec((Gp, Bp), lambda i: (0, 0))
+    params = None
+    if not interpret:
+        from jax.experimental.pallas import triton as pltriton
+
+        params = pltriton.CompilerParams(num_warps=4, num_stages=1)
+    outs = pl.pallas_call(
+        functools.partial(_kernel, num_guides=Gp, with_grad=with_grad),
+        out_shape=[jax.ShapeDtypeStruct((Np,), dtype)] * n_out,
+        grid=(Np // BM,),
+        in_specs=[row_spec] * 6 + [full_spec] * 7,
+        out_specs=[row_spec] * n_out,
+        interpret=interpret,
+        compiler_params=params,
+        name="socdiff_overlap_sum",
+    )(*rows, *planes, c)
+    outs = [x[:N] for x in outs]
+    if not with_grad:
+        return outs[0]
+    return outs[0], jnp.stack(outs[1:4], -1), jnp.stack(outs[4:7], -1)
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(5,))
+def weighted_overlap_sum(r_lo, r_hi, o_lo, o_hi, coef, interpret: bool = False):
+    """sum_g coef_g sum_{n, b} V(box_n, obstacle_gb): the fused kernel's value -> ().
+
+    Args:
+      r_lo, r_hi: (N, 3) robot boxes.
+      o_lo, o_hi: (G, B, 3) obstacle boxes per guide; a box with lo > hi (dead) adds 0, so
+        masked obstacles are passed dead (`dead_obstacles`).
+      coef: (G,) weights of the guides.
+      interpret: run in Pallas's interpreter (CPU tests).
+    """
+    return jnp.sum(_call(r_lo, r_hi, o_lo, o_hi, coef,
+                         with_grad=False, interpret=interpret))
+
+
+def _fwd(r_lo, r_hi, o_lo, o_hi, coef, interpret):
+    v, g_lo, g_hi = _call(r_lo, r_hi, o_lo, o_hi, coef,
+                          with_grad=True, interpret=interpret)
+    return jnp.sum(v), (g_lo, g_hi, o_lo, o_hi, coef)
+
+
+def _bwd(interpret, res, ct):
+    g_lo, g_hi, o_lo, o_hi, coef = res
+    # Only the robot boxes get a gradient (the planner differentiates w.r.t. the trajectory);
+    # obstacles and weights get zeros, which XLA drops.
+    return (ct * g_lo, ct * g_hi, jnp.zeros_like(o_lo), jnp.zeros_like(o_hi), jnp.zeros_like(coef))
+
+
+weighted_overlap_sum.defvjp(_fwd, _bwd)
+
+
+def dead_obstacles(o_lo: jax.Array, o_hi: jax.Array, o_mask: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(G, B, 3) obstacle boxes with the masked ones (o_mask (B,) False) made dead (add exactly 0)."""
+    m = o_mask[None, :, None]
+    return (jnp.where(m, o_lo, jnp.asarray(_DEAD_LO, o_lo.dtype)),
+            jnp.where(m, o_hi, jnp.asarray(_DEAD_HI, o_hi.dtype)))
+
+
+def available() -> bool:
+    """True where the compiled kernel can run (a CUDA GPU with Pallas's Triton backend)."""
+    try:
+        from jax.experimental.pallas import triton  # noqa: F401
+    except ImportError:
+        return False
+    return jax.default_backend() == "gpu"
+
+
+__all__ = ["weighted_overlap_sum", "dead_obstacles", "available"]

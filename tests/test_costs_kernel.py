@@ -1,0 +1,140 @@
+"""The fused Pallas kernel (socdiff_jax.costs_kernel) against the XLA reference path of costs.py.
+
+On a CPU the kernel runs in Pallas's interpreter (kernel="interpret"): the same program the GPU
+compiles, so its arithmetic, padding, dead-box masking and tie rule are checked here; its speed
+is measured on the device (benchmarks/bench_costs.py).
+"""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from socdiff_jax import costs, costs_kernel
+
+
+def _reference(r_lo, r_hi, o_lo, o_hi, mask, coef):
+    per_guide = jax.vmap(costs._overlap_sum, in_axes=(None, None, 0, 0, None))(r_lo, r_hi, o_lo, o_hi, mask)
+    return jnp.sum(coef * per_guide)
+
+
+def _fused(r_lo, r_hi, o_lo, o_hi, mask, coef):
+    d_lo, d_hi = costs_kernel.dead_obstacles(o_lo, o_hi, mask)
+    return costs_kernel.weighted_overlap_sum(r_lo, r_hi, d_lo, d_hi, coef, True)
+
+
+def _grid_boxes(rng, n, scale=0.25):
+    """Boxes on a 0.25 m grid: many exact ties (shared faces, equal corners), so the 1/2 rule is hit."""
+    lo = rng.integers(0, 5, (n, 3)) * scale
+    return jnp.asarray(lo, jnp.float32), jnp.asarray(lo + rng.integers(1, 4, (n, 3)) * scale, jnp.float32)
+
+
+@pytest.mark.parametrize("N,G,B", [(5, 1, 1), (37, 5, 11), (70, 7, 20)])
+def test_kernel_value_and_gradient_match_reference_with_ties(N, G, B):
+    rng = np.random.default_rng(N)
+    r_lo, r_hi = _grid_boxes(rng, N)
+    o = [_grid_boxes(rng, B) for _ in range(G)]
+    o_lo, o_hi = jnp.stack([a for a, _ in o]), jnp.stack([b for _, b in o])
+    mask = jnp.asarray(rng.random(B) < 0.8).at[0].set(True)
+    coef = jnp.asarray(rng.uniform(0.5, 2.0, G), jnp.float32)
+    want, (gl, gh) = jax.value_and_grad(_reference, argnums=(0, 1))(r_lo, r_hi, o_lo, o_hi, mask, coef)
+    got, (kl, kh) = jax.value_and_grad(_fused, argnums=(0, 1))(r_lo, r_hi, o_lo, o_hi, mask, coef)
+    assert float(want) > 0  # the boxes do overlap, so the comparison can fail
+    np.testing.assert_allclose(got, want, rtol=1e-5)
+    np.testing.assert_allclose(kl, gl, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(kh, gh, rtol=1e-5, atol=1e-6)
+    assert np.any(np.asarray(r_hi)[:, None, :] == np.asarray(o_hi).reshape(-1, 3)[None])  # ties present
+    # the value alone (no differentiation) takes the value-only kernel
+    np.testing.assert_allclose(_fused(r_lo, r_hi, o_lo, o_hi, mask, coef), want, rtol=1e-5)
+
+
+def test_masked_and_touching_obstacles_add_exactly_zero():
+    r_lo, r_hi = jnp.zeros((3, 3)), jnp.ones((3, 3))
+    o_lo = jnp.asarray([[[1.0, 0, 0], [0.2, 0.2, 0.2]]])  # the first touches a face, the second is masked
+    o_hi = jnp.asarray([[[2.0, 1, 1], [0.8, 0.8, 0.8]]])
+    mask = jnp.asarray([True, False])
+    v, (gl, gh) = jax.value_and_grad(_fused, argnums=(0, 1))(r_lo, r_hi, o_lo, o_hi, mask, jnp.ones(1))
+    assert float(v) == 0.0 and not np.any(np.asarray(gl)) and not np.any(np.asarray(gh))
+    v2 = _fused(r_lo, r_hi, o_lo, o_hi, jnp.asarray([True, True]), jnp.ones(1))
+    np.testing.assert_allclose(v2, 3 * 0.6 ** 3, rtol=1e-6)  # unmasked, the second box counts
+
+
+@pytest.fixture(scope="module")
+def robot_and_boxes():
+    from socdiff_jax.robot.geometry import link_boxes
+    from socdiff_jax.robot.kinematics import load_robot
+
+    robot = load_robot()
+    return robot, link_boxes(robot)
+
+
+@pytest.mark.parametrize("t", [0, 40, 230])
+def test_sum_of_costs_and_gradient_through_kernel_match_xla(robot_and_boxes, t):
+    """All twelve guides, real robot boxes, a scene padded to 16 slots with 11 boxes, vmapped over K."""
+    robot, boxes = robot_and_boxes
+    rng = np.random.default_rng(t)
+    n = 11
+    c = rng.uniform([0.2, -0.5, 0.0], [0.8, 0.5, 0.8], (n, 3))
+    h = rng.uniform(0.03, 0.2, (n, 3))
+    lo, hi = np.zeros((16, 3)), np.zeros((16, 3))
+    lo[:n], hi[:n] = c - h, c + h
+    ob = costs.ObstacleBoxes(lo=jnp.asarray(lo, jnp.float32), hi=jnp.asarray(hi, jnp.float32),
+                             mask=jnp.asarray(np.arange(16) < n))
+    trajs = jnp.asarray(rng.normal(0, 0.8, (4, 12, 7)), jnp.float32)
+    tt = jnp.asarray(t)
+    ref = costs.batched_value_and_gradient(trajs, ob, tt, costs.CostConfig(), robot, boxes)
+    ker = costs.batched_value_and_gradient(trajs, ob, tt, costs.CostConfig(kernel="interpret"), robot, boxes)
+    val = costs.batched_sum_of_costs(trajs, ob, tt, costs.CostConfig(kernel="interpret"), robot, boxes)
+    assert float(jnp.min(ref[0])) > 0
+    np.testing.assert_allclose(ker[0], ref[0], rtol=2e-5)
+    np.testing.assert_allclose(val, ref[0], rtol=2e-5)
+    np.testing.assert_allclose(ker[1], ref[1], rtol=2e-4, atol=2e-5 * float(jnp.max(jnp.abs(ref[1]))))
+
+
+def test_kernel_vmaps_over_problems_with_their_own_obstacles():
+    """vmap over P problems (obstacles batched too), as plan_batch does: each equals its own call."""
+    rng = np.random.default_rng(3)
+    r_lo, r_hi = _grid_boxes(rng, 20)
+    P, G, B = 3, 2, 6
+    o = [[_grid_boxes(rng, B) for _ in range(G)] for _ in range(P)]
+    o_lo = jnp.asarray([[a for a, _ in row] for row in o])
+    o_hi = jnp.asarray([[b for _, b in row] for row in o])
+    mask = jnp.ones((P, B), bool)
+    coef = jnp.ones(G)
+    f = lambda ol, oh, m: jax.grad(_fused, argnums=1)(r_lo, r_hi, ol, oh, m, coef)
+    batched = jax.vmap(f)(o_lo, o_hi, mask)
+    for p in range(P):
+        np.testing.assert_allclose(batched[p], jax.grad(_reference, argnums=1)(r_lo, r_hi, o_lo[p], o_hi[p],
+                                                                              mask[p], coef), rtol=1e-5, atol=1e-6)
+
+
+def test_kernel_choice():
+    assert costs.CostConfig().use_kernel() is None  # the reference path stays the default
+    assert costs.CostConfig(kernel="interpret").use_kernel() == "interpret"
+    if jax.default_backend() == "cpu":
+        assert costs.CostConfig(kernel="auto").use_kernel() is None
+    with pytest.raises(ValueError, match="kernel"):
+        costs.CostConfig(kernel="cuda").use_kernel()
+
+
+def test_planner_batch_with_the_kernel_matches_xla():
+    """plan_batch (vmapped over P problems and K samples, inside the detector and guided while loops)
+    with the interpreted kernel gives the XLA path's candidates to float noise."""
+    import dataclasses
+    import sys
+    import pathlib
+
+    sys.path.insert(0, str(pathlib.Path(__file__).parent))
+    from reliability.conftest import planner_config, simple_spec, tiny_model
+
+    from socdiff_jax import planner
+
+    cfg = planner_config(w=0.5, start="dynamic", min_start_step=4)
+    problems = [simple_spec(), simple_spec(box_x=0.5, goal_offset=0.5)]
+    out = {}
+    for kernel in ("xla", "interpret"):
+        p = planner.Planner(cfg=dataclasses.replace(cfg, costs=costs.CostConfig(kernel=kernel)), model=tiny_model())
+        out[kernel] = p.plan_batch(problems, jax.random.PRNGKey(1))
+    for a, b in zip(out["xla"], out["interpret"]):
+        assert a.start_step == b.start_step and a.index == b.index
+        np.testing.assert_allclose(b.candidates, a.candidates, atol=1e-5)
+        np.testing.assert_allclose(b.costs, a.costs, rtol=1e-4, atol=1e-7)
