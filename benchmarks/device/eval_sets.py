@@ -2,7 +2,8 @@
 
 Usage: python3 benchmarks/device/eval_sets.py MODEL_DIR TESTSETS_DIR OUT_DIR N CHUNK TIME_LIMIT_S [variant ...]
 variant: dynamic (the paper's method, default), off (unguided), fixed:S, xt (guidance on x_t, dynamic
-start), xt:S (on x_t from a fixed start S, MPD-style), ensemble (EDMP-style), single:I (guide I only).
+start), xt:S (on x_t from a fixed start S, MPD-style), ensemble (EDMP-style), single:I (guide I only);
+a suffix @DTYPE (e.g. dynamic@float32) runs the U-Net in that compute dtype instead of the model's.
 N problems are spread evenly over each set (its scene mix kept). Env: SOCDIFF_EVAL_K, SOCDIFF_BUCKET,
 SOCDIFF_SETS (comma list, default both,global,hybrid), SOCDIFF_KERNEL (CostConfig.kernel), SOCDIFF_ORDER_BUCKET.
 Each variant runs on every set (global, both, hybrid) that exists in TESTSETS_DIR, as far as the
@@ -51,8 +52,17 @@ def main() -> int:
     t0 = time.perf_counter()
     for variant in variants:
         ccfg = costs_lib.CostConfig(kernel=KERNEL)
-        p = planner_lib.Planner(model_dir=model_dir, cfg=planner_lib.PlannerConfig(guidance=gcfg(variant),
-                                                                                    obstacle_bucket=BUCKET, costs=ccfg))
+        base, _, unet_dtype = variant.partition("@")  # e.g. dynamic@float32: the U-Net computes in fp32
+        model = None
+        if unet_dtype:
+            import dataclasses
+
+            from socdiff_jax import checkpoint
+
+            m = checkpoint.load_model(model_dir)
+            model = dataclasses.replace(m, model_cfg=dataclasses.replace(m.model_cfg, dtype=unet_dtype))
+        p = planner_lib.Planner(model_dir=model_dir, model=model,
+                                cfg=planner_lib.PlannerConfig(guidance=gcfg(base), obstacle_bucket=BUCKET, costs=ccfg))
         for name in SETS:
             path = ts_dir / f"{name}.h5"
             if not path.is_file():

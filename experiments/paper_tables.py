@@ -1,0 +1,447 @@
+"""The paper's Tables 1, 2 and 3 built from saved evaluation results (never typed by hand).
+
+Usage:
+  python experiments/paper_tables.py --eval DIR [--eval DIR ...] [--ompl DIR ...] [--no-ompl]
+         [--legacy-variant VARIANT] [--metric success_paper_pct|success_mpinets_pct]
+         [--out experiments/results/tables]
+
+Each --eval DIR holds DIR/<variant>/<set>/summary.json (benchmarks/device/eval_sets.py; variant is the
+folder name: dynamic, off, fixed:S, xt, xt:S, ensemble, single:I) or, in the older layout of one
+variant, DIR/<set>/summary.json (set in global, both, hybrid); the older layout's variant is its
+meta.variant, else --legacy-variant, else "dynamic". Later --eval dirs override earlier ones for the
+same (variant, set). --ompl DIR (default experiments/results/ompl_baseline) holds
+experiments/ompl_baseline.py's <set>_<planner>_<budget>s.json files.
+Writes OUT/tables.md (Markdown) and OUT/tables.json (every number with the file it came from).
+Our cells read "success % (n=problems)"; runs that do not exist read "not run". The paper's published
+numbers sit in separate columns labelled as the paper's; they were measured on M-pi-nets' 1,800-problem
+sets, ours on regenerated M-pi-nets-style sets, so the two are not the same problems.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import json
+import pathlib
+import re
+import sys
+
+from socdiff_jax.cli import EXIT_BAD_INPUT, InputError
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+DEFAULT_OMPL = ROOT / "experiments" / "results" / "ompl_baseline"
+DEFAULT_OUT = ROOT / "experiments" / "results" / "tables"
+SETS = ("global", "both", "hybrid")
+METRICS = ("success_paper_pct", "success_mpinets_pct")
+FORMAT = "socdiff.paper_tables/1"
+#: Where the paper's numbers were copied from (the seed paper's LaTeX text).
+PAPER_FILE = "/work/shared/seed/000_5b980ddbe035e2f6.txt"
+
+# ----------------------------------------------------------------------------- the paper's numbers
+# Transcribed from PAPER_FILE; tests/test_paper_tables.py re-reads the LaTeX rows and compares.
+# Values are (global, both, hybrid) in %, None where the paper prints "-" or has no column.
+
+#: Table 1 (\label{tab:method_comparison}, "Comparison of Success Rates(%)"), every row, paper's names.
+PAPER_TABLE1 = {
+    "G.Fabrics": (38.44, 60.06, 59.33),
+    "Storm": (50.22, 76.00, 74.50),
+    "CHOMP": (26.67, 32.20, 31.61),
+    "MPNets": (65.28, 67.67, 41.33),
+    "MπNets": (75.78, 95.06, 95.33),
+    "EDMP": (75.93, 85.06, 86.13),
+    "GDP": (87.00, 92.61, 92.83),  # sic: the paper's row name (its text cites GPD)
+    "Cascaded Diffusion": (85.13, None, 98.00),
+    "Ours": (94.22, 96.88, 96.66),
+}
+#: Table 2 (\label{tab:ablation_start_step}): start step -> success %, on the Both set only.
+PAPER_TABLE2_BOTH = {"32": 90.88, "64": 94.33, "128": 95.44, "256": 96.22, "Dynamic(Ours)": 96.88}
+#: Table 3 (\label{tab:ablation_pred}): guidance trajectory -> (global, both, hybrid).
+PAPER_TABLE3 = {
+    "Current Trajectory(τ_t)": (89.44, 91.44, 91.94),
+    "Predicted Trajectory(τ̂_0)": (94.22, 96.88, 96.66),
+}
+OMPL_NAMES = {"rrtconnect": "RRT-Connect", "bitstar": "BIT*"}
+_VARIANT = re.compile(r"^(dynamic|off|xt|ensemble|fixed:\d+|xt:\d+|single:\d+)$")
+
+
+@dataclasses.dataclass(frozen=True)
+class Run:
+    """One saved result of one method on one set.
+
+    Attributes:
+      variant: eval_sets.py's variant ("dynamic", "fixed:64", ...) or "ompl:<planner>:<budget>s".
+      set: global | both | hybrid.
+      values: {metric: % or None} for METRICS.
+      n: problems scored.
+      total: problems the run was asked for (n < total: stopped by its time limit).
+      errors: problems whose planner raised (counted as failures).
+      file: the summary / result file read.
+      root: the --eval / --ompl directory it came from.
+      layout: "variant/set", "set (legacy)" or "ompl".
+      card, commit, date: provenance stored in the file.
+      k: candidates K (None for OMPL).
+      model_dir, set_file: what was evaluated, as stored in meta.
+      scene_n: {scene type: problems} of the scored problems.
+    """
+
+    variant: str
+    set: str
+    values: dict
+    n: int
+    total: int
+    errors: int
+    file: str
+    root: str
+    layout: str
+    card: str
+    commit: str
+    date: str
+    k: int | None
+    model_dir: str
+    set_file: str
+    scene_n: dict
+
+    @property
+    def complete(self) -> bool:
+        """Every problem the run was asked for was scored."""
+        return self.n >= self.total
+
+
+@dataclasses.dataclass(frozen=True)
+class Row:
+    """One table row: our run (by variant) beside the paper's number for the matching method.
+
+    Attributes:
+      label: our method in words.
+      variant: the run key looked up per set.
+      paper_method: the paper's row name, or None when the paper has no such method.
+      paper: (global, both, hybrid) paper %, None per set where the paper has no number.
+    """
+
+    label: str
+    variant: str
+    paper_method: str | None
+    paper: tuple
+
+
+def _show(path: pathlib.Path) -> str:
+    """The path relative to the repo when inside it (as the tables cite it), else absolute."""
+    path = pathlib.Path(path).resolve()
+    try:
+        return str(path.relative_to(ROOT))
+    except ValueError:
+        return str(path)
+
+
+def _read_json(path: pathlib.Path) -> dict:
+    try:
+        d = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"{path}: not readable JSON ({exc})") from exc
+    if not isinstance(d, dict):
+        raise InputError(f"{path}: top level must be an object")
+    return d
+
+
+def _field(d: dict, path: pathlib.Path, *keys):
+    """d[k0][k1]...; InputError naming the file and the dotted field when missing."""
+    cur = d
+    for i, k in enumerate(keys):
+        if not isinstance(cur, dict) or k not in cur:
+            raise InputError(f"{path}: missing field {'.'.join(keys[:i + 1])}")
+        cur = cur[k]
+    return cur
+
+
+def read_summary(path: pathlib.Path, variant: str, set_name: str, root: pathlib.Path, layout: str) -> Run:
+    """One evaluate() summary.json as a Run; InputError when its meta names another variant or set."""
+    d = _read_json(path)
+    meta = d.get("meta") or {}
+    if "set" in meta and meta["set"] != set_name:
+        raise InputError(f"{path}: field meta.set is {meta['set']!r} but the folder says {set_name!r}")
+    if "variant" in meta and meta["variant"] != variant:
+        raise InputError(f"{path}: field meta.variant is {meta['variant']!r} but the table key is {variant!r}")
+    o = _field(d, path, "overall")
+    n = int(_field(d, path, "overall", "n"))
+    values = {m: _field(d, path, "overall", m) for m in METRICS}
+    scene = {k: int(v.get("n", 0)) for k, v in (d.get("by_scene_type") or {}).items() if isinstance(v, dict)}
+    return Run(variant=variant, set=set_name, values=values, n=n,
+               total=int(d.get("problems_total", n)), errors=int(o.get("errors", 0)), file=_show(path),
+               root=_show(root), layout=layout, card=str(d.get("card", "unknown")),
+               commit=str(d.get("commit", "unknown")), date=str(d.get("date", "unknown")),
+               k=meta.get("k"), model_dir=str(meta.get("model_dir", "")), set_file=str(meta.get("set_file", "")),
+               scene_n=scene)
+
+
+def load_eval_root(root: pathlib.Path, legacy_variant: str | None = None) -> list[Run]:
+    """Every summary.json under one evaluation root, in either layout (see the module docstring)."""
+    root = pathlib.Path(root)
+    if not root.is_dir():
+        raise InputError(f"{root}: --eval directory does not exist")
+    runs = []
+    for set_name in SETS:  # older layout: ROOT/<set>/summary.json, one variant
+        path = root / set_name / "summary.json"
+        if path.is_file():
+            meta = _read_json(path).get("meta") or {}
+            variant = meta.get("variant") or legacy_variant or "dynamic"
+            if legacy_variant is not None and variant != legacy_variant:
+                raise InputError(f"{path}: field meta.variant is {variant!r} but --legacy-variant is {legacy_variant!r}")
+            runs.append(read_summary(path, variant, set_name, root, "set (legacy)"))
+    for vdir in sorted(p for p in root.iterdir() if p.is_dir() and p.name not in SETS):
+        for set_name in SETS:
+            path = vdir / set_name / "summary.json"
+            if path.is_file():
+                runs.append(read_summary(path, vdir.name, set_name, root, "variant/set"))
+    if not runs:
+        raise InputError(f"{root}: no <variant>/<set>/summary.json or <set>/summary.json (set in {', '.join(SETS)})")
+    return runs
+
+
+def load_ompl_dir(root: pathlib.Path) -> list[Run]:
+    """experiments/ompl_baseline.py's result files as Runs with variant 'ompl:<planner>:<budget>s'."""
+    root = pathlib.Path(root)
+    if not root.is_dir():
+        raise InputError(f"{root}: --ompl directory does not exist")
+    runs = []
+    for path in sorted(root.glob("*.json")):
+        d = _read_json(path)
+        planner = str(_field(d, path, "planner"))
+        budget = float(_field(d, path, "budget_s"))
+        set_name = pathlib.Path(str(_field(d, path, "set"))).stem
+        if set_name not in SETS:
+            continue
+        rows = d.get("rows") or []
+        n = int(d.get("n", len(rows)))
+        scene = {k: int(v.get("n", 0)) for k, v in (d.get("per_scene") or {}).items() if isinstance(v, dict)}
+        runs.append(Run(variant=f"ompl:{planner}:{budget:g}s", set=set_name,
+                        values={m: _field(d, path, m) for m in METRICS}, n=n, total=n,
+                        errors=sum(1 for r in rows if r.get("status") == "error"), file=_show(path),
+                        root=_show(root), layout="ompl", card=str(d.get("card", d.get("machine", "unknown"))),
+                        commit=str(d.get("commit", "unknown")), date=str(d.get("date", "unknown")), k=None,
+                        model_dir="", set_file=str(d["set"]), scene_n=scene))
+    return runs
+
+
+def merge(groups: list[list[Run]]) -> tuple[dict, list[dict]]:
+    """{(variant, set): Run}, later groups winning; plus a list of what was overridden by what."""
+    table, overridden = {}, []
+    for runs in groups:
+        for r in runs:
+            key = (r.variant, r.set)
+            if key in table:
+                overridden.append({"variant": r.variant, "set": r.set, "dropped": table[key].file, "kept": r.file})
+            table[key] = r
+    return table, overridden
+
+
+# ----------------------------------------------------------------------------- tables
+
+
+def _steps(runs: dict, prefix: str) -> list[int]:
+    return sorted({int(v.split(":")[1]) for v, _ in runs if v.startswith(prefix) and v.split(":")[1].isdigit()})
+
+
+def table1_rows(runs: dict) -> list[Row]:
+    """Methods of Table 1 that we run: ours, EDMP-style, MPD-style (each S found), unguided, OMPL planners."""
+    none3 = (None, None, None)
+    rows = [Row("Ours: dynamic start, guidance on x̂0", "dynamic", "Ours", PAPER_TABLE1["Ours"]),
+            Row("EDMP-style ensemble of guides", "ensemble", "EDMP", PAPER_TABLE1["EDMP"])]
+    xt_steps = _steps(runs, "xt:")
+    rows += [Row(f"MPD-style: guidance on x_t from fixed step {s}", f"xt:{s}", None, none3) for s in xt_steps] or [
+        Row("MPD-style: guidance on x_t from a fixed step", "xt:S", None, none3)]
+    rows.append(Row("Unguided diffusion", "off", None, none3))
+    found = sorted({v for v, _ in runs if v.startswith("ompl:")},
+                   key=lambda v: (list(OMPL_NAMES).index(v.split(":")[1]) if v.split(":")[1] in OMPL_NAMES else 99, v))
+    for planner in OMPL_NAMES:  # keep a "not run" row for each planner the brief names
+        if not any(v.split(":")[1] == planner for v in found):
+            found.append(f"ompl:{planner}:-")
+    for v in found:
+        _, planner, budget = v.split(":")
+        when = "" if budget == "-" else f", {budget.rstrip('s')} s budget"
+        rows.append(Row(f"{OMPL_NAMES.get(planner, planner)} (OMPL{when})", v, None, none3))
+    return rows
+
+
+def table2_rows(runs: dict) -> list[Row]:
+    """Fixed start steps 32/64/128/256 (and any other S found) against the dynamic start."""
+    steps = sorted(set(_steps(runs, "fixed:")) | {32, 64, 128, 256})
+    rows = [Row(f"fixed start step {s}", f"fixed:{s}", f"Start Step {s}" if str(s) in PAPER_TABLE2_BOTH else None,
+                (None, PAPER_TABLE2_BOTH.get(str(s)), None)) for s in steps]
+    rows.append(Row("dynamic start (ours)", "dynamic", "Dynamic(Ours)", (None, PAPER_TABLE2_BOTH["Dynamic(Ours)"], None)))
+    return rows
+
+
+def table3_rows(runs: dict) -> list[Row]:
+    """Guidance on the noisy x_t against guidance on the predicted x̂0 (both with the dynamic start)."""
+    return [Row("guidance on x_t (dynamic start)", "xt", "Current Trajectory(τ_t)", PAPER_TABLE3["Current Trajectory(τ_t)"]),
+            Row("guidance on x̂0 (dynamic start, ours)", "dynamic", "Predicted Trajectory(τ̂_0)",
+                PAPER_TABLE3["Predicted Trajectory(τ̂_0)"])]
+
+
+TABLES = (
+    ("table1", "Table 1: success rate (%) by method and test set", "Table 1 (tab:method_comparison)", table1_rows),
+    ("table2", "Table 2: guidance start step, fixed vs dynamic (%)",
+     "Table 2 (tab:ablation_start_step; the paper reports the Both set only)", table2_rows),
+    ("table3", "Table 3: guidance on x_t vs on the predicted x̂0 (%)", "Table 3 (tab:ablation_pred)", table3_rows),
+)
+
+
+def cell(run: Run | None, metric: str) -> str:
+    """'94.0% (n=100)'; partial runs say 'n=32 of 100, incomplete'; missing runs 'not run'."""
+    if run is None:
+        return "not run"
+    v = run.values.get(metric)
+    head = "n/a" if v is None else f"{v:.1f}%"
+    n = f"n={run.n}" if run.complete else f"n={run.n} of {run.total}, incomplete"
+    err = "" if not run.errors else f", {run.errors} error{'s' if run.errors > 1 else ''}"
+    return f"{head} ({n}{err})"
+
+
+def _paper_cell(x) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
+def _uniq_over(rs: list[Run]):
+    """uniq(field, fn=str) -> the distinct fn(run.field) over rs, sorted and comma-joined."""
+    def uniq(field: str, fn=str) -> str:
+        return ", ".join(sorted({str(fn(getattr(r, field))) for r in rs}))
+    return uniq
+
+
+def _source_lines(used: list[Run]) -> list[str]:
+    """One bullet per result directory: which cells, card, commit(s), date(s), K, model, set files."""
+    used = list({r.file: r for r in used}.values())  # a run can fill cells of several rows
+    by_root: dict = {}
+    for r in used:
+        by_root.setdefault((r.root, r.layout == "ompl"), []).append(r)
+    out = []
+    for (root, _), rs in by_root.items():
+        keys = ", ".join(f"{r.variant}/{r.set}" for r in rs)
+        uniq = _uniq_over(rs)
+        extra = "" if rs[0].layout == "ompl" else f"; K {uniq('k')}; model {uniq('model_dir', lambda m: pathlib.Path(m).name)}"
+        out.append(f"- `{root}` ({uniq('layout')}): {keys}. Card {uniq('card')}; commit {uniq('commit')}; "
+                   f"date {uniq('date', lambda d: d[:10])}{extra}; test sets {uniq('set_file')}.")
+    for r in used:
+        if not r.complete:  # a time-limited run scores its first problems only: say which scene types
+            mix = ", ".join(f"{k} {v}" for k, v in sorted(r.scene_n.items())) or "unknown"
+            out.append(f"- {r.variant}/{r.set} is incomplete ({r.n} of {r.total} problems); scene types scored: {mix}.")
+    return out
+
+
+def build(runs: dict, metric: str) -> dict:
+    """Every table as plain data: rows with our cells (value, n, source file...) and the paper's."""
+    out = {}
+    for name, title, paper_ref, rows_fn in TABLES:
+        rows = []
+        for row in rows_fn(runs):
+            ours = {}
+            for s in SETS:
+                r = runs.get((row.variant, s))
+                ours[s] = None if r is None else {
+                    "value_pct": r.values.get(metric), **{m: r.values.get(m) for m in METRICS}, "n": r.n,
+                    "total": r.n if r.complete else r.total, "complete": r.complete, "errors": r.errors,
+                    "scene_n": r.scene_n, "file": r.file, "card": r.card, "commit": r.commit, "date": r.date, "k": r.k,
+                    "cell": cell(r, metric)}
+            paper = {s: None if row.paper_method is None else row.paper[i] for i, s in enumerate(SETS)}
+            rows.append({"method": row.label, "variant": row.variant, "ours": ours,
+                         "paper_method": row.paper_method, "paper_pct": paper,
+                         "paper_source": None if row.paper_method is None else f"{PAPER_FILE}: {paper_ref}"})
+        out[name] = {"title": title, "paper_table": paper_ref, "rows": rows}
+    return out
+
+
+def markdown(tables: dict, runs: dict, metric: str, overridden: list[dict]) -> str:
+    """tables.md: the three tables, a source list under each, and the paper rows we have no counterpart for."""
+    crit = ("paper's criterion: no environment or self collision under the mesh check" if metric == "success_paper_pct"
+            else "M-pi-nets' criterion (collision-free, joint limits, < 1 cm, < 15 deg, target volume); the paper's "
+                 "numbers use the collision-only criterion, so the columns differ in definition")
+    lines = ["# The paper's Tables 1-3 with our results", "",
+             (f"Generated by `experiments/paper_tables.py` from saved result files; nothing typed by hand. Our cells: "
+             f"success % ({crit}) with n = problems scored. Our test sets are regenerated M-pi-nets-style sets, and most "
+             f"runs use subsets, so n differs from the paper's 1,800 problems per set. \"incomplete\": the run stopped at "
+             f"its time limit and scored only the first problems in its order (its scene mix may differ from the set's; "
+             f"see tables.json scene_n). \"not run\": no result file. The columns headed \"paper's reported (not ours)\" "
+             f"are copied from the paper ({PAPER_FILE}); \"-\": the paper has no number there."), ""]
+    for name, _, paper_ref, _ in TABLES:
+        t = tables[name]
+        lines += [f"## {t['title']}", "",
+                  ("| method (ours) | run | global | both | hybrid | paper's reported (not ours): method "
+                   "| paper global | paper both | paper hybrid |"),
+                  "|---|---|---|---|---|---|---|---|---|"]
+        used = []
+        for row in t["rows"]:
+            cells = []
+            for s in SETS:
+                r = runs.get((row["variant"], s))
+                cells.append(cell(r, metric))
+                if r is not None:
+                    used.append(r)
+            pm = row["paper_method"] or "-"
+            pcells = [_paper_cell(row["paper_pct"][s]) for s in SETS]
+            lines.append(f"| {row['method']} | `{row['variant']}` | " + " | ".join(cells) + f" | {pm} | "
+                         + " | ".join(pcells) + " |")
+        lines += ["", f"Paper's columns: the paper's {paper_ref}."]
+        lines += ["Our cells came from:"] + (_source_lines(used) or ["- (no result files for this table)"]) + [""]
+        if name == "table1":
+            mapped = {r["paper_method"] for r in t["rows"] if r["paper_method"]}
+            lines += ["Rows of the paper's Table 1 with no counterpart run here (the paper's numbers, not ours):", "",
+                      "| paper's method | paper global | paper both | paper hybrid |", "|---|---|---|---|"]
+            lines += [f"| {m} | " + " | ".join(_paper_cell(x) for x in v) + " |"
+                      for m, v in PAPER_TABLE1.items() if m not in mapped]
+            lines.append("")
+    tabled = {(r["variant"], s) for t in tables.values() for r in t["rows"] for s in SETS}
+    other = sorted(k for k in runs if k not in tabled)
+    if other:
+        lines += ["## Other runs found (in no table)", ""]
+        lines += [f"- `{v}`/{s}: {cell(runs[(v, s)], metric)}, `{runs[(v, s)].file}`" for v, s in other] + [""]
+    if overridden:
+        lines += ["## Overridden by a later --eval", ""]
+        lines += [f"- `{o['variant']}`/{o['set']}: `{o['dropped']}` replaced by `{o['kept']}`" for o in overridden] + [""]
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def main(argv=None) -> int:
+    """CLI entry point; returns the exit code (3 on bad input files)."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--eval", action="append", required=True, type=pathlib.Path, metavar="DIR",
+                    help="evaluation root (repeatable; later ones override earlier ones per variant and set)")
+    ap.add_argument("--ompl", action="append", type=pathlib.Path, metavar="DIR",
+                    help=f"OMPL baseline result folder (repeatable; default {_show(DEFAULT_OMPL)} if it exists)")
+    ap.add_argument("--no-ompl", action="store_true", help="no OMPL rows filled (they read 'not run')")
+    ap.add_argument("--legacy-variant", default=None,
+                    help="variant of older-layout roots (DIR/<set>/summary.json) whose meta names none (default dynamic)")
+    ap.add_argument("--metric", choices=METRICS, default="success_paper_pct")
+    ap.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT)
+    args = ap.parse_args(argv)
+    if args.legacy_variant is not None and not _VARIANT.match(args.legacy_variant):
+        ap.error(f"--legacy-variant {args.legacy_variant!r} is not a variant of eval_sets.py")
+    try:
+        groups = [load_eval_root(d, args.legacy_variant) for d in args.eval]
+        ompl_dirs = [] if args.no_ompl else (args.ompl or ([DEFAULT_OMPL] if DEFAULT_OMPL.is_dir() else []))
+        groups = [load_ompl_dir(d) for d in ompl_dirs] + groups
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    runs, overridden = merge(groups)
+    tables = build(runs, args.metric)
+    from socdiff_jax import provenance  # commit only (git rev-parse, read-only); no jax needed
+
+    doc = {"format": FORMAT, "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+           "commit": provenance.commit(), "metric": args.metric, "paper_file": PAPER_FILE,
+           "inputs": {"eval": [_show(d) for d in args.eval], "ompl": [_show(d) for d in ompl_dirs]},
+           "tables": tables, "overridden": overridden,
+           "runs": [dataclasses.asdict(r) | {"complete": r.complete} for r in runs.values()],
+           "paper": {"table1": {m: dict(zip(SETS, v)) for m, v in PAPER_TABLE1.items()},
+                     "table2_both": PAPER_TABLE2_BOTH,
+                     "table3": {m: dict(zip(SETS, v)) for m, v in PAPER_TABLE3.items()}}}
+    args.out.mkdir(parents=True, exist_ok=True)
+    md = markdown(tables, runs, args.metric, overridden)
+    (args.out / "tables.md").write_text(md)
+    (args.out / "tables.json").write_text(json.dumps(doc, indent=1, ensure_ascii=False) + "\n")
+    print(md)
+    print(f"wrote {_show(args.out / 'tables.md')} and {_show(args.out / 'tables.json')}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,165 @@
+"""experiments/paper_tables.py: cells from fake evaluate() summaries in both layouts, "not run", overrides, bad
+input, and the paper's columns checked against the paper's LaTeX rows (so a wrong transcription fails).
+
+The fake summaries are made by socdiff_jax.evaluate.summarize from hand-built per-problem records, so they
+have the real file format; the expected percentages are counted by hand from those records.
+"""
+import importlib.util
+import json
+import os
+import pathlib
+import re
+import sys
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+import pytest
+
+from socdiff_jax import evaluate as ev
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location("paper_tables", REPO / "experiments" / "paper_tables.py")
+pt = importlib.util.module_from_spec(_spec)
+sys.modules["paper_tables"] = pt  # dataclasses look their module up there
+_spec.loader.exec_module(pt)
+
+
+def _write_summary(folder: pathlib.Path, set_name: str, variant, outcomes, total=None, scene="tabletop"):
+    """summary.json of len(outcomes) problems; outcomes[i] = (success_paper, success_mpinets)."""
+    recs = [{"index": i, "scene_type": scene, "problem_type": "neutral_start", "error": None,
+             "success_paper": sp, "success_mpinets": sm, "collision_free": sp, "self_collision_free": True}
+            for i, (sp, sm) in enumerate(outcomes)]
+    meta = {"set": set_name, "k": 4, "model_dir": "/m/tiny", "set_file": f"/t/{set_name}.h5"}
+    if variant is not None:
+        meta["variant"] = variant
+    s = ev.summarize(recs, total=total, meta=meta)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "summary.json").write_text(json.dumps(s))
+
+
+def _row(md: str, table: str, method: str) -> list[str]:
+    """The cells of the row whose first cell is `method` in the section titled `table`."""
+    section = md.split(f"## {table}", 1)[1].split("\n## ", 1)[0]
+    for line in section.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if cells[0] == method:
+            return cells
+    raise AssertionError(f"row {method!r} not in {table!r}")
+
+
+T1, T2, T3 = "Table 1", "Table 2", "Table 3"
+OURS, EDMP = "Ours: dynamic start, guidance on x̂0", "EDMP-style ensemble of guides"
+
+
+@pytest.fixture()
+def tree(tmp_path):
+    """legacy root (dynamic on both, hybrid), new-layout root (fixed:64 and xt on both, global), override root, OMPL."""
+    legacy, new, later, ompl = (tmp_path / n for n in ("legacy", "new", "later", "ompl"))
+    T, F = True, False
+    _write_summary(legacy / "both", "both", "dynamic", [(T, T), (T, F), (T, T), (F, F)])  # 3/4 paper, 2/4 mpinets
+    _write_summary(legacy / "hybrid", "hybrid", None, [(T, T), (F, F)], total=5)  # 1/2, stopped at 2 of 5
+    _write_summary(new / "fixed:64" / "both", "both", "fixed:64", [(T, T)] * 4 + [(F, F)])  # 4/5
+    _write_summary(new / "fixed:64" / "global", "global", "fixed:64", [(F, F), (F, F), (T, T)])  # 1/3
+    _write_summary(new / "xt" / "both", "both", "xt", [(T, T)] * 7 + [(F, F)])  # 7/8
+    _write_summary(new / "xt" / "global", "global", "xt", [(T, T), (T, T)])  # 2/2
+    _write_summary(later / "xt" / "global", "global", "xt", [(T, T), (F, F), (F, F), (F, F)])  # 1/4 overrides 2/2
+    ompl.mkdir()
+    (ompl / "global_rrtconnect_1s.json").write_text(json.dumps({
+        "card": "cpu: test", "commit": "abc1234", "date": "2026-01-01", "set": "data/testsets/v1/global.h5",
+        "n": 10, "planner": "rrtconnect", "budget_s": 1.0, "success_paper_pct": 90.0, "success_mpinets_pct": 80.0,
+        "rows": [{"status": "ok"}] * 10}))
+    return legacy, new, later, ompl, tmp_path / "out"
+
+
+def _run(tree, *extra):
+    legacy, new, later, ompl, out = tree
+    rc = pt.main(["--eval", str(legacy), "--eval", str(new), "--eval", str(later), "--ompl", str(ompl),
+                  "--out", str(out), *extra])
+    return rc, (out / "tables.md").read_text() if rc == 0 else "", out
+
+
+def test_cells_not_run_and_overrides(tree):
+    rc, md, out = _run(tree)
+    assert rc == 0
+    ours = _row(md, T1, OURS)
+    # method, run, global, both, hybrid, paper method, paper global, both, hybrid
+    assert ours[1:5] == ["`dynamic`", "not run", "75.0% (n=4)", "50.0% (n=2 of 5, incomplete)"]
+    assert _row(md, T1, EDMP)[2:5] == ["not run"] * 3
+    assert _row(md, T1, "Unguided diffusion")[2:5] == ["not run"] * 3
+    assert _row(md, T1, "RRT-Connect (OMPL, 1 s budget)")[2:5] == ["90.0% (n=10)", "not run", "not run"]
+    assert _row(md, T1, "BIT* (OMPL)")[2:5] == ["not run"] * 3  # no BIT* file: row kept, not run
+    fixed64 = _row(md, T2, "fixed start step 64")
+    assert fixed64[2:5] == ["33.3% (n=3)", "80.0% (n=5)", "not run"]
+    assert _row(md, T2, "fixed start step 32")[2:5] == ["not run"] * 3
+    assert _row(md, T2, "dynamic start (ours)")[3] == "75.0% (n=4)"
+    xt = _row(md, T3, "guidance on x_t (dynamic start)")
+    assert xt[2:5] == ["25.0% (n=4)", "87.5% (n=8)", "not run"]  # the later root's 1/4 beat the earlier 2/2
+    assert "incomplete (2 of 5 problems); scene types scored: tabletop 2" in md
+    doc = json.loads((out / "tables.json").read_text())
+    assert doc["overridden"] == [{"variant": "xt", "set": "global", "dropped": str((tree[1] / "xt" / "global" / "summary.json").resolve()),
+                                  "kept": str((tree[2] / "xt" / "global" / "summary.json").resolve())}]
+    row = doc["tables"]["table3"]["rows"][0]["ours"]["global"]
+    assert (row["value_pct"], row["success_mpinets_pct"], row["n"]) == (25.0, 25.0, 4)
+    assert row["file"].endswith("later/xt/global/summary.json")
+    both = doc["tables"]["table1"]["rows"][0]["ours"]["both"]
+    assert (both["success_paper_pct"], both["success_mpinets_pct"], both["card"]) == (75.0, 50.0, ev.device_info()["card"])
+
+
+def test_mpinets_metric(tree):
+    rc, md, _ = _run(tree, "--metric", "success_mpinets_pct")
+    assert rc == 0
+    assert _row(md, T1, OURS)[3] == "50.0% (n=4)"
+
+
+def test_bad_inputs(tree, tmp_path):
+    legacy, out = tree[0], tree[4]
+    assert pt.main(["--eval", str(legacy), "--legacy-variant", "off", "--no-ompl", "--out", str(out)]) == 3
+    bad = tmp_path / "bad"
+    _write_summary(bad / "off" / "global", "both", "off", [(True, True)])  # meta.set disagrees with the folder
+    assert pt.main(["--eval", str(bad), "--no-ompl", "--out", str(out)]) == 3
+    assert pt.main(["--eval", str(tmp_path / "nothing_here"), "--no-ompl", "--out", str(out)]) == 3
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert pt.main(["--eval", str(empty), "--no-ompl", "--out", str(out)]) == 3
+
+
+def test_paper_columns_hold_the_papers_numbers(tree):
+    rc, md, _ = _run(tree)
+    assert rc == 0
+    # Read by eye from the paper's LaTeX tables (independent of the module's dicts).
+    assert _row(md, T1, OURS)[5:] == ["Ours", "94.22", "96.88", "96.66"]
+    assert _row(md, T1, EDMP)[5:] == ["EDMP", "75.93", "85.06", "86.13"]
+    assert _row(md, T1, "Unguided diffusion")[5:] == ["-", "-", "-", "-"]
+    assert _row(md, T2, "fixed start step 32")[5:] == ["Start Step 32", "-", "90.88", "-"]
+    assert _row(md, T2, "fixed start step 256")[5:] == ["Start Step 256", "-", "96.22", "-"]
+    assert _row(md, T3, "guidance on x_t (dynamic start)")[6:] == ["89.44", "91.44", "91.94"]
+    assert "| Cascaded Diffusion | 85.13 | - | 98.00 |" in md
+
+
+def _num(s: str):
+    s = re.sub(r"\\(textbf|underline)\{([^}]*)\}", r"\2", s).strip()
+    return None if s == "-" else float(s)
+
+
+@pytest.mark.skipif(not pathlib.Path(pt.PAPER_FILE).is_file(), reason="paper text not on this machine")
+def test_transcription_matches_paper_latex():
+    text = pathlib.Path(pt.PAPER_FILE).read_text()
+    t1 = text.split(r"\label{tab:method_comparison}", 1)[1].split(r"\end{tabular}", 1)[0]
+    names = {"G.Fabrics": "G.Fabrics", "Storm": "Storm", "CHOMP": "CHOMP", "MPNets": "MPNets", r"M$\pi$Nets": "MπNets",
+             "EDMP": "EDMP", "GDP": "GDP", "Cascaded Diffusion": "Cascaded Diffusion", "Ours": "Ours"}
+    seen = {}
+    for line in t1.splitlines():
+        parts = [p.strip() for p in line.rstrip().rstrip("\\").split("&")]
+        if len(parts) == 4 and parts[0] in names:
+            seen[names[parts[0]]] = tuple(_num(p) for p in parts[1:])
+    assert seen == pt.PAPER_TABLE1
+    t2 = text.split(r"\label{tab:ablation_start_step}", 1)[1].split(r"\end{tabular}", 1)[0]
+    rate = next(ln for ln in t2.splitlines() if "Success Rate" in ln)
+    vals = [_num(p) for p in rate.rstrip().rstrip("\\").split("&")[1:]]
+    assert vals == list(pt.PAPER_TABLE2_BOTH.values())
+    assert list(pt.PAPER_TABLE2_BOTH) == ["32", "64", "128", "256", "Dynamic(Ours)"]
+    t3 = text.split(r"\label{tab:ablation_pred}", 1)[1].split(r"\end{tabular}", 1)[0]
+    rows = [ln for ln in t3.splitlines() if "Trajectory(" in ln]
+    got = [tuple(_num(p) for p in ln.rstrip().rstrip("\\").split("&")[1:]) for ln in rows]
+    assert got == list(pt.PAPER_TABLE3.values())
+    assert "tau}_t" in rows[0] and "hat{\\tau}_0" in rows[1]  # row order: x_t first, predicted x̂0 second
