@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Session 3, device call A (#10, #12): the fused Pallas cost kernel against XLA's path (costs alone at
-# K = 500 and 8,000, then the whole planner: latency, floor, throughput), and whether guided plans are
-# now bit-identical (the FK gather's scatter-add is gone). The 12 free CPU cores generate expert data
-# in a detached session that outlives this call while the machine stays warm (harvested later).
+# Session 3, device call A (#10, #12, #8): the fused Pallas cost kernel against XLA's path (costs alone
+# at K = 500 and 8,000; then one plan: latency, and whether warm plans are bit-identical now that the
+# FK gather's scatter-add is gone); the unguided floor; then the shipped model on 100 problems spread
+# over each v1 test set with the faster kernel. The 12 free CPU cores generate expert data in a
+# detached session that outlives this call while the machine stays warm (harvested at every call's end).
 # Carry: .whl_core .devcarry
 [ -d /tmp/site/mujoco ] && SKIP_INSTALL=1
 source benchmarks/device/common.sh
@@ -14,20 +15,22 @@ if ! pgrep -f "data generate" > /dev/null; then
     --n 400000 --workers 12 --per-scene 16 --shard-size 32 --out /tmp/data --seed 606 --no-merge > /tmp/datagen.log 2>&1" \
     < /dev/null > /dev/null 2>&1 &
 fi
-TS=$ROOT/data/testsets/v1
-taskset -c 0-3 timeout 150 python3 benchmarks/bench_costs.py --K 500,8000 --B 16,32 --kernels xla,pallas \
+TS=$ROOT/data/testsets/v1; MODEL=$ROOT/socdiff_jax/assets/default_model
+taskset -c 0-3 timeout 100 python3 benchmarks/bench_costs.py --K 500,8000 --B 16 --kernels xla,pallas --repeats 5 \
   --out $W/bench/costs_gpu.json > $W/logs/bench_costs.log 2>&1; tail -c 1500 $W/logs/bench_costs.log; echo
 echo "costs done at $(elapsed) s"; pack > /dev/null
 KER=pallas; python3 -c "import json,sys; r=json.load(open('$W/bench/costs_gpu.json'))['results']; \
 sys.exit(0 if 'median_s' in r.get('value_and_grad_paper/pallas/K500/B16', {}) else 1)" || KER=xla; echo $KER > /tmp/kernel_choice
-for spec in "$KER latency,floor" "xla latency"; do set -- $spec
-  taskset -c 0-3 timeout 170 python3 benchmarks/bench_plan.py --set $TS/global.h5 --out $W/bench/plan_$1.json \
-    --sections $2 --buckets 8 --n-latency 4 --repeats 2 --kernel $1 --tag s3_$1 2>&1 | grep '^{\|Error' | cut -c1-300
+for spec in "$KER latency,floor 2" "xla latency 2"; do set -- $spec
+  [ "$1" = xla ] && [ "$KER" = xla ] && [ "$2" = latency ] && continue
+  taskset -c 0-3 timeout 150 python3 benchmarks/bench_plan.py --set $TS/global.h5 --out $W/bench/plan_$1.json \
+    --sections $2 --buckets 8 --n-latency $3 --repeats 2 --kernel $1 --tag s3_$1 2>&1 | grep '^{\|Error' | cut -c1-300
   echo "plan $1 done at $(elapsed) s"; pack > /dev/null
 done
-LEFT=$(( 560 - $(elapsed) ))
-[ $LEFT -gt 60 ] && taskset -c 0-3 timeout $LEFT python3 benchmarks/bench_plan.py --set $TS/global.h5 \
-  --out $W/bench/plan_tp_$KER.json --sections throughput --P 16,4 --n-throughput 32 --order-bucket 8 --kernel $KER \
-  --tag s3_tp_$KER 2>&1 | grep '^{\|Error' | cut -c1-300
+LEFT=$(( 565 - $(elapsed) )); echo "eval with $LEFT s"
+SOCDIFF_SETS=global,hybrid,both SOCDIFF_SET_S=$(( LEFT / 3 + 25 )) SOCDIFF_KERNEL=$KER SOCDIFF_BUCKET=8 \
+  taskset -c 0-3 timeout $(( LEFT + 10 )) python3 \
+  benchmarks/device/eval_sets.py $MODEL $TS $W/eval_main 100 1 $LEFT dynamic 2>&1 | grep '^{\|limit\|Error' | cut -c1-500
+echo "eval done at $(elapsed) s"
 source benchmarks/device/harvest_data.sh
 pack; echo "total $(elapsed) s"
