@@ -21,16 +21,18 @@ taskset -c 0-3 timeout 100 python3 benchmarks/bench_costs.py --K 500,8000 --B 16
 echo "costs done at $(elapsed) s"; pack > /dev/null
 KER=pallas; python3 -c "import json,sys; r=json.load(open('$W/bench/costs_gpu.json'))['results']; \
 sys.exit(0 if 'median_s' in r.get('value_and_grad_paper/pallas/K500/B16', {}) else 1)" || KER=xla; echo $KER > /tmp/kernel_choice
-for spec in "$KER latency,floor 2" "xla latency 2"; do set -- $spec
-  [ "$1" = xla ] && [ "$KER" = xla ] && [ "$2" = latency ] && continue
-  taskset -c 0-3 timeout 150 python3 benchmarks/bench_plan.py --set $TS/global.h5 --out $W/bench/plan_$1.json \
-    --sections $2 --buckets 8 --n-latency $3 --repeats 2 --kernel $1 --tag s3_$1 2>&1 | grep '^{\|Error' | cut -c1-300
-  echo "plan $1 done at $(elapsed) s"; pack > /dev/null
-done
-LEFT=$(( 565 - $(elapsed) )); echo "eval with $LEFT s"
+BUDGET=${BUDGET:-565}  # seconds this call may use in all (the device time left may be less than 600)
+taskset -c 0-3 timeout 120 python3 benchmarks/bench_plan.py --set $TS/global.h5 --out $W/bench/plan_$KER.json \
+  --sections latency,floor --buckets 8 --n-latency 2 --repeats 2 --kernel $KER --tag s3_$KER 2>&1 | grep '^{\|Error' | cut -c1-300
+echo "plan $KER done at $(elapsed) s"; pack > /dev/null
+LEFT=$(( BUDGET - 75 - $(elapsed) )); echo "eval with $LEFT s"
 SOCDIFF_SETS=global,hybrid,both SOCDIFF_SET_S=$(( LEFT / 3 + 25 )) SOCDIFF_KERNEL=$KER SOCDIFF_BUCKET=8 \
   taskset -c 0-3 timeout $(( LEFT + 10 )) python3 \
   benchmarks/device/eval_sets.py $MODEL $TS $W/eval_main 100 1 $LEFT dynamic 2>&1 | grep '^{\|limit\|Error' | cut -c1-500
-echo "eval done at $(elapsed) s"
+echo "eval done at $(elapsed) s"; pack > /dev/null
+LEFT=$(( BUDGET - 25 - $(elapsed) ))
+[ "$KER" != xla ] && [ $LEFT -gt 30 ] && taskset -c 0-3 timeout $LEFT python3 benchmarks/bench_plan.py --set $TS/global.h5 \
+  --out $W/bench/plan_xla.json --sections latency --buckets 8 --n-latency 1 --repeats 2 --kernel xla --tag s3_xla 2>&1 \
+  | grep '^{\|Error' | cut -c1-300
 source benchmarks/device/harvest_data.sh
 pack; echo "total $(elapsed) s"
