@@ -145,6 +145,39 @@ def speed_section() -> list[str]:
     return out + [""]
 
 
+def kernel_section() -> list[str]:
+    """The fused Pallas cost kernel against XLA's path, from bench_costs runs with several kernels."""
+    out = []
+    for p in sorted(BENCH.glob("costs_gpu_*.json")):
+        d = _load(p)
+        kernels = d.get("shape", {}).get("kernels", [])
+        if "pallas" not in kernels or "xla" not in kernels:
+            continue
+        r, checks = d["results"], d.get("checks", {})
+        Ks, Bs = d["shape"]["K"], d["shape"]["B"]
+        Ks, Bs = (Ks if isinstance(Ks, list) else [Ks]), (Bs if isinstance(Bs, list) else [Bs])
+        out += [f"### The fused cost kernel (`socdiff_jax/costs_kernel.py`) against XLA's path ({p.name})", "",
+                f"Card {d['machine']}, {d['date']}, commit {d['commit']}; H = {d['shape']['H']}, twelve guides, "
+                "value = J of every sample, value + gradient = J and dJ/dtraj (FK and its transpose included).", "",
+                "| samples | obstacle slots | XLA value ms | kernel value ms | XLA value + grad ms | kernel value + grad ms "
+                "| speed-up (value + grad) | max rel. J diff | max grad diff / max grad | bit-identical rerun (XLA, kernel) |",
+                "|---|---|---|---|---|---|---|---|---|---|"]
+        for K in Ks:
+            for B in Bs:
+                cell = lambda n, k: r.get(f"{n}/{k}/K{K}/B{B}", {}).get("median_s")
+                xv, kv = cell("value_paper", "xla"), cell("value_paper", "pallas")
+                xg, kg = cell("value_and_grad_paper", "xla"), cell("value_and_grad_paper", "pallas")
+                if None in (xv, kv, xg, kg):
+                    continue
+                ck, cx = checks.get(f"pallas/K{K}/B{B}", {}), checks.get(f"xla/K{K}/B{B}", {})
+                out.append(f"| {K:,} | {B} | {xv * 1e3:.2f} | {kv * 1e3:.2f} | {xg * 1e3:.2f} | {kg * 1e3:.2f} | "
+                           f"{xg / kg:.1f}x | {ck.get('max_rel_value_diff', float('nan')):.1e} | "
+                           f"{ck.get('max_grad_diff_over_max_grad', float('nan')):.1e} | "
+                           f"{cx.get('bit_identical_rerun')}, {ck.get('bit_identical_rerun')} |")
+        out.append("")
+    return out
+
+
 def peers_section() -> list[str]:
     files = sorted((RES / "ompl_baseline").glob("*.json"))
     if not files:
@@ -229,7 +262,7 @@ def main() -> int:
              "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
              "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
              "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
-    lines += eval_section() + peers_section() + testset_section() + training_section() + normalisation_section() + speed_section()
+    lines += eval_section() + peers_section() + testset_section() + training_section() + normalisation_section() + speed_section() + kernel_section()
     text = "\n".join(lines).rstrip() + "\n"
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"
