@@ -23,7 +23,8 @@ KER=pallas; python3 -c "import json,sys; r=json.load(open('$W/bench/costs_gpu.js
 sys.exit(0 if 'median_s' in r.get('value_and_grad_paper/pallas/K500/B16', {}) else 1)" || KER=xla; echo $KER > /tmp/kernel_choice
 BUDGET=${BUDGET:-565}  # seconds this call may use in all (the device time left may be less than 600)
 taskset -c 0-3 timeout 120 python3 benchmarks/bench_plan.py --set $TS/global.h5 --out $W/bench/plan_$KER.json \
-  --sections latency,floor --buckets 8 --n-latency 2 --repeats 2 --kernel $KER --tag s3_$KER 2>&1 | grep '^{\|Error' | cut -c1-300
+  --sections ${LAT_SECTIONS:-latency,floor} --buckets 8 --n-latency ${N_LAT:-2} --repeats 2 --kernel $KER --tag s3_$KER \
+  2>&1 | grep '^{\|Error' | cut -c1-300
 echo "plan $KER done at $(elapsed) s"; pack > /dev/null
 LEFT=$(( BUDGET - 75 - $(elapsed) )); echo "eval with $LEFT s"
 SOCDIFF_SETS=global,hybrid,both SOCDIFF_SET_S=$(( LEFT / 3 + 25 )) SOCDIFF_KERNEL=$KER SOCDIFF_BUCKET=8 \
