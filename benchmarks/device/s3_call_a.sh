@@ -27,7 +27,7 @@ taskset -c 0-3 timeout 120 python3 benchmarks/bench_plan.py --set $TS/global.h5 
   2>&1 | grep '^{\|Error' | cut -c1-300
 echo "plan $KER done at $(elapsed) s"; pack > /dev/null
 LEFT=$(( BUDGET - 75 - $(elapsed) )); echo "eval with $LEFT s"
-SOCDIFF_SETS=global,hybrid,both SOCDIFF_SET_S=$(( LEFT / 3 + 25 )) SOCDIFF_KERNEL=$KER SOCDIFF_BUCKET=8 \
+[ $LEFT -gt 40 ] && SOCDIFF_SETS=global,hybrid,both SOCDIFF_SET_S=$(( LEFT / 3 + 25 )) SOCDIFF_KERNEL=$KER SOCDIFF_BUCKET=8 \
   taskset -c 0-3 timeout $(( LEFT + 10 )) python3 \
   benchmarks/device/eval_sets.py $MODEL $TS $W/eval_main 100 1 $LEFT dynamic 2>&1 | grep '^{\|limit\|Error' | cut -c1-500
 echo "eval done at $(elapsed) s"; pack > /dev/null
