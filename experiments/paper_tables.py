@@ -250,6 +250,7 @@ def table1_rows(runs: dict) -> list[Row]:
     rows += [Row(f"MPD-style: guidance on x_t from fixed step {s}", f"xt:{s}", None, none3) for s in xt_steps] or [
         Row("MPD-style: guidance on x_t from a fixed step", "xt:S", None, none3)]
     rows.append(Row("Unguided diffusion", "off", None, none3))
+    rows.append(Row("CHOMP on our J (joint space, experiments/chomp_baseline.py)", "chomp", "CHOMP", PAPER_TABLE1["CHOMP"]))
     found = sorted({v for v, _ in runs if v.startswith("ompl:")},
                    key=lambda v: (list(OMPL_NAMES).index(v.split(":")[1]) if v.split(":")[1] in OMPL_NAMES else 99, v))
     for planner in OMPL_NAMES:  # keep a "not run" row for each planner the brief names

@@ -178,6 +178,23 @@ def kernel_section() -> list[str]:
     return out
 
 
+def tables_section() -> list[str]:
+    """Table 1 of experiments/results/tables/tables.md (written by experiments/paper_tables.py)."""
+    p = RES / "tables" / "tables.md"
+    if not p.is_file():
+        return []
+    lines = p.read_text().splitlines()
+    try:
+        i = next(k for k, line in enumerate(lines) if line.startswith("## Table 1"))
+    except StopIteration:
+        return []
+    j = next((k for k in range(i + 1, len(lines)) if lines[k].startswith("Paper's columns")), len(lines))
+    return (["#" + lines[i] + " (`experiments/paper_tables.py`; Tables 2 and 3 and every source: "
+             "`experiments/results/tables/tables.md`)"] + lines[i + 1:j]
+            + ["Our cells use subsets (n per cell) of our regenerated sets, not the paper's problems; CHOMP and "
+               "the OMPL planners ran on one CPU core.", ""])
+
+
 def peers_section() -> list[str]:
     files = sorted((RES / "ompl_baseline").glob("*.json"))
     if not files:
@@ -262,7 +279,7 @@ def main() -> int:
              "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
              "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
              "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
-    lines += eval_section() + peers_section() + testset_section() + training_section() + normalisation_section() + speed_section() + kernel_section()
+    lines += eval_section() + tables_section() + peers_section() + testset_section() + training_section() + normalisation_section() + speed_section() + kernel_section()
     text = "\n".join(lines).rstrip() + "\n"
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"
