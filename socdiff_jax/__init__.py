@@ -54,6 +54,9 @@ _EXPORTS = {
     "Planner": "socdiff_jax.planner",
     "PlannerConfig": "socdiff_jax.planner",
     "PlanResult": "socdiff_jax.planner",
+    # baselines
+    "ChompConfig": "socdiff_jax.chomp",
+    "ChompPlanner": "socdiff_jax.chomp",
 }
 
 __all__ = sorted(_EXPORTS)
