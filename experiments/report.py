@@ -195,6 +195,22 @@ def tables_section() -> list[str]:
                "the OMPL planners ran on one CPU core.", ""])
 
 
+def figure2_section() -> list[str]:
+    """The paper's Figure 2 with our data (experiments/figure2_uncertainty.py), newest run first."""
+    out = []
+    for d in sorted(RES.glob("figure2*"), reverse=True):
+        if not (d / "figure2.json").is_file() or not (d / "figure2.png").is_file():
+            continue
+        r = _load(d / "figure2.json")
+        starts = ", ".join(f"{row['scene']} t = {row['start_step']}" for row in r["rows"])
+        out += [f"### U_t, its EMA and the guidance start (the paper's Figure 2, our data: {d.name})", "",
+                f"Card {r['card']}, {r['date']}, commit {r['commit']}; K = {r['k']} (the paper's K is 500; U_t is a "
+                f"softmax statistic over the K samples, so its level depends on K), gamma = {r['gamma']}, "
+                f"epsilon = {r['epsilon_rel']} x U~; start steps: {starts}. `experiments/figure2_uncertainty.py`.", "",
+                f"![U_t]({(d / 'figure2.png').relative_to(ROOT)})", ""]
+    return out
+
+
 def peers_section() -> list[str]:
     files = sorted((RES / "ompl_baseline").glob("*.json"))
     if not files:
@@ -279,7 +295,7 @@ def main() -> int:
              "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
              "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
              "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
-    lines += eval_section() + tables_section() + peers_section() + testset_section() + training_section() + normalisation_section() + speed_section() + kernel_section()
+    lines += eval_section() + tables_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + speed_section() + kernel_section()
     text = "\n".join(lines).rstrip() + "\n"
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"
