@@ -25,15 +25,5 @@ cp -r /tmp/eval "$W/"; tar czf "$OUT/results.tgz" -C "$W" .
 echo "eval done at $(elapsed) s"
 timeout ${SMOKE_S:-60} python3 benchmarks/device/plan_smoke.py /tmp/ship_adam "$W/plan_smoke.json" examples/*.json 2>&1 | grep '^{' | cut -c1-300
 pkill -INT -f "data generate"; sleep 3
-python3 -m socdiff_jax data merge --out /tmp/data > /dev/null 2>&1
-python3 - <<'PY'
-import h5py, numpy as np, os
-with h5py.File("/tmp/data/merged.h5") as f:
-    g = np.asarray(f["global_solutions"])[np.asarray(f["global_success"], bool)]
-    h = np.asarray(f["hybrid_solutions"])[np.asarray(f["hybrid_success"], bool)]
-print("new data: global", g.shape, "hybrid", h.shape)
-np.savez_compressed(os.environ["OUT"] + "/trajectories3_f16.npz", global_solutions=g.astype(np.float16),
-                    hybrid_solutions=h.astype(np.float16))
-PY
-cp /tmp/data/data_card.* "$W/" 2>/dev/null
+HARVEST_NAME=trajectories3_f16.npz; source benchmarks/device/harvest_data.sh
 tar czf "$OUT/results.tgz" -C "$W" .; ls -la "$OUT"; echo "total $(elapsed) s"
