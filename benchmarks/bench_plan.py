@@ -58,17 +58,10 @@ def _median(xs):
     return float(statistics.median(xs)) if xs else None
 
 
-KERNEL = "xla"  # CostConfig.kernel of every section (--kernel)
-
-
-def _costs_cfg() -> costs_lib.CostConfig:
-    return costs_lib.CostConfig(kernel=KERNEL)
-
-
-def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynamic") -> dict:
+def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynamic", kernel: str = "xla") -> dict:
     """Cold and warm Planner.plan on each problem; medians over problems x repeats."""
     cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=k, start=start), obstacle_bucket=bucket,
-                                    costs=_costs_cfg())
+                                    costs=costs_lib.CostConfig(kernel=kernel))
     p = planner_lib.Planner(model_dir=model_dir, cfg=cfg)
     rows = []
     for i, spec in enumerate(problems):
@@ -99,12 +92,12 @@ def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynam
     return out
 
 
-def throughput(model_dir, problems, k: int, P: int, bucket: int, order_bucket: int = 0) -> dict:
+def throughput(model_dir, problems, k: int, P: int, bucket: int, order_bucket: int = 0, kernel: str = "xla") -> dict:
     """evaluate()'s pipelined batch loop over the problems twice: the second pass is all warm."""
     import tempfile
 
     cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=k), obstacle_bucket=bucket,
-                                    costs=_costs_cfg())
+                                    costs=costs_lib.CostConfig(kernel=kernel))
     p = planner_lib.Planner(model_dir=model_dir, cfg=cfg)
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
@@ -188,8 +181,6 @@ def main(argv=None) -> int:
     ap.add_argument("--kernel", default="xla", help="CostConfig.kernel: xla, pallas, auto")
     ap.add_argument("--order-bucket", type=int, default=8, help="throughput: sort problems by bucket (0 = off)")
     a = ap.parse_args(argv)
-    global KERNEL
-    KERNEL = a.kernel
     sections = a.sections.split(",")
     res = dict(provenance(), tag=a.tag, kernel=a.kernel, xla_flags=os.environ.get("XLA_FLAGS", ""), set=a.set, k=a.k,
                devices=[str(d) for d in jax.devices()])
@@ -206,7 +197,7 @@ def main(argv=None) -> int:
     if "latency" in sections:
         res["latency"] = []
         for b in [int(x) for x in a.buckets.split(",")]:
-            r = latency(a.model, lat_problems, a.k, b, a.repeats)
+            r = latency(a.model, lat_problems, a.k, b, a.repeats, kernel=a.kernel)
             res["latency"].append(r)
             start_step = r["median_start_step"]
             print(json.dumps({"section": "latency", "bucket": b, "total_s": r["median_total_s"],
@@ -215,7 +206,7 @@ def main(argv=None) -> int:
             save()
     if "floor" in sections:
         b = int(a.buckets.split(",")[-1])
-        r = latency(a.model, lat_problems, a.k, b, a.repeats, start="off")
+        r = latency(a.model, lat_problems, a.k, b, a.repeats, start="off", kernel=a.kernel)
         res["floor"] = r
         print(json.dumps({"section": "floor", "bucket": b, "total_s": r["median_total_s"],
                           "chain_s": r["median_chain_s"]}), flush=True)
@@ -225,7 +216,7 @@ def main(argv=None) -> int:
         tp_problems = ev.load_problems(a.set, a.n_throughput, select="spread")
         b = int(a.buckets.split(",")[-1]) or 8
         for P in [int(x) for x in a.P.split(",")]:
-            r = throughput(a.model, tp_problems, a.k, P, b, a.order_bucket)
+            r = throughput(a.model, tp_problems, a.k, P, b, a.order_bucket, kernel=a.kernel)
             res["throughput"].append(r)
             print(json.dumps({"section": "throughput", **{k: r[k] for k in ("P", "bucket", "problems_per_s",
                                                                                  "warm_pass_s", "compiles",

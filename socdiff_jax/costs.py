@@ -414,6 +414,21 @@ def _robot_set(lo: jax.Array, hi: jax.Array, kind: str, include_endpoints: bool)
     return lo.reshape(shape), hi.reshape(shape)
 
 
+def _guide_groups(cfg: CostConfig, indices: tuple) -> dict:
+    """{(kind, include_endpoints): [positions in `indices`]}: the guides that test the same robot boxes."""
+    groups: dict = {}
+    for pos, i in enumerate(indices):
+        g = cfg.guides[i]
+        groups.setdefault((g.kind, g.include_endpoints), []).append(pos)
+    return groups
+
+
+def _pick(a: jax.Array, pos: list) -> jax.Array:
+    """a[pos] along the first axis as static slices stacked, not a gather with an index array: a
+    gather's transpose is a scatter-add, which GPUs run with atomics in no fixed order."""
+    return jnp.stack([a[p] for p in pos])
+
+
 def _costs_for(lo, hi, obstacles: ObstacleBoxes, t, cfg: CostConfig, indices: tuple, per_guide_robot: bool) -> jax.Array:
     """Raw costs of the guides in `indices` -> (len(indices),).
 
@@ -422,14 +437,8 @@ def _costs_for(lo, hi, obstacles: ObstacleBoxes, t, cfg: CostConfig, indices: tu
     """
     obs = guide_obstacles(obstacles, t, cfg, indices)
     out = [None] * len(indices)
-    groups: dict = {}
-    for pos, i in enumerate(indices):
-        g = cfg.guides[i]
-        groups.setdefault((g.kind, g.include_endpoints), []).append(pos)
-    for (kind, endpoints), pos in groups.items():
-        # Static slices stacked, not a gather with an index array: a gather's transpose is a
-        # scatter-add, which GPUs run with atomics in no fixed order (not bit-reproducible).
-        pick = lambda a: jnp.stack([a[p] for p in pos])
+    for (kind, endpoints), pos in _guide_groups(cfg, indices).items():
+        pick = lambda a: _pick(a, pos)
         o_lo, o_hi = pick(obs.lo), pick(obs.hi)  # (G', B, 3)
         if per_guide_robot:
             r_lo, r_hi = _robot_set(pick(lo), pick(hi), kind, endpoints)  # (G', N, 3)
@@ -442,22 +451,17 @@ def _costs_for(lo, hi, obstacles: ObstacleBoxes, t, cfg: CostConfig, indices: tu
     return jnp.stack(out)
 
 
-def _weighted_total(lo, hi, obstacles: ObstacleBoxes, t, cfg: CostConfig, indices: tuple, kernel: str) -> jax.Array:
-    """sum_i coef_i C_i through the fused kernel: robot AABBs (H, L, 3) x2 -> ()."""
+def _weighted_total(lo, hi, obstacles: ObstacleBoxes, t, cfg: CostConfig, indices: tuple, coef: jax.Array,
+                    kernel: str) -> jax.Array:
+    """sum_i coef_i C_i through the fused kernel: robot AABBs (H, L, 3) x2, coef (len(indices),) -> ()."""
     from socdiff_jax import costs_kernel
 
     obs = guide_obstacles(obstacles, t, cfg, indices)
-    coef = guide_coefficients(t, cfg, indices).astype(lo.dtype)
-    groups: dict = {}
-    for pos, i in enumerate(indices):
-        g = cfg.guides[i]
-        groups.setdefault((g.kind, g.include_endpoints), []).append(pos)
     total = jnp.zeros((), lo.dtype)
-    for (kind, endpoints), pos in groups.items():
-        pick = lambda a: jnp.stack([a[p] for p in pos])
-        o_lo, o_hi = costs_kernel.dead_obstacles(pick(obs.lo), pick(obs.hi), obs.mask)
+    for (kind, endpoints), pos in _guide_groups(cfg, indices).items():
+        o_lo, o_hi = costs_kernel.dead_obstacles(_pick(obs.lo, pos), _pick(obs.hi, pos), obs.mask)
         r_lo, r_hi = _robot_set(lo, hi, kind, endpoints)
-        total = total + costs_kernel.weighted_overlap_sum(r_lo, r_hi, o_lo, o_hi, pick(coef), kernel == "interpret")
+        total = total + costs_kernel.weighted_overlap_sum(r_lo, r_hi, o_lo, o_hi, _pick(coef, pos), kernel == "interpret")
     return total
 
 
@@ -500,11 +504,11 @@ def sum_of_costs(traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: C
     if not idx:
         return jnp.zeros((), traj.dtype)
     lo, hi = robot_aabbs(robot, boxes, traj)
+    coef = guide_coefficients(t, cfg, idx).astype(lo.dtype)
     kernel = cfg.use_kernel()
     if kernel is not None:
-        return _weighted_total(lo, hi, obstacles, t, cfg, idx, kernel)
-    vals = _costs_for(lo, hi, obstacles, t, cfg, idx, False)
-    return jnp.sum(guide_coefficients(t, cfg, idx).astype(vals.dtype) * vals)
+        return _weighted_total(lo, hi, obstacles, t, cfg, idx, coef, kernel)
+    return jnp.sum(coef * _costs_for(lo, hi, obstacles, t, cfg, idx, False))
 
 
 def normalize_gradient(g: jax.Array, n: float) -> jax.Array:
@@ -543,7 +547,7 @@ def value_and_guidance_gradient(
 
         def J_of(lo_, hi_):
             if kernel is not None:
-                return _weighted_total(lo_, hi_, obstacles, t, cfg, idx, kernel)
+                return _weighted_total(lo_, hi_, obstacles, t, cfg, idx, coef, kernel)
             return jnp.sum(coef * _costs_for(lo_, hi_, obstacles, t, cfg, idx, False))
 
         J, (glo, ghi) = jax.value_and_grad(J_of, argnums=(0, 1))(lo, hi)

@@ -165,4 +165,4 @@ def available() -> bool:
     return jax.default_backend() == "gpu"
 
 
-__all__ = ["weighted_overlap_sum", "dead_obstacles", "available"]
+__all__ = ["available", "dead_obstacles", "weighted_overlap_sum"]

@@ -120,11 +120,8 @@ def test_planner_batch_with_the_kernel_matches_xla():
     """plan_batch (vmapped over P problems and K samples, inside the detector and guided while loops)
     with the interpreted kernel gives the XLA path's candidates to float noise."""
     import dataclasses
-    import sys
-    import pathlib
 
-    sys.path.insert(0, str(pathlib.Path(__file__).parent))
-    from reliability.conftest import planner_config, simple_spec, tiny_model
+    from reliability.conftest import planner_config, simple_spec, tiny_model  # tests/ is on sys.path
 
     from socdiff_jax import planner
 
