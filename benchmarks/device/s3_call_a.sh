@@ -22,7 +22,7 @@ echo "costs done at $(elapsed) s"; pack > /dev/null
 KER=pallas; python3 -c "import json,sys; r=json.load(open('$W/bench/costs_gpu.json'))['results']; \
 sys.exit(0 if 'median_s' in r.get('value_and_grad_paper/pallas/K500/B16', {}) else 1)" || KER=xla; echo $KER > /tmp/kernel_choice
 BUDGET=${BUDGET:-565}  # seconds this call may use in all (the device time left may be less than 600)
-taskset -c 0-3 timeout 120 python3 benchmarks/bench_plan.py --set $TS/global.h5 --out $W/bench/plan_$KER.json \
+taskset -c 0-3 timeout 120 python3 benchmarks/bench_plan.py --set $TS/global.h5 --model $MODEL --out $W/bench/plan_$KER.json \
   --sections ${LAT_SECTIONS:-latency,floor} --buckets 8 --n-latency ${N_LAT:-2} --repeats 2 --kernel $KER --tag s3_$KER \
   2>&1 | grep '^{\|Error' | cut -c1-300
 echo "plan $KER done at $(elapsed) s"; pack > /dev/null
@@ -32,7 +32,7 @@ LEFT=$(( BUDGET - 75 - $(elapsed) )); echo "eval with $LEFT s"
   benchmarks/device/eval_sets.py $MODEL $TS $W/eval_main 100 1 $LEFT dynamic 2>&1 | grep '^{\|limit\|Error' | cut -c1-500
 echo "eval done at $(elapsed) s"; pack > /dev/null
 LEFT=$(( BUDGET - 25 - $(elapsed) ))
-[ "$KER" != xla ] && [ $LEFT -gt 30 ] && taskset -c 0-3 timeout $LEFT python3 benchmarks/bench_plan.py --set $TS/global.h5 \
+[ "$KER" != xla ] && [ $LEFT -gt 30 ] && taskset -c 0-3 timeout $LEFT python3 benchmarks/bench_plan.py --set $TS/global.h5 --model $MODEL \
   --out $W/bench/plan_xla.json --sections latency --buckets 8 --n-latency 1 --repeats 2 --kernel xla --tag s3_xla 2>&1 \
   | grep '^{\|Error' | cut -c1-300
 source benchmarks/device/harvest_data.sh

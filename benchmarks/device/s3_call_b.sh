@@ -14,14 +14,14 @@ TS=$ROOT/data/testsets/v1; MODEL=$ROOT/socdiff_jax/assets/default_model
 KER=$(cat /tmp/kernel_choice 2>/dev/null || echo pallas); echo "kernel $KER" | tee $W/logs/choice.txt
 taskset -c 0-3 timeout ${MJX_S:-300} python3 benchmarks/bench_check.py --mjx-only --out $W/bench > $W/logs/mjx.log 2>&1
 tail -c 1500 $W/logs/mjx.log; echo; echo "mjx done at $(elapsed) s"; pack > /dev/null
-taskset -c 0-3 timeout ${TP_S:-130} python3 benchmarks/bench_plan.py --set $TS/global.h5 \
+taskset -c 0-3 timeout ${TP_S:-130} python3 benchmarks/bench_plan.py --set $TS/global.h5 --model $MODEL \
   --out $W/bench/plan_tp_$KER.json --sections throughput --P 16,4 --n-throughput 32 --order-bucket 8 --kernel $KER \
   --tag s3_tp_$KER 2>&1 | grep '^{\|Error' | cut -c1-300
 echo "throughput done at $(elapsed) s"; pack > /dev/null
 CB=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
 for v in base cmdbuf; do  # XLA command buffers (CUDA graphs) for the loop bodies, against the default, same run
   F=""; [ $v = cmdbuf ] && F=$CB
-  XLA_FLAGS="$F" taskset -c 0-3 timeout 70 python3 benchmarks/bench_plan.py --set $TS/global.h5 --out $W/bench/plan_$v.json \
+  XLA_FLAGS="$F" taskset -c 0-3 timeout 70 python3 benchmarks/bench_plan.py --set $TS/global.h5 --model $MODEL --out $W/bench/plan_$v.json \
     --sections latency --buckets 8 --n-latency 2 --repeats 2 --kernel $KER --tag s3_$v 2>&1 | grep '^{\|Error' | cut -c1-300
 done
 echo "command buffers done at $(elapsed) s"; pack > /dev/null

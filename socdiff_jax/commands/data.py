@@ -38,6 +38,13 @@ def register(parser: argparse.ArgumentParser) -> None:
                    help="problems generated per family = ceil(wanted x factor); a shortfall is reported")
     t.add_argument("--scenes", default=None, help=argparse.SUPPRESS)  # tests: e.g. "toy"
     t.set_defaults(func=run_testsets)
+    v = sub.add_parser("verify", help="mesh-check every stored trajectory against its own stored obstacles")
+    v.add_argument("path", help="a `data generate` folder (every shard) or one HDF5 file in the shard layout")
+    v.add_argument("--resolution", type=float, default=0.05, help="interpolation between waypoints (rad)")
+    v.add_argument("--clean", default=None,
+                   help="one HDF5 file in: write a copy here with the failing solutions' success flags cleared")
+    v.add_argument("--report", default=None, help="write the full JSON report here")
+    v.set_defaults(func=run_verify)
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
 
 
@@ -87,3 +94,37 @@ def run_testsets(args) -> int:
                                      attempt_factor=args.attempt_factor)
     print(json.dumps(result))
     return 0
+
+
+def run_verify(args) -> int:
+    """Exit 0 if every stored solution passes, 1 if any fails (listed in the report)."""
+    from socdiff_jax.cli import InputError
+    from socdiff_jax.data import verify
+
+    path = pathlib.Path(args.path)
+    if not path.exists():
+        raise InputError(f"path {path}: does not exist")
+    if args.resolution <= 0:
+        raise InputError("option --resolution: must be positive")
+    if args.clean and not path.is_file():
+        raise InputError("option --clean: needs one HDF5 file (merge a folder first with `socdiff data merge`)")
+    reports = verify.verify_run(path, resolution_rad=args.resolution, progress=True)
+    bad = [r for r in reports if not r.ok]
+    out = {
+        "files": len(reports),
+        "global_checked": sum(r.global_checked for r in reports),
+        "hybrid_checked": sum(r.hybrid_checked for r in reports),
+        "global_failed": sum(len(r.bad_global) for r in reports),
+        "hybrid_failed": sum(len(r.bad_hybrid) for r in reports),
+        "files_with_failures": [r.path for r in bad],
+    }
+    if args.report:
+        from socdiff_jax.provenance import provenance
+        from socdiff_jax.scene.io import atomic_write
+
+        full = {**out, "resolution_rad": args.resolution, **provenance(), "reports": [r.to_json() for r in reports]}
+        atomic_write(args.report, lambda fh: json.dump(full, fh, indent=1))
+    if args.clean:
+        out["clean"] = str(verify.write_clean(path, args.clean, reports[0]))
+    print(json.dumps(out))
+    return 1 if bad else 0
