@@ -123,9 +123,12 @@ def speed_section() -> list[str]:
         for lat in d.get("latency", []):
             b = lat["bucket"]
             what = "80 padded obstacle slots" if b == 0 else f"real obstacles packed in buckets of {b}"
+            if "kernel" in d:
+                what += f", cost kernel {d['kernel']}"
+            det = {True: "; warm reruns bit-identical", False: "; warm reruns DIFFER"}.get(lat.get("deterministic"), "")
             out.append(f"| one plan, K={d['k']}, T=256, shipped model (IK + chain + check), {what}, warm | median "
                        f"{lat['median_total_s']:.3f} s (chain {lat['median_chain_s']:.3f} s) over {len(lat['rows'])} problems "
-                       f"x {len(lat['rows'][0]['warm'])} | {d['card']} | `{p.name}` |")
+                       f"x {len(lat['rows'][0]['warm'])}{det} | {d['card']} | `{p.name}` |")
         if "floor" in d:
             f = d["floor"]
             out.append(f"| one plan, K={d['k']}, guidance off (the method's floor), warm | median {f['median_total_s']:.3f} s "

@@ -164,8 +164,9 @@ class CostConfig:
       edmp_T: the T EDMP's schedules were written for.
       kernel: how J and dJ/dtraj are computed (not the per-guide costs): "xla" (jnp, the
         reference), "pallas" (the fused kernel of `costs_kernel`, GPUs), "interpret" (that
-        kernel in Pallas's interpreter, for CPU tests) or "auto" (pallas on a GPU, else xla).
-        The same sums; only the float summation order differs.
+        kernel in Pallas's interpreter, for CPU tests) or "auto" (the default: pallas on a GPU,
+        else xla; on an H200 one plan took 0.74 s with pallas against 0.97 s with xla,
+        `benchmarks/results/plan_h200_s4_*`). The same sums; only the float summation order differs.
     """
 
     guides: tuple = struct.field(pytree_node=False, default_factory=edmp_guides)
@@ -175,7 +176,7 @@ class CostConfig:
     grad_interior_only: bool = struct.field(pytree_node=False, default=False)
     T: int = struct.field(pytree_node=False, default=256)
     edmp_T: int = struct.field(pytree_node=False, default=255)
-    kernel: str = struct.field(pytree_node=False, default="xla")
+    kernel: str = struct.field(pytree_node=False, default="auto")
 
     def use_kernel(self) -> str | None:
         """None for XLA's path, else "pallas" or "interpret" (how J and its gradient are computed)."""

@@ -771,8 +771,10 @@ def summary_markdown(summary: dict) -> str:
         ("- success paper = no env / self collision (mesh check); success M-pi-nets = that and joint limits,"
          " < 1 cm, < 15 deg, in target volume, outside negative volumes. Plan times exclude chunks that compiled"
          f" ({summary['overall']['plan_time_s']['excluded_compiling']} problems). Plan time = the planner's"
-         f" timings['total']; with P = {summary.get('chunk', '?')} > 1 problems per plan_batch call the chain time"
-         " is shared by P (throughput, not single-problem latency: use --chunk 1 for latency)."),
+         " timings['total']"
+         + (f"; with P = {summary.get('chunk')} problems per plan_batch call the chain time is shared by P"
+            " (throughput, not single-problem latency: use --chunk 1 for latency)."
+            if summary.get("chunk", 1) != 1 else " of one problem planned alone (chunks of 1: single-problem latency).")),
         "",
         "## Overall",
         "",

@@ -6,6 +6,10 @@ T_START=$(date +%s)
 export PYTHONPATH=$PWD:/tmp/site
 export SOCDIFF_PANDA_DIR=$PWD/.devcarry/franka_panda
 export PYTHONUNBUFFERED=1
+# Compiled programs persist in /tmp while the machine stays warm: a later call (or the next test set
+# of one call) loads them instead of compiling again (session 4: the first set paid about 100 s of
+# compiles, the second none). Compile times measured on a warm machine are therefore cache loads.
+export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jcc} JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=1
 export SOCDIFF_COMMIT=${SOCDIFF_COMMIT:-$(cat .devcarry/COMMIT 2>/dev/null || echo unknown)}
 # $OUT brings back at most 8 files: work under $W and pack it with `pack` at the end.
 W=/tmp/o; mkdir -p "$W/logs" "$W/bench"

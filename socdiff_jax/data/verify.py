@@ -70,7 +70,8 @@ class _StoredScene:
             self.cylinder_center, self.cylinder_radius, self.cylinder_height, self.cylinder_quat))
 
 
-def verify_file(path, *, resolution_rad: float = DEFAULT_RESOLUTION_RAD, rows: Sequence[int] | None = None) -> VerifyReport:
+def verify_file(path, *, resolution_rad: float = DEFAULT_RESOLUTION_RAD, rows: Sequence[int] | None = None,
+                progress: bool = False) -> VerifyReport:
     """Mesh-check every stored global and hybrid solution of an HDF5 file in the shard layout.
 
     A row passes if its solution is collision-free (environment and self) at every waypoint
@@ -97,7 +98,12 @@ def verify_file(path, *, resolution_rad: float = DEFAULT_RESOLUTION_RAD, rows: S
         checkers: dict = {}
         bad_g, bad_h, failures = [], [], []
         n_g = n_h = 0
-        for r in range(n) if rows is None else rows:
+        todo_rows = range(n) if rows is None else rows
+        if progress:
+            from tqdm import tqdm
+
+            todo_rows = tqdm(todo_rows, desc=f"verify {path.name}", unit="row")
+        for r in todo_rows:
             todo = [("global", gsol[r])] if g_ok[r] else []
             if h_ok[r]:
                 todo.append(("hybrid", hsol[r]))
@@ -131,6 +137,8 @@ def verify_run(out, *, resolution_rad: float = DEFAULT_RESOLUTION_RAD, progress:
         from socdiff_jax.cli import InputError
 
         raise InputError(f"{out}: no shards (expected {out}/shards/shard_*.h5 or an HDF5 file)")
+    if len(paths) == 1:  # one (merged) file: a bar over its rows
+        return [verify_file(paths[0], resolution_rad=resolution_rad, progress=progress)]
     if progress:
         from tqdm import tqdm
 

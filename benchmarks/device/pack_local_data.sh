@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Pack this machine's expert data for a device call: merge the finished shards of a local
+# `socdiff data generate` run, re-check every stored solution against its own obstacles
+# (`socdiff data verify --clean` clears the failures), keep the solved ones as float16.
+# Usage: bash benchmarks/device/pack_local_data.sh [RUN_DIR=runs/localdata] [DEST=.devdata/local_f16.npz]
+set -eu
+RUN=${1:-runs/localdata}; DEST=${2:-.devdata/local_f16.npz}; TMP=$(mktemp -d)
+PY=${PY:-python3}
+$PY -m socdiff_jax data merge --out "$RUN" --dest "$TMP/merged.h5"
+$PY -m socdiff_jax data verify "$TMP/merged.h5" --clean "$TMP/clean.h5" --report "$TMP/verify.json" || true
+$PY - "$TMP/clean.h5" "$DEST" <<'PY'
+import sys, h5py, numpy as np
+with h5py.File(sys.argv[1]) as f:
+    g = np.asarray(f["global_solutions"])[np.asarray(f["global_success"], bool)]
+    h = np.asarray(f["hybrid_solutions"])[np.asarray(f["hybrid_success"], bool)]
+np.savez_compressed(sys.argv[2], global_solutions=g.astype(np.float16), hybrid_solutions=h.astype(np.float16))
+print("packed", sys.argv[2], "global", g.shape, "hybrid", h.shape)
+PY
+rm -rf "$TMP"
