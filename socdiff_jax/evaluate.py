@@ -328,7 +328,24 @@ def _plan_fields(result) -> dict:
         "timings": {k: float(v) for k, v in timings.items()},
         "cost": (float(np.asarray(result.costs)[result.index])
                  if g("costs") is not None and g("index") is not None else None),
+        "u_prefix": _u_prefix(g("u_curve"), g("start_step")),
     }
+
+
+def _u_prefix(u_curve, start_step) -> list | None:
+    """U_t for t = T, T-1, ..., start step: the unguided part of the curve the detector saw
+    (the whole curve when guidance never started), 5 significant digits; None when not computed.
+
+    Kept per problem so that detectors with other gamma / epsilon can be replayed offline
+    (`experiments/detector_replay.py`) for every start at or before the recorded one.
+    """
+    if u_curve is None:
+        return None
+    u = np.asarray(u_curve, np.float64).reshape(-1)
+    if u.size == 0 or not np.any(u):
+        return None
+    s = int(start_step) if start_step is not None and int(start_step) > 0 else 1
+    return [float(f"{x:.5g}") for x in u[s - 1:][::-1]]
 
 
 def _scene_label(spec) -> str:

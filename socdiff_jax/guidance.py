@@ -50,6 +50,7 @@ from typing import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from socdiff_jax import diffusion
@@ -75,9 +76,10 @@ class GuidanceConfig:
       epsilon_scale: "ema" (static, default): fire when the EMA changes by less than a fraction
         of its own level, |U~_t - U~_{t+1}| < epsilon_rel U~_t. Observed on the first trained
         model (device run of 2026-12-13): a threshold scaled by K (0.5 at K = 500) was met at the
-        first allowed step on every problem (all started at t = 255); our reading, not yet
-        measured from U_t curves, is that J spreads widely at large t, the softmax is nearly
-        one-hot and U stays near 1, where EMA steps are tiny. Scaling by U~ makes the test
+        first allowed step on every problem (all started at t = 255). Measured since from U_t
+        curves (H200, session 4, `experiments/results/detector_replay/`): at large t the
+        softmax is one-hot and U_T = 1, so the first EMA step (1 - gamma) U_T = 0.1 is already
+        under 0.5; on a dresser problem U_t stayed exactly 1 down to the start. Scaling by U~ makes the test
         invariant to U's level: for a constant U it fires once the EMA has settled (about 29
         steps at gamma 0.9), and at the plateau otherwise.
       K: number of parallel samples (static).
@@ -538,3 +540,29 @@ def ema_warmup_steps(gamma: float, u_level_rel: float, epsilon_rel: float) -> in
     # the n-th difference from U~_{T+1}=0 is (1-gamma) gamma^(n-1) U
     r = epsilon_rel / ((1.0 - gamma) * u_level_rel)
     return 1 if r >= 1 else 1 + math.ceil(math.log(r) / math.log(gamma))
+
+
+def replay_start(u_from_T, cfg: GuidanceConfig, T: int) -> int:
+    """The step the hard dynamic detector of `cfg` fires at, replayed on a recorded U curve.
+
+    Args:
+      u_from_T: U_t for t = T, T-1, ..., in that order (a prefix is enough: the detector only
+        reads U up to the step it fires at; an evaluation record's `u_prefix`).
+      cfg: gamma, epsilon_rel, epsilon_scale, K, min_detect_steps and min_start_step are read.
+      T: diffusion steps.
+    Returns:
+      the firing step t (guidance at t <= it), or 0 if it does not fire within the prefix.
+      Replays are exact only up to the recorded start: past it, the recorded U was guided.
+    Same rule as the chain's `detect` / `fire_rule`, in float64 on the host (the chain runs
+    in float32, so a difference at the threshold itself may move a start by one step).
+    """
+    u = np.asarray(u_from_T, np.float64).reshape(-1)
+    ema_prev = 0.0
+    for n, u_t in enumerate(u[:T]):
+        t = T - n
+        ema = cfg.gamma * ema_prev + (1.0 - cfg.gamma) * u_t
+        thr = cfg.epsilon_rel * (ema if cfg.epsilon_scale == "ema" else cfg.K)
+        if (t <= T - cfg.min_detect_steps and abs(ema - ema_prev) < thr) or t <= cfg.min_start_step:
+            return t
+        ema_prev = ema
+    return 0

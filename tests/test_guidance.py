@@ -384,3 +384,29 @@ def test_relative_threshold_waits_for_the_ema_when_u_is_near_one():
     r = run("ema")
     assert int(r.start_step) == fire_rel
     np.testing.assert_allclose(np.asarray(r.u_curve), us, rtol=1e-4)
+
+
+@pytest.mark.parametrize("gamma,eps_rel,scale_kind", [(0.5, 0.01, "K"), (0.7, 0.02, "K"), (0.5, 0.2, "ema")])
+def test_replay_start_matches_the_chain(gamma, eps_rel, scale_kind):
+    """The host replay of a recorded U curve fires where the chain's detector fired."""
+    scale = _plateau_scale()
+    cfg = G.GuidanceConfig(K=K, w=0.0, lam=0.1, gamma=gamma, epsilon_rel=eps_rel, epsilon_scale=scale_kind,
+                           start="dynamic")
+    r = G.sample_chain(_pinned_eps, _scaled_cost(jnp.asarray(scale)), SCHED, jnp.zeros(D), jnp.zeros(D),
+                       jax.random.PRNGKey(0), cfg, H=H)
+    u_from_T = np.asarray(r.u_curve)[::-1]
+    s = int(r.start_step)
+    assert s > 0
+    assert G.replay_start(u_from_T, cfg, T) == s
+    assert G.replay_start(u_from_T[: T - s + 1], cfg, T) == s  # the record's prefix is enough
+    assert G.replay_start(u_from_T[: T - s], cfg, T) == 0  # one step short: not fired yet
+
+
+def test_replay_start_flat_curve_is_the_ema_warmup():
+    """U = 1 throughout (one-hot weights): the start is set by the EMA's warm-up alone."""
+    cfg = G.GuidanceConfig(K=500, gamma=0.9, epsilon_rel=5e-3)
+    s = G.replay_start(np.ones(256), cfg, 256)
+    # closed form: the n-th EMA step (1 - g) g^(n-1) first drops below eps (1 - g^n) at n = 30
+    n = next(n for n in range(1, 256) if 0.1 * 0.9 ** (n - 1) < 5e-3 * (1 - 0.9**n))
+    assert s == 256 - n + 1 == 227
+    assert G.replay_start(3.0 * np.ones(256), cfg, 256) == 227  # relative threshold: any constant level
