@@ -178,7 +178,7 @@ def main(argv=None) -> int:
     ap.add_argument("--n-throughput", type=int, default=32)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--tag", default="default")
-    ap.add_argument("--kernel", default="auto", help="CostConfig.kernel: xla, pallas, auto (the default: pallas on a GPU)")
+    ap.add_argument("--kernel", default="xla", help="CostConfig.kernel: xla, pallas, auto (pallas on a GPU)")
     ap.add_argument("--order-bucket", type=int, default=8, help="throughput: sort problems by bucket (0 = off)")
     a = ap.parse_args(argv)
     sections = a.sections.split(",")

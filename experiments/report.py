@@ -42,7 +42,8 @@ def eval_section() -> list[str]:
         out += [f"### Success on our test sets ({run.name})", "",
                 f"Card {first['card']}, {first['date']}, commit {first['commit']}; K = {meta.get('k')}, T = 256, "
                 f"dynamic start, guidance on the predicted trajectory; model `{model}`"
-                f"{' (the shipped default)' if model in ('default_model', 'ship_adam') else ''}. Problems: {_set_label(meta)}, "
+                f"{' (the shipped default)' if model in ('default_model', 'ship_adam') else ''}; cost kernel "
+                f"{meta.get('cost_kernel', 'xla')}. Problems: {_set_label(meta)}, "
                 + ("n problems evenly spaced over each set (its scene mix kept), evaluated in that order in chunks of "
                    f"{first.get('chunk')} until the call's time limit" if spread else "the first problems of each set by index")
                 + ".", "",

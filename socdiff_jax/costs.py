@@ -164,9 +164,12 @@ class CostConfig:
       edmp_T: the T EDMP's schedules were written for.
       kernel: how J and dJ/dtraj are computed (not the per-guide costs): "xla" (jnp, the
         reference), "pallas" (the fused kernel of `costs_kernel`, GPUs), "interpret" (that
-        kernel in Pallas's interpreter, for CPU tests) or "auto" (the default: pallas on a GPU,
-        else xla; on an H200 one plan took 0.74 s with pallas against 0.97 s with xla,
-        `benchmarks/results/plan_h200_s4_*`). The same sums; only the float summation order differs.
+        kernel in Pallas's interpreter, for CPU tests) or "auto" (pallas on a GPU, else xla).
+        The same sums; only the float summation order differs. On an H200 one plan took 0.74 s
+        with pallas against 0.97 s with xla (`benchmarks/results/plan_h200_s4_*`), but the two
+        runs' U_t curves of one problem differ at a few unguided steps, which float order alone
+        does not explain (on the CPU the interpreted kernel matches XLA exactly), so xla stays
+        the default until the GPU kernel is checked on the planner's own inputs.
     """
 
     guides: tuple = struct.field(pytree_node=False, default_factory=edmp_guides)
@@ -176,7 +179,7 @@ class CostConfig:
     grad_interior_only: bool = struct.field(pytree_node=False, default=False)
     T: int = struct.field(pytree_node=False, default=256)
     edmp_T: int = struct.field(pytree_node=False, default=255)
-    kernel: str = struct.field(pytree_node=False, default="auto")
+    kernel: str = struct.field(pytree_node=False, default="xla")
 
     def use_kernel(self) -> str | None:
         """None for XLA's path, else "pallas" or "interpret" (how J and its gradient are computed)."""

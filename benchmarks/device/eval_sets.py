@@ -26,7 +26,7 @@ K = int(os.environ.get("SOCDIFF_EVAL_K", "500"))  # smaller only for CPU dry run
 BUCKET = int(os.environ.get("SOCDIFF_BUCKET", "16"))  # obstacle bucket (PlannerConfig.obstacle_bucket)
 SETS = os.environ.get("SOCDIFF_SETS", "both,global,hybrid").split(",")
 ORDER_BUCKET = int(os.environ.get("SOCDIFF_ORDER_BUCKET", "0"))  # evaluate(order_bucket=...)
-KERNEL = os.environ.get("SOCDIFF_KERNEL", "auto")  # costs.CostConfig.kernel
+KERNEL = os.environ.get("SOCDIFF_KERNEL", "xla")  # costs.CostConfig.kernel
 SET_S = float(os.environ.get("SOCDIFF_SET_S", "inf"))  # time limit of each set (so a cut leaves every set some)
 
 
