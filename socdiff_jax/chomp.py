@@ -52,6 +52,7 @@ from flax import struct
 
 from socdiff_jax import costs as costs_lib
 from socdiff_jax import planner as planner_lib
+from socdiff_jax import transforms
 from socdiff_jax.robot import panda
 
 D = panda.DOF
@@ -211,7 +212,7 @@ def initial_trajectories(start: jax.Array, goal: jax.Array, key: jax.Array, cfg:
     # Cholesky factor of A^{-1}, scaled so the widest waypoint's std is noise_std_rad.
     L = np.linalg.cholesky(Ainv) * (cfg.noise_std_rad / np.sqrt(Ainv.diagonal().max()))
     z = jax.random.normal(key, (R, H - 2, D), start.dtype)
-    noise = jnp.einsum("ij,rjd->rid", jnp.asarray(L, start.dtype), z)
+    noise = transforms.einsum("ij,rjd->rid", jnp.asarray(L, start.dtype), z)
     noise = noise.at[0].set(0.0)  # restart 0 is the plain straight line
     lo, hi = (jnp.asarray(panda.JOINT_LIMITS[:, k], start.dtype) for k in (0, 1))
     interior = jnp.clip(line[None, 1:-1] + noise, lo, hi)
@@ -272,7 +273,7 @@ def optimize(init: jax.Array, obstacles: costs_lib.ObstacleBoxes, robot, boxes, 
         with jax.named_scope("chomp_step"):
             F, J, S, g = evaluate(state.xi)
             state = state.offer(F, J, i)
-            delta = inv_eta * (Ainv @ g)  # covariant step: the metric is the smoothness Hessian
+            delta = inv_eta * transforms.mm(Ainv, g)  # covariant step: the metric is the smoothness Hessian
             # trust region: scale the whole step (keeps its direction) so no joint moves > cap
             s = cap / jnp.maximum(jnp.max(jnp.abs(delta)), cap)
             interior = jnp.clip(state.xi[1:-1] - s * delta, lo, hi)

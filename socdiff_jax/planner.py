@@ -172,7 +172,8 @@ class Planner:
             # every guide's raw volume shares one FK; the traced index picks one (a one-hot dot,
             # not an index: an index's transpose is a scatter-add, not bit-reproducible on GPUs)
             vals = costs_lib.all_costs(q, obstacles, t, ccfg, robot, boxes)
-            return jnp.dot(jax.nn.one_hot(i, vals.shape[0], dtype=vals.dtype), vals)
+            return jnp.dot(jax.nn.one_hot(i, vals.shape[0], dtype=vals.dtype), vals,
+                           precision=jax.lax.Precision.HIGHEST)  # a pick: no TF32 rounding of the costs
 
         return guidance.sample_chain(
             eps_fn, cost_fn, self.schedule, m.to_model_space(start_q), m.to_model_space(goal_q), key, gcfg,

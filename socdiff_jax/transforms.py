@@ -96,3 +96,22 @@ def rotation_angle_between(R1, R2):
     xp = _xp(R1, R2)
     tr = xp.einsum("...ij,...ij->...", R1, R2)
     return xp.arccos(xp.clip((tr - 1.0) / 2.0, -1.0, 1.0))
+
+
+# Geometry in float32 must not go through TF32: JAX lets float32 dots on recent NVIDIA GPUs round
+# their inputs to TF32 (10-bit mantissa) unless told otherwise, which moves FK positions by
+# millimetres and changes J between code paths. Every jnp dot of the geometry uses these.
+def mm(a, b):
+    """a @ b at full float32 precision (jnp arrays; matmul semantics)."""
+    import jax
+    import jax.numpy as jnp
+
+    return jnp.matmul(a, b, precision=jax.lax.Precision.HIGHEST)
+
+
+def einsum(spec: str, *operands):
+    """jnp.einsum at full float32 precision."""
+    import jax
+    import jax.numpy as jnp
+
+    return jnp.einsum(spec, *operands, precision=jax.lax.Precision.HIGHEST)

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from socdiff_jax import transforms
 from socdiff_jax.robot import panda
 from socdiff_jax.robot.kinematics import Robot, forward_kinematics
 
@@ -118,8 +119,8 @@ def _chain_tables(robot: Robot, frame: int):
         ],
         axis=-2,
     )  # (n, 4, 4)
-    B = A @ K
-    C = B @ K
+    B = transforms.mm(A, K)
+    C = transforms.mm(B, K)
     joints = np.array([robot.joint_index[c] for c in chain])
     return chain, joints, A, B, C
 
@@ -142,12 +143,12 @@ def _residual_and_jacobian(robot: Robot, tables, q, T_target):
     T = _chain_poses(tables, q)
     T_ee = T[-1]
     p = T_ee[:3, 3]
-    res = jnp.concatenate([T_target[:3, 3] - p, rotation_log(T_target[:3, :3] @ T_ee[:3, :3].T)])
+    res = jnp.concatenate([T_target[:3, 3] - p, rotation_log(transforms.mm(T_target[:3, :3], T_ee[:3, :3].T))])
     rows = np.array([int(np.flatnonzero(joints == j)[0]) if j in joints else -1 for j in range(7)])
     moving = rows >= 0
     Tj = T[np.maximum(rows, 0)]  # (7, 4, 4) frame whose joint is joint j
     axis = robot.axis[tables[0][np.maximum(rows, 0)]]
-    axes = jnp.einsum("jab,jb->ja", Tj[:, :3, :3], axis)  # world joint axes (7, 3)
+    axes = transforms.einsum("jab,jb->ja", Tj[:, :3, :3], axis)  # world joint axes (7, 3)
     lin = jnp.cross(axes, p - Tj[:, :3, 3])
     # The rotation rows use the world angular velocity: the log residual's Jacobian is
     # identity at the solution, and LM tolerates the mismatch far from it.
@@ -181,7 +182,7 @@ def _errors(robot: Robot, q, T_target, frame: int):
     """One configuration: (position error (m), rotation error (rad))."""
     T_ee = forward_kinematics(robot, q)[frame]
     pos = jnp.linalg.norm(T_target[:3, 3] - T_ee[:3, 3])
-    rot = rotation_angle(T_target[:3, :3] @ T_ee[:3, :3].T)
+    rot = rotation_angle(transforms.mm(T_target[:3, :3], T_ee[:3, :3].T))
     return pos, rot
 
 
@@ -297,8 +298,8 @@ def solve_ik_from_seeds(
     def body(s: _LMState) -> _LMState:
         wj = s.jac * weight[None, :, None]  # (S, 6, 7)
         wr = s.residual * weight
-        A = jnp.einsum("sij,sik->sjk", wj, wj) + s.damping[:, None, None] * jnp.eye(7, dtype=dtype)
-        g = jnp.einsum("sij,si->sj", wj, wr)
+        A = transforms.einsum("sij,sik->sjk", wj, wj) + s.damping[:, None, None] * jnp.eye(7, dtype=dtype)
+        g = transforms.einsum("sij,si->sj", wj, wr)
         dq = _cholesky_solve(A, g)
         q_new = jnp.clip(s.q + dq, lower, upper)
         res_new, jac_new = res_jac(q_new)
