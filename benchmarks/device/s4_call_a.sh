@@ -5,15 +5,7 @@
 # Carry: .whl_core .devcarry
 [ -d /tmp/site/mujoco ] && SKIP_INSTALL=1
 source benchmarks/device/common.sh
-ROOT=$PWD; export PYTHONPATH=$ROOT/.devcarry/src:/tmp/site
-cd .devcarry/src
-if ! pgrep -f "data generate" > /dev/null; then
-  rm -rf /tmp/data
-  setsid bash -c "JAX_PLATFORMS=cpu OMP_NUM_THREADS=1 SOCDIFF_PANDA_DIR=$SOCDIFF_PANDA_DIR taskset -c 4-15 timeout 1700 python3 -m socdiff_jax data generate \
-    --n 400000 --workers 12 --per-scene 16 --shard-size 32 --out /tmp/data --seed 606 --no-merge > /tmp/datagen.log 2>&1" \
-    < /dev/null > /dev/null 2>&1 &
-fi
-TS=$ROOT/data/testsets/v1; MODEL=$ROOT/socdiff_jax/assets/default_model
+source benchmarks/device/start_datagen.sh
 for KER in pallas xla; do
   SEC=latency; [ $KER = pallas ] && SEC=latency,floor
   taskset -c 0-3 timeout ${PLAN_S:-110} python3 benchmarks/bench_plan.py --set $TS/global.h5 --model $MODEL \
