@@ -68,3 +68,17 @@ def test_cli_verify_exit_codes(tmp_path, capsys):
     assert out["global_failed"] == 1 and out["hybrid_failed"] == 1
     assert json.loads((tmp_path / "r.json").read_text())["reports"][0]["bad_global"] == [0]
     assert main(["data", "verify", str(tmp_path / "missing.h5")]) != 0
+
+
+def test_cli_verify_bad_inputs_exit_3(tmp_path):
+    from socdiff_jax.cli import main
+
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(b"not hdf5 at all")
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as f:
+        f["something"] = np.zeros(3)
+    assert main(["data", "verify", str(tmp_path / "missing.h5")]) == 3
+    assert main(["data", "verify", str(junk)]) == 3
+    assert main(["data", "verify", str(other)]) == 3
+    assert main(["data", "verify", str(tmp_path)]) == 3  # a folder without shards
