@@ -313,44 +313,27 @@ chomp_jit = jax.jit(chomp)
 # ----------------------------------------------------------------------------- planner
 
 
-class ChompPlanner:
+class ChompPlanner(planner_lib.PlanningHost):
     """CHOMP with the planner's goal IK and final mesh check: `plan(problem, key) -> PlanResult`.
 
     Goal, obstacle packing and the final selection are the diffusion planner's own host-side
-    methods (borrowed from `planner.Planner` below, so both pick goals and judge results the
-    same way): a stored goal configuration is used as is, a goal pose goes through the same
+    methods (`planner.PlanningHost`, shared with `planner.Planner`, so both pick goals and judge
+    results the same way): a stored goal configuration is used as is, a goal pose goes through the same
     batched IK with the mesh and EDMP IV filters; the R restarts are mesh-checked in the order
     (J at t = 0, F) and the first valid one is returned, else the best by that order
     with success False. `evaluate.evaluate(problems, ChompPlanner(...), ...)` scores it.
     """
 
-    # planner.Planner's helpers read self.cfg (a PlannerConfig: ik_seeds, ik_mesh_filter,
-    # ik_iv_tolerance, obstacle_bucket, max_checks, check_resolution_rad), self.robot,
-    # self.boxes, self._ik_iv, self._checkers and self._checker_factory; __init__ sets them.
-    _as_problem = planner_lib.Planner._as_problem
-    _checker = planner_lib.Planner._checker
-    obstacles = planner_lib.Planner.obstacles
-    goal = planner_lib.Planner.goal
-    _select = planner_lib.Planner._select
-
     def __init__(self, cfg: ChompConfig | None = None, planner_cfg=None, *, checker_factory=None):
         """cfg: CHOMP settings; planner_cfg: planner.PlannerConfig for IK, packing and the check."""
-        from socdiff_jax.robot import geometry
-        from socdiff_jax.robot.kinematics import load_robot
-
         self.chomp_cfg = cfg or ChompConfig()
-        self.cfg = planner_cfg or planner_lib.PlannerConfig(horizon=self.chomp_cfg.horizon)
-        if self.cfg.horizon != self.chomp_cfg.horizon:
-            raise ValueError(f"ChompPlanner: planner_cfg.horizon {self.cfg.horizon} != ChompConfig.horizon "
+        pcfg = planner_cfg or planner_lib.PlannerConfig(horizon=self.chomp_cfg.horizon)
+        if pcfg.horizon != self.chomp_cfg.horizon:
+            raise ValueError(f"ChompPlanner: planner_cfg.horizon {pcfg.horizon} != ChompConfig.horizon "
                              f"{self.chomp_cfg.horizon}")
-        self.robot = load_robot()
-        self.boxes = geometry.link_boxes(self.robot)
-        self._checker_factory = checker_factory
-        self._checkers: dict = {}
+        self._init_host(pcfg, checker_factory)
         self.trace_count = 0  # incremented while tracing (evaluate marks problems that compiled)
         self._run = jax.jit(self._traced)
-        self._ik_iv = jax.jit(jax.vmap(lambda q, ob: planner_lib.config_intersection_volume(self.robot, self.boxes, q, ob),
-                                       in_axes=(0, None)))
 
     def _traced(self, start, goal, obstacles, key, robot, boxes):
         self.trace_count += 1  # Python side effect: runs only while tracing

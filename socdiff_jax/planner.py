@@ -120,67 +120,28 @@ def select_ik_goal(q: np.ndarray, ok: np.ndarray, iv: np.ndarray, start: np.ndar
     return int(keep[np.argmin(np.linalg.norm(q[keep] - start[None], axis=1))])
 
 
-class Planner:
-    """Guided-diffusion planner; jitted chains are cached per (K, H, P) and static config."""
+class PlanningHost:
+    """The host side every planner here shares: problem conversion, obstacle packing, the goal's
+    IK with the mesh and IV filters, and the final mesh-checked selection.
 
-    def __init__(self, model_dir=None, cfg: PlannerConfig | None = None, *, model=None, checker_factory=None):
-        """Load the model (default: DEFAULT_MODEL_DIR) unless a checkpoint.LoadedModel is given."""
+    `Planner` (guided diffusion) and `chomp.ChompPlanner` inherit it, so both pick goals and
+    judge their candidates the same way. A subclass calls `_init_host` in its __init__; the
+    methods read self.cfg (a PlannerConfig: ik_seeds, ik_mesh_filter, ik_iv_tolerance,
+    obstacle_bucket, max_checks, check_resolution_rad).
+    """
+
+    def _init_host(self, cfg: PlannerConfig, checker_factory=None) -> None:
         from socdiff_jax.robot import geometry
         from socdiff_jax.robot.kinematics import load_robot
 
-        self.cfg = cfg or PlannerConfig()
-        if model is None:
-            from socdiff_jax import checkpoint
-
-            path = pathlib.Path(model_dir) if model_dir is not None else DEFAULT_MODEL_DIR
-            if not (path / checkpoint.CONFIG_FILE).is_file():
-                which = "the shipped default model" if model_dir is None else "the model directory"
-                raise FileNotFoundError(
-                    f"{which} {path} has no {checkpoint.CONFIG_FILE}: train one (`socdiff train`) and pass "
-                    f"--model DIR, or install the default model into {DEFAULT_MODEL_DIR}")
-            model = checkpoint.load_model(path)
-        self.model = model
-        self.schedule = model.schedule
+        self.cfg = cfg
         self.robot = load_robot()
         self.boxes = geometry.link_boxes(self.robot)
         self._checker_factory = checker_factory
         self._checkers: dict = {}
-        self.trace_count = 0  # incremented each time the chain is traced (one per compile)
-        self._chain_jit = jax.jit(self._chain)
-        self._chain_batch_jit = jax.jit(jax.vmap(self._chain, in_axes=(None, 0, 0, 0, 0, None)))
         self._ik_iv = jax.jit(jax.vmap(lambda q, ob: config_intersection_volume(self.robot, self.boxes, q, ob),
                                        in_axes=(0, None)))
 
-    # ------------------------------------------------------------------ traced
-    def _chain(self, params, start_q, goal_q, obstacles, key, gcfg: guidance.GuidanceConfig):
-        """One problem's chain: start_q, goal_q (7,) radians -> ChainResult."""
-        self.trace_count += 1  # Python side effect: runs only while tracing
-        m, ccfg, robot, boxes = self.model, self.cfg.costs, self.robot, self.boxes
-
-        def eps_fn(x, t):
-            from socdiff_jax import model as model_lib
-
-            return model_lib.apply(params, m.model_cfg, x, t)
-
-        def cost_fn(q, t):
-            return costs_lib.sum_of_costs(q, obstacles, t, ccfg, robot, boxes)
-
-        def value_and_grad_fn(q, t):
-            return costs_lib.value_and_guidance_gradient(q, obstacles, t, ccfg, robot, boxes)
-
-        def guide_cost_fn(q, t, i):
-            # every guide's raw volume shares one FK; the traced index picks one (a one-hot dot,
-            # not an index: an index's transpose is a scatter-add, not bit-reproducible on GPUs)
-            vals = costs_lib.all_costs(q, obstacles, t, ccfg, robot, boxes)
-            return jnp.dot(jax.nn.one_hot(i, vals.shape[0], dtype=vals.dtype), vals,
-                           precision=jax.lax.Precision.HIGHEST)  # a pick: no TF32 rounding of the costs
-
-        return guidance.sample_chain(
-            eps_fn, cost_fn, self.schedule, m.to_model_space(start_q), m.to_model_space(goal_q), key, gcfg,
-            H=self.cfg.horizon, guide_cost_fn=None if gcfg.mode == "sum" else guide_cost_fn,
-            unnormalize=m.from_model_space, value_and_grad_fn=value_and_grad_fn)
-
-    # ------------------------------------------------------------------ host side
     def _as_problem(self, problem):
         from socdiff_jax.scene import io
 
@@ -260,6 +221,59 @@ class Planner:
             if checker.check_trajectory(trajs[i], resolution_rad=self.cfg.check_resolution_rad).valid:
                 return int(i), True, n
         return int(order[0]), False, min(limit, len(finite))
+
+
+class Planner(PlanningHost):
+    """Guided-diffusion planner; jitted chains are cached per (K, H, P) and static config."""
+
+    def __init__(self, model_dir=None, cfg: PlannerConfig | None = None, *, model=None, checker_factory=None):
+        """Load the model (default: DEFAULT_MODEL_DIR) unless a checkpoint.LoadedModel is given."""
+        self.cfg = cfg or PlannerConfig()
+        if model is None:
+            from socdiff_jax import checkpoint
+
+            path = pathlib.Path(model_dir) if model_dir is not None else DEFAULT_MODEL_DIR
+            if not (path / checkpoint.CONFIG_FILE).is_file():
+                which = "the shipped default model" if model_dir is None else "the model directory"
+                raise FileNotFoundError(
+                    f"{which} {path} has no {checkpoint.CONFIG_FILE}: train one (`socdiff train`) and pass "
+                    f"--model DIR, or install the default model into {DEFAULT_MODEL_DIR}")
+            model = checkpoint.load_model(path)
+        self.model = model
+        self.schedule = model.schedule
+        self._init_host(self.cfg, checker_factory)
+        self.trace_count = 0  # incremented each time the chain is traced (one per compile)
+        self._chain_jit = jax.jit(self._chain)
+        self._chain_batch_jit = jax.jit(jax.vmap(self._chain, in_axes=(None, 0, 0, 0, 0, None)))
+
+    # ------------------------------------------------------------------ traced
+    def _chain(self, params, start_q, goal_q, obstacles, key, gcfg: guidance.GuidanceConfig):
+        """One problem's chain: start_q, goal_q (7,) radians -> ChainResult."""
+        self.trace_count += 1  # Python side effect: runs only while tracing
+        m, ccfg, robot, boxes = self.model, self.cfg.costs, self.robot, self.boxes
+
+        def eps_fn(x, t):
+            from socdiff_jax import model as model_lib
+
+            return model_lib.apply(params, m.model_cfg, x, t)
+
+        def cost_fn(q, t):
+            return costs_lib.sum_of_costs(q, obstacles, t, ccfg, robot, boxes)
+
+        def value_and_grad_fn(q, t):
+            return costs_lib.value_and_guidance_gradient(q, obstacles, t, ccfg, robot, boxes)
+
+        def guide_cost_fn(q, t, i):
+            # every guide's raw volume shares one FK; the traced index picks one (a one-hot dot,
+            # not an index: an index's transpose is a scatter-add, not bit-reproducible on GPUs)
+            vals = costs_lib.all_costs(q, obstacles, t, ccfg, robot, boxes)
+            return jnp.dot(jax.nn.one_hot(i, vals.shape[0], dtype=vals.dtype), vals,
+                           precision=jax.lax.Precision.HIGHEST)  # a pick: no TF32 rounding of the costs
+
+        return guidance.sample_chain(
+            eps_fn, cost_fn, self.schedule, m.to_model_space(start_q), m.to_model_space(goal_q), key, gcfg,
+            H=self.cfg.horizon, guide_cost_fn=None if gcfg.mode == "sum" else guide_cost_fn,
+            unnormalize=m.from_model_space, value_and_grad_fn=value_and_grad_fn)
 
     def _result(self, r, idx, ok, n, goal_q, from_ik, ik_ok, timings) -> PlanResult:
         K = r.cost.shape[0]
