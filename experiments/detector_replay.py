@@ -25,6 +25,7 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from socdiff_jax import evaluate as ev  # noqa: E402
 from socdiff_jax import guidance as G  # noqa: E402
 from socdiff_jax.provenance import provenance  # noqa: E402
 
@@ -32,7 +33,7 @@ T = 256
 GAMMAS = (0.5, 0.8, 0.9, 0.95)
 EPS_REL = (1e-3, 2e-3, 5e-3, 1e-2, 2e-2)
 #: U within this of 1 counts as one-hot weights (U = 1 / sum w^2 is 1 exactly when one weight is 1).
-FLAT_TOL = 1e-3
+FLAT_TOL = ev.WARMUP_TOL
 
 
 def curves_from_eval(root: pathlib.Path) -> list[dict]:
@@ -64,7 +65,7 @@ def curves_from_bench(path: pathlib.Path) -> list[dict]:
 def replay(curves: list[dict], base: G.GuidanceConfig) -> dict:
     """The default detector's agreement, the flat (warm-up) share and the (gamma, eps) grid."""
     agree = sum(G.replay_start(c["u"], base, T) == c["start"] for c in curves)
-    flat = [c for c in curves if c["start"] > 0 and np.max(np.abs(c["u"] - 1.0)) <= FLAT_TOL]
+    flat = [c for c in curves if ev.start_is_warmup(c["u"], c["start"])]
     by_scene: dict = {}
     for c in curves:
         s = by_scene.setdefault(c["scene_type"], {"n": 0, "flat": 0, "starts": []})

@@ -332,6 +332,21 @@ def _plan_fields(result) -> dict:
     }
 
 
+#: |U_t - 1| at or under this at every step from T to the start: one sample held all the softmax weight.
+WARMUP_TOL = 1e-3
+
+
+def start_is_warmup(u_prefix, start_step) -> bool | None:
+    """True when U_t stayed at 1 from T down to a (fired) start: the dynamic start was then set by
+    the EMA's warm-up alone (t = 227 at gamma 0.9, epsilon 5e-3), the same for every such problem."""
+    if u_prefix is None or start_step is None or int(start_step) <= 0:
+        return None
+    u = np.asarray(u_prefix, np.float64)
+    if u.size == 0:
+        return None
+    return bool(np.max(np.abs(u - 1.0)) <= WARMUP_TOL)
+
+
 def _u_prefix(u_curve, start_step) -> list | None:
     """U_t for t = T, T-1, ..., start step: the unguided part of the curve the detector saw
     (the whole curve when guidance never started), 5 significant digits; None when not computed.
@@ -363,6 +378,7 @@ def _record(i: int, spec, digest: str, chunk: int, result, wall_s: float, compil
         return _jsonable(rec)
     traj = np.asarray(result.trajectory, np.float64)
     rec.update(_plan_fields(result))
+    rec["start_is_warmup"] = start_is_warmup(rec.get("u_prefix"), rec.get("start_step"))
     rec.update(score_trajectory(spec, traj, dt=dt))
     rec["plan_time_s"] = float(rec["timings"].get("total", wall_s))
     if save_trajectory:
@@ -699,7 +715,10 @@ def aggregate(records: Sequence[dict]) -> dict:
         "start_step": {**_stats(steps),
                        "min": float(steps.min()) if steps.size else None,
                        "max": float(steps.max()) if steps.size else None,
-                       "never_pct": _pct(steps == 0) if steps.size else None},
+                       "never_pct": _pct(steps == 0) if steps.size else None,
+                       # U_t stayed at 1 down to the start: the start is the EMA's warm-up, not a peak
+                       "warmup_pct": _pct(r["start_is_warmup"] for r in ok if r.get("start_is_warmup") is not None)
+                       if any(r.get("start_is_warmup") is not None for r in ok) else None},
     }
 
 

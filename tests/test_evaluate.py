@@ -440,3 +440,11 @@ def test_record_keeps_the_unguided_u_prefix():
     assert _u_prefix(u, 250) == [256.0, 255.0, 254.0, 253.0, 252.0, 251.0, 250.0]
     assert len(_u_prefix(u, 0)) == 256 and _u_prefix(u, 0)[0] == 256.0
     assert _u_prefix(np.zeros(256), 10) is None and _u_prefix(None, 10) is None
+
+
+def test_start_is_warmup_flags_flat_prefixes_only():
+    from socdiff_jax.evaluate import start_is_warmup
+
+    assert start_is_warmup([1.0] * 30, 227) is True
+    assert start_is_warmup([1.0, 1.0005, 1.2] + [1.0] * 20, 233) is False
+    assert start_is_warmup(None, 227) is None and start_is_warmup([1.0], 0) is None
