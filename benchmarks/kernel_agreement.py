@@ -23,11 +23,11 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from socdiff_jax import costs as costs_lib  # noqa: E402
-from socdiff_jax import evaluate as ev  # noqa: E402
-from socdiff_jax import guidance  # noqa: E402
-from socdiff_jax import planner as planner_lib  # noqa: E402
-from socdiff_jax.provenance import provenance  # noqa: E402
+from socdiff_jax import costs as costs_lib
+from socdiff_jax import evaluate as ev
+from socdiff_jax import guidance
+from socdiff_jax import planner as planner_lib
+from socdiff_jax.provenance import provenance
 
 
 def main(argv=None) -> int:

@@ -25,16 +25,18 @@ import time
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
+import jax
+import jax.numpy as jnp
+import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "experiments"))
 
-import normalisation as nz  # noqa: E402
+import normalisation as nz
 
-from socdiff_jax import evaluate as ev, model as model_lib, provenance, train  # noqa: E402
+from socdiff_jax import evaluate as ev
+from socdiff_jax import model as model_lib
+from socdiff_jax import provenance, train
 
 
 def heldout_loss(loaded, x0_rad: np.ndarray, seed: int = 11) -> float:
@@ -79,7 +81,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     res_path = out / "data_size.json"
     res = dict(provenance.provenance(), data_files=[pathlib.Path(p).name for p in a.data],
-               pool=int(len(pool)), heldout=int(len(held)), steps=a.steps, batch=a.batch, dims=dims, k=a.k,
+               pool=len(pool), heldout=len(held), steps=a.steps, batch=a.batch, dims=dims, k=a.k,
                problems=len(specs), set=pathlib.Path(a.set).name, runs={})
     if res_path.is_file():  # resume: sizes already measured with the same settings are kept
         old = json.loads(res_path.read_text())

@@ -25,9 +25,9 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from socdiff_jax import evaluate as ev  # noqa: E402
-from socdiff_jax import guidance as G  # noqa: E402
-from socdiff_jax.provenance import provenance  # noqa: E402
+from socdiff_jax import evaluate as ev
+from socdiff_jax import guidance as G
+from socdiff_jax.provenance import provenance
 
 T = 256
 GAMMAS = (0.5, 0.8, 0.9, 0.95)

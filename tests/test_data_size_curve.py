@@ -5,7 +5,7 @@ import sys
 import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "experiments"))
-import data_size_curve as DS  # noqa: E402
+import data_size_curve as DS
 
 
 def test_sizes_beyond_the_pool_are_refused(tmp_path):

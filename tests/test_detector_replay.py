@@ -6,9 +6,9 @@ import sys
 import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "experiments"))
-import detector_replay as DR  # noqa: E402
+import detector_replay as DR
 
-from socdiff_jax import guidance as G  # noqa: E402
+from socdiff_jax import guidance as G
 
 
 def _record(scene, u_from_T):
