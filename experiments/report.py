@@ -266,6 +266,31 @@ def normalisation_section() -> list[str]:
     return out + [""]
 
 
+def data_size_section() -> list[str]:
+    f = RES / "data_size" / "data_size.json"
+    if not f.is_file():
+        return []
+    d = _load(f)
+    runs = sorted(d["runs"].values(), key=lambda r: r["trajectories"])
+    out = ["### Success against training-set size (`experiments/data_size_curve.py`)", "",
+           f"Nested random subsets of the {d['pool'] + d['heldout']:,} verified trajectories "
+           f"({d['heldout']:,} held out for the loss), one model each with the same seed, steps ({d['steps']}), "
+           f"batch ({d['batch']}) and small U-Net (dims {tuple(d['dims'])}) on {d['machine']}, {d['date'][:10]}, commit "
+           f"{d['commit']}; then {d['k']} unguided samples on each of {d['problems']} problems spread over the v1 "
+           "global set, the same keys for every model, scored by the final mesh check. A CPU-scale, equal-budget "
+           "measurement: it shows whether data or training budget bounds this small model, not what the full "
+           "recipe reaches with more data.", "",
+           "| trajectories | passes over the data | train loss | held-out loss | samples within limits % "
+           "| mesh-valid samples % | problems with a valid sample % |", "|---|---|---|---|---|---|---|"]
+    for r in runs:
+        out.append(f"| {r['trajectories']:,} | {r['epochs']:.1f} | {r['final_loss']:.4f} | {r['heldout_loss']:.4f} | "
+                   f"{r['within_limits_pct']:.1f} | {r['mesh_valid_pct']:.1f} | {r['problems_with_a_valid_sample_pct']:.1f} |")
+    png = RES / "data_size" / "data_size.png"
+    if png.is_file():
+        out += ["", f"![data size]({png.relative_to(ROOT)})"]
+    return out + [""]
+
+
 def training_card() -> str:
     """The card beside the shipped model: data, recipe, steps, wall time, card, final loss."""
     model_dir = ROOT / "socdiff_jax" / "assets" / "default_model"
@@ -299,7 +324,7 @@ def main() -> int:
              "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
              "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
              "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
-    lines += eval_section() + tables_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + speed_section() + kernel_section()
+    lines += eval_section() + tables_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
     text = "\n".join(lines).rstrip() + "\n"
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"
