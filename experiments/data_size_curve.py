@@ -8,7 +8,7 @@ nested random subsets of the pooled expert data (subset n is the first n of one 
 so the curve shows what more data buys at a fixed compute budget. A held-out set of trajectories
 that no subset contains gives each model's epsilon-MSE on unseen data (same noise and steps for all).
 Each model is then sampled WITHOUT guidance on the same problems with the same keys, as in
-`experiments/normalisation.py` (whose sampler and scoring this reuses): share of samples inside the
+`experiments/normalisation.py` (whose training, sampler and scoring this reuses: `train_and_score`): share of samples inside the
 joint limits, share passing the final mesh check, share of problems with such a sample. A CPU-scale
 measurement: the small network and short budget say how the trend goes, not what the full recipe
 reaches; the guided planner's success needs the device.
@@ -20,8 +20,6 @@ import json
 import os
 import pathlib
 import sys
-import tempfile
-import time
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
@@ -34,8 +32,6 @@ sys.path.insert(0, str(ROOT / "experiments"))
 
 import normalisation as nz
 
-from socdiff_jax import evaluate as ev
-from socdiff_jax import model as model_lib
 from socdiff_jax import provenance, train
 
 
@@ -63,7 +59,6 @@ def main(argv=None) -> int:
     ap.add_argument("--set", default=str(ROOT / "data" / "testsets" / "v1" / "global.h5"))
     ap.add_argument("--out", default=str(ROOT / "experiments" / "results" / "data_size"))
     a = ap.parse_args(argv)
-    from socdiff_jax import checkpoint
 
     data = nz.load(a.data)
     perm = np.random.default_rng(0).permutation(len(data))
@@ -73,9 +68,7 @@ def main(argv=None) -> int:
         print(f"error: --sizes must lie in 1..{len(pool)} (the pool after the held-out set)", file=sys.stderr)
         return 2
     expert_acc = float(np.mean(np.diff(data.astype(np.float64), 2, axis=1) ** 2))
-    specs = ev.load_problems(a.set, a.problems, use_goal_q=True, select="spread")
-    starts = jnp.asarray(np.stack([s.start for s in specs]), jnp.float32)
-    goals = jnp.asarray(np.stack([s.goal_q for s in specs]), jnp.float32)
+    specs, starts, goals = nz.problem_endpoints(a.set, a.problems)
     dims = tuple(int(d) for d in a.dims.split(","))
     out = pathlib.Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -93,19 +86,9 @@ def main(argv=None) -> int:
     for n in sizes:
         if str(n) in res["runs"]:
             continue
-        cfg = train.TrainConfig(model=model_lib.UNetConfig(dims=dims), optimizer="adam", lr=1e-3, batch=a.batch,
-                                steps=a.steps, normalise=True, seed=0, log_every=10,
-                                ckpt_every=10 * max(1, a.steps // 10))
-        with tempfile.TemporaryDirectory() as d:
-            t0 = time.perf_counter()
-            s = train.train(cfg, pool[:n], d, progress=False)
-            wall = time.perf_counter() - t0
-            loaded = checkpoint.load_model(pathlib.Path(d) / checkpoint.EXPORT_DIR)
-        t0 = time.perf_counter()
-        samples = np.asarray(nz.sampler(loaded, a.k)(starts, goals, jax.random.split(jax.random.PRNGKey(7), len(specs))))
-        run = {"trajectories": n, "epochs": a.steps * a.batch / n, "final_loss": s.final_loss,
-               "heldout_loss": heldout_loss(loaded, held), "train_wall_s": wall,
-               "sample_wall_s": time.perf_counter() - t0, **nz.score(specs, samples, expert_acc)}
+        scored, loaded = nz.train_and_score(pool[:n], specs, starts, goals, expert_acc, dims=dims, steps=a.steps,
+                                            batch=a.batch, k=a.k)
+        run = {"trajectories": n, "epochs": a.steps * a.batch / n, **scored, "heldout_loss": heldout_loss(loaded, held)}
         res["runs"][str(n)] = run
         print(json.dumps({n: run}), flush=True)
         tmp = res_path.with_suffix(".tmp")

@@ -56,9 +56,8 @@ def curves_from_bench(path: pathlib.Path) -> list[dict]:
         for row in lat.get("rows", []):
             if "u_curve" in row and row.get("start_step") is not None:
                 s = int(row["start_step"])
-                u = np.asarray(row["u_curve"], np.float64)[::-1]  # t = T first
                 out.append({"source": path.name, "set": "bench", "scene_type": str(row.get("scene")),
-                            "start": s, "u": u[: T - s + 1] if s > 0 else u})
+                            "start": s, "u": np.asarray(ev.u_prefix_of(row["u_curve"], s), np.float64)})
     return out
 
 

@@ -97,6 +97,35 @@ def score(specs, samples: np.ndarray, expert_acc: float) -> dict:
             "mean_sq_second_difference_over_expert": float(np.mean(acc)) / expert_acc}
 
 
+def problem_endpoints(set_path, n: int):
+    """n problems spread over a test set with their stored goal configurations: specs, starts (n, 7), goals (n, 7)."""
+    specs = ev.load_problems(set_path, n, use_goal_q=True, select="spread")
+    starts = jnp.asarray(np.stack([s.start for s in specs]), jnp.float32)
+    goals = jnp.asarray(np.stack([s.goal_q for s in specs]), jnp.float32)
+    return specs, starts, goals
+
+
+def train_and_score(data: np.ndarray, specs, starts, goals, expert_acc: float, *, dims: tuple, steps: int,
+                    batch: int, k: int, normalise: bool = True):
+    """Train one small model (Adam 1e-3, seed 0) on data, sample it unguided on the problems with fixed
+    keys and score the samples -> (run dict: final_loss, train_wall_s, sample_wall_s, score(); the model)."""
+    from socdiff_jax import checkpoint
+
+    cfg = train.TrainConfig(model=model_lib.UNetConfig(dims=dims), optimizer="adam", lr=1e-3, batch=batch,
+                            steps=steps, normalise=normalise, seed=0, log_every=10, ckpt_every=10 * max(1, steps // 10))
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        s = train.train(cfg, data, d, progress=False)
+        wall = time.perf_counter() - t0
+        loaded = checkpoint.load_model(pathlib.Path(d) / checkpoint.EXPORT_DIR)
+    t0 = time.perf_counter()
+    samples = np.asarray(sampler(loaded, k)(starts, goals, jax.random.split(jax.random.PRNGKey(7), len(specs))))
+    t_sample = time.perf_counter() - t0
+    run = {"final_loss": s.final_loss, "train_wall_s": wall, "sample_wall_s": t_sample,
+           **score(specs, samples, expert_acc)}
+    return run, loaded
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", nargs="+", required=True)
@@ -108,30 +137,16 @@ def main(argv=None) -> int:
     ap.add_argument("--set", default=str(ROOT / "data" / "testsets" / "v1" / "global.h5"))
     ap.add_argument("--out", default=str(ROOT / "experiments" / "results" / "normalisation"))
     a = ap.parse_args(argv)
-    from socdiff_jax import checkpoint
-
     data = load(a.data)
     expert_acc = float(np.mean(np.diff(data.astype(np.float64), 2, axis=1) ** 2))
-    specs = ev.load_problems(a.set, a.problems, use_goal_q=True, select="spread")
-    starts = jnp.asarray(np.stack([s.start for s in specs]), jnp.float32)
-    goals = jnp.asarray(np.stack([s.goal_q for s in specs]), jnp.float32)
+    specs, starts, goals = problem_endpoints(a.set, a.problems)
     dims = tuple(int(d) for d in a.dims.split(","))
     res = dict(provenance.provenance(), data_files=[pathlib.Path(p).name for p in a.data],
                trajectories=int(len(data)), steps=a.steps, batch=a.batch, dims=dims, k=a.k,
                problems=len(specs), set=pathlib.Path(a.set).name, runs={})
     for name, normalise in (("normalised", True), ("raw", False)):
-        cfg = train.TrainConfig(model=model_lib.UNetConfig(dims=dims), optimizer="adam", lr=1e-3, batch=a.batch,
-                                steps=a.steps, normalise=normalise, seed=0, log_every=10, ckpt_every=10 * max(1, a.steps // 10))
-        with tempfile.TemporaryDirectory() as d:
-            t0 = time.perf_counter()
-            s = train.train(cfg, data, d, progress=False)
-            wall = time.perf_counter() - t0
-            loaded = checkpoint.load_model(pathlib.Path(d) / checkpoint.EXPORT_DIR)
-        t0 = time.perf_counter()
-        samples = np.asarray(sampler(loaded, a.k)(starts, goals, jax.random.split(jax.random.PRNGKey(7), len(specs))))
-        t_sample = time.perf_counter() - t0
-        run = {"final_loss": s.final_loss, "train_wall_s": wall, "sample_wall_s": t_sample,
-               **score(specs, samples, expert_acc)}
+        run, _ = train_and_score(data, specs, starts, goals, expert_acc, dims=dims, steps=a.steps, batch=a.batch,
+                                 k=a.k, normalise=normalise)
         res["runs"][name] = run
         print(json.dumps({name: run}), flush=True)
     out = pathlib.Path(a.out)

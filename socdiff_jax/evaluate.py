@@ -318,6 +318,7 @@ def _plan_fields(result) -> dict:
     """The PlanResult fields a record keeps (duck-typed: any object with those attributes)."""
     g = lambda name, default=None: getattr(result, name, default)
     timings = g("timings") or {}
+    u = u_prefix_of(g("u_curve"), g("start_step"))
     return {
         "planner_success": g("success"),
         "start_step": g("start_step"),
@@ -328,7 +329,8 @@ def _plan_fields(result) -> dict:
         "timings": {k: float(v) for k, v in timings.items()},
         "cost": (float(np.asarray(result.costs)[result.index])
                  if g("costs") is not None and g("index") is not None else None),
-        "u_prefix": _u_prefix(g("u_curve"), g("start_step")),
+        "u_prefix": u,
+        "start_is_warmup": start_is_warmup(u, g("start_step")),
     }
 
 
@@ -347,7 +349,7 @@ def start_is_warmup(u_prefix, start_step) -> bool | None:
     return bool(np.max(np.abs(u - 1.0)) <= WARMUP_TOL)
 
 
-def _u_prefix(u_curve, start_step) -> list | None:
+def u_prefix_of(u_curve, start_step) -> list | None:
     """U_t for t = T, T-1, ..., start step: the unguided part of the curve the detector saw
     (the whole curve when guidance never started), 5 significant digits; None when not computed.
 
@@ -378,7 +380,6 @@ def _record(i: int, spec, digest: str, chunk: int, result, wall_s: float, compil
         return _jsonable(rec)
     traj = np.asarray(result.trajectory, np.float64)
     rec.update(_plan_fields(result))
-    rec["start_is_warmup"] = start_is_warmup(rec.get("u_prefix"), rec.get("start_step"))
     rec.update(score_trajectory(spec, traj, dt=dt))
     rec["plan_time_s"] = float(rec["timings"].get("total", wall_s))
     if save_trajectory:
@@ -717,8 +718,7 @@ def aggregate(records: Sequence[dict]) -> dict:
                        "max": float(steps.max()) if steps.size else None,
                        "never_pct": _pct(steps == 0) if steps.size else None,
                        # U_t stayed at 1 down to the start: the start is the EMA's warm-up, not a peak
-                       "warmup_pct": _pct(r["start_is_warmup"] for r in ok if r.get("start_is_warmup") is not None)
-                       if any(r.get("start_is_warmup") is not None for r in ok) else None},
+                       "warmup_pct": _pct(r["start_is_warmup"] for r in ok if r.get("start_is_warmup") is not None)},
     }
 
 

@@ -561,8 +561,7 @@ def replay_start(u_from_T, cfg: GuidanceConfig, T: int) -> int:
     for n, u_t in enumerate(u[:T]):
         t = T - n
         ema = cfg.gamma * ema_prev + (1.0 - cfg.gamma) * u_t
-        thr = cfg.epsilon_rel * (ema if cfg.epsilon_scale == "ema" else cfg.K)
-        if (t <= T - cfg.min_detect_steps and abs(ema - ema_prev) < thr) or t <= cfg.min_start_step:
+        if (t <= T - cfg.min_detect_steps and abs(ema - ema_prev) < cfg.threshold(ema)) or t <= cfg.min_start_step:
             return t
         ema_prev = ema
     return 0

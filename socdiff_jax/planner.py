@@ -228,7 +228,6 @@ class Planner(PlanningHost):
 
     def __init__(self, model_dir=None, cfg: PlannerConfig | None = None, *, model=None, checker_factory=None):
         """Load the model (default: DEFAULT_MODEL_DIR) unless a checkpoint.LoadedModel is given."""
-        self.cfg = cfg or PlannerConfig()
         if model is None:
             from socdiff_jax import checkpoint
 
@@ -241,7 +240,7 @@ class Planner(PlanningHost):
             model = checkpoint.load_model(path)
         self.model = model
         self.schedule = model.schedule
-        self._init_host(self.cfg, checker_factory)
+        self._init_host(cfg or PlannerConfig(), checker_factory)
         self.trace_count = 0  # incremented each time the chain is traced (one per compile)
         self._chain_jit = jax.jit(self._chain)
         self._chain_batch_jit = jax.jit(jax.vmap(self._chain, in_axes=(None, 0, 0, 0, 0, None)))
@@ -267,8 +266,7 @@ class Planner(PlanningHost):
             # every guide's raw volume shares one FK; the traced index picks one (a one-hot dot,
             # not an index: an index's transpose is a scatter-add, not bit-reproducible on GPUs)
             vals = costs_lib.all_costs(q, obstacles, t, ccfg, robot, boxes)
-            return jnp.dot(jax.nn.one_hot(i, vals.shape[0], dtype=vals.dtype), vals,
-                           precision=jax.lax.Precision.HIGHEST)  # a pick: no TF32 rounding of the costs
+            return transforms.mm(jax.nn.one_hot(i, vals.shape[0], dtype=vals.dtype), vals)
 
         return guidance.sample_chain(
             eps_fn, cost_fn, self.schedule, m.to_model_space(start_q), m.to_model_space(goal_q), key, gcfg,

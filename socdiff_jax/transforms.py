@@ -99,8 +99,9 @@ def rotation_angle_between(R1, R2):
 
 
 # Geometry in float32 must not go through TF32: JAX lets float32 dots on recent NVIDIA GPUs round
-# their inputs to TF32 (10-bit mantissa) unless told otherwise, which moves FK positions by
-# millimetres and changes J between code paths. Every jnp dot of the geometry uses these.
+# their inputs to TF32 (10-bit mantissa) unless told otherwise, which would move FK positions by up
+# to about a millimetre (an estimate) and change J between code paths. Every jnp dot of the
+# geometry uses these.
 def mm(a, b):
     """a @ b at full float32 precision (jnp arrays; matmul semantics)."""
     import jax

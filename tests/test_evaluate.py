@@ -434,7 +434,7 @@ def test_bucket_order_groups_like_scenes_and_keeps_indices(reference_run, specs,
 
 def test_record_keeps_the_unguided_u_prefix():
     """u_prefix = U_t for t = T .. start (what the detector saw), t = T first; whole curve if never fired."""
-    from socdiff_jax.evaluate import _u_prefix
+    from socdiff_jax.evaluate import u_prefix_of as _u_prefix
 
     u = np.arange(1, 257, dtype=np.float64)  # U_t = t (index t - 1)
     assert _u_prefix(u, 250) == [256.0, 255.0, 254.0, 253.0, 252.0, 251.0, 250.0]

@@ -8,12 +8,5 @@ RUN=${1:-runs/localdata}; DEST=${2:-.devdata/local_f16.npz}; TMP=$(mktemp -d)
 PY=${PY:-python3}
 $PY -m socdiff_jax data merge --out "$RUN" --dest "$TMP/merged.h5"
 $PY -m socdiff_jax data verify "$TMP/merged.h5" --clean "$TMP/clean.h5" --report "$TMP/verify.json" || true
-$PY - "$TMP/clean.h5" "$DEST" <<'PY'
-import sys, h5py, numpy as np
-with h5py.File(sys.argv[1]) as f:
-    g = np.asarray(f["global_solutions"])[np.asarray(f["global_success"], bool)]
-    h = np.asarray(f["hybrid_solutions"])[np.asarray(f["hybrid_success"], bool)]
-np.savez_compressed(sys.argv[2], global_solutions=g.astype(np.float16), hybrid_solutions=h.astype(np.float16))
-print("packed", sys.argv[2], "global", g.shape, "hybrid", h.shape)
-PY
+$PY "$(dirname "$0")/pack_f16.py" "$TMP/clean.h5" "$DEST"
 rm -rf "$TMP"

@@ -217,6 +217,11 @@ def make_problem(cfg: GenerationConfig, i: int):
     return scene, ptype, rng, _ScenePy(spec, cfg.mesh_resolution_rad)
 
 
+def obstacles_key(ob: dict) -> bytes:
+    """Bytes identifying an obstacle dict (`io.filtered_obstacles` keys): one checker pair per key."""
+    return b"".join(np.ascontiguousarray(ob[k], np.float64).tobytes() for k in sorted(ob))
+
+
 class _SlotCache:
     """Per-scene runs: the problems of the last scene slot and one pair of checkers per scene.
 
@@ -232,7 +237,7 @@ class _SlotCache:
         from socdiff_jax.scene import io
 
         ob = io.filtered_obstacles(spec)
-        key = b"".join(np.ascontiguousarray(ob[k], np.float64).tobytes() for k in sorted(ob))
+        key = obstacles_key(ob)
         if key not in self.checkers:
             sc = _NumpyScene(ob)
             self.checkers[key] = (check.MeshChecker(sc), check.SphereChecker(sc))

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from socdiff_jax.check.mesh import MeshChecker
+from socdiff_jax.data import generate
 
 #: The check's interpolation between waypoints (rad), as data generation's default.
 DEFAULT_RESOLUTION_RAD = 0.05
@@ -45,29 +46,18 @@ class VerifyReport:
         return d
 
 
-class _StoredScene:
-    """Duck-typed scene of one stored row's obstacles (zero-volume padding removed)."""
+def _row_obstacles(f, r: int) -> dict:
+    """One stored row's obstacles as `io.filtered_obstacles` gives them (zero-volume padding removed)."""
+    from socdiff_jax.scene import io
 
-    def __init__(self, f, r: int):
-        dims = np.asarray(f["cuboid_dims"][r], np.float64)
-        kc = np.all(dims > 0, axis=1)
-        self.cuboid_center = np.asarray(f["cuboid_centers"][r], np.float64)[kc]
-        self.cuboid_dims = dims[kc]
-        self.cuboid_quat = np.asarray(f["cuboid_quaternions"][r], np.float64)[kc]
-        self.cuboid_mask = np.ones(int(kc.sum()), bool)
-        radii = np.asarray(f["cylinder_radii"][r], np.float64).reshape(-1)
-        heights = np.asarray(f["cylinder_heights"][r], np.float64).reshape(-1)
-        ky = (radii > 0) & (heights > 0)
-        self.cylinder_center = np.asarray(f["cylinder_centers"][r], np.float64)[ky]
-        self.cylinder_radius = radii[ky]
-        self.cylinder_height = heights[ky]
-        self.cylinder_quat = np.asarray(f["cylinder_quaternions"][r], np.float64)[ky]
-        self.cylinder_mask = np.ones(int(ky.sum()), bool)
-
-    def key(self) -> bytes:
-        return b"".join(np.ascontiguousarray(a).tobytes() for a in (
-            self.cuboid_center, self.cuboid_dims, self.cuboid_quat,
-            self.cylinder_center, self.cylinder_radius, self.cylinder_height, self.cylinder_quat))
+    row = lambda k: np.asarray(f[k][r], np.float64)
+    dims, radii, heights = row("cuboid_dims"), row("cylinder_radii").reshape(-1), row("cylinder_heights").reshape(-1)
+    kc, ky = io._cuboid_keep(dims), io._cylinder_keep(radii, heights)
+    return {
+        "cuboid_centers": row("cuboid_centers")[kc], "cuboid_dims": dims[kc], "cuboid_quats": row("cuboid_quaternions")[kc],
+        "cylinder_centers": row("cylinder_centers")[ky], "cylinder_radii": radii[ky], "cylinder_heights": heights[ky],
+        "cylinder_quats": row("cylinder_quaternions")[ky],
+    }
 
 
 def verify_file(path, *, resolution_rad: float = DEFAULT_RESOLUTION_RAD, rows: Sequence[int] | None = None,
@@ -95,7 +85,7 @@ def verify_file(path, *, resolution_rad: float = DEFAULT_RESOLUTION_RAD, rows: S
         h_ok = np.asarray(f["hybrid_success"][()], bool) if "hybrid_success" in f else np.zeros(n, bool)
         gsol = f["global_solutions"][()]
         hsol = f["hybrid_solutions"][()] if "hybrid_solutions" in f else None
-        checkers: dict = {}
+        checker, checker_key = None, None  # rows of one scene are stored together
         bad_g, bad_h, failures = [], [], []
         n_g = n_h = 0
         todo_rows = range(n) if rows is None else rows
@@ -109,15 +99,14 @@ def verify_file(path, *, resolution_rad: float = DEFAULT_RESOLUTION_RAD, rows: S
                 todo.append(("hybrid", hsol[r]))
             if not todo:
                 continue
-            scene = _StoredScene(f, r)
-            key = scene.key()
-            if key not in checkers:
-                checkers = {key: MeshChecker(scene)}  # rows of one scene are stored together
-            checker = checkers[key]
+            ob = _row_obstacles(f, r)
+            key = generate.obstacles_key(ob)
+            if key != checker_key:
+                checker, checker_key = MeshChecker(generate._NumpyScene(ob)), key
             for kind, wp in todo:
                 rep = checker.check_trajectory(np.asarray(wp, np.float64), resolution_rad=resolution_rad,
                                                stop_at_first=True)
-                good = rep.collision_free and rep.self_collision_free and rep.within_joint_limits
+                good = rep.valid
                 if kind == "global":
                     n_g += 1
                 else:
