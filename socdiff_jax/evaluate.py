@@ -512,10 +512,43 @@ def bucket_order(problems: Sequence, multiple: int) -> list[int]:
     return sorted(range(len(problems)), key=lambda i: (keys[i], i))
 
 
+def interleaved_order(total: int) -> list[int]:
+    """range(total) in bit-reversed (van der Corput) order: every prefix of 2^k indices is evenly
+    spaced over the set (stride total / 2^k), so a run stopped early has scored a spread sample of
+    a family-ordered set, not its first families."""
+    bits = max(1, (total - 1).bit_length())
+    return sorted(range(total), key=lambda i: int(format(i, f"0{bits}b")[::-1], 2))
+
+
+def evaluation_order(problems: Sequence, order_bucket: int = 0, interleave: bool = False, block_chunks: int = 8,
+                     chunk: int = 1) -> list[int]:
+    """The order `evaluate` plans the problems in (a pure function of them, so resumes match).
+
+    order_bucket alone: `bucket_order`. interleave alone: `interleaved_order`. Both: the interleaved
+    order cut into blocks of block_chunks * chunk problems, each block sorted (stably) by bucket, so
+    chunks are mostly one bucket and every block boundary is still a spread prefix.
+    """
+    N = len(problems)
+    if not interleave:
+        return bucket_order(problems, order_bucket) if order_bucket else list(range(N))
+    order = interleaved_order(N)
+    if not order_bucket:
+        return order
+    from socdiff_jax.costs import bucket_size
+
+    keys = {i: bucket_size(problems[i].num_cuboids + problems[i].num_cylinders, order_bucket) for i in order}
+    size = max(1, block_chunks * chunk)
+    out: list[int] = []
+    for b in range(0, N, size):
+        block = order[b: b + size]
+        out += sorted(block, key=lambda i: keys[i])  # stable: interleaved order within a bucket
+    return out
+
+
 def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resume: bool = True,
              progress: bool = True, time_limit: float | None = None, dt: float = metrics_lib.DT,
              save_trajectories: bool = False, meta: dict | None = None, pad_last_chunk: bool = True,
-             order_bucket: int = 0) -> dict:
+             order_bucket: int = 0, interleave: bool = False) -> dict:
     """Plan, check and score every problem in chunks of P; write chunk files, summary.json and summary.md.
 
     Args:
@@ -533,6 +566,8 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
       pad_last_chunk: pad a short last chunk to P for plan_batch (one compiled shape).
       order_bucket: if > 0, chunk the problems in order of their obstacle bucket of this size
         (`bucket_order`; records keep each problem's index); 0 keeps the given order.
+      interleave: plan in `interleaved_order`, so a stopped run's records are a spread sample of
+        the set (with order_bucket, sorted by bucket within blocks of 8 chunks: `evaluation_order`).
     Returns:
       the summary dict (also in out_dir/summary.json); "complete" says whether every chunk is done.
     """
@@ -550,11 +585,13 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
     meta = dict(meta or {})
     if order_bucket:
         meta.setdefault("order_bucket", int(order_bucket))  # a resume must chunk the same way
+    if interleave:
+        meta.setdefault("interleave", True)
     _run_manifest(out_dir, chunk, meta, resume)
     N = len(problems)
     digests = [problem_digest(s) for s in problems]
     n_chunks = (N + chunk - 1) // chunk
-    order = bucket_order(problems, order_bucket) if order_bucket else list(range(N))
+    order = evaluation_order(problems, order_bucket, interleave, chunk=chunk)
     ranges = [order[c * chunk: min(N, (c + 1) * chunk)] for c in range(n_chunks)]
     done = [resume and read_chunk(chunk_path(out_dir, c), [(i, digests[i]) for i in r]) is not None
             for c, r in enumerate(ranges)]

@@ -141,6 +141,20 @@ class PlanningHost:
         self._checkers: dict = {}
         self._ik_iv = jax.jit(jax.vmap(lambda q, ob: config_intersection_volume(self.robot, self.boxes, q, ob),
                                        in_axes=(0, None)))
+        iv_one = jax.vmap(lambda q, ob: config_intersection_volume(self.robot, self.boxes, q, ob), in_axes=(0, None))
+        self._ik_iv_batch = jax.jit(jax.vmap(iv_one))  # (P, S, 7), (P, B') -> (P, S)
+
+        def ik_batch(quat, position, key, num_seeds):  # goal's IK of P poses, keys as `goal` gets them
+            from socdiff_jax.robot import ik
+
+            def one(qt, ps, k):
+                T = transforms.make_transform(transforms.quat_to_rotmat(qt), ps)
+                q0 = ik.ik_seeds(k, num_seeds, None, self.robot.T_parent_origin.dtype)
+                return ik.solve_ik_from_seeds(self.robot, T, q0)
+
+            return jax.vmap(one)(quat, position, key)
+
+        self._ik_batch = jax.jit(ik_batch, static_argnames="num_seeds")
 
     def _as_problem(self, problem):
         from socdiff_jax.scene import io
@@ -202,6 +216,39 @@ class PlanningHost:
         if i < 0:  # no IK success: the best-ranked try, flagged
             return q[0], True, False
         return q[i], True, True
+
+    def goals(self, problems, keys, obstacles: costs_lib.ObstacleBoxes) -> list[tuple[np.ndarray, bool, bool]]:
+        """`goal` of P problems at once: one vmapped IK and one IV call for the batch.
+
+        keys (P, 2) are the per-problem IK keys `goal` would get, obstacles the batch's stacked
+        (P, B') boxes. Each answer equals `goal(problems[i], keys[i])` up to float rounding of the
+        batched solve; a batch pays one device round trip instead of two per problem. Problems
+        with a goal configuration are passed through (their IK rows are computed and ignored,
+        so the compiled shape depends on P alone).
+        """
+        P = len(problems)
+        pose = [not bool(p.has_goal_q) for p in problems]
+        if not any(pose):
+            return [self.goal(p, k) for p, k in zip(problems, keys)]
+        ref = problems[pose.index(True)]  # stands in for goal_q problems' unused rows
+        quats = np.stack([np.asarray((p if f else ref).goal_quat, np.float64) for p, f in zip(problems, pose)])
+        pos = np.stack([np.asarray((p if f else ref).goal_position, np.float64) for p, f in zip(problems, pose)])
+        res = self._ik_batch(jnp.asarray(quats), jnp.asarray(pos), jnp.asarray(keys), self.cfg.ik_seeds)
+        iv_all = self._ik_iv_batch(res.q, obstacles)
+        q_all, ok_all = np.asarray(res.q, np.float64), np.asarray(res.success & res.distinct)
+        iv_all = np.asarray(iv_all, np.float64)
+        out = []
+        for i, p in enumerate(problems):
+            if not pose[i]:
+                out.append((np.asarray(p.goal_q, np.float64), False, True))
+                continue
+            q, ok = q_all[i], ok_all[i]
+            if self.cfg.ik_mesh_filter and ok.any():  # as in `goal`
+                free = ok & self._checker(p.scene).configs_valid(q)
+                ok = free if free.any() else ok
+            j = select_ik_goal(q, ok, iv_all[i], np.asarray(p.start, np.float64), self.cfg.ik_iv_tolerance)
+            out.append((q[0], True, False) if j < 0 else (q[j], True, True))
+        return out
 
     def _select(self, scene, trajs: np.ndarray, cost: np.ndarray) -> tuple[int, bool, int]:
         """(index, success, number checked): first mesh-valid candidate in ascending J order."""
@@ -338,13 +385,11 @@ class Planner(PlanningHost):
         keys = jax.random.split(key, P)
         checkers: dict = {}
         self._checkers = checkers
-        goals = []
-        for p, k in zip(problems, keys):
-            key_ik, _ = jax.random.split(k)
-            goals.append(self.goal(p, key_ik))
-        t1 = time.perf_counter()
-        chain_keys = jnp.stack([jax.random.split(k)[1] for k in keys])
+        split = jax.vmap(jax.random.split)(keys)  # (P, 2, 2): (ik, chain) keys by name, as plan's
         obstacles = self.obstacles([p.scene for p in problems])
+        goals = self.goals(problems, split[:, 0], obstacles)
+        t1 = time.perf_counter()
+        chain_keys = split[:, 1]
         starts = jnp.stack([jnp.asarray(p.start, jnp.float32) for p in problems])
         goal_qs = jnp.stack([jnp.asarray(g[0], jnp.float32) for g in goals])
         starts, goal_qs, obstacles, chain_keys = self._shard_problems((starts, goal_qs, obstacles, chain_keys), P)

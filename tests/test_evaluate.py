@@ -432,6 +432,39 @@ def test_bucket_order_groups_like_scenes_and_keeps_indices(reference_run, specs,
     assert s["meta"]["order_bucket"] == 8
 
 
+def test_interleaved_order_prefixes_are_spread():
+    order = ev.interleaved_order(8)
+    assert order == [0, 4, 2, 6, 1, 5, 3, 7]
+    for total in (1, 5, 100, 1800):
+        o = ev.interleaved_order(total)
+        assert sorted(o) == list(range(total))
+    o = ev.interleaved_order(1800)
+    # a family-ordered set (first half one family, second half another): every prefix keeps the mix
+    for n in (16, 100, 256):
+        share = np.mean(np.asarray(o[:n]) < 900)
+        assert abs(share - 0.5) < 0.1, (n, share)
+
+
+def test_interleave_with_buckets_sorts_within_blocks_and_resume_checks_it(specs, tmp_path):
+    def with_boxes(spec, n):
+        z = np.zeros((n, 3))
+        return spec.replace(cuboid_centers=z, cuboid_dims=z + 0.1, cuboid_quats=np.tile([1.0, 0, 0, 0], (n, 1)))
+
+    synth = [with_boxes(specs[0], n) for n in (9, 1, 17, 2, 8, 1, 1, 9)]  # buckets 16 8 24 8 8 8 8 16
+    plain = ev.interleaved_order(8)  # [0, 4, 2, 6, 1, 5, 3, 7]
+    assert ev.evaluation_order(synth, 0, True) == plain
+    # blocks of block_chunks * chunk = 4: [0,4,2,6] -> buckets 16 8 24 8 -> [4,6,0,2]; [1,5,3,7] -> [1,5,3,7]
+    assert ev.evaluation_order(synth, 8, True, block_chunks=2, chunk=2) == [4, 6, 0, 2, 1, 5, 3, 7]
+    assert ev.evaluation_order(synth, 8, False) == ev.bucket_order(synth, 8)
+    p = FakePlanner()
+    s = ev.evaluate(specs, p, jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, interleave=True)
+    by_id = {c[0]: i for i, c in enumerate(CASES)}
+    assert [by_id[cid] for ids, _ in p.calls for cid in ids] == ev.interleaved_order(len(specs))
+    assert s["meta"]["interleave"] is True
+    with pytest.raises(ValueError, match="would mix runs"):
+        ev.evaluate(specs, p, jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False)
+
+
 def test_record_keeps_the_unguided_u_prefix():
     """u_prefix = U_t for t = T .. start (what the detector saw), t = T first; whole curve if never fired."""
     from socdiff_jax.evaluate import u_prefix_of as _u_prefix

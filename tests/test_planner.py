@@ -151,6 +151,31 @@ def test_plan_batch_one_compile_per_shape(tiny_model):
         np.testing.assert_allclose(r2[i].trajectory, ri.trajectory, atol=1e-4)
 
 
+def test_batched_goals_equal_one_by_one(plan_and_planner):
+    """plan_batch's one vmapped IK gives each problem the goal `goal` gives it alone (same key),
+    a goal configuration passes through, and a scene whose box covers the poses keeps its own filter."""
+    from socdiff_jax.scene.io import right_gripper_pose
+
+    p, _, _ = plan_and_planner
+    specs = []
+    for off, box_x in ((0.6, 0.45), (-0.5, 0.9), (0.3, 0.2)):
+        s = _spec(box_x, off)
+        pos, quat = right_gripper_pose(s.goal_q)
+        specs.append(s.replace(goal_q=None, goal_position=pos, goal_quat_wxyz=quat))
+    specs.insert(1, _spec())  # a goal configuration among the poses
+    problems = [io.to_problem(s) for s in specs]
+    keys = jax.random.split(jax.random.PRNGKey(7), len(problems))
+    p._checkers = {}
+    batched = p.goals(problems, keys, p.obstacles([q.scene for q in problems]))
+    for prob, k, (qb, from_ik, ok) in zip(problems, keys, batched):
+        q1, from_ik1, ok1 = p.goal(prob, k)
+        assert (from_ik, ok) == (from_ik1, ok1)
+        np.testing.assert_allclose(qb, q1, atol=1e-4)
+    assert not batched[1][1]
+    np.testing.assert_allclose(batched[1][0], specs[1].goal_q, atol=1e-6)
+    assert all(b[1] and b[2] for i, b in enumerate(batched) if i != 1)
+
+
 @pytest.mark.slow
 def test_goal_pose_through_ik(tiny_model):
     from socdiff_jax.scene.io import right_gripper_pose

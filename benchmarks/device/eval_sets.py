@@ -5,7 +5,7 @@ variant: dynamic (the paper's method, default), off (unguided), fixed:S, xt (gui
 start), xt:S (on x_t from a fixed start S, MPD-style), ensemble (EDMP-style), single:I (guide I only);
 a suffix @DTYPE (e.g. dynamic@float32) runs the U-Net in that compute dtype instead of the model's.
 N problems are spread evenly over each set (its scene mix kept). Env: SOCDIFF_EVAL_K, SOCDIFF_BUCKET,
-SOCDIFF_SETS (comma list, default both,global,hybrid), SOCDIFF_KERNEL (CostConfig.kernel), SOCDIFF_ORDER_BUCKET, SOCDIFF_SET_S (seconds per set).
+SOCDIFF_SETS (comma list, default both,global,hybrid), SOCDIFF_KERNEL (CostConfig.kernel), SOCDIFF_ORDER_BUCKET, SOCDIFF_INTERLEAVE (1: evaluate(interleave=True)), SOCDIFF_SET_S (seconds per set).
 Each variant runs on every set (global, both, hybrid) that exists in TESTSETS_DIR, as far as the
 time limit allows; summaries go to OUT_DIR/<variant>/<set>/summary.{json,md}.
 """
@@ -27,6 +27,7 @@ BUCKET = int(os.environ.get("SOCDIFF_BUCKET", "16"))  # obstacle bucket (Planner
 SETS = os.environ.get("SOCDIFF_SETS", "both,global,hybrid").split(",")
 ORDER_BUCKET = int(os.environ.get("SOCDIFF_ORDER_BUCKET", "0"))  # evaluate(order_bucket=...)
 KERNEL = os.environ.get("SOCDIFF_KERNEL", "xla")  # costs.CostConfig.kernel
+INTERLEAVE = os.environ.get("SOCDIFF_INTERLEAVE", "0") == "1"  # evaluate(interleave=...): prefixes are spread samples
 SET_S = float(os.environ.get("SOCDIFF_SET_S", "inf"))  # time limit of each set (so a cut leaves every set some)
 
 
@@ -77,7 +78,8 @@ def main() -> int:
                     "select": "spread", "obstacle_bucket": BUCKET, "cost_kernel": KERNEL,
                     "order_bucket": ORDER_BUCKET}
             s = ev.evaluate(problems, p, jax.random.PRNGKey(0), out_dir / variant / name, chunk=chunk,
-                            progress=False, time_limit=left, meta=meta, order_bucket=ORDER_BUCKET)
+                            progress=False, time_limit=left, meta=meta, order_bucket=ORDER_BUCKET,
+                            interleave=INTERLEAVE)
             o = s["overall"]
             print(json.dumps({"variant": variant, "set": name, "done": s["problems_done"],
                               "success_paper_pct": o.get("success_paper_pct"), "success_mpinets_pct": o.get("success_mpinets_pct"),

@@ -38,6 +38,9 @@ def register(parser) -> None:
     parser.add_argument("--order-bucket", type=int, default=0, metavar="M",
                         help="chunk problems in order of their obstacle count rounded up to M (a chunk runs at its "
                              "largest scene's size, so like-sized chunks are faster); 0 keeps the set's order")
+    parser.add_argument("--interleave", action="store_true",
+                        help="plan in bit-reversed order, so a run stopped early (--time-limit) has scored an evenly "
+                             "spread sample of the set, scene mix kept (with --order-bucket: sorted within blocks)")
     parser.add_argument("--select", choices=("first", "spread"), default="first",
                         help="with --n: the first N problems, or N evenly spaced ones (keeps the set's scene mix)")
     parser.add_argument("--testsets-dir", default=DEFAULT_TESTSETS_DIR,
@@ -112,7 +115,7 @@ def run(args) -> int:
         summary = ev.evaluate(problems, p, jax.random.PRNGKey(cfg.seed), out, chunk=cfg.chunk,
                               resume=not args.no_resume, progress=not args.no_progress,
                               time_limit=left, dt=cfg.dt, save_trajectories=cfg.save_trajectories,
-                              meta=meta, order_bucket=args.order_bucket)
+                              meta=meta, order_bucket=args.order_bucket, interleave=args.interleave)
     except ValueError as exc:  # a resume that does not match the folder's run
         raise cli.InputError(str(exc)) from exc
     print(ev.print_table(summary))
