@@ -226,7 +226,6 @@ class PlanningHost:
         with a goal configuration are passed through (their IK rows are computed and ignored,
         so the compiled shape depends on P alone).
         """
-        P = len(problems)
         pose = [not bool(p.has_goal_q) for p in problems]
         if not any(pose):
             return [self.goal(p, k) for p, k in zip(problems, keys)]
