@@ -233,6 +233,8 @@ def restricted_load(path) -> Any:
         raise InputError(f"{path}: no such file") from None
     except (pickle.UnpicklingError, EOFError, AttributeError, ValueError, TypeError) as exc:
         raise InputError(f"{path}: cannot read M-pi-nets pickle ({exc})") from None
+    except (OverflowError, MemoryError) as exc:  # a corrupt length field (BINBYTES8, BYTEARRAY8, ...)
+        raise InputError(f"{path}: cannot read M-pi-nets pickle (corrupt length: {type(exc).__name__} {exc})") from None
 
 
 def _attr(obj, names, what):

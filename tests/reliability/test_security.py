@@ -131,7 +131,10 @@ def _hostile(marker: pathlib.Path) -> dict:
         "reconstructor_dict": b"ccopy_reg\n_reconstructor\n(cmpinets.types\nPlanningProblem\nc__builtin__\ndict\nNtR.",
         "codecs_then_exec": f"c_codecs\nencode\n(S'x'\nS'latin1'\ntRcbuiltins\nexec\n(S'open(\"{m}\", \"w\")'\ntR.".encode(),
         "truncated": b"(dp0\nS'cubby'\np1\n(dp2",
-        "garbage": os.urandom(64),
+        "garbage": np.random.default_rng(0).bytes(64),
+        # corrupt length fields: BINBYTES8 past sys.maxsize (OverflowError), BYTEARRAY8 of 2^63 - 1 bytes
+        "huge_binbytes8": b"\x80\x05\x8e" + (2**64 - 2).to_bytes(8, "little") + b"x.",
+        "huge_bytearray8": b"\x80\x05\x96" + (2**62).to_bytes(8, "little") + b"x.",
     }
 
 
@@ -145,6 +148,19 @@ def test_hostile_pickle_is_refused_and_runs_nothing(tmp_path, name):
     with pytest.raises(cli.InputError, match=str(f)):
         mpinets_import.load_mpinets_pickle(f)
     assert not marker.exists()
+
+
+def test_random_bytes_are_refused_with_an_input_error(tmp_path):
+    """Seeded fuzz: no byte string makes the loader raise anything but InputError (naming the file).
+    Before the fix about 1.8% of random 64-byte strings raised MemoryError or OverflowError."""
+    from socdiff_jax.scene import mpinets_import
+
+    rng = np.random.default_rng(1)
+    f = tmp_path / "fuzz.pkl"
+    for _ in range(3000):
+        f.write_bytes(rng.bytes(64))
+        with pytest.raises(cli.InputError, match=str(f)):
+            mpinets_import.load_mpinets_pickle(f)
 
 
 # ----------------------------------------------------------------------------- outputs stay in the output folder
