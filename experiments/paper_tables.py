@@ -82,6 +82,8 @@ class Run:
       k: candidates K (None for OMPL).
       model_dir, set_file: what was evaluated, as stored in meta.
       scene_n: {scene type: problems} of the scored problems.
+      interleaved: the run planned in evaluate's interleaved order, so an incomplete run's problems
+        are an evenly spread sample of the set rather than its first ones.
     """
 
     variant: str
@@ -100,6 +102,7 @@ class Run:
     model_dir: str
     set_file: str
     scene_n: dict
+    interleaved: bool = False
 
     @property
     def complete(self) -> bool:
@@ -170,7 +173,7 @@ def read_summary(path: pathlib.Path, variant: str, set_name: str, root: pathlib.
                root=_show(root), layout=layout, card=str(d.get("card", "unknown")),
                commit=str(d.get("commit", "unknown")), date=str(d.get("date", "unknown")),
                k=meta.get("k"), model_dir=str(meta.get("model_dir", "")), set_file=str(meta.get("set_file", "")),
-               scene_n=scene)
+               scene_n=scene, interleaved=bool(meta.get("interleave", False)))
 
 
 def load_eval_root(root: pathlib.Path, legacy_variant: str | None = None) -> list[Run]:
@@ -323,9 +326,11 @@ def _source_lines(used: list[Run]) -> list[str]:
         out.append(f"- `{root}` ({uniq('layout')}): {keys}. Card {uniq('card')}; commit {uniq('commit')}; "
                    f"date {uniq('date', lambda d: d[:10])}{extra}; test sets {uniq('set_file')}.")
     for r in used:
-        if not r.complete:  # a time-limited run scores its first problems only: say which scene types
+        if not r.complete:  # a time-limited run scores part of its set: say which part and which scene types
             mix = ", ".join(f"{k} {v}" for k, v in sorted(r.scene_n.items())) or "unknown"
-            out.append(f"- {r.variant}/{r.set} is incomplete ({r.n} of {r.total} problems); scene types scored: {mix}.")
+            how = "an evenly spread sample (interleaved order)" if r.interleaved else "its first problems"
+            out.append(f"- {r.variant}/{r.set} is incomplete ({r.n} of {r.total} problems, {how}); "
+                       f"scene types scored: {mix}.")
     return out
 
 

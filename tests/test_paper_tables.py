@@ -94,7 +94,7 @@ def test_cells_not_run_and_overrides(tree):
     assert _row(md, T2, "dynamic start (ours)")[3] == "75.0% (n=4)"
     xt = _row(md, T3, "guidance on x_t (dynamic start)")
     assert xt[2:5] == ["25.0% (n=4)", "87.5% (n=8)", "not run"]  # the later root's 1/4 beat the earlier 2/2
-    assert "incomplete (2 of 5 problems); scene types scored: tabletop 2" in md
+    assert "incomplete (2 of 5 problems, its first problems); scene types scored: tabletop 2" in md
     doc = json.loads((out / "tables.json").read_text())
     assert doc["overridden"] == [{"variant": "xt", "set": "global", "dropped": str((tree[1] / "xt" / "global" / "summary.json").resolve()),
                                   "kept": str((tree[2] / "xt" / "global" / "summary.json").resolve())}]
