@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Session 5, device call B (#9, #8, #10): the shipped model on the whole v1 sets (1,800 global, 1,111 hybrid,
-# 1,108 both) at P = 16 problems per chain, planned in interleaved order (evaluate(interleave=True), sorted by
+# 1,108 both) at P problems per chain (default 1: NOTES row 3 found P = 16 slower per problem), planned in interleaved order (evaluate(interleave=True), sorted by
 # bucket within blocks of 8 chunks), so wherever the budget stops a set its records are an evenly spread sample;
 # the summary's plan time is the batch throughput over the set. The kernel agreement check (w = 0, both kernels
 # in one process) runs first once per warm machine and picks the kernel. Resumable: on a warm machine call again
@@ -21,7 +21,7 @@ KER=$(cat /tmp/kernel_choice); echo "kernel $KER"
 LEFT=$(( BUDGET - 45 - $(elapsed) )); echo "eval with $LEFT s"
 [ $LEFT -gt 60 ] && SOCDIFF_SETS=${SETS:-global,hybrid,both} SOCDIFF_SET_S=${SET_S:-inf} SOCDIFF_KERNEL=$KER \
   SOCDIFF_BUCKET=16 SOCDIFF_ORDER_BUCKET=16 SOCDIFF_INTERLEAVE=1 \
-  taskset -c 0-3 timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $MODEL $TS $W/eval_full 1800 ${P:-16} $LEFT dynamic \
+  taskset -c 0-3 timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $MODEL $TS $W/eval_full 1800 ${P:-1} $LEFT dynamic \
   2>&1 | grep '^{\|limit\|Error' | cut -c1-700
 echo "eval done at $(elapsed) s"; pack > /dev/null
 HARVEST_NAME=trajectories_s5_f16.npz; source benchmarks/device/harvest_data.sh
