@@ -28,7 +28,9 @@ SETS = os.environ.get("SOCDIFF_SETS", "both,global,hybrid").split(",")
 ORDER_BUCKET = int(os.environ.get("SOCDIFF_ORDER_BUCKET", "0"))  # evaluate(order_bucket=...)
 KERNEL = os.environ.get("SOCDIFF_KERNEL", "xla")  # costs.CostConfig.kernel
 INTERLEAVE = os.environ.get("SOCDIFF_INTERLEAVE", "0") == "1"  # evaluate(interleave=...): prefixes are spread samples
-SET_S = float(os.environ.get("SOCDIFF_SET_S", "inf"))  # time limit of each set (so a cut leaves every set some)
+SET_S = float(os.environ.get("SOCDIFF_SET_S", "inf"))
+# per-set limits in SETS order (comma list, e.g. 200,130,130), overriding SOCDIFF_SET_S where given
+SET_S_LIST = [float(x) for x in os.environ.get("SOCDIFF_SET_S_LIST", "").split(",") if x]  # time limit of each set (so a cut leaves every set some)
 
 
 def gcfg(variant: str) -> guidance.GuidanceConfig:
@@ -65,11 +67,11 @@ def main() -> int:
             model = dataclasses.replace(m, model_cfg=dataclasses.replace(m.model_cfg, dtype=unet_dtype))
         p = planner_lib.Planner(model_dir=model_dir, model=model,
                                 cfg=planner_lib.PlannerConfig(guidance=gcfg(base), obstacle_bucket=BUCKET, costs=ccfg))
-        for name in SETS:
+        for si, name in enumerate(SETS):
             path = ts_dir / f"{name}.h5"
             if not path.is_file():
                 continue
-            left = min(limit - (time.perf_counter() - t0), SET_S)
+            left = min(limit - (time.perf_counter() - t0), SET_S_LIST[si] if si < len(SET_S_LIST) else SET_S)
             if left < 20:
                 print(f"time limit: skipping {variant}/{name}")
                 continue

@@ -2,24 +2,24 @@
 # Session 5, device call B (#9, #8, #10): the shipped model on the whole v1 sets (1,800 global, 1,111 hybrid,
 # 1,108 both) at P problems per chain (default 1: NOTES row 3 found P = 16 slower per problem), planned in interleaved order (evaluate(interleave=True), sorted by
 # bucket within blocks of 8 chunks), so wherever the budget stops a set its records are an evenly spread sample;
-# the summary's plan time is the batch throughput over the set. The kernel agreement check (w = 0, both kernels
-# in one process) runs first once per warm machine and picks the kernel. Resumable: on a warm machine call again
+# the summary's plan time is the batch throughput over the set. With AGREE=1 the kernel agreement check (w = 0, both
+# kernels in one process) runs first once per warm machine and picks the kernel; else KER (default pallas, as session 4). Resumable: on a warm machine call again
 # with SETS= / SET_S= / BUDGET= and it continues the same folders. Harvests the background data generator.
 # Carry: .whl_core .devcarry/src .devcarry/franka_panda .devcarry/COMMIT (later warm calls may drop .whl_core)
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
 source benchmarks/device/common.sh
 source benchmarks/device/start_datagen.sh
 BUDGET=${BUDGET:-540}
-if [ ! -f /tmp/kernel_choice ]; then
+if [ -n "${AGREE:-}" ] && [ ! -f /tmp/kernel_choice ]; then
   taskset -c 0-3 timeout ${AGREE_S:-200} python3 benchmarks/kernel_agreement.py --set $TS/global.h5 --model $MODEL \
     --n 2 --kernels xla,pallas --out $W/bench/kernel_agreement.json > $W/logs/agree.log 2>&1; tail -c 1200 $W/logs/agree.log
   python3 -c "import json,sys; sys.exit(0 if json.load(open('$W/bench/kernel_agreement.json'))['agree'] else 1)" \
     && echo pallas > /tmp/kernel_choice || echo xla > /tmp/kernel_choice
   echo "agreement done at $(elapsed) s"; pack > /dev/null
 fi
-KER=$(cat /tmp/kernel_choice); echo "kernel $KER"
+KER=$(cat /tmp/kernel_choice 2>/dev/null || echo ${KER:-pallas}); echo "kernel $KER"
 LEFT=$(( BUDGET - 45 - $(elapsed) )); echo "eval with $LEFT s"
-[ $LEFT -gt 60 ] && SOCDIFF_SETS=${SETS:-global,hybrid,both} SOCDIFF_SET_S=${SET_S:-inf} SOCDIFF_KERNEL=$KER \
+[ $LEFT -gt 60 ] && SOCDIFF_SETS=${SETS:-global,hybrid,both} SOCDIFF_SET_S=${SET_S:-inf} SOCDIFF_SET_S_LIST=${SET_S_LIST:-} SOCDIFF_KERNEL=$KER \
   SOCDIFF_BUCKET=16 SOCDIFF_ORDER_BUCKET=16 SOCDIFF_INTERLEAVE=1 \
   taskset -c 0-3 timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $MODEL $TS $W/eval_full 1800 ${P:-1} $LEFT dynamic \
   2>&1 | grep '^{\|limit\|Error' | cut -c1-700
