@@ -28,9 +28,9 @@ SETS = os.environ.get("SOCDIFF_SETS", "both,global,hybrid").split(",")
 ORDER_BUCKET = int(os.environ.get("SOCDIFF_ORDER_BUCKET", "0"))  # evaluate(order_bucket=...)
 KERNEL = os.environ.get("SOCDIFF_KERNEL", "xla")  # costs.CostConfig.kernel
 INTERLEAVE = os.environ.get("SOCDIFF_INTERLEAVE", "0") == "1"  # evaluate(interleave=...): prefixes are spread samples
-SET_S = float(os.environ.get("SOCDIFF_SET_S", "inf"))
+SET_S = float(os.environ.get("SOCDIFF_SET_S", "inf"))  # time limit of each set (so a cut leaves every set some)
 # per-set limits in SETS order (comma list, e.g. 200,130,130), overriding SOCDIFF_SET_S where given
-SET_S_LIST = [float(x) for x in os.environ.get("SOCDIFF_SET_S_LIST", "").split(",") if x]  # time limit of each set (so a cut leaves every set some)
+SET_S_LIST = [float(x) for x in os.environ.get("SOCDIFF_SET_S_LIST", "").split(",") if x]
 
 
 def gcfg(variant: str) -> guidance.GuidanceConfig:

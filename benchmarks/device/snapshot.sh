@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 rm -rf .devcarry/src && mkdir -p .devcarry/src
-git archive HEAD socdiff_jax benchmarks examples experiments/*.py pyproject.toml \
+git archive HEAD socdiff_jax benchmarks examples ':(glob)experiments/*.py' pyproject.toml \
   ':(exclude)socdiff_jax/assets' ':(exclude)benchmarks/results' | tar x -C .devcarry/src
 git rev-parse --short HEAD > .devcarry/COMMIT
 du -sh .devcarry/src
