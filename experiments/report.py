@@ -25,8 +25,17 @@ def _load(path):
 def _set_label(meta: dict) -> str:
     f = str(meta.get("set_file", ""))
     if "/v1/" in f:
-        return "the 1,800-problem v1 sets in `data/testsets/v1/`"
+        return "the v1 sets in `data/testsets/v1/` (sizes under \"The v1 test sets\")"
     return "the pilot sets in `data/testsets/pilot/`"
+
+
+#: Runs whose scored problems are not a fair sample of their set, and why (found after the fact).
+_BIAS_NOTES = {
+    "eval_h200_s4_20261213": (
+        ". **Biased sample:** both sets list their scene families in order and end with dresser, so the runs that "
+        "stopped early (global at 85 of 100, hybrid at 97 of 100) left out their last problems, all dresser: global "
+        "scored 18 of its 33 dresser problems, hybrid 2 of 5. Session 5's interleaved run (above) scores the set's mix"),
+}
 
 
 def eval_section() -> list[str]:
@@ -38,15 +47,21 @@ def eval_section() -> list[str]:
         first = _load(run / sets[0] / "summary.json")
         meta = first["meta"]
         spread = meta.get("select") == "spread"
+        interleaved = bool(meta.get("interleave"))
+        totals = ", ".join(f"{s} {_load(run / s / 'summary.json').get('problems_total', '?'):,}" for s in sets)
+        order = (f"each whole set ({totals} problems) planned in interleaved (bit-reversed) order in chunks of "
+                 f"{first.get('chunk')} until the call's time limit, so the n scored are an evenly spread sample of "
+                 "the set (its scene mix kept)" if interleaved else
+                 "n problems evenly spaced over each set (its scene mix kept), evaluated in that order in chunks of "
+                 f"{first.get('chunk')} until the call's time limit" if spread else "the first problems of each set by index")
+        order += _BIAS_NOTES.get(run.name, "")
         model = pathlib.Path(str(meta.get("model_dir", ""))).name
         out += [f"### Success on our test sets ({run.name})", "",
                 f"Card {first['card']}, {first['date']}, commit {first['commit']}; K = {meta.get('k')}, T = 256, "
                 f"dynamic start, guidance on the predicted trajectory; model `{model}`"
                 f"{' (the shipped default)' if model in ('default_model', 'ship_adam') else ''}; cost kernel "
                 f"{meta.get('cost_kernel', 'xla')}. Problems: {_set_label(meta)}, "
-                + ("n problems evenly spaced over each set (its scene mix kept), evaluated in that order in chunks of "
-                   f"{first.get('chunk')} until the call's time limit" if spread else "the first problems of each set by index")
-                + ".", "",
+                + order + ".", "",
                 "| set | n | success, paper's criterion % | success, M-pi-nets' criterion % | env coll. % | self coll. % "
                 f"| start step mean | plan s / problem (chunks of {first.get('chunk')}) | paper's reported success % (their M-pi-nets test set) |",
                 "|---|---|---|---|---|---|---|---|---|"]
