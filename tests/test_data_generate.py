@@ -138,3 +138,38 @@ def test_per_scene_checkers_follow_each_problems_own_scene(monkeypatch):
         own = MeshChecker(gen._NumpyScene(io.filtered_obstacles(spec)))
         np.testing.assert_array_equal(prob.mesh.configs_valid(probes), own.configs_valid(probes))
     assert len(cache.checkers) == 2
+
+
+def test_hybrid_expert_option_selects_the_planned_expert(monkeypatch, tmp_path):
+    """--hybrid-expert planned calls plan_hybrid_planned with the problem's obstacles and seed; the
+    default keeps config.json as before the option (old runs resume), and bad names are refused."""
+    import pathlib
+
+    from socdiff_jax.data import hybrid_planned
+    from socdiff_jax.data.hybrid_expert import HybridResult
+    from socdiff_jax.scene import generate as scene_generate, io
+
+    ex = pathlib.Path(__file__).resolve().parents[1] / "examples"
+    specs = [io.load_problem(ex / "cubby_task_oriented.json"), io.load_problem(ex / "dresser_task_oriented.json")]
+    monkeypatch.setattr(scene_generate, "generate_problems_per_scene", lambda *a, **k: list(specs))
+    calls = []
+
+    def spy(start, pos, quat, is_valid, **kw):
+        calls.append(kw)
+        return HybridResult(None, "no_path")
+
+    monkeypatch.setattr(hybrid_planned, "plan_hybrid_planned", spy)
+    cfg = gen.GenerationConfig(scenes=("cubby",), n=2, per_scene=2, shard_size=2, hybrid_expert="planned",
+                               expert=GlobalExpertConfig(time_limit=1.0))
+    (tmp_path / "shards").mkdir()
+    summary = gen.run_shard(cfg, 0, tmp_path)
+    assert len(calls) == 2 and [a["hybrid_status"] for a in summary["attempts"]] == ["no_path", "no_path"]
+    for i, kw in enumerate(calls):
+        assert kw["seed"] == gen.problem_seed(cfg, i)
+        np.testing.assert_array_equal(kw["obstacles"]["cuboid_centers"], io.filtered_obstacles(specs[i])["cuboid_centers"])
+    assert cfg.to_json()["hybrid_expert"] == "planned"
+    assert gen.GenerationConfig.from_json(cfg.to_json()) == cfg
+    old = gen.GenerationConfig(scenes=("cubby",), n=2).to_json()
+    assert "hybrid_expert" not in old and gen.GenerationConfig.from_json(old).hybrid_expert == "simple"
+    with pytest.raises(ValueError, match="hybrid_expert"):
+        gen.GenerationConfig(hybrid_expert="fabrics")

@@ -20,6 +20,10 @@ def register(parser: argparse.ArgumentParser) -> None:
                    help="problems per scene (batch path, much faster; 0 = one scene per problem)")
     g.add_argument("--planner", default="rrtconnect", choices=("rrtconnect", "bitstar"))
     g.add_argument("--time-limit", type=float, default=5.0, help="OMPL budget per problem (s)")
+    g.add_argument("--hybrid-expert", default="simple", choices=("simple", "planned"),
+                   help="hybrid (local) expert: simple = straight gripper path + DLS IK (the v1 test sets'); "
+                        "planned = OMPL plan for the floating gripper + DLS IK with obstacle repulsion "
+                        "(solves about twice as many, 3-30x slower per problem)")
     g.add_argument("--no-merge", action="store_true", help="skip writing OUT/merged.h5")
     # Testing hook (kill-and-resume test): sleep after each shard.
     g.add_argument("--shard-delay", type=float, default=0.0, help=argparse.SUPPRESS)
@@ -62,7 +66,7 @@ def run_generate(args) -> int:
     cfg = gen.GenerationConfig(
         scenes=scenes, n=args.n, seed=args.seed, shard_size=args.shard_size,
         expert=GlobalExpertConfig(planner=args.planner, time_limit=args.time_limit),
-        per_scene=args.per_scene,
+        per_scene=args.per_scene, hybrid_expert=args.hybrid_expert,
     )
     try:
         card = gen.generate(cfg, args.out, workers=args.workers, shard_delay=args.shard_delay)

@@ -32,6 +32,9 @@ HORIZON = 50
 SHARD_FORMAT = "socdiff.expert_shard/1"
 
 
+HYBRID_EXPERTS = ("simple", "planned")
+
+
 @dataclasses.dataclass(frozen=True)
 class GenerationConfig:
     """One generation run.
@@ -43,10 +46,14 @@ class GenerationConfig:
       shard_size: problems per shard file.
       expert: global expert settings.
       mesh_resolution_rad: resolution of the final mesh check between waypoints.
-      hybrid: also run the (simplified) hybrid expert on every problem the global expert solved.
+      hybrid: also run the hybrid expert (`hybrid_expert`) on every problem.
       per_scene: 0 draws one scene per problem; M > 0 draws M problems (all three types) per
         scene through the batch path `scene.generate.generate_problems_per_scene` (about 14 to
         25 times faster problem generation; problem i is number i % M of scene slot i // M).
+      hybrid_expert: "simple" (`hybrid_expert.plan_hybrid`: straight gripper path + DLS IK, what
+        the v1 test sets were built with) or "planned" (`hybrid_planned.plan_hybrid_planned`: an
+        OMPL plan for the floating gripper followed with obstacle repulsion; 85 of 96 problems
+        against 44 of 96, experiments/results/data/hybrid_expert_compare.md).
     """
 
     scenes: tuple = ("tabletop", "cubby", "merged_cubby", "dresser")
@@ -57,10 +64,17 @@ class GenerationConfig:
     mesh_resolution_rad: float = 0.05
     hybrid: bool = True
     per_scene: int = 0
+    hybrid_expert: str = "simple"
+
+    def __post_init__(self):
+        if self.hybrid_expert not in HYBRID_EXPERTS:
+            raise ValueError(f"hybrid_expert must be one of {HYBRID_EXPERTS}, got {self.hybrid_expert!r}")
 
     def to_json(self) -> dict:
         d = dataclasses.asdict(self)
         d["scenes"] = list(self.scenes)
+        if d["hybrid_expert"] == "simple":  # runs made before the option existed resume unchanged
+            del d["hybrid_expert"]
         return d
 
     @staticmethod
@@ -299,11 +313,18 @@ def run_shard(cfg: GenerationConfig, k: int, out: pathlib.Path) -> dict:
         attempts.append({"index": i, "scene_type": scene, "problem_type": ptype, "status": res.status,
                          "times": {kk: round(v, 5) for kk, v in res.times.items()}})
         hyb = None
-        if cfg.hybrid:
+        if cfg.hybrid and cfg.hybrid_expert == "planned":
+            from socdiff_jax.data.hybrid_planned import plan_hybrid_planned
+
+            hyb = plan_hybrid_planned(prob.start, prob.goal_position, prob.goal_quat, prob.is_valid,
+                                      motion_valid=getattr(prob, "motion_valid", None), accept=prob.accept,
+                                      obstacles=getattr(prob, "obstacles", None), seed=problem_seed(cfg, i))
+        elif cfg.hybrid:
             from socdiff_jax.data.hybrid_expert import plan_hybrid
 
             hyb = plan_hybrid(prob.start, prob.goal_position, prob.goal_quat, prob.is_valid,
                               motion_valid=getattr(prob, "motion_valid", None), accept=prob.accept)
+        if hyb is not None:
             attempts[-1]["hybrid_status"] = hyb.status
             attempts[-1]["times"]["hybrid"] = round(hyb.times.get("total", 0.0), 5)
         # Keep a problem that either expert solved (masks say which).
@@ -553,8 +574,10 @@ def data_card(out, cfg: GenerationConfig, *, workers: int = 1) -> dict:
         "per_scene": _per_scene(per),
         "stage_seconds": stage_time,
         "workers": workers,
-        "hybrid_expert": ("simplified (straight end-effector path + DLS IK), run on every problem"
-                          if cfg.hybrid else "not run"),
+        "hybrid_expert": ("not run" if not cfg.hybrid else
+                          "planned (OMPL AORRTC plan for the floating gripper + DLS IK with obstacle repulsion), "
+                          "run on every problem" if cfg.hybrid_expert == "planned" else
+                          "simplified (straight end-effector path + DLS IK), run on every problem"),
         "hybrid_solved": sum(d["hybrid_solved"] for d in per.values()),
         "hybrid_failure_reasons": _sum_failures({k: {"failures": d["hybrid_failures"]} for k, d in per.items()}),
     }
