@@ -141,9 +141,13 @@ def bench_mjx(rng, K: int, H: int, save=None) -> dict:
         tag = "simplified" if simplified else "full"
         ms = mjx_check.make_mjx_scene(scene, simplified=simplified)
         t = time.perf_counter()
+        print(f"mjx {tag}: scene built, compiling for {K} x {H}", flush=True)
         env, slf = mjx_check.mjx_check_batch_jit(ms, qs)
         env.block_until_ready()
         out[f"{tag}_compile_and_first_s"] = time.perf_counter() - t
+        print(f"mjx {tag}: compile and first call {out[f'{tag}_compile_and_first_s']:.1f} s", flush=True)
+        if save is not None:  # a call cut short keeps the compile time (session 5 lost a 220 s call to no output)
+            save(out)
         out[f"{tag}_run_s"] = _median_time(lambda: mjx_check.mjx_check_batch_jit(ms, qs)[0].block_until_ready(), 5)
         ref = MeshChecker(scene, simplified=simplified).config_report(np.asarray(qs).reshape(-1, 7))
         out[f"{tag}_env_agreement_with_mujoco_cpu"] = float(np.mean(np.asarray(env).reshape(-1) == ref["env_free"]))
