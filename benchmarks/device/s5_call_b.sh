@@ -17,6 +17,13 @@ if [ -n "${AGREE:-}" ] && [ ! -f /tmp/kernel_choice ]; then
     && echo pallas > /tmp/kernel_choice || echo xla > /tmp/kernel_choice
   echo "agreement done at $(elapsed) s"; pack > /dev/null
 fi
+# On a fresh machine, RESUME_FROM=experiments/results/eval_h200_s5_20261213 (committed, so it travels with the
+# tree) seeds the folders: evaluate() resumes them (same chunking and settings; run.json says which).
+if [ -n "${RESUME_FROM:-}" ]; then
+  for s in global hybrid both; do
+    [ -d "$W/eval_full/dynamic/$s" ] || { mkdir -p $W/eval_full/dynamic; cp -r "$ROOT/$RESUME_FROM/$s" $W/eval_full/dynamic/$s; }
+  done
+fi
 KER=$(cat /tmp/kernel_choice 2>/dev/null || echo ${KER:-pallas}); echo "kernel $KER"
 LEFT=$(( BUDGET - 45 - $(elapsed) )); echo "eval with $LEFT s"
 [ $LEFT -gt 60 ] && SOCDIFF_SETS=${SETS:-global,hybrid,both} SOCDIFF_SET_S=${SET_S:-inf} SOCDIFF_SET_S_LIST=${SET_S_LIST:-} SOCDIFF_KERNEL=$KER \

@@ -1,0 +1,96 @@
+"""Do the guided samples leave the joint limits on the problems we fail? Default chain against
+clip_x0 (x0_hat clipped to the normalised box, which is the joint limits but joint 6's low end).
+
+Session 5's H200 evaluation failed 36 of 328 problems, 29 of them dresser; in 25 of the 36 the
+returned (lowest-J) candidate is outside the joint limits. This replans some of those problems at
+CPU scale (K candidates, same model, same keys) with and without clip_x0 and counts, over all K
+candidates: within the joint limits, mesh-valid (the final check), and whether the plan succeeds.
+
+  python experiments/limit_clip_probe.py --eval experiments/results/eval_h200_s5_20261213 --n 3 --k 32 \
+      --out experiments/results/limit_clip_probe
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+
+import jax
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from socdiff_jax import evaluate as ev
+from socdiff_jax import guidance, planner as planner_lib
+from socdiff_jax.check import within_limits
+from socdiff_jax.provenance import provenance
+
+
+def failed_indices(eval_dir: pathlib.Path, set_name: str, n: int) -> list[int]:
+    """The first n failed problems (paper's criterion) whose returned candidate left the limits."""
+    recs = ev.read_results(eval_dir / set_name)
+    bad = [r for r in recs if not r["success_paper"] and r.get("within_joint_limits") is False]
+    return [r["index"] for r in sorted(bad, key=lambda r: r["index"])][:n]
+
+
+def probe(problem, clip: bool, k: int, key) -> dict:
+    cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=k, clip_x0=clip), obstacle_bucket=16)
+    p = planner_lib.Planner(cfg=cfg)
+    t0 = time.perf_counter()
+    r = p.plan(problem, key)
+    wall = time.perf_counter() - t0
+    cands = np.asarray(r.candidates, np.float64)
+    in_lim = np.array([bool(np.all(within_limits(c))) for c in cands])
+    p._checkers = {}
+    checker = p._checker(problem.scene)  # the planner's own final check (MuJoCo meshes)
+    valid = np.array([checker.check_trajectory(c, resolution_rad=cfg.check_resolution_rad).valid for c in cands])
+    return {"clip_x0": clip, "success": bool(r.success), "start_step": int(r.start_step),
+            "within_limits_pct": 100.0 * in_lim.mean(), "mesh_valid_pct": 100.0 * valid.mean(),
+            "min_cost": float(np.min(r.costs)), "plan_s": wall}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--eval", required=True, help="an evaluation folder with <set>/results_*.jsonl")
+    ap.add_argument("--set", default="global")
+    ap.add_argument("--n", type=int, default=3)
+    ap.add_argument("--k", type=int, default=32)
+    ap.add_argument("--out", default=str(ROOT / "experiments" / "results" / "limit_clip_probe"))
+    a = ap.parse_args()
+    eval_dir = pathlib.Path(a.eval)
+    meta = json.loads((eval_dir / a.set / "summary.json").read_text())["meta"]
+    specs = ev.load_problems(meta["set_file"] if pathlib.Path(meta["set_file"]).is_file()
+                             else ROOT / "data" / "testsets" / "v1" / f"{a.set}.h5")
+    idx = failed_indices(eval_dir, a.set, a.n)
+    from socdiff_jax.scene import io
+
+    rows = []
+    for i in idx:
+        prob = io.to_problem(specs[i])
+        for clip in (False, True):
+            r = probe(prob, clip, a.k, jax.random.PRNGKey(i))
+            r.update(index=i, scene_type=specs[i].scene_type, problem_type=specs[i].problem_type)
+            rows.append(r)
+            print(json.dumps(r), flush=True)
+    out = pathlib.Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    res = {**provenance(), "eval": str(eval_dir), "set": a.set, "k": a.k, "rows": rows}
+    (out / "probe.json").write_text(json.dumps(res, indent=1))
+    lines = ["# Joint limits on failed problems: default chain vs clip_x0", "",
+             f"`experiments/limit_clip_probe.py`, K = {a.k} (CPU scale; the evaluation used 500), the shipped model, "
+             f"problems {idx} of `{a.set}` that {eval_dir.name} failed with the returned candidate outside the limits.", "",
+             "| problem | scene | type | clip_x0 | success | start | candidates within limits % | candidates mesh-valid % | min J |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['index']} | {r['scene_type']} | {r['problem_type']} | {r['clip_x0']} | {r['success']} | "
+                     f"{r['start_step']} | {r['within_limits_pct']:.1f} | {r['mesh_valid_pct']:.1f} | {r['min_cost']:.3g} |")
+    (out / "probe.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
