@@ -343,6 +343,9 @@ def test_cli_end_to_end_with_fake_planner(specs, tmp_path, monkeypatch, capsys):
     text = capsys.readouterr().out
     assert "| all | 4 | 75.00 | 25.00 |" in text
     assert json.loads((tmp_path / "ev" / "summary.json").read_text())["meta"]["set"] == "set"
+    argv_i = argv[:4] + [str(tmp_path / "ev_i")] + argv[5:] + ["--interleave"]
+    assert cli.main(argv_i) == 0
+    assert json.loads((tmp_path / "ev_i" / "summary.json").read_text())["meta"]["interleave"] is True
     assert cli.main(["evaluate", "--set", "global", "--testsets-dir", str(tmp_path)]) == cli.EXIT_BAD_INPUT
     with pytest.raises(SystemExit):
         cli.main(["evaluate", "--set", "x", "--mode", "single:x"])
