@@ -29,11 +29,14 @@ from socdiff_jax.check import within_limits
 from socdiff_jax.provenance import provenance
 
 
-def failed_indices(eval_dir: pathlib.Path, set_name: str, n: int) -> list[int]:
-    """The first n failed problems (paper's criterion) whose returned candidate left the limits."""
-    recs = ev.read_results(eval_dir / set_name)
-    bad = [r for r in recs if not r["success_paper"] and r.get("within_joint_limits") is False]
-    return [r["index"] for r in sorted(bad, key=lambda r: r["index"])][:n]
+def picked_indices(eval_dir: pathlib.Path, set_name: str, n: int, n_ok: int) -> list[int]:
+    """The first n failed problems (paper's criterion) whose returned candidate left the limits, then
+    the first n_ok solved ones, both in the run's planning order (chunk), so an interleaved run's
+    scene mix is kept."""
+    recs = sorted(ev.read_results(eval_dir / set_name), key=lambda r: (r["chunk"], r["index"]))
+    bad = [r["index"] for r in recs if not r["success_paper"] and r.get("within_joint_limits") is False]
+    good = [r["index"] for r in recs if r["success_paper"]]
+    return bad[:n] + good[:n_ok]
 
 
 def probe(problem, clip: bool, k: int, key) -> dict:
@@ -46,7 +49,10 @@ def probe(problem, clip: bool, k: int, key) -> dict:
     in_lim = np.array([bool(np.all(within_limits(c))) for c in cands])
     p._checkers = {}
     checker = p._checker(problem.scene)  # the planner's own final check (MuJoCo meshes)
-    valid = np.array([checker.check_trajectory(c, resolution_rad=cfg.check_resolution_rad).valid for c in cands])
+    # out-of-limit candidates fail the check's limit test anyway (and unclipped ones can swing tens of
+    # radians, thousands of interpolated configurations): mesh-check only those within the limits
+    valid = np.array([bool(ok) and checker.check_trajectory(c, resolution_rad=cfg.check_resolution_rad).valid
+                      for c, ok in zip(cands, in_lim)])
     return {"clip_x0": clip, "success": bool(r.success), "start_step": int(r.start_step),
             "within_limits_pct": 100.0 * in_lim.mean(), "mesh_valid_pct": 100.0 * valid.mean(),
             "min_cost": float(np.min(r.costs)), "plan_s": wall}
@@ -56,7 +62,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--eval", required=True, help="an evaluation folder with <set>/results_*.jsonl")
     ap.add_argument("--set", default="global")
-    ap.add_argument("--n", type=int, default=3)
+    ap.add_argument("--n", type=int, default=3, help="failed problems (returned candidate outside the limits)")
+    ap.add_argument("--n-ok", type=int, default=0, help="solved problems too (does clipping lose any?)")
     ap.add_argument("--k", type=int, default=32)
     ap.add_argument("--out", default=str(ROOT / "experiments" / "results" / "limit_clip_probe"))
     a = ap.parse_args()
@@ -64,7 +71,8 @@ def main() -> int:
     meta = json.loads((eval_dir / a.set / "summary.json").read_text())["meta"]
     specs = ev.load_problems(meta["set_file"] if pathlib.Path(meta["set_file"]).is_file()
                              else ROOT / "data" / "testsets" / "v1" / f"{a.set}.h5")
-    idx = failed_indices(eval_dir, a.set, a.n)
+    idx = picked_indices(eval_dir, a.set, a.n, a.n_ok)
+    recorded = {r["index"]: r["success_paper"] for r in ev.read_results(eval_dir / a.set)}
     from socdiff_jax.scene import io
 
     rows = []
@@ -72,24 +80,45 @@ def main() -> int:
         prob = io.to_problem(specs[i])
         for clip in (False, True):
             r = probe(prob, clip, a.k, jax.random.PRNGKey(i))
-            r.update(index=i, scene_type=specs[i].scene_type, problem_type=specs[i].problem_type)
+            r.update(index=i, scene_type=specs[i].scene_type, problem_type=specs[i].problem_type,
+                     recorded_success_k500=recorded[i])
             rows.append(r)
             print(json.dumps(r), flush=True)
-    out = pathlib.Path(a.out)
+            write(pathlib.Path(a.out), a, eval_dir, idx, rows)  # a cut run keeps its finished rows
+    write(pathlib.Path(a.out), a, eval_dir, idx, rows)
+    print((pathlib.Path(a.out) / "probe.md").read_text())
+    return 0
+
+
+def write(out: pathlib.Path, a, eval_dir: pathlib.Path, idx: list, rows: list) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    res = {**provenance(), "eval": str(eval_dir), "set": a.set, "k": a.k, "rows": rows}
+    res = {**provenance(), "eval": str(eval_dir), "set": a.set, "k": a.k, "problems": idx, "rows": rows,
+           "complete": len(rows) == 2 * len(idx)}
+    for clip in (False, True):
+        rs = [r for r in rows if r["clip_x0"] == clip]
+        if not rs:
+            continue
+        res[f"summary_clip_{clip}"] = {"success": sum(r["success"] for r in rs), "problems": len(rs),
+                                       "mean_within_limits_pct": float(np.mean([r["within_limits_pct"] for r in rs])),
+                                       "mean_mesh_valid_pct": float(np.mean([r["mesh_valid_pct"] for r in rs]))}
     (out / "probe.json").write_text(json.dumps(res, indent=1))
     lines = ["# Joint limits on failed problems: default chain vs clip_x0", "",
              f"`experiments/limit_clip_probe.py`, K = {a.k} (CPU scale; the evaluation used 500), the shipped model, "
-             f"problems {idx} of `{a.set}` that {eval_dir.name} failed with the returned candidate outside the limits.", "",
-             "| problem | scene | type | clip_x0 | success | start | candidates within limits % | candidates mesh-valid % | min J |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             f"problems {idx} of `{a.set}`: {eval_dir.name} failed the first {a.n} (returned candidate outside the "
+             f"limits) and solved the other {a.n_ok} at K = 500 (column 'K=500'). Same key per problem for both rows.", "",
+             "| problem | scene | type | K=500 success | clip_x0 | success | start | candidates within limits % | "
+             "candidates mesh-valid % | min J |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['index']} | {r['scene_type']} | {r['problem_type']} | {r['clip_x0']} | {r['success']} | "
+        lines.append(f"| {r['index']} | {r['scene_type']} | {r['problem_type']} | {r['recorded_success_k500']} | "
+                     f"{r['clip_x0']} | {r['success']} | "
                      f"{r['start_step']} | {r['within_limits_pct']:.1f} | {r['mesh_valid_pct']:.1f} | {r['min_cost']:.3g} |")
+    for clip in (False, True):
+        if f"summary_clip_{clip}" not in res:
+            continue
+        m = res[f"summary_clip_{clip}"]
+        lines.append(f"| all | | | | {clip} | {m['success']} of {m['problems']} | | {m['mean_within_limits_pct']:.1f} | "
+                     f"{m['mean_mesh_valid_pct']:.1f} | |")
     (out / "probe.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
-    return 0
 
 
 if __name__ == "__main__":

@@ -171,20 +171,33 @@ def plan_hybrid(
     x = np.linspace(0.0, len(path) - 1, cfg.horizon)
     wp = np.stack([np.interp(x, np.arange(len(path)), path[:, j]) for j in range(7)], axis=1)
     wp[0] = start
+    res = judge(wp, pg, motion_valid, accept, times, miss_tolerance=cfg.miss_tolerance, jerk_limit=cfg.jerk_limit,
+                check_step=cfg.check_step)
+    times["total"] = time.perf_counter() - t0
+    return res
+
+
+def judge(wp: np.ndarray, target_position: np.ndarray, motion_valid, accept, times: dict, *,
+          miss_tolerance: float, jerk_limit: float, check_step: float) -> HybridResult:
+    """M-pi-nets' rejection rules and hindsight goal on waypoints (H, 7): the first rule broken sets the
+    status (miss > miss_tolerance m, max |third difference| > jerk_limit, joint limits, collision
+    between waypoints at check_step, accept); a kept trajectory's goal is its last gripper pose.
+    Every hybrid expert here judges its output with this one function."""
+    from socdiff_jax.data import smoothing
+
     Tl = _gripper_T(wp[-1:])[0]
-    miss = float(np.linalg.norm(Tl[:3, 3] - pg))
+    miss = float(np.linalg.norm(Tl[:3, 3] - np.asarray(target_position, np.float64)))
     res = HybridResult(None, "ok", Tl[:3, 3].copy(), _R_to_quat(Tl[:3, :3]), miss, times)
-    if miss > cfg.miss_tolerance:
+    if miss > miss_tolerance:
         res.status = "miss"
-    elif np.max(np.abs(np.diff(wp, n=3, axis=0))) > cfg.jerk_limit:
+    elif np.max(np.abs(np.diff(wp, n=3, axis=0))) > jerk_limit:
         res.status = "jerk"
     elif not (np.all(wp >= panda.JOINT_LIMITS[:, 0]) and np.all(wp <= panda.JOINT_LIMITS[:, 1])):
         res.status = "limits"
-    elif not smoothing.path_valid(wp, motion_valid, cfg.check_step):
+    elif not smoothing.path_valid(wp, motion_valid, check_step):
         res.status = "collision"
     elif accept is not None and not accept(wp):
         res.status = "rejected"
     else:
         res.waypoints = wp
-    times["total"] = time.perf_counter() - t0
     return res

@@ -37,6 +37,7 @@ from socdiff_jax.data.hybrid_expert import (
     _quat_to_R,
     _R_to_quat,
     _rotvec,
+    judge,
 )
 from socdiff_jax.robot import panda
 
@@ -869,8 +870,6 @@ _RANK = {"no_path": 0, "miss": 1, "jerk": 2, "limits": 3, "collision": 4, "rejec
 
 def _follow(start, vertices, pg, repulsion, motion_valid, accept, times, cfg: HybridPlannedConfig) -> HybridResult:
     """Track gripper vertices from start, resample to the horizon and apply M-pi-nets' rejection rules."""
-    from socdiff_jax.data import smoothing
-
     targets = _interp_poses(vertices, cfg.position_step, cfg.rotation_step)
     if len(targets) < 10:  # a very short move: at least plan_hybrid's 10 steps
         targets = _interp_poses(vertices, cfg.position_step * len(targets) / 10, cfg.rotation_step * len(targets) / 10)
@@ -884,22 +883,8 @@ def _follow(start, vertices, pg, repulsion, motion_valid, accept, times, cfg: Hy
         if np.max(np.abs(np.diff(trial, n=3, axis=0))) <= cfg.jerk_limit:
             break
     wp = trial
-    Tl = _gripper_T(wp[-1:])[0]
-    miss = float(np.linalg.norm(Tl[:3, 3] - pg))
-    res = HybridResult(None, "ok", Tl[:3, 3].copy(), _R_to_quat(Tl[:3, :3]), miss, times)
-    if miss > cfg.miss_tolerance:
-        res.status = "miss"
-    elif np.max(np.abs(np.diff(wp, n=3, axis=0))) > cfg.jerk_limit:
-        res.status = "jerk"
-    elif not (np.all(wp >= panda.JOINT_LIMITS[:, 0]) and np.all(wp <= panda.JOINT_LIMITS[:, 1])):
-        res.status = "limits"
-    elif not smoothing.path_valid(wp, motion_valid, cfg.check_step):
-        res.status = "collision"
-    elif accept is not None and not accept(wp):
-        res.status = "rejected"
-    else:
-        res.waypoints = wp
-    return res
+    return judge(wp, pg, motion_valid, accept, times, miss_tolerance=cfg.miss_tolerance, jerk_limit=cfg.jerk_limit,
+                 check_step=cfg.check_step)
 
 
 __all__ = [
