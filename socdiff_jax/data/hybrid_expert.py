@@ -116,6 +116,19 @@ def _R_to_quat(R: np.ndarray) -> np.ndarray:
     return np.asarray(rotmat_to_quat(R), dtype=np.float64)
 
 
+def gripper_error_and_jacobian(q: np.ndarray, pt: np.ndarray, Rt: np.ndarray, eps: float = 1e-6):
+    """Pose error e (6,) = (position, rotation vector) from q's right_gripper to target (pt, Rt) and its
+    geometric Jacobian J (6, 7) by forward differences of step eps (one batched FK of q and its 7
+    neighbours). Both hybrid experts' DLS trackers step with these."""
+    Ts = _gripper_T(np.concatenate([q[None], q[None] + eps * np.eye(7)]))
+    p, R = Ts[0, :3, 3], Ts[0, :3, :3]
+    J = np.empty((6, 7))
+    J[:3] = ((Ts[1:, :3, 3] - p) / eps).T
+    for j in range(7):
+        J[3:, j] = _rotvec(Ts[1 + j, :3, :3] @ R.T) / eps
+    return np.concatenate([pt - p, _rotvec(Rt @ R.T)]), J
+
+
 def plan_hybrid(
     start: np.ndarray,
     goal_position: np.ndarray,
@@ -149,14 +162,7 @@ def plan_hybrid(
         s = k / n
         pt, Rt = p0 + s * (pg - p0), _axis_angle(s * dr) @ R0
         for _ in range(cfg.iters_per_step + (3 if k == n else 0)):
-            # One batched FK: the configuration and its 7 finite-difference neighbours.
-            Ts = _gripper_T(np.concatenate([q[None], q[None] + eps * np.eye(7)]))
-            p, R = Ts[0, :3, 3], Ts[0, :3, :3]
-            J = np.empty((6, 7))
-            J[:3] = ((Ts[1:, :3, 3] - p) / eps).T
-            for j in range(7):
-                J[3:, j] = _rotvec(Ts[1 + j, :3, :3] @ R.T) / eps
-            e = np.concatenate([pt - p, _rotvec(Rt @ R.T)])
+            e, J = gripper_error_and_jacobian(q, pt, Rt, eps)
             JJt = J @ J.T + cfg.damping**2 * np.eye(6)
             J_pinv = J.T @ np.linalg.solve(JJt, np.eye(6))
             dq = J_pinv @ e + cfg.null_gain * (np.eye(7) - J_pinv @ J) @ (start - q)

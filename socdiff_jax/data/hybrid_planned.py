@@ -37,6 +37,7 @@ from socdiff_jax.data.hybrid_expert import (
     _quat_to_R,
     _R_to_quat,
     _rotvec,
+    gripper_error_and_jacobian,
     judge,
 )
 from socdiff_jax.robot import panda
@@ -716,14 +717,7 @@ def track_gripper_path(
     for k in range(1, n + 1):
         pt, Rt = targets[k]
         for it in range(cfg.max_iters_per_step + (3 if k == n else 0)):
-            # One batched FK: the configuration and its 7 finite-difference neighbours.
-            Ts = _gripper_T(np.concatenate([q[None], q[None] + eps * np.eye(7)]))
-            p, R = Ts[0, :3, 3], Ts[0, :3, :3]
-            J = np.empty((6, 7))
-            J[:3] = ((Ts[1:, :3, 3] - p) / eps).T
-            for j in range(7):
-                J[3:, j] = _rotvec(Ts[1 + j, :3, :3] @ R.T) / eps
-            e = np.concatenate([pt - p, _rotvec(Rt @ R.T)])
+            e, J = gripper_error_and_jacobian(q, pt, Rt, eps)
             if it >= cfg.iters_per_step and np.linalg.norm(e[:3]) < cfg.track_tolerance and \
                     np.linalg.norm(e[3:]) < 10 * cfg.track_tolerance:
                 break  # close enough: more iterations only while the error is large
