@@ -79,19 +79,21 @@ def _fk(q, Tpo, axis, jidx, parent, out):
 
 
 @numba.njit(cache=True)
-def _sphere_world(q, Tpo, axis, jidx, parent, sframe, scenter, lframe, lcenter, frames, world, lworld):
-    """World centres of every sphere (S, 3) and every link's bounding sphere (L, 3)."""
-    _fk(q, Tpo, axis, jidx, parent, frames)
+def _place_spheres(frames, sframe, scenter, world):
+    """World centres (S, 3) of sphere centres scenter (S, 3) given in their frames sframe (S,) (frames from _fk)."""
     for s in range(sframe.shape[0]):
         f = sframe[s]
         for a in range(3):
             world[s, a] = (frames[f, a, 0] * scenter[s, 0] + frames[f, a, 1] * scenter[s, 1]
                            + frames[f, a, 2] * scenter[s, 2] + frames[f, a, 3])
-    for k in range(lframe.shape[0]):
-        f = lframe[k]
-        for a in range(3):
-            lworld[k, a] = (frames[f, a, 0] * lcenter[k, 0] + frames[f, a, 1] * lcenter[k, 1]
-                            + frames[f, a, 2] * lcenter[k, 2] + frames[f, a, 3])
+
+
+@numba.njit(cache=True)
+def _sphere_world(q, Tpo, axis, jidx, parent, sframe, scenter, lframe, lcenter, frames, world, lworld):
+    """World centres of every sphere (S, 3) and every link's bounding sphere (L, 3)."""
+    _fk(q, Tpo, axis, jidx, parent, frames)
+    _place_spheres(frames, sframe, scenter, world)
+    _place_spheres(frames, lframe, lcenter, lworld)
 
 
 @numba.njit(cache=True)

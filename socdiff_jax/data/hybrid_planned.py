@@ -28,7 +28,7 @@ from collections.abc import Callable
 import numba
 import numpy as np
 
-from socdiff_jax.check.spheres_check import _fk
+from socdiff_jax.check.spheres_check import _fk, _place_spheres
 from socdiff_jax.data.hybrid_expert import STATUSES as _SIMPLE_STATUSES
 from socdiff_jax.data.hybrid_expert import (
     HybridResult,
@@ -262,11 +262,7 @@ def _place(T, local, out):
 def _arm_world(q, Tpo, axis, jidx, parent, sframe, scenter, frames, world):
     """World centres (S, 3) of the arm spheres of configuration q (7,) (numba FK)."""
     _fk(q, Tpo, axis, jidx, parent, frames)
-    for s in range(sframe.shape[0]):
-        f = sframe[s]
-        for a in range(3):
-            world[s, a] = (frames[f, a, 0] * scenter[s, 0] + frames[f, a, 1] * scenter[s, 1]
-                           + frames[f, a, 2] * scenter[s, 2] + frames[f, a, 3])
+    _place_spheres(frames, sframe, scenter, world)
 
 
 @numba.njit(cache=True)
