@@ -139,10 +139,9 @@ class PlanningHost:
         self.boxes = geometry.link_boxes(self.robot)
         self._checker_factory = checker_factory
         self._checkers: dict = {}
-        self._ik_iv = jax.jit(jax.vmap(lambda q, ob: config_intersection_volume(self.robot, self.boxes, q, ob),
-                                       in_axes=(0, None)))
-        iv_one = jax.vmap(lambda q, ob: config_intersection_volume(self.robot, self.boxes, q, ob), in_axes=(0, None))
-        self._ik_iv_batch = jax.jit(jax.vmap(iv_one))  # (P, S, 7), (P, B') -> (P, S)
+        iv = jax.vmap(lambda q, ob: config_intersection_volume(self.robot, self.boxes, q, ob), in_axes=(0, None))
+        self._ik_iv = jax.jit(iv)  # (S, 7), (B',) -> (S,)
+        self._ik_iv_batch = jax.jit(jax.vmap(iv))  # (P, S, 7), (P, B') -> (P, S)
 
         def ik_batch(quat, position, key, num_seeds):  # goal's IK of P poses, keys as `goal` gets them
             from socdiff_jax.robot import ik
@@ -201,17 +200,20 @@ class PlanningHost:
         R = transforms.quat_to_rotmat(jnp.asarray(problem.goal_quat))
         T_target = transforms.make_transform(R, jnp.asarray(problem.goal_position))
         res = ik.solve_ik_jit(self.robot, T_target, key, num_seeds=self.cfg.ik_seeds)
-        q = np.asarray(res.q, np.float64)
-        ok = np.asarray(res.success & res.distinct)
+        if obstacles is None:
+            obstacles = self.obstacles(problem.scene)
+        iv = self._ik_iv(jnp.asarray(res.q), obstacles)
+        return self._pick_goal(problem, np.asarray(res.q, np.float64), np.asarray(res.success & res.distinct),
+                               np.asarray(iv, np.float64))
+
+    def _pick_goal(self, problem, q: np.ndarray, ok: np.ndarray, iv: np.ndarray) -> tuple[np.ndarray, bool, bool]:
+        """The goal among one pose's IK solutions q (S, 7) (ok (S,), IV (S,)): mesh filter, then EDMP's."""
         if self.cfg.ik_mesh_filter and ok.any():
             # M-pi-nets keeps only collision-free IK solutions (env and self): a goal in
             # collision dooms all K candidates at the final check, and the IV filter cannot see
             # self-collisions or contacts the boxes miss. Kept only if some solution passes.
             free = ok & self._checker(problem.scene).configs_valid(q)
             ok = free if free.any() else ok
-        if obstacles is None:
-            obstacles = self.obstacles(problem.scene)
-        iv = np.asarray(self._ik_iv(jnp.asarray(res.q), obstacles), np.float64)
         i = select_ik_goal(q, ok, iv, np.asarray(problem.start, np.float64), self.cfg.ik_iv_tolerance)
         if i < 0:  # no IK success: the best-ranked try, flagged
             return q[0], True, False
@@ -233,21 +235,10 @@ class PlanningHost:
         quats = np.stack([np.asarray((p if f else ref).goal_quat, np.float64) for p, f in zip(problems, pose)])
         pos = np.stack([np.asarray((p if f else ref).goal_position, np.float64) for p, f in zip(problems, pose)])
         res = self._ik_batch(jnp.asarray(quats), jnp.asarray(pos), jnp.asarray(keys), self.cfg.ik_seeds)
-        iv_all = self._ik_iv_batch(res.q, obstacles)
+        iv_all = np.asarray(self._ik_iv_batch(res.q, obstacles), np.float64)
         q_all, ok_all = np.asarray(res.q, np.float64), np.asarray(res.success & res.distinct)
-        iv_all = np.asarray(iv_all, np.float64)
-        out = []
-        for i, p in enumerate(problems):
-            if not pose[i]:
-                out.append((np.asarray(p.goal_q, np.float64), False, True))
-                continue
-            q, ok = q_all[i], ok_all[i]
-            if self.cfg.ik_mesh_filter and ok.any():  # as in `goal`
-                free = ok & self._checker(p.scene).configs_valid(q)
-                ok = free if free.any() else ok
-            j = select_ik_goal(q, ok, iv_all[i], np.asarray(p.start, np.float64), self.cfg.ik_iv_tolerance)
-            out.append((q[0], True, False) if j < 0 else (q[j], True, True))
-        return out
+        return [self._pick_goal(p, q_all[i], ok_all[i], iv_all[i]) if pose[i]
+                else (np.asarray(p.goal_q, np.float64), False, True) for i, p in enumerate(problems)]
 
     def _select(self, scene, trajs: np.ndarray, cost: np.ndarray) -> tuple[int, bool, int]:
         """(index, success, number checked): first mesh-valid candidate in ascending J order."""
