@@ -236,19 +236,25 @@ def _pair_overlaps(qs, Tpo, axis, jidx, parent, sframe, scenter, srad, pairs, fr
             out[n, k] = dx * dx + dy * dy + dz * dz < rr * rr
 
 
-def obstacle_tables(scene) -> tuple[np.ndarray, np.ndarray]:
-    """Scene -> flat cuboid (B, 16) and cylinder (Y, 15) tables for the numba kernels."""
-    from socdiff_jax import transforms
+def obstacle_tables(scene, rotmat=None) -> tuple[np.ndarray, np.ndarray]:
+    """Scene -> flat cuboid (B, 16) and cylinder (Y, 15) tables for the numba kernels.
+
+    rotmat: quaternion wxyz (4,) -> rotation (3, 3); default `transforms.quat_to_rotmat`.
+    """
     from socdiff_jax.check.mujoco_model import obstacle_arrays
 
+    if rotmat is None:
+        from socdiff_jax import transforms
+
+        rotmat = transforms.quat_to_rotmat
     obs = obstacle_arrays(scene)
     cub = np.zeros((len(obs["cuboids"]), 16))
     for i, (c, d, q) in enumerate(obs["cuboids"]):
-        cub[i, :3], cub[i, 3:12], cub[i, 12:15] = c, transforms.quat_to_rotmat(q).reshape(-1), d / 2
+        cub[i, :3], cub[i, 3:12], cub[i, 12:15] = c, np.asarray(rotmat(q)).reshape(-1), d / 2
         cub[i, 15] = np.linalg.norm(d / 2)
     cyl = np.zeros((len(obs["cylinders"]), 15))
     for i, (c, r, h, q) in enumerate(obs["cylinders"]):
-        cyl[i, :3], cyl[i, 3:12], cyl[i, 12], cyl[i, 13] = c, transforms.quat_to_rotmat(q).reshape(-1), r, h / 2
+        cyl[i, :3], cyl[i, 3:12], cyl[i, 12], cyl[i, 13] = c, np.asarray(rotmat(q)).reshape(-1), r, h / 2
         cyl[i, 14] = np.hypot(r, h / 2)
     return cub, cyl
 

@@ -154,28 +154,12 @@ class HybridPlannedConfig:
 
 
 def obstacle_tables(obstacles: dict) -> tuple[np.ndarray, np.ndarray]:
-    """Obstacle dict (generate.py / `io.filtered_obstacles` keys) -> cuboid (B, 16), cylinder (Y, 15) tables.
+    """Obstacle dict (generate.py / `io.filtered_obstacles` keys) -> cuboid (B, 16), cylinder (Y, 15) tables:
+    `spheres_check.obstacle_tables` (zero-volume primitives dropped), rotations in float64."""
+    from socdiff_jax.check.spheres_check import obstacle_tables as tables
+    from socdiff_jax.data.generate import _NumpyScene
 
-    Layout as `spheres_check.obstacle_tables`: centre 3, R row-major 9, half sides 3 (cylinder:
-    radius, half-height), bounding radius 1. Zero-volume primitives are dropped here too.
-    """
-    cc, cd, cq = (np.asarray(obstacles[k], np.float64).reshape(-1, n) for k, n in
-                  (("cuboid_centers", 3), ("cuboid_dims", 3), ("cuboid_quats", 4)))
-    keep = np.all(cd > 0, axis=1)
-    cub = np.zeros((int(keep.sum()), 16))
-    for i, (c, d, q) in enumerate(zip(cc[keep], cd[keep], cq[keep])):
-        cub[i, :3], cub[i, 3:12], cub[i, 12:15] = c, _quat_to_R(q).reshape(-1), d / 2
-        cub[i, 15] = np.linalg.norm(d / 2)
-    yc = np.asarray(obstacles["cylinder_centers"], np.float64).reshape(-1, 3)
-    yr = np.asarray(obstacles["cylinder_radii"], np.float64).reshape(-1)
-    yh = np.asarray(obstacles["cylinder_heights"], np.float64).reshape(-1)
-    yq = np.asarray(obstacles["cylinder_quats"], np.float64).reshape(-1, 4)
-    keep = (yr > 0) & (yh > 0)
-    cyl = np.zeros((int(keep.sum()), 15))
-    for i, (c, r, h, q) in enumerate(zip(yc[keep], yr[keep], yh[keep], yq[keep])):
-        cyl[i, :3], cyl[i, 3:12], cyl[i, 12], cyl[i, 13] = c, _quat_to_R(q).reshape(-1), r, h / 2
-        cyl[i, 14] = np.hypot(r, h / 2)
-    return cub, cyl
+    return tables(_NumpyScene(obstacles), rotmat=_quat_to_R)
 
 
 @numba.njit(cache=True)
@@ -203,23 +187,27 @@ def _signed_distance(px, py, pz, cub, cyl, b_is_cyl, b):
 
 
 @numba.njit(cache=True)
+def _near_distance(px, py, pz, r, cub, cyl, b_is_cyl, b, reach):
+    """Surface distance (m) of sphere (p, r) to obstacle b, or +inf where b's bounding sphere is
+    farther than reach from the sphere's surface (the pairs both kernels below prune)."""
+    t = cyl if b_is_cyl else cub
+    lim = t[b, 14 if b_is_cyl else 15] + r + reach
+    dx, dy, dz = px - t[b, 0], py - t[b, 1], pz - t[b, 2]
+    if dx * dx + dy * dy + dz * dz > lim * lim:
+        return np.inf
+    return _signed_distance(px, py, pz, cub, cyl, b_is_cyl, b) - r
+
+
+@numba.njit(cache=True)
 def _min_clearance(world, rad, cub, cyl, cutoff):
     """Smallest sphere-surface-to-obstacle distance of spheres (N, 3), radii (N,); cutoff prunes far pairs."""
     best = cutoff
     for s in range(world.shape[0]):
         px, py, pz = world[s, 0], world[s, 1], world[s, 2]
         for b in range(cub.shape[0]):
-            dx, dy, dz = px - cub[b, 0], py - cub[b, 1], pz - cub[b, 2]
-            lim = cub[b, 15] + rad[s] + best
-            if dx * dx + dy * dy + dz * dz > lim * lim:
-                continue
-            best = min(best, _signed_distance(px, py, pz, cub, cyl, False, b) - rad[s])
+            best = min(best, _near_distance(px, py, pz, rad[s], cub, cyl, False, b, best))
         for b in range(cyl.shape[0]):
-            dx, dy, dz = px - cyl[b, 0], py - cyl[b, 1], pz - cyl[b, 2]
-            lim = cyl[b, 14] + rad[s] + best
-            if dx * dx + dy * dy + dz * dz > lim * lim:
-                continue
-            best = min(best, _signed_distance(px, py, pz, cub, cyl, True, b) - rad[s])
+            best = min(best, _near_distance(px, py, pz, rad[s], cub, cyl, True, b, best))
     return best
 
 
@@ -232,19 +220,11 @@ def _penalty(world, rad, env, cub, cyl, margin):
             continue
         px, py, pz = world[s, 0], world[s, 1], world[s, 2]
         for b in range(cub.shape[0]):
-            dx, dy, dz = px - cub[b, 0], py - cub[b, 1], pz - cub[b, 2]
-            lim = cub[b, 15] + rad[s] + margin
-            if dx * dx + dy * dy + dz * dz > lim * lim:
-                continue
-            g = margin - (_signed_distance(px, py, pz, cub, cyl, False, b) - rad[s])
+            g = margin - _near_distance(px, py, pz, rad[s], cub, cyl, False, b, margin)
             if g > 0.0:
                 acc += g * g
         for b in range(cyl.shape[0]):
-            dx, dy, dz = px - cyl[b, 0], py - cyl[b, 1], pz - cyl[b, 2]
-            lim = cyl[b, 14] + rad[s] + margin
-            if dx * dx + dy * dy + dz * dz > lim * lim:
-                continue
-            g = margin - (_signed_distance(px, py, pz, cub, cyl, True, b) - rad[s])
+            g = margin - _near_distance(px, py, pz, rad[s], cub, cyl, True, b, margin)
             if g > 0.0:
                 acc += g * g
     return acc
@@ -307,6 +287,7 @@ class GripperChecker:
         local, rad = gripper_spheres()
         self.local, self.rad, self.margin = local, rad + margin, margin
         self._world = np.zeros_like(local)
+        self._T = np.eye(4)  # scratch pose of the numba state checks
 
     def clearance(self, T: np.ndarray) -> float:
         """Smallest distance (m) between the (inflated) gripper spheres and an obstacle at pose T (4, 4), capped at 1."""
@@ -331,12 +312,6 @@ class GripperChecker:
         """Position (x, y, z) with orientation exp(frac theta [k]x) R0 under the workspace `params` (11,)."""
         return bool(_geodesic_ok(x, y, z, frac, R0, k, theta, self.local, self.rad, self.cub, self.cyl, params,
                                  self._T, self._world))
-
-    @property
-    def _T(self) -> np.ndarray:
-        if not hasattr(self, "_T_buf"):
-            self._T_buf = np.eye(4)
-        return self._T_buf
 
 
 @numba.njit(cache=True)
@@ -384,6 +359,7 @@ def _geodesic_ok(x, y, z, frac, R0, k, theta, local, rad, cub, cyl, params, T, w
     T[0, 3], T[1, 3], T[2, 3] = x, y, z
     return _pose_ok(T, local, rad, cub, cyl, params, world)
 
+
 def gripper_valid_from_obstacles(obstacles: dict, margin: float = HybridPlannedConfig.gripper_margin
                                  ) -> Callable[[np.ndarray], bool]:
     """A `gripper_valid(T (4, 4)) -> bool` for a scene's obstacle dict (generate.py's `prob.obstacles`)."""
@@ -426,10 +402,10 @@ def _pose(p: np.ndarray, R: np.ndarray) -> np.ndarray:
     return T
 
 
+@functools.lru_cache(maxsize=1)
 def _shoulder() -> np.ndarray:
+    """panda_link2's origin (3,), world: fixed for every configuration (one FK, not one per plan)."""
     return _frames_np(np.zeros((1, 7)))[0, panda.FRAME_INDEX["panda_link2"], :3, 3]
-
-
 
 
 def _interp_poses(poses: list, pos_step: float, rot_step: float) -> list:
