@@ -560,6 +560,38 @@ def _simplify(og, si, p, cfg: HybridPlannedConfig) -> None:
         ps.reduceVertices(p)
 
 
+def _seeded_ompl(seed: int | None) -> None:
+    """Import the OMPL bindings (global_expert's check) and seed its RNG when a seed is given."""
+    from socdiff_jax.data.global_expert import _ompl, seed_ompl
+
+    _ompl()
+    if seed is not None:
+        seed_ompl(seed)
+
+
+def _position_bounds(ob, dims: int, cfg: HybridPlannedConfig):
+    """RealVectorBounds(dims) whose first three are the gripper's position bounds (m)."""
+    bounds = ob.RealVectorBounds(dims)
+    for i in range(3):
+        bounds.setLow(i, float(cfg.position_low[i]))
+        bounds.setHigh(i, float(cfg.position_high[i]))
+    return bounds
+
+
+def _solve_path(ob, og, space, ss, valid: Callable, s0, s1, cfg: HybridPlannedConfig) -> list | None:
+    """Counted validity checker, motion resolution, start and goal, solve, simplify: the path's states, or None."""
+    count = [0]
+    ss.setStateValidityChecker(_counted(valid, count))
+    si = ss.getSpaceInformation()
+    si.setStateValidityCheckingResolution(cfg.ompl_resolution / space.getMaximumExtent())
+    ss.setStartAndGoalStates(s0, s1)
+    if not _solve(ob, og, ss, si, count, cfg):
+        return None
+    p = ss.getSolutionPath()
+    _simplify(og, si, p, cfg)
+    return [p.getState(j) for j in range(p.getStateCount())]
+
+
 def _ompl_geodesic(T0: np.ndarray, T1: np.ndarray, ok: Callable, seed: int | None, cfg: HybridPlannedConfig,
                    checker: GripperChecker | None, params: np.ndarray):
     """RRT-Connect over (position, progress along the start-goal slerp): the orientation cannot wander.
@@ -570,21 +602,14 @@ def _ompl_geodesic(T0: np.ndarray, T1: np.ndarray, ok: Callable, seed: int | Non
     from ompl import base as ob
     from ompl import geometric as og
 
-    from socdiff_jax.data.global_expert import _ompl, seed_ompl
-
-    _ompl()
-    if seed is not None:
-        seed_ompl(seed)
+    _seeded_ompl(seed)
     R0 = np.ascontiguousarray(T0[:3, :3])
     dr = _rotvec(T1[:3, :3] @ R0.T)
     theta = float(np.linalg.norm(dr))
     k = dr / theta if theta > 1e-9 else np.array([0.0, 0.0, 1.0])
     L = max(theta * cfg.geodesic_scale, 1e-3)
     space = ob.RealVectorStateSpace(4)
-    bounds = ob.RealVectorBounds(4)
-    for i in range(3):
-        bounds.setLow(i, float(cfg.position_low[i]))
-        bounds.setHigh(i, float(cfg.position_high[i]))
+    bounds = _position_bounds(ob, 4, cfg)
     bounds.setLow(3, 0.0)
     bounds.setHigh(3, L)
     space.setBounds(bounds)
@@ -597,20 +622,13 @@ def _ompl_geodesic(T0: np.ndarray, T1: np.ndarray, ok: Callable, seed: int | Non
         valid = lambda s: checker.geodesic_ok(s[0], s[1], s[2], s[3] / L, R0, k, theta, params)
     else:
         valid = lambda s: ok(_pose(np.array([s[0], s[1], s[2]]), R_of(s[3])))
-    count = [0]
-    ss.setStateValidityChecker(_counted(valid, count))
-    si = ss.getSpaceInformation()
-    si.setStateValidityCheckingResolution(cfg.ompl_resolution / space.getMaximumExtent())
     s0, s1 = space.allocState(), space.allocState()
     for i in range(3):
         s0[i], s1[i] = float(T0[i, 3]), float(T1[i, 3])
     s0[3], s1[3] = 0.0, L
-    ss.setStartAndGoalStates(s0, s1)
-    if not _solve(ob, og, ss, si, count, cfg):
+    st = _solve_path(ob, og, space, ss, valid, s0, s1, cfg)
+    if st is None:
         return None
-    p = ss.getSolutionPath()
-    _simplify(og, si, p, cfg)
-    st = [p.getState(j) for j in range(p.getStateCount())]
     out = [(np.array([s[0], s[1], s[2]]), R_of(s[3])) for s in st]
     out[0], out[-1] = (T0[:3, 3].copy(), R0.copy()), (T1[:3, 3].copy(), T1[:3, :3].copy())
     return out
@@ -627,28 +645,15 @@ def _ompl_se3(T0: np.ndarray, T1: np.ndarray, ok: Callable, seed: int | None, cf
     from ompl import base as ob
     from ompl import geometric as og
 
-    from socdiff_jax.data.global_expert import _ompl, seed_ompl
-
-    _ompl()
-    if seed is not None:
-        seed_ompl(seed)
+    _seeded_ompl(seed)
     space = ob.SE3StateSpace()
-    bounds = ob.RealVectorBounds(3)
-    for i in range(3):
-        bounds.setLow(i, float(cfg.position_low[i]))
-        bounds.setHigh(i, float(cfg.position_high[i]))
-    space.setBounds(bounds)
+    space.setBounds(_position_bounds(ob, 3, cfg))
     space.setSubspaceWeight(1, float(cfg.rotation_weight))
     ss = og.SimpleSetup(space)
 
     def to_T(s) -> np.ndarray:
         r = s.rotation()
         return _pose(np.array([s.getX(), s.getY(), s.getZ()]), _quat_to_R(np.array([r.w, r.x, r.y, r.z])))
-
-    count = [0]
-    ss.setStateValidityChecker(_counted(fast if fast is not None else (lambda s: ok(to_T(s))), count))
-    si = ss.getSpaceInformation()
-    si.setStateValidityCheckingResolution(cfg.ompl_resolution / space.getMaximumExtent())
 
     def state(T: np.ndarray):
         s = space.allocState()
@@ -660,12 +665,11 @@ def _ompl_se3(T0: np.ndarray, T1: np.ndarray, ok: Callable, seed: int | None, cf
         r.w, r.x, r.y, r.z = float(w), float(x), float(y), float(z)
         return s
 
-    ss.setStartAndGoalStates(state(T0), state(T1))
-    if not _solve(ob, og, ss, si, count, cfg):
+    valid = fast if fast is not None else (lambda s: ok(to_T(s)))
+    st = _solve_path(ob, og, space, ss, valid, state(T0), state(T1), cfg)
+    if st is None:
         return None
-    p = ss.getSolutionPath()
-    _simplify(og, si, p, cfg)
-    out = [(T[:3, 3].copy(), T[:3, :3].copy()) for T in (to_T(p.getState(k)) for k in range(p.getStateCount()))]
+    out = [(T[:3, 3].copy(), T[:3, :3].copy()) for T in (to_T(s) for s in st)]
     out[0], out[-1] = (T0[:3, 3].copy(), T0[:3, :3].copy()), (T1[:3, 3].copy(), T1[:3, :3].copy())
     return out
 
