@@ -32,7 +32,12 @@ HORIZON = 50
 SHARD_FORMAT = "socdiff.expert_shard/1"
 
 
-HYBRID_EXPERTS = ("simple", "planned")
+#: The hybrid experts `GenerationConfig.hybrid_expert` names, as the data card describes them.
+_HYBRID_EXPERT_TEXT = {
+    "simple": "simplified (straight end-effector path + DLS IK)",
+    "planned": "planned (OMPL AORRTC plan for the floating gripper + DLS IK with obstacle repulsion)",
+}
+HYBRID_EXPERTS = tuple(_HYBRID_EXPERT_TEXT)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -574,10 +579,8 @@ def data_card(out, cfg: GenerationConfig, *, workers: int = 1) -> dict:
         "per_scene": _per_scene(per),
         "stage_seconds": stage_time,
         "workers": workers,
-        "hybrid_expert": ("not run" if not cfg.hybrid else
-                          "planned (OMPL AORRTC plan for the floating gripper + DLS IK with obstacle repulsion), "
-                          "run on every problem" if cfg.hybrid_expert == "planned" else
-                          "simplified (straight end-effector path + DLS IK), run on every problem"),
+        "hybrid_expert": (f"{_HYBRID_EXPERT_TEXT[cfg.hybrid_expert]}, run on every problem" if cfg.hybrid
+                          else "not run"),
         "hybrid_solved": sum(d["hybrid_solved"] for d in per.values()),
         "hybrid_failure_reasons": _sum_failures({k: {"failures": d["hybrid_failures"]} for k, d in per.items()}),
     }
