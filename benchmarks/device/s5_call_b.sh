@@ -10,13 +10,7 @@
 source benchmarks/device/common.sh
 source benchmarks/device/start_datagen.sh
 BUDGET=${BUDGET:-540}
-if [ -n "${AGREE:-}" ] && [ ! -f /tmp/kernel_choice ]; then
-  taskset -c 0-3 timeout ${AGREE_S:-200} python3 benchmarks/kernel_agreement.py --set $TS/global.h5 --model $MODEL \
-    --n 2 --kernels xla,pallas --out $W/bench/kernel_agreement.json > $W/logs/agree.log 2>&1; tail -c 1200 $W/logs/agree.log
-  python3 -c "import json,sys; sys.exit(0 if json.load(open('$W/bench/kernel_agreement.json'))['agree'] else 1)" \
-    && echo pallas > /tmp/kernel_choice || echo xla > /tmp/kernel_choice
-  echo "agreement done at $(elapsed) s"; pack > /dev/null
-fi
+[ -n "${AGREE:-}" ] && source benchmarks/device/agree_kernel.sh
 # On a fresh machine, RESUME_FROM=experiments/results/eval_h200_s5_20261213 (committed, so it travels with the
 # tree) seeds the folders: evaluate() resumes them (same chunking and settings; run.json says which).
 if [ -n "${RESUME_FROM:-}" ]; then
