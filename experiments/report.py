@@ -44,16 +44,19 @@ def eval_section() -> list[str]:
         sets = [s for s in ("global", "both", "hybrid") if (run / s / "summary.json").is_file()]
         if not sets:
             continue
-        first = _load(run / sets[0] / "summary.json")
+        summ = {s: _load(run / s / "summary.json") for s in sets}
+        first = summ[sets[0]]
         meta = first["meta"]
-        spread = meta.get("select") == "spread"
-        interleaved = bool(meta.get("interleave"))
-        totals = ", ".join(f"{s} {_load(run / s / 'summary.json').get('problems_total', '?'):,}" for s in sets)
-        order = (f"each whole set ({totals} problems) planned in interleaved (bit-reversed) order in chunks of "
-                 f"{first.get('chunk')} until the call's time limit, so the n scored are an evenly spread sample of "
-                 "the set (its scene mix kept)" if interleaved else
-                 "n problems evenly spaced over each set (its scene mix kept), evaluated in that order in chunks of "
-                 f"{first.get('chunk')} until the call's time limit" if spread else "the first problems of each set by index")
+        if meta.get("interleave"):
+            totals = ", ".join(f"{s} {summ[s].get('problems_total', '?'):,}" for s in sets)
+            order = (f"each whole set ({totals} problems) planned in interleaved (bit-reversed) order in chunks of "
+                     f"{first.get('chunk')} until the call's time limit, so the n scored are an evenly spread sample "
+                     "of the set (its scene mix kept)")
+        elif meta.get("select") == "spread":
+            order = ("n problems evenly spaced over each set (its scene mix kept), evaluated in that order in chunks "
+                     f"of {first.get('chunk')} until the call's time limit")
+        else:
+            order = "the first problems of each set by index"
         order += _BIAS_NOTES.get(run.name, "")
         model = pathlib.Path(str(meta.get("model_dir", ""))).name
         out += [f"### Success on our test sets ({run.name})", "",
@@ -66,14 +69,14 @@ def eval_section() -> list[str]:
                 f"| start step mean | plan s / problem (chunks of {first.get('chunk')}) | paper's reported success % (their M-pi-nets test set) |",
                 "|---|---|---|---|---|---|---|---|---|"]
         for s in sets:
-            o = _load(run / s / "summary.json")["overall"]
+            o = summ[s]["overall"]
             out.append(f"| {s} | {o['n']} | {o['success_paper_pct']:.1f} | {o['success_mpinets_pct']:.1f} | "
                        f"{o['env_collision_pct']:.1f} | {o['self_collision_pct']:.1f} | {o['start_step']['mean']:.1f} | "
                        f"{o['plan_time_s']['mean']:.3f} | {PAPER[s]} |")
         out += ["", "By scene type:", "",
                 "| set | scene type | n | success paper % | success M-pi-nets % |", "|---|---|---|---|---|"]
         for s in sets:
-            for scene, o in sorted(_load(run / s / "summary.json")["by_scene_type"].items()):
+            for scene, o in sorted(summ[s]["by_scene_type"].items()):
                 out.append(f"| {s} | {scene} | {o['n']} | {o['success_paper_pct']:.1f} | {o['success_mpinets_pct']:.1f} |")
         out.append("")
         fig = run / "figure1_start_steps.png"
