@@ -1,5 +1,5 @@
 """Compare the two hybrid experts on the same problems: `hybrid_expert.plan_hybrid` (straight
-gripper path + DLS IK) and `hybrid_planned.plan_hybrid_planned` (SE(3) RRT-Connect gripper plan
+gripper path + DLS IK) and `hybrid_planned.plan_hybrid_planned` (OMPL AORRTC gripper plan
 + DLS IK with null-space obstacle repulsion), defaults of HybridPlannedConfig.
 
 Problems come from `socdiff_jax.data.generate.make_problem` with one family per run

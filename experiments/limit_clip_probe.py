@@ -12,6 +12,7 @@ candidates: within the joint limits, mesh-valid (the final check), and whether t
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import pathlib
 import sys
@@ -24,7 +25,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from socdiff_jax import evaluate as ev
-from socdiff_jax import guidance, planner as planner_lib
+from socdiff_jax import guidance
+from socdiff_jax import planner as planner_lib
 from socdiff_jax.check import within_limits
 from socdiff_jax.provenance import provenance
 
@@ -39,9 +41,16 @@ def picked_indices(eval_dir: pathlib.Path, set_name: str, n: int, n_ok: int) -> 
     return bad[:n] + good[:n_ok]
 
 
-def probe(problem, clip: bool, k: int, key) -> dict:
+@functools.cache
+def planner(clip: bool, k: int):
+    """One Planner per variant for the whole run (a new one per plan would load the model and compile again)."""
     cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=k, clip_x0=clip), obstacle_bucket=16)
-    p = planner_lib.Planner(cfg=cfg)
+    return planner_lib.Planner(cfg=cfg)
+
+
+def probe(problem, clip: bool, k: int, key) -> dict:
+    p = planner(clip, k)
+    cfg = p.cfg
     t0 = time.perf_counter()
     r = p.plan(problem, key)
     wall = time.perf_counter() - t0
@@ -103,11 +112,13 @@ def write(out: pathlib.Path, a, eval_dir: pathlib.Path, idx: list, rows: list) -
                                        "mean_mesh_valid_pct": float(np.mean([r["mesh_valid_pct"] for r in rs]))}
     (out / "probe.json").write_text(json.dumps(res, indent=1))
     lines = ["# Joint limits on failed problems: default chain vs clip_x0", "",
-             f"`experiments/limit_clip_probe.py`, K = {a.k} (CPU scale; the evaluation used 500), the shipped model, "
-             f"problems {idx} of `{a.set}`: {eval_dir.name} failed the first {a.n} (returned candidate outside the "
-             f"limits) and solved the other {a.n_ok} at K = 500 (column 'K=500'). Same key per problem for both rows.", "",
-             "| problem | scene | type | K=500 success | clip_x0 | success | start | candidates within limits % | "
-             "candidates mesh-valid % | min J |", "|---|---|---|---|---|---|---|---|---|---|"]
+             (f"`experiments/limit_clip_probe.py`, K = {a.k} (CPU scale; the evaluation used 500), the shipped model, "
+              f"problems {idx} of `{a.set}`: {eval_dir.name} failed the first {a.n} (returned candidate outside the "
+              f"limits) and solved the other {a.n_ok} at K = 500 (column 'K=500'). Same key per problem for both rows."),
+             "",
+             ("| problem | scene | type | K=500 success | clip_x0 | success | start | candidates within limits % | "
+              "candidates mesh-valid % | min J |"),
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['index']} | {r['scene_type']} | {r['problem_type']} | {r['recorded_success_k500']} | "
                      f"{r['clip_x0']} | {r['success']} | "
