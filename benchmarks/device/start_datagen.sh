@@ -1,12 +1,13 @@
 # Sourced after common.sh by a device call: run from .devcarry/src, with the expert data generator
-# (seed 606, 12 workers on cores 4-15, detached so it outlives the call while the machine stays warm)
+# (seed DATAGEN_SEED, default 707 in session 6: every seed used before is listed in NEXT.md, and a
+# reused seed regenerates the same problems; the planned hybrid expert; 12 workers on cores 4-15, detached so it outlives the call while the machine stays warm)
 # started unless it is already running. Sets ROOT, TS (the v1 test sets) and MODEL (the shipped model).
 ROOT=$PWD; export PYTHONPATH=$ROOT/.devcarry/src:/tmp/site
 cd .devcarry/src
 if ! pgrep -f "data generate" > /dev/null; then
   rm -rf /tmp/data
   setsid bash -c "JAX_PLATFORMS=cpu OMP_NUM_THREADS=1 SOCDIFF_PANDA_DIR=$SOCDIFF_PANDA_DIR taskset -c 4-15 timeout 1700 python3 -m socdiff_jax data generate \
-    --n 400000 --workers 12 --per-scene 16 --shard-size 32 --out /tmp/data --seed 606 --no-merge > /tmp/datagen.log 2>&1" \
+    --n 400000 --workers 12 --per-scene 16 --shard-size 32 --out /tmp/data --seed ${DATAGEN_SEED:-707} --hybrid-expert planned --no-merge > /tmp/datagen.log 2>&1" \
     < /dev/null > /dev/null 2>&1 &
 fi
 TS=$ROOT/data/testsets/v1; MODEL=$ROOT/socdiff_jax/assets/default_model

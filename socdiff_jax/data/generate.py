@@ -470,7 +470,11 @@ def generate(cfg: GenerationConfig, out, *, workers: int = 1, progress: bool = T
             raise ValueError(f"{cfg_path}: cannot read this run's configuration ({exc}); "
                              "use a new --out, or delete the file to start the run over") from None
         if old != cfg.to_json():
-            raise ValueError(f"{cfg_path}: a different configuration was used in this directory: {old}")
+            now = cfg.to_json()
+            diff = ", ".join(f"{k}: {old.get(k)!r} there, {now.get(k)!r} now"
+                             for k in sorted(set(old) | set(now)) if old.get(k) != now.get(k))
+            raise ValueError(f"{cfg_path}: a different configuration was used in this directory ({diff}); "
+                             "rerun with the same options, or use a new --out")
     else:
         tmp = cfg_path.with_suffix(".tmp")
         tmp.write_text(json.dumps(cfg.to_json(), indent=1))

@@ -1,0 +1,173 @@
+"""Where one plan's chain time goes: the U-Net and the costs, each alone, per step (#10).
+
+Usage:
+  python benchmarks/bench_chain_parts.py --set data/testsets/v1/global.h5 --out benchmarks/results/parts_X.json
+      [--model DIR] [--k 500] [--steps 256] [--bucket 16] [--kernels xla,pallas] [--tag NAME]
+
+Each row is the seconds per step of one piece of the chain, measured in one process, warm, median of
+`--repeats` runs of a loop of `--steps` iterations:
+  unet_call       one jitted U-Net forward at batch K, called from Python `steps` times (each waits):
+                  dispatch and sync included, the worst case.
+  unet_fori       the forward inside a fori_loop of static trip count (XLA knows the count).
+  unet_while      the same inside a while_loop whose trip count is a traced argument (the chain's
+                  loops are of this kind: each iteration reads its predicate back to the host).
+  unet_fori_bf16  unet_fori with bfloat16 parameters and activations.
+  cost_value_<k>  J of the K samples (costs value only: the detector's steps), fori_loop.
+  cost_vg_<k>     J and dJ/dq (the guided steps), fori_loop, for each cost kernel.
+The compiled U-Net forward's kernel count (fusions, custom calls, convolutions in the optimised HLO)
+is reported beside, so seconds per kernel can be read off. XLA_FLAGS are recorded: run this script
+once per flag set (command buffers on and off) on the same machine to compare.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import re
+import statistics
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from socdiff_jax import costs as costs_lib
+from socdiff_jax import evaluate as ev
+from socdiff_jax import model as model_lib
+from socdiff_jax import planner as planner_lib
+from socdiff_jax.provenance import provenance
+
+
+def _time(fn, repeats: int) -> float:
+    """Median wall seconds of fn() (fn blocks until its result is ready); one warm-up call first."""
+    fn()
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return float(statistics.median(ts))
+
+
+def kernel_count(compiled) -> dict:
+    """Instructions of the optimised HLO that become GPU launches (an approximate count)."""
+    txt = compiled.as_text()
+    return {"fusion": len(re.findall(r"\bfusion\(", txt)),
+            "custom_call": len(re.findall(r"\bcustom-call\(", txt)),
+            "convolution": len(re.findall(r"\bconvolution\(", txt)),
+            "hlo_lines": txt.count("\n")}
+
+
+def unet_rows(m, K: int, H: int, steps: int, repeats: int) -> dict:
+    params, cfg = m.params, m.model_cfg
+    x0 = jax.random.normal(jax.random.PRNGKey(0), (K, H, 7), jnp.float32)
+    tt = jnp.full((K,), 100, jnp.int32)
+
+    def fwd(pr, c, x):
+        return model_lib.apply(pr, c, x, tt)
+
+    one = jax.jit(lambda pr, x: fwd(pr, cfg, x))
+    compiled = one.lower(params, x0).compile()
+    out = {"unet_kernels": kernel_count(compiled)}
+
+    def calls():
+        x = x0
+        for _ in range(steps):
+            x = one(params, x)
+            x.block_until_ready()
+
+    out["unet_call"] = _time(calls, max(1, repeats // 2)) / steps
+
+    def fori(pr, c, x):
+        return jax.lax.fori_loop(0, steps, lambda i, x: 0.5 * x + 0.1 * fwd(pr, c, x), x)
+
+    f = jax.jit(lambda pr, x: fori(pr, cfg, x))
+    out["unet_fori"] = _time(lambda: f(params, x0).block_until_ready(), repeats) / steps
+
+    def wl(pr, x, n):
+        def body(c):
+            i, x = c
+            return i + 1, 0.5 * x + 0.1 * fwd(pr, cfg, x)
+
+        return jax.lax.while_loop(lambda c: c[0] < n, body, (jnp.int32(0), x))[1]
+
+    w = jax.jit(wl)
+    n = jnp.int32(steps)
+    out["unet_while"] = _time(lambda: w(params, x0, n).block_until_ready(), repeats) / steps
+
+    import dataclasses
+
+    cfg16 = dataclasses.replace(cfg, dtype="bfloat16", param_dtype="bfloat16")
+    p16 = model_lib.cast_params(params, jnp.bfloat16)
+    f16 = jax.jit(lambda pr, x: fori(pr, cfg16, x))
+    out["unet_fori_bf16"] = _time(lambda: f16(p16, x0).block_until_ready(), repeats) / steps
+    return out
+
+
+def cost_rows(p: planner_lib.Planner, spec, K: int, H: int, steps: int, repeats: int, kernels) -> dict:
+    import dataclasses
+
+    problem = p._as_problem(spec)
+    ob = p.obstacles(problem.scene)
+    q0 = jnp.asarray(problem.start, jnp.float32)
+    x0 = q0 + 0.3 * jax.random.normal(jax.random.PRNGKey(1), (K, H, 7), jnp.float32)
+    out = {"obstacle_slots": int(ob.mask.shape[0]), "obstacles": int(np.sum(np.asarray(ob.mask)))}
+    robot, boxes = p.robot, p.boxes
+    for kern in kernels:
+        ccfg = dataclasses.replace(p.cfg.costs, kernel=kern)
+
+        def val(x):
+            return jax.vmap(lambda q: costs_lib.sum_of_costs(q, ob, 100, ccfg, robot, boxes))(x)
+
+        def vg(x):
+            return jax.vmap(lambda q: costs_lib.value_and_guidance_gradient(q, ob, 100, ccfg, robot, boxes))(x)
+
+        fv = jax.jit(lambda x: jax.lax.fori_loop(0, steps, lambda i, x: x + 1e-6 * val(x)[:, None, None], x))
+        fg = jax.jit(lambda x: jax.lax.fori_loop(0, steps, lambda i, x: x - 1e-3 * vg(x)[1], x))
+        out[f"cost_value_{kern}"] = _time(lambda: fv(x0).block_until_ready(), repeats) / steps
+        out[f"cost_vg_{kern}"] = _time(lambda: fg(x0).block_until_ready(), repeats) / steps
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--set", required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--model", default=None)
+    ap.add_argument("--k", type=int, default=500)
+    ap.add_argument("--horizon", type=int, default=50)
+    ap.add_argument("--steps", type=int, default=256)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--bucket", type=int, default=16)
+    ap.add_argument("--kernels", default="xla,pallas")
+    ap.add_argument("--sections", default="unet,costs")
+    ap.add_argument("--tag", default="default")
+    a = ap.parse_args(argv)
+    out = pathlib.Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    res = dict(provenance(), tag=a.tag, xla_flags=os.environ.get("XLA_FLAGS", ""), k=a.k, steps=a.steps,
+               devices=[str(d) for d in jax.devices()])
+
+    def save():
+        tmp = out.with_name(out.name + ".tmp")
+        tmp.write_text(json.dumps(res, indent=1, default=str))
+        os.replace(tmp, out)
+
+    p = planner_lib.Planner(model_dir=a.model, cfg=planner_lib.PlannerConfig(obstacle_bucket=a.bucket))
+    sections = a.sections.split(",")
+    if "unet" in sections:
+        res["unet"] = unet_rows(p.model, a.k, a.horizon, a.steps, a.repeats)
+        print(json.dumps({"section": "unet", **res["unet"]}), flush=True)
+        save()
+    if "costs" in sections:
+        spec = ev.load_problems(a.set, 1, select="spread")[0]
+        res["costs"] = cost_rows(p, spec, a.k, a.horizon, a.steps, a.repeats, a.kernels.split(","))
+        print(json.dumps({"section": "costs", **res["costs"]}), flush=True)
+        save()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
