@@ -4,7 +4,7 @@ Usage:
   python benchmarks/bench_plan.py --set data/testsets/v1/global.h5 --out benchmarks/results/plan_X.json
       [--model DIR] [--k 500] [--sections latency,floor,throughput,flops,peak]
       [--buckets 0,8] [--P 8,16] [--n-latency 4] [--n-throughput 32] [--repeats 3] [--tag NAME]
-      [--kernel xla|pallas] [--order-bucket 8]
+      [--kernel xla|pallas] [--order-bucket 8] [--steps-per-iteration 1,4]
 
 What each section measures (K samples, T = the model's steps, the full planner unless said):
   latency    Planner.plan on n problems spread over the set (so every scene family is in), once
@@ -58,9 +58,11 @@ def _median(xs):
     return float(statistics.median(xs)) if xs else None
 
 
-def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynamic", kernel: str = "xla") -> dict:
+def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynamic", kernel: str = "xla",
+            spi: int = 1) -> dict:
     """Cold and warm Planner.plan on each problem; medians over problems x repeats."""
-    cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=k, start=start), obstacle_bucket=bucket,
+    gcfg = guidance.GuidanceConfig(K=k, start=start, steps_per_iteration=spi)
+    cfg = planner_lib.PlannerConfig(guidance=gcfg, obstacle_bucket=bucket,
                                     costs=costs_lib.CostConfig(kernel=kernel))
     p = planner_lib.Planner(model_dir=model_dir, cfg=cfg)
     rows = []
@@ -81,7 +83,7 @@ def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynam
             "u_curve": np.asarray(r0.u_curve).tolist(), "u_ema_curve": np.asarray(r0.u_ema_curve).tolist(),
         })
     flat = [t for r in rows for t in r["warm"]]
-    out = {"bucket": bucket, "start": start, "k": k, "rows": rows, "compiles": p.trace_count,
+    out = {"bucket": bucket, "start": start, "k": k, "steps_per_iteration": spi, "rows": rows, "compiles": p.trace_count,
            "median_total_s": _median([t["total"] for t in flat]),
            "median_chain_s": _median([t["chain"] for t in flat]),
            "median_ik_s": _median([t["ik"] for t in flat]),
@@ -179,6 +181,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--tag", default="default")
     ap.add_argument("--kernel", default="xla", help="CostConfig.kernel: xla, pallas, auto (pallas on a GPU)")
+    ap.add_argument("--steps-per-iteration", default="1",
+                    help="latency: GuidanceConfig.steps_per_iteration values, each a variant (e.g. 1,4)")
     ap.add_argument("--order-bucket", type=int, default=8, help="throughput: sort problems by bucket (0 = off)")
     a = ap.parse_args(argv)
     sections = a.sections.split(",")
@@ -196,11 +200,11 @@ def main(argv=None) -> int:
     start_step = None
     if "latency" in sections:
         res["latency"] = []
-        for b in [int(x) for x in a.buckets.split(",")]:
-            r = latency(a.model, lat_problems, a.k, b, a.repeats, kernel=a.kernel)
+        for b, spi in [(int(x), int(n)) for x in a.buckets.split(",") for n in a.steps_per_iteration.split(",")]:
+            r = latency(a.model, lat_problems, a.k, b, a.repeats, kernel=a.kernel, spi=spi)
             res["latency"].append(r)
             start_step = r["median_start_step"]
-            print(json.dumps({"section": "latency", "bucket": b, "total_s": r["median_total_s"],
+            print(json.dumps({"section": "latency", "bucket": b, "spi": spi, "total_s": r["median_total_s"],
                               "chain_s": r["median_chain_s"], "ik_s": r["median_ik_s"], "check_s": r["median_check_s"],
                               "deterministic": r["deterministic"], "start": start_step}), flush=True)
             save()

@@ -100,6 +100,14 @@ class GuidanceConfig:
       min_start_step: if the detector has not fired by t = min_start_step, guidance starts
         there (static; 0 = never forced, then guidance may never start).
       soft_tau_rel: sigmoid width of the soft detector, as a fraction of epsilon.
+      steps_per_iteration: chain steps per iteration of each while loop (static; default 1).
+        Each iteration of a `lax.while_loop` on a GPU reads its predicate back to the host
+        before the next one is launched; N steps per iteration make N times fewer of those
+        syncs. Steps past the loop's end (the detector has fired, or t < 1) are computed and
+        discarded (at most N - 1 wasted steps per loop), so it is the same chain; on a toy chain
+        the results are bit-identical to N = 1, but with the U-Net XLA compiles the N copies
+        into a different program, and its rounding (about 1e-7) can move a sensitive U_t and so
+        the start step (CPU, K = 4: U_t equal to the start, then 0.4% apart two steps later).
     """
 
     w: float = 0.1
@@ -121,6 +129,7 @@ class GuidanceConfig:
     min_detect_steps: int = struct.field(pytree_node=False, default=1)
     min_start_step: int = struct.field(pytree_node=False, default=0)
     soft_tau_rel: float = struct.field(pytree_node=False, default=0.1)
+    steps_per_iteration: int = struct.field(pytree_node=False, default=1)
 
     def __post_init__(self):
         if not (self.start in ("dynamic", "off") or (isinstance(self.start, int) and self.start >= 0)):
@@ -133,6 +142,8 @@ class GuidanceConfig:
             raise ValueError(f"GuidanceConfig.epsilon_scale must be 'ema' or 'K', got {self.epsilon_scale!r}")
         if not (self.mode in ("sum", "ensemble") or self.mode.startswith("single:")):
             raise ValueError(f"GuidanceConfig.mode must be 'sum', 'single:<i>' or 'ensemble', got {self.mode!r}")
+        if not (isinstance(self.steps_per_iteration, int) and self.steps_per_iteration >= 1):
+            raise ValueError(f"GuidanceConfig.steps_per_iteration must be an int >= 1, got {self.steps_per_iteration!r}")
 
     @property
     def epsilon(self):
@@ -328,6 +339,23 @@ class _Chain:
         return ok
 
 
+def _steps(body, active, n: int):
+    """A while-loop body doing n steps of `body`; a step taken while `active(state)` is False
+    leaves the state as it was (so n steps per iteration give the same loop as one)."""
+    if n == 1:
+        return body
+
+    def multi(s):
+        for _ in range(n):
+            nxt = body(s)
+            keep = active(s)
+            # the barrier keeps XLA from fusing across steps, so each step rounds as it does alone
+            s = jax.lax.optimization_barrier(jax.tree_util.tree_map(lambda a, b: jnp.where(keep, b, a), s, nxt))
+        return s
+
+    return multi
+
+
 def _initial_x(key, K, H, D, start, goal, dtype):
     """x_T ~ N(0, I) with the endpoints written in (as the training q_sample does)."""
     x = jax.random.normal(key, (K, H, D), dtype)
@@ -373,7 +401,7 @@ def detect_start(chain: _Chain, x_T, start, goal, key_noise, cfg: GuidanceConfig
         fired=jnp.asarray(False),
         done=jnp.asarray(False),
     )
-    return jax.lax.while_loop(cond, body, s0)
+    return jax.lax.while_loop(cond, _steps(body, cond, cfg.steps_per_iteration), s0)
 
 
 def _guided_loop(chain: _Chain, s: DetectorState, start, goal, key_noise, cfg) -> DetectorState:
@@ -400,7 +428,7 @@ def _guided_loop(chain: _Chain, s: DetectorState, start, goal, key_noise, cfg) -
             done=t - 1 <= 0,
         )
 
-    return jax.lax.while_loop(cond, body, s)
+    return jax.lax.while_loop(cond, _steps(body, cond, cfg.steps_per_iteration), s)
 
 
 def sample_chain(

@@ -410,3 +410,25 @@ def test_replay_start_flat_curve_is_the_ema_warmup():
     n = next(n for n in range(1, 256) if 0.1 * 0.9 ** (n - 1) < 5e-3 * (1 - 0.9**n))
     assert s == 256 - n + 1 == 227
     assert G.replay_start(3.0 * np.ones(256), cfg, 256) == 227  # relative threshold: any constant level
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_steps_per_iteration_gives_the_same_chain(n):
+    """N steps per while iteration (fewer GPU predicate syncs) is the same chain bit for bit:
+    the detector fires mid-iteration and the guided loop ends mid-iteration (T is not a multiple of n)."""
+    scale = jnp.asarray(_plateau_scale())
+
+    def run(cfg, key):
+        return G.sample_chain(_pinned_eps, _scaled_cost(scale), SCHED, jnp.zeros(D), jnp.zeros(D), key, cfg, H=H)
+
+    base = G.GuidanceConfig(K=K, w=0.05, lam=0.1, gamma=0.5, epsilon_rel=0.01, epsilon_scale="K", start="dynamic")
+    key = jax.random.PRNGKey(3)
+    r1 = jax.jit(run)(base, key)
+    rn = jax.jit(run)(base.replace(steps_per_iteration=n), key)
+    # the detector runs T - s + 1 bodies (the firing step is recomputed by the guided loop) and
+    # the guided loop s: with T = 16 and s = 4 both stop mid-iteration for n = 2 (13) and n = 3
+    assert int(r1.start_step) == 4, int(r1.start_step)
+    for a, b in zip(jax.tree_util.tree_leaves(r1), jax.tree_util.tree_leaves(rn)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    with pytest.raises(ValueError, match="steps_per_iteration"):
+        G.GuidanceConfig(steps_per_iteration=0)

@@ -18,9 +18,9 @@ for v in ${VARIANTS:-base cmdbuf}; do
 done
 for v in ${VARIANTS:-base cmdbuf}; do
   F=""; [ $v = cmdbuf ] && F=$CB; [ $v = cmdbuf1 ] && F="$CB --xla_gpu_graph_min_graph_size=1"
-  [ $(elapsed) -gt ${PLAN_AFTER:-300} ] && { echo "no time for plan $v"; continue; }
-  XLA_FLAGS="$F" taskset -c 0-3 timeout 100 python3 benchmarks/bench_plan.py --set $TS/global.h5 --model $MODEL \
-    --out $W/bench/plan_s6_$v.json --sections latency --buckets 16 --n-latency 2 --repeats 2 --kernel pallas \
+  [ $(elapsed) -gt ${PLAN_AFTER:-330} ] && { echo "no time for plan $v"; continue; }
+  XLA_FLAGS="$F" taskset -c 0-3 timeout 170 python3 benchmarks/bench_plan.py --set $TS/global.h5 --model $MODEL \
+    --out $W/bench/plan_s6_$v.json --sections latency --buckets 16 --n-latency 2 --repeats 2 --kernel pallas --steps-per-iteration ${SPI:-1,4} \
     --tag s6_$v 2>&1 | grep '^{\|Error' | cut -c1-300
   echo "plan $v done at $(elapsed) s"; pack > /dev/null
 done
