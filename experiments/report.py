@@ -58,9 +58,12 @@ def eval_section() -> list[str]:
         else:
             order = "the first problems of each set by index"
         order += _BIAS_NOTES.get(run.name, "")
+        commit = f"commit {first['commit']}"
+        if (run / "PROVENANCE.md").is_file():  # planned over several calls and commits
+            commit += f" (the last call's; `{run.name}/PROVENANCE.md` says which commit planned which chunks)"
         model = pathlib.Path(str(meta.get("model_dir", ""))).name
         out += [f"### Success on our test sets ({run.name})", "",
-                f"Card {first['card']}, {first['date']}, commit {first['commit']}; K = {meta.get('k')}, T = 256, "
+                f"Card {first['card']}, {first['date']}, {commit}; K = {meta.get('k')}, T = 256, "
                 f"dynamic start, guidance on the predicted trajectory; model `{model}`"
                 f"{' (the shipped default)' if model in ('default_model', 'ship_adam') else ''}; cost kernel "
                 f"{meta.get('cost_kernel', 'xla')}. Problems: {_set_label(meta)}, "
