@@ -13,7 +13,8 @@ Each row is the seconds per step of one piece of the chain, measured in one proc
                   loops are of this kind: each iteration reads its predicate back to the host).
   unet_fori_bf16  unet_fori with bfloat16 parameters and activations.
   cost_value_<k>  J of the K samples (costs value only: the detector's steps), fori_loop.
-  cost_vg_<k>     J and dJ/dq (the guided steps), fori_loop, for each cost kernel.
+  cost_vg_<k>     J and dJ/dq (the guided steps), fori_loop, for each cost kernel (and its kernel count).
+--mm dot swaps the FK's and AABBs' multiply-adds (transforms.small_mm) back to full-precision dots.
 The compiled U-Net forward's kernel count (fusions, custom calls, convolutions in the optimised HLO)
 is reported beside, so seconds per kernel can be read off. XLA_FLAGS are recorded: run this script
 once per flag set (command buffers on and off) on the same machine to compare.
@@ -126,6 +127,7 @@ def cost_rows(p: planner_lib.Planner, spec, K: int, H: int, steps: int, repeats:
 
         fv = jax.jit(lambda x: jax.lax.fori_loop(0, steps, lambda i, x: x + 1e-6 * val(x)[:, None, None], x))
         fg = jax.jit(lambda x: jax.lax.fori_loop(0, steps, lambda i, x: x - 1e-3 * vg(x)[1], x))
+        out[f"cost_vg_kernels_{kern}"] = kernel_count(jax.jit(vg).lower(x0).compile())
         out[f"cost_value_{kern}"] = _time(lambda: fv(x0).block_until_ready(), repeats) / steps
         out[f"cost_vg_{kern}"] = _time(lambda: fg(x0).block_until_ready(), repeats) / steps
     return out
@@ -144,10 +146,18 @@ def main(argv=None) -> int:
     ap.add_argument("--kernels", default="xla,pallas")
     ap.add_argument("--sections", default="unet,costs")
     ap.add_argument("--tag", default="default")
+    ap.add_argument("--mm", default="small", choices=("small", "dot"),
+                    help="small: the FK's and AABBs' products as multiply-adds (the code); dot: as full-precision "
+                         "dots (the code before session 6), for an A/B in one machine")
     a = ap.parse_args(argv)
+    if a.mm == "dot":
+        from socdiff_jax import transforms
+
+        transforms.small_mm = transforms.mm
+        transforms.small_matvec = lambda A, v: transforms.einsum("...ij,...j->...i", A, v)
     out = pathlib.Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    res = dict(provenance(), tag=a.tag, xla_flags=os.environ.get("XLA_FLAGS", ""), k=a.k, steps=a.steps,
+    res = dict(provenance(), tag=a.tag, xla_flags=os.environ.get("XLA_FLAGS", ""), mm=a.mm, k=a.k, steps=a.steps,
                devices=[str(d) for d in jax.devices()])
 
     def save():

@@ -257,7 +257,7 @@ def oriented_box_aabb(center: jax.Array, half: jax.Array, quat: jax.Array) -> tu
     """AABB of oriented boxes: centre (N, 3), half sides (N, 3), quat wxyz (N, 4) -> lo, hi (N, 3)."""
     R = transforms.quat_to_rotmat(_safe_quat(quat))
     # max over the 8 corners of R (+-h) along world axis i is sum_j |R_ij| h_j.
-    reach = transforms.einsum("nij,nj->ni", jnp.abs(R), half)
+    reach = transforms.small_matvec(jnp.abs(R), half)
     return center - reach, center + reach
 
 

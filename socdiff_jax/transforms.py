@@ -116,3 +116,21 @@ def einsum(spec: str, *operands):
     import jax.numpy as jnp
 
     return jnp.einsum(spec, *operands, precision=jax.lax.Precision.HIGHEST)
+
+
+# The FK and the box AABBs run on K x H configurations at every guided step. Written as dots, each
+# 4x4 product is a batched matrix multiply: on a GPU a library call (or a dot kernel) per product,
+# and twice that in the gradient. Written as broadcast multiply-adds they are elementwise work that
+# XLA fuses with its neighbours, forward and backward, in exact float32 (no TF32 question either).
+def small_mm(a, b):
+    """a @ b for small matrices (..., n, k) @ (..., k, m) -> (..., n, m) as float32 multiply-adds (no dot)."""
+    import jax.numpy as jnp
+
+    return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
+
+
+def small_matvec(A, v):
+    """A v for small matrices (..., n, k), (..., k) -> (..., n) as multiply-adds (no dot)."""
+    import jax.numpy as jnp
+
+    return jnp.sum(A * v[..., None, :], axis=-1)

@@ -46,8 +46,27 @@ def test_fk_and_box_aabbs_are_full_precision():
     q = jnp.asarray(panda.NEUTRAL, jnp.float32)
     f = lambda q: jnp.sum(geometry.link_box_aabbs(robot, boxes, q)[1])
     jx = jax.make_jaxpr(jax.value_and_grad(f))(q)
-    assert _dots(jx.jaxpr), "expected the FK to contain dots"
-    assert _low_precision_f32(jx) == []
+    # the FK and the AABB reach are multiply-adds (transforms.small_mm / small_matvec): no dot at
+    # all, so nothing can round to TF32, forward or backward
+    assert _dots(jx.jaxpr) == [], [str(e)[:120] for e in _dots(jx.jaxpr)]
+    assert "mul" in str(jx) and "reduce_sum" in str(jx)
+
+
+def test_small_products_match_float64_matmul():
+    import numpy as np
+
+    from socdiff_jax import transforms
+
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(5, 4, 4))
+    b = rng.normal(size=(5, 4, 4))
+    v = rng.normal(size=(5, 4))
+    got = transforms.small_mm(jnp.asarray(a, jnp.float32), jnp.asarray(b, jnp.float32))
+    np.testing.assert_allclose(np.asarray(got), a @ b, rtol=1e-5, atol=1e-5)
+    got = transforms.small_mm(jnp.asarray(a, jnp.float32), jnp.asarray(b[0], jnp.float32))  # broadcast batch
+    np.testing.assert_allclose(np.asarray(got), a @ b[0], rtol=1e-5, atol=1e-5)
+    got = transforms.small_matvec(jnp.asarray(a, jnp.float32), jnp.asarray(v, jnp.float32))
+    np.testing.assert_allclose(np.asarray(got), np.einsum("nij,nj->ni", a, v), rtol=1e-5, atol=1e-5)
 
 
 def test_ik_is_full_precision():
@@ -77,7 +96,8 @@ def test_sum_of_costs_value_and_grad_is_full_precision(cfg):
     obstacles = C.obstacle_aabbs(scene)
     traj = jnp.tile(jnp.asarray(panda.NEUTRAL, jnp.float32), (8, 1))
     jx = jax.make_jaxpr(lambda tr: C.value_and_guidance_gradient(tr, obstacles, jnp.int32(100), cfg, robot, boxes))(traj)
-    assert _dots(jx.jaxpr)
+    # every dot left (none in the FK and AABBs since small_mm; the cost sums may keep some) is full precision
+    assert "reduce_sum" in str(jx)
     assert _low_precision_f32(jx) == []
     jo = jax.make_jaxpr(C.obstacle_aabbs)(scene)
     assert _low_precision_f32(jo) == []

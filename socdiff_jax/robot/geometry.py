@@ -169,7 +169,7 @@ def link_box_poses(robot: Robot, boxes: LinkBoxes, q: jax.Array) -> jax.Array:
     # scatter-add, and boxes sharing a frame (the hand and fingers) make it collide, which
     # GPUs resolve with atomics in no fixed order (guided plans were not bit-reproducible).
     T_sel = jnp.stack([T_world_frame[int(f)] for f in boxes.frame])
-    T_world_box = transforms.mm(T_sel, boxes.T_frame_box)
+    T_world_box = transforms.small_mm(T_sel, boxes.T_frame_box)
     assert T_world_box.shape == (boxes.num_boxes, 4, 4), T_world_box.shape
     return T_world_box
 
@@ -181,7 +181,7 @@ def box_aabbs(T_world_box: jax.Array, half_extents: jax.Array) -> tuple[jax.Arra
     # where two corners tie; that is the average of their gradients, so no NaN or jump.
     R = T_world_box[..., :3, :3]
     centre = T_world_box[..., :3, 3]
-    reach = transforms.einsum("...ij,...j->...i", jnp.abs(R), half_extents)
+    reach = transforms.small_matvec(jnp.abs(R), half_extents)
     return centre - reach, centre + reach
 
 

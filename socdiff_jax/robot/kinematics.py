@@ -132,9 +132,9 @@ def forward_kinematics(robot: Robot, q: jax.Array) -> jax.Array:
         j = robot.joint_index[f]
         if j >= 0:
             R = transforms.axis_angle_to_rotmat(robot.axis[f], q[j])
-            T = transforms.mm(T, transforms.make_transform(R, jnp.zeros(3, dtype)))
+            T = transforms.small_mm(T, transforms.make_transform(R, jnp.zeros(3, dtype)))
         p = robot.parent[f]
-        frames.append(T if p < 0 else transforms.mm(frames[p], T))
+        frames.append(T if p < 0 else transforms.small_mm(frames[p], T))
     return jnp.stack(frames)
 
 

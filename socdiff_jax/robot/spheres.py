@@ -192,4 +192,4 @@ def sphere_centers(robot: kinematics.Robot, spheres: SphereModel, q: jax.Array) 
     """World centres (S, 3) of the spheres for one configuration (7,)."""
     T = kinematics.forward_kinematics(robot, q)[jnp.asarray(spheres.frame)]  # (S, 4, 4)
     c = jnp.asarray(spheres.center, T.dtype)
-    return transforms.einsum("sij,sj->si", T[:, :3, :3], c) + T[:, :3, 3]
+    return transforms.small_matvec(T[:, :3, :3], c) + T[:, :3, 3]
