@@ -1,4 +1,5 @@
-"""Join carried trajectory archives (.npz with global_solutions / hybrid_solutions) into one .npy.
+"""Join carried trajectory archives into one .npy: float16 .npz files with global_solutions /
+hybrid_solutions, or compact archives of `socdiff_jax.data.archive` (detected by their format key).
 
 Usage: python3 benchmarks/device/prep_data.py OUT.npy IN.npz [IN.npz ...]
 """
@@ -9,10 +10,16 @@ import numpy as np
 parts = []
 for path in sys.argv[2:]:
     with np.load(path) as z:
-        for k in ("global_solutions", "hybrid_solutions"):
-            if k in z.files and len(z[k]):
-                parts.append(np.asarray(z[k], np.float32))
-                print(path, k, z[k].shape)
+        if "format" in z.files:
+            from socdiff_jax.data import archive
+
+            groups = archive.load(path)
+        else:
+            groups = {k: z[k] for k in z.files}
+    for k in ("global_solutions", "hybrid_solutions"):
+        if k in groups and len(groups[k]):
+            parts.append(np.asarray(groups[k], np.float32))
+            print(path, k, groups[k].shape)
 data = np.concatenate(parts)
 assert np.isfinite(data).all() and data.shape[1:] == (50, 7), data.shape
 np.save(sys.argv[1], data)

@@ -1,0 +1,41 @@
+"""The compact trajectory archive: round trip within half a quantisation step, groups kept, bad input refused."""
+import numpy as np
+import pytest
+
+from socdiff_jax.data import archive
+
+
+def _smooth(n, seed):
+    rng = np.random.default_rng(seed)
+    s = np.linspace(0, 1, 50)[None, :, None]
+    a, b = rng.uniform(-2.8, 2.8, (2, n, 1, 7))
+    return a + (b - a) * (3 * s**2 - 2 * s**3) + 0.05 * np.sin(6 * np.pi * s) * rng.normal(size=(n, 1, 7))
+
+
+def test_round_trip_within_half_a_step(tmp_path):
+    g, h = _smooth(40, 0), _smooth(25, 1)
+    p = archive.save(tmp_path / "a.npz", {"global_solutions": g, "hybrid_solutions": h}, step=1e-3)
+    out = archive.load(p)
+    assert list(out) == ["global_solutions", "hybrid_solutions"]
+    assert out["global_solutions"].shape == (40, 50, 7) and out["hybrid_solutions"].shape == (25, 50, 7)
+    assert np.abs(out["global_solutions"] - g).max() <= 5e-4 + 1e-6
+    assert np.abs(out["hybrid_solutions"] - h).max() <= 5e-4 + 1e-6
+    # smaller than float16 of the same trajectories
+    assert p.stat().st_size < 0.6 * (g.size + h.size) * 2
+
+
+def test_bad_input_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="NaN"):
+        archive.encode({"a": np.full((1, 50, 7), np.nan)})
+    with pytest.raises(ValueError, match="int16"):
+        archive.encode({"a": _smooth(2, 0) * 100}, step=1e-4)
+    with pytest.raises(ValueError, match="one H and D"):
+        archive.encode({"a": np.zeros((1, 50, 7)), "b": np.zeros((1, 40, 7))})
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, format=np.asarray("something else"))
+    with pytest.raises(ValueError, match="cannot read"):
+        archive.load(bad)
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"not a zip at all")
+    with pytest.raises(ValueError, match="cannot read"):
+        archive.load(junk)
