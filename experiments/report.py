@@ -147,6 +147,10 @@ def speed_section() -> list[str]:
             what = "80 padded obstacle slots" if b == 0 else f"real obstacles packed in buckets of {b}"
             if "kernel" in d:
                 what += f", cost kernel {d['kernel']}"
+            if lat.get("steps_per_iteration", 1) != 1:
+                what += f", {lat['steps_per_iteration']} steps per loop iteration"
+            if "command_buffer" in d.get("xla_flags", ""):
+                what += ", XLA command buffers (" + d["xla_flags"].split("=", 1)[1].split()[0] + ")"
             det = {True: "; warm reruns bit-identical", False: "; warm reruns DIFFER"}.get(lat.get("deterministic"), "")
             out.append(f"| one plan, K={d['k']}, T=256, shipped model (IK + chain + check), {what}, warm | median "
                        f"{lat['median_total_s']:.3f} s (chain {lat['median_chain_s']:.3f} s) over {len(lat['rows'])} problems "
@@ -155,6 +159,23 @@ def speed_section() -> list[str]:
             f = d["floor"]
             out.append(f"| one plan, K={d['k']}, guidance off (the method's floor), warm | median {f['median_total_s']:.3f} s "
                        f"(chain {f['median_chain_s']:.3f} s) | {d['card']} | `{p.name}` |")
+    for p in sorted(BENCH.glob("parts_*_2026*.json")):  # benchmarks/bench_chain_parts.py: one chain step's pieces
+        d = _load(p)
+        flags = " with XLA command buffers" if "command_buffer" in d.get("xla_flags", "") else ""
+        if "unet" in d:
+            u = d["unet"]
+            n = u["unet_kernels"]["fusion"] + u["unet_kernels"]["custom_call"]
+            out.append(f"| one U-Net forward per chain step, K={d['k']}{flags}: static loop / traced while loop / bf16 / "
+                       f"called per step | {u['unet_fori'] * 1e3:.2f} / {u['unet_while'] * 1e3:.2f} / "
+                       f"{u['unet_fori_bf16'] * 1e3:.2f} / {u['unet_call'] * 1e3:.2f} ms ({n} kernels) | {d['card']} | "
+                       f"`{p.name}` |")
+        if "costs" in d:
+            c = d["costs"]
+            kern = [k[len("cost_vg_"):] for k in c if k.startswith("cost_vg_") and "kernels" not in k]
+            vals = " / ".join(f"{c['cost_value_' + k] * 1e3:.2f} / {c['cost_vg_' + k] * 1e3:.2f}" for k in kern)
+            out.append(f"| costs per chain step, K={d['k']}, bucket {c['obstacle_slots']}{flags}, FK products as "
+                       f"{ {'small': 'multiply-adds', 'dot': 'dots'}.get(d.get('mm'), 'dots') }: value / value + gradient ({', '.join(kern)}) | {vals} ms | {d['card']} | "
+                       f"`{p.name}` |")
     p = BENCH / "plan_smoke_h100_first_model.json"
     if p.is_file():
         d = _load(p)
