@@ -14,7 +14,8 @@ Each row is the seconds per step of one piece of the chain, measured in one proc
   unet_fori_bf16  unet_fori with bfloat16 parameters and activations.
   cost_value_<k>  J of the K samples (costs value only: the detector's steps), fori_loop.
   cost_vg_<k>     J and dJ/dq (the guided steps), fori_loop, for each cost kernel (and its kernel count).
---mm dot swaps the FK's and AABBs' multiply-adds (transforms.small_mm) back to full-precision dots.
+--mm dot swaps the FK's and AABBs' multiply-adds (transforms.small_mm) back to full-precision dots;
+--aabb-grad autodiff swaps the robot AABBs' closed-form gradient back to autodiff's transpose of the FK.
 The compiled U-Net forward's kernel count (fusions, custom calls, convolutions in the optimised HLO)
 is reported beside, so seconds per kernel can be read off. XLA_FLAGS are recorded: run this script
 once per flag set (command buffers on and off) on the same machine to compare.
@@ -149,7 +150,14 @@ def main(argv=None) -> int:
     ap.add_argument("--mm", default="small", choices=("small", "dot"),
                     help="small: the FK's and AABBs' products as multiply-adds (the code); dot: as full-precision "
                          "dots (the code before session 6), for an A/B in one machine")
+    ap.add_argument("--aabb-grad", default="closed", choices=("closed", "autodiff"),
+                    help="closed: the robot AABBs' closed-form gradient (the code); autodiff: the FK's transpose "
+                         "(the code before session 6), for an A/B in one machine")
     a = ap.parse_args(argv)
+    if a.aabb_grad == "autodiff":
+        from socdiff_jax.robot import geometry
+
+        geometry.link_box_aabbs = geometry.link_box_aabbs_autodiff
     if a.mm == "dot":
         from socdiff_jax import transforms
 
@@ -157,7 +165,7 @@ def main(argv=None) -> int:
         transforms.small_matvec = lambda A, v: transforms.einsum("...ij,...j->...i", A, v)
     out = pathlib.Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    res = dict(provenance(), tag=a.tag, xla_flags=os.environ.get("XLA_FLAGS", ""), mm=a.mm, k=a.k, steps=a.steps,
+    res = dict(provenance(), tag=a.tag, xla_flags=os.environ.get("XLA_FLAGS", ""), mm=a.mm, aabb_grad=a.aabb_grad, k=a.k, steps=a.steps,
                devices=[str(d) for d in jax.devices()])
 
     def save():

@@ -172,3 +172,33 @@ def test_finger_box_covers_both_fingers_symmetrically():
     np.testing.assert_allclose(T[:2, 3], 0.0, atol=1e-4)
     with pytest.raises(ValueError):
         geometry._fixed_chain("panda_link6", "panda_hand")  # joint7 is revolute
+
+
+def test_closed_form_aabb_gradient_matches_autodiff():
+    """link_box_aabbs' closed-form dJ/dq (joint Jacobians from the forward frames) against autodiff's
+    transpose of the FK, at random configurations and cotangents, one and vmapped; values identical."""
+    import jax
+    import jax.numpy as jnp
+
+    from socdiff_jax.robot import kinematics
+
+    robot = kinematics.load_robot(jnp.float32)
+    boxes = geometry.link_boxes(robot)
+    rng = np.random.default_rng(3)
+    qs = jnp.asarray(rng.uniform(-2.7, 2.7, (16, 7)), jnp.float32)
+    g = (jnp.asarray(rng.normal(size=(16, 9, 3)), jnp.float32), jnp.asarray(rng.normal(size=(16, 9, 3)), jnp.float32))
+
+    def grads(fn):
+        def one(q, glo, ghi):
+            out, vjp = jax.vjp(lambda q: fn(robot, boxes, q), q)
+            return out, vjp((glo, ghi))[0]
+
+        return jax.jit(jax.vmap(one))(qs, *g)
+
+    (lo, hi), gq = grads(geometry.link_box_aabbs)
+    (lo_r, hi_r), gq_r = grads(geometry.link_box_aabbs_autodiff)
+    np.testing.assert_array_equal(np.asarray(lo), np.asarray(lo_r))
+    np.testing.assert_array_equal(np.asarray(hi), np.asarray(hi_r))
+    scale = np.abs(np.asarray(gq_r)).max(axis=1, keepdims=True)
+    err = np.abs(np.asarray(gq) - np.asarray(gq_r))
+    np.testing.assert_array_less(err, np.broadcast_to(1e-5 * scale + 1e-7, err.shape))

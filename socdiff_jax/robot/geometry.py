@@ -186,7 +186,92 @@ def box_aabbs(T_world_box: jax.Array, half_extents: jax.Array) -> tuple[jax.Arra
 
 
 def link_box_aabbs(robot: Robot, boxes: LinkBoxes, q: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """World AABBs of the robot boxes for one configuration: q (7,) -> lo (L, 3), hi (L, 3)."""
-    lo, hi = box_aabbs(link_box_poses(robot, boxes, q), boxes.half_extents)
+    """World AABBs of the robot boxes for one configuration: q (7,) -> lo (L, 3), hi (L, 3).
+
+    The values are `box_aabbs(link_box_poses(...))`. The gradient with respect to q is the closed
+    form of `_aabbs_bwd` (revolute-joint Jacobians from the forward pass's frames), not autodiff's
+    transpose of the FK; `link_box_aabbs_autodiff` is the reference it is tested against.
+    """
+    static = (robot.joint_index, robot.parent, robot.frame_names, boxes.frame, boxes.names)
+    lo, hi = _aabbs(static, q, robot.T_parent_origin, robot.axis, boxes.T_frame_box, boxes.half_extents)
     assert lo.shape == (boxes.num_boxes, 3), lo.shape
     return lo, hi
+
+
+def link_box_aabbs_autodiff(robot: Robot, boxes: LinkBoxes, q: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """`link_box_aabbs` with autodiff's gradient (the FK's transpose): the reference for tests."""
+    return box_aabbs(link_box_poses(robot, boxes, q), boxes.half_extents)
+
+
+def _unpack(static, Tpo, axis, Tfb, half) -> tuple[Robot, LinkBoxes]:
+    joint_index, parent, frame_names, frame, names = static
+    return (Robot(T_parent_origin=Tpo, axis=axis, joint_index=joint_index, parent=parent, frame_names=frame_names),
+            LinkBoxes(T_frame_box=Tfb, half_extents=half, frame=frame, names=names))
+
+
+@functools.lru_cache(maxsize=None)
+def _joint_tables(static) -> tuple[tuple, np.ndarray]:
+    """Static: the frame each revolute joint turns (J,), and (J, L) 1 where box l moves with joint j."""
+    joint_index, parent, _, frame, _ = static
+    J = max(joint_index) + 1
+    joint_frame = tuple(joint_index.index(j) for j in range(J))
+    moves = np.zeros((J, len(frame)), np.float32)
+    for b, f in enumerate(frame):
+        g = int(f)
+        while g >= 0:
+            if joint_index[g] >= 0:
+                moves[joint_index[g], b] = 1.0
+            g = parent[g]
+    return joint_frame, moves
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(0,))
+def _aabbs(static, q, Tpo, axis, Tfb, half):
+    robot, boxes = _unpack(static, Tpo, axis, Tfb, half)
+    return box_aabbs(link_box_poses(robot, boxes, q), half)
+
+
+def _aabbs_fwd(static, q, Tpo, axis, Tfb, half):
+    robot, boxes = _unpack(static, Tpo, axis, Tfb, half)
+    frames = forward_kinematics(robot, q)
+    T_sel = jnp.stack([frames[int(f)] for f in boxes.frame])
+    T_world_box = transforms.small_mm(T_sel, Tfb)
+    out = box_aabbs(T_world_box, half)
+    joint_frame, _ = _joint_tables(static)
+    J_frames = jnp.stack([frames[f] for f in joint_frame])  # (J, 4, 4): the frames the joints turn
+    return out, (J_frames, T_world_box, Tpo, axis, Tfb, half)
+
+
+def _skew(w: jax.Array) -> jax.Array:
+    """(..., 3) -> (..., 3, 3) with skew(w) v = w x v."""
+    z = jnp.zeros_like(w[..., 0])
+    x, y, zz = w[..., 0], w[..., 1], w[..., 2]
+    return jnp.stack([jnp.stack([z, -zz, y], -1), jnp.stack([zz, z, -x], -1), jnp.stack([-y, x, z], -1)], -2)
+
+
+def _aabbs_bwd(static, res, g):
+    """dJ/dq from the cotangents (g_lo, g_hi) (L, 3), in closed form.
+
+    A revolute joint j turns about the world axis w_j = R_f a_f through p_j = t_f (f: the frame it
+    turns, read from the forward pass). Every box l downstream of it moves rigidly: its centre
+    c_l by w_j x (c_l - p_j) and its rotation R_l by skew(w_j) R_l per radian. The AABB is
+    c -+ |R| h, so its reach changes by sum_k sign(R_ik) (skew(w_j) R_l)_ik h_k (sign(0) = 0,
+    as autodiff takes |x|'s derivative at 0). All elementwise: no transposed dots, no scatter.
+    """
+    J_frames, T_world_box, Tpo, axis, Tfb, half = res
+    g_lo, g_hi = g
+    joint_frame, moves = _joint_tables(static)
+    a = jnp.stack([axis[f] for f in joint_frame])  # (J, 3) axes in their own frames
+    w = transforms.small_matvec(J_frames[:, :3, :3], a)  # (J, 3) world axes
+    p = J_frames[:, :3, 3]  # (J, 3)
+    R, c = T_world_box[:, :3, :3], T_world_box[:, :3, 3]  # (L, 3, 3), (L, 3)
+    dc = jnp.cross(w[:, None, :], c[None] - p[:, None])  # (J, L, 3)
+    dR = transforms.small_mm(_skew(w)[:, None], R[None])  # (J, L, 3, 3)
+    dreach = jnp.sum(jnp.sign(R)[None] * dR * half[None, :, None, :], axis=-1)  # (J, L, 3)
+    per = jnp.sum((g_lo + g_hi)[None] * dc + (g_hi - g_lo)[None] * dreach, axis=-1)  # (J, L)
+    gq = jnp.sum(jnp.asarray(moves, per.dtype) * per, axis=-1)
+    return (gq.astype(J_frames.dtype), jnp.zeros_like(Tpo), jnp.zeros_like(axis), jnp.zeros_like(Tfb),
+            jnp.zeros_like(half))
+
+
+_aabbs.defvjp(_aabbs_fwd, _aabbs_bwd)
