@@ -11,6 +11,8 @@ Each row is the seconds per step of one piece of the chain, measured in one proc
   unet_fori       the forward inside a fori_loop of static trip count (XLA knows the count).
   unet_while      the same inside a while_loop whose trip count is a traced argument (the chain's
                   loops are of this kind: each iteration reads its predicate back to the host).
+  unet_fori_table unet_fori with the time projections precomputed for all steps (the chain's form since
+                  session 6, `model.time_projections`), and that forward's kernel count.
   unet_fori_bf16  unet_fori with bfloat16 parameters and activations.
   cost_value_<k>  J of the K samples (costs value only: the detector's steps), fori_loop.
   cost_vg_<k>     J and dJ/dq (the guided steps), fori_loop, for each cost kernel (and its kernel count).
@@ -98,6 +100,22 @@ def unet_rows(m, K: int, H: int, steps: int, repeats: int) -> dict:
     w = jax.jit(wl)
     n = jnp.int32(steps)
     out["unet_while"] = _time(lambda: w(params, x0, n).block_until_ready(), repeats) / steps
+
+    # the chain's form since session 6: the time projections of all steps computed once before the loop
+    table = model_lib.time_projections(params, cfg, jnp.arange(1, 257, dtype=jnp.int32))
+
+    def fori_table(pr, x):
+        def body(i, x):
+            row = {k: jax.lax.dynamic_slice_in_dim(v, i % 256, 1) for k, v in table.items()}
+            return 0.5 * x + 0.1 * model_lib.apply(pr, cfg, x, tt, time_proj=row)
+
+        return jax.lax.fori_loop(0, steps, body, x)
+
+    ft = jax.jit(fori_table)
+    out["unet_fori_table"] = _time(lambda: ft(params, x0).block_until_ready(), repeats) / steps
+    out["unet_kernels_table"] = kernel_count(jax.jit(
+        lambda pr, x: model_lib.apply(pr, cfg, x, tt, time_proj={k: v[:1] for k, v in table.items()})
+    ).lower(params, x0).compile())
 
     import dataclasses
 

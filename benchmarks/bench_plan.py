@@ -59,10 +59,10 @@ def _median(xs):
 
 
 def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynamic", kernel: str = "xla",
-            spi: int = 1) -> dict:
+            spi: int = 1, time_table: bool = True) -> dict:
     """Cold and warm Planner.plan on each problem; medians over problems x repeats."""
     gcfg = guidance.GuidanceConfig(K=k, start=start, steps_per_iteration=spi)
-    cfg = planner_lib.PlannerConfig(guidance=gcfg, obstacle_bucket=bucket,
+    cfg = planner_lib.PlannerConfig(guidance=gcfg, obstacle_bucket=bucket, time_table=time_table,
                                     costs=costs_lib.CostConfig(kernel=kernel))
     p = planner_lib.Planner(model_dir=model_dir, cfg=cfg)
     rows = []
@@ -83,7 +83,7 @@ def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynam
             "u_curve": np.asarray(r0.u_curve).tolist(), "u_ema_curve": np.asarray(r0.u_ema_curve).tolist(),
         })
     flat = [t for r in rows for t in r["warm"]]
-    out = {"bucket": bucket, "start": start, "k": k, "steps_per_iteration": spi, "rows": rows, "compiles": p.trace_count,
+    out = {"bucket": bucket, "start": start, "k": k, "steps_per_iteration": spi, "time_table": time_table, "rows": rows, "compiles": p.trace_count,
            "median_total_s": _median([t["total"] for t in flat]),
            "median_chain_s": _median([t["chain"] for t in flat]),
            "median_ik_s": _median([t["ik"] for t in flat]),
@@ -183,6 +183,7 @@ def main(argv=None) -> int:
     ap.add_argument("--kernel", default="xla", help="CostConfig.kernel: xla, pallas, auto (pallas on a GPU)")
     ap.add_argument("--steps-per-iteration", default="1",
                     help="latency: GuidanceConfig.steps_per_iteration values, each a variant (e.g. 1,4)")
+    ap.add_argument("--time-table", default="1", help="latency: PlannerConfig.time_table values, e.g. 1,0")
     ap.add_argument("--order-bucket", type=int, default=8, help="throughput: sort problems by bucket (0 = off)")
     a = ap.parse_args(argv)
     sections = a.sections.split(",")
@@ -200,11 +201,13 @@ def main(argv=None) -> int:
     start_step = None
     if "latency" in sections:
         res["latency"] = []
-        for b, spi in [(int(x), int(n)) for x in a.buckets.split(",") for n in a.steps_per_iteration.split(",")]:
-            r = latency(a.model, lat_problems, a.k, b, a.repeats, kernel=a.kernel, spi=spi)
+        variants = [(int(x), int(n), tt == "1") for x in a.buckets.split(",") for n in a.steps_per_iteration.split(",")
+                    for tt in a.time_table.split(",")]
+        for b, spi, tt in variants:
+            r = latency(a.model, lat_problems, a.k, b, a.repeats, kernel=a.kernel, spi=spi, time_table=tt)
             res["latency"].append(r)
             start_step = r["median_start_step"]
-            print(json.dumps({"section": "latency", "bucket": b, "spi": spi, "total_s": r["median_total_s"],
+            print(json.dumps({"section": "latency", "bucket": b, "spi": spi, "time_table": tt, "total_s": r["median_total_s"],
                               "chain_s": r["median_chain_s"], "ik_s": r["median_ik_s"], "check_s": r["median_check_s"],
                               "deterministic": r["deterministic"], "start": start_step}), flush=True)
             save()

@@ -147,6 +147,8 @@ def speed_section() -> list[str]:
             what = "80 padded obstacle slots" if b == 0 else f"real obstacles packed in buckets of {b}"
             if "kernel" in d:
                 what += f", cost kernel {d['kernel']}"
+            if lat.get("time_table") is False:
+                what += ", time path inside the loop"
             if lat.get("steps_per_iteration", 1) != 1:
                 what += f", {lat['steps_per_iteration']} steps per loop iteration"
             if "command_buffer" in d.get("xla_flags", ""):

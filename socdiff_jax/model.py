@@ -146,11 +146,15 @@ class ResidualTemporalBlock(nn.Module):
     param_dtype: jnp.dtype
 
     @nn.compact
-    def __call__(self, x, temb):
+    def __call__(self, x, temb, proj=None):
+        """proj: this block's time projection Dense(mish(temb)), (K or 1, C), when precomputed
+        (`time_projections`); then temb is not used and the Dense is not applied here."""
         kw = dict(dtype=self.dtype, param_dtype=self.param_dtype)
         h = Conv1dBlock(self.features, self.kernel_size, self.groups, **kw)(x)
+        if proj is None:
+            proj = nn.Dense(self.features, **kw)(mish(temb))
         # (K, C) time features broadcast over the waypoint axis.
-        h = h + nn.Dense(self.features, **kw)(mish(temb))[:, None, :]
+        h = h + proj[:, None, :]
         h = Conv1dBlock(self.features, self.kernel_size, self.groups, **kw)(h)
         if x.shape[-1] != self.features:
             x = nn.Conv(self.features, (1,), **kw)(x)
@@ -163,7 +167,9 @@ class TemporalUNet(nn.Module):
     cfg: UNetConfig
 
     @nn.compact
-    def __call__(self, x: jax.Array, t: jax.Array) -> jax.Array:
+    def __call__(self, x: jax.Array, t: jax.Array, time_proj: dict | None = None) -> jax.Array:
+        """time_proj: every block's precomputed time projection (`time_projections`), keyed by
+        block name; then t only sets shapes and the time MLP is not run."""
         cfg = self.cfg
         K, H, D = x.shape
         assert D == cfg.transition_dim, (x.shape, cfg.transition_dim)
@@ -172,10 +178,20 @@ class TemporalUNet(nn.Module):
         kw = dict(dtype=dtype, param_dtype=pdtype)
         blk = dict(kernel_size=cfg.kernel_size, groups=cfg.groups, **kw)
 
-        with jax.named_scope("time_mlp"):
-            temb = sinusoidal_embedding(t, cfg.time_dim)
-            temb = nn.Dense(4 * cfg.time_dim, **kw)(temb)
-            temb = nn.Dense(cfg.time_dim, **kw)(mish(temb))
+        temb = None
+        if time_proj is None:
+            with jax.named_scope("time_mlp"):
+                temb = sinusoidal_embedding(t, cfg.time_dim)
+                temb = nn.Dense(4 * cfg.time_dim, **kw)(temb)
+                temb = nn.Dense(cfg.time_dim, **kw)(mish(temb))
+        count = [0]
+
+        def res_block(c, h):
+            # the names Flax gives by itself, written out so that a precomputed projection finds its block
+            name = f"ResidualTemporalBlock_{count[0]}"
+            count[0] += 1
+            proj = None if time_proj is None else time_proj[name]
+            return ResidualTemporalBlock(c, name=name, **blk)(h, temb, proj)
 
         h = x.astype(dtype)
         levels = len(cfg.dims)
@@ -183,7 +199,7 @@ class TemporalUNet(nn.Module):
         skips = []
         for i, c in enumerate(cfg.dims):
             for _ in range(cfg.num_res_blocks):
-                h = ResidualTemporalBlock(c, **blk)(h, temb)
+                h = res_block(c, h)
             assert h.shape[1] == lengths[i], (h.shape, lengths)
             skips.append(h)
             if i < levels - 1:
@@ -191,18 +207,18 @@ class TemporalUNet(nn.Module):
                 h = nn.Conv(c, (3,), strides=(2,), padding=[(1, 1)], **kw)(h)
 
         for _ in range(2):
-            h = ResidualTemporalBlock(cfg.dims[-1], **blk)(h, temb)
+            h = res_block(cfg.dims[-1], h)
 
         for i in reversed(range(levels - 1)):
             h = jnp.concatenate([h, skips[i + 1]], axis=-1)
             for _ in range(cfg.num_res_blocks):
-                h = ResidualTemporalBlock(cfg.dims[i], **blk)(h, temb)
+                h = res_block(cfg.dims[i], h)
             # 2L outputs, cropped to the finer level's length (drops the sample past the end).
             h = nn.ConvTranspose(cfg.dims[i], (4,), strides=(2,), padding=[(2, 2)], **kw)(h)
             h = h[:, : lengths[i]]
 
         if cfg.full_res_skip and levels > 1:
-            h = ResidualTemporalBlock(cfg.dims[0], **blk)(jnp.concatenate([h, skips[0]], axis=-1), temb)
+            h = res_block(cfg.dims[0], jnp.concatenate([h, skips[0]], axis=-1))
         h = Conv1dBlock(cfg.dims[0], **blk)(h)
         out = nn.Conv(D, (1,), **kw)(h)
         assert out.shape == (K, H, D), out.shape
@@ -218,10 +234,30 @@ def init_params(cfg: UNetConfig, key: jax.Array) -> dict:
     return TemporalUNet(cfg).init(key, x, t)["params"]
 
 
-def apply(params: dict, cfg: UNetConfig, x: jax.Array, t: jax.Array) -> jax.Array:
+def time_projections(params: dict, cfg: UNetConfig, t: jax.Array) -> dict:
+    """Every residual block's time projection Dense(mish(time_mlp(t))) for steps t (n,): name -> (n, C).
+
+    The same operations as the network's own time path (flax.linen.Dense: inputs, kernel and bias
+    in the compute dtype, a dot, the bias), outside it: a sampler computes the table for all T steps
+    once, before its loop, and passes one row per step to `apply(..., time_proj=...)`, so the loop
+    body runs none of the time path's kernels (about 3 per block).
+    """
+    dtype = DTYPES[cfg.dtype]
+
+    def dense(p, x):
+        return jnp.dot(x.astype(dtype), p["kernel"].astype(dtype)) + p["bias"].astype(dtype)
+
+    temb = sinusoidal_embedding(jnp.asarray(t), cfg.time_dim)
+    temb = dense(params["Dense_1"], mish(dense(params["Dense_0"], temb)))
+    return {name: dense(p["Dense_0"], mish(temb)) for name, p in params.items()
+            if name.startswith("ResidualTemporalBlock_")}
+
+
+def apply(params: dict, cfg: UNetConfig, x: jax.Array, t: jax.Array, time_proj: dict | None = None) -> jax.Array:
     """Predicted noise eps for x (H, D) with t (), or x (K, H, D) with t (K,) or (); float32 out.
 
-    t is the diffusion step in the 1..T convention of `socdiff_jax.diffusion`.
+    t is the diffusion step in the 1..T convention of `socdiff_jax.diffusion`. time_proj: the rows
+    of `time_projections` for this step ((1, C) or (K, C) per block); then t only sets shapes.
     """
     single = x.ndim == 2
     xb = x[None] if single else x
@@ -229,7 +265,7 @@ def apply(params: dict, cfg: UNetConfig, x: jax.Array, t: jax.Array) -> jax.Arra
     t = jnp.asarray(t)
     tb = jnp.broadcast_to(t, (xb.shape[0],)) if t.ndim == 0 else t
     assert tb.shape == (xb.shape[0],), (t.shape, x.shape)
-    eps = TemporalUNet(cfg).apply({"params": params}, xb, tb).astype(jnp.float32)
+    eps = TemporalUNet(cfg).apply({"params": params}, xb, tb, time_proj).astype(jnp.float32)
     return eps[0] if single else eps
 
 

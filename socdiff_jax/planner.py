@@ -53,6 +53,9 @@ class PlannerConfig:
         obstacle_bucket slots (the max over a plan_batch) instead of the scene's 80 padded ones
         (`costs.compact_obstacles`): the same costs at a fraction of the work, one compile per
         bucket. 0 keeps the padded scene size.
+      time_table: compute the U-Net's time projections for all T steps once, before the chain's
+        loops (`model.time_projections`), and index one row per step, so the loop body runs no
+        time-path kernels (the same values: bit-identical to the in-network path on the CPU, test).
     """
 
     guidance: guidance.GuidanceConfig = dataclasses.field(default_factory=guidance.GuidanceConfig)
@@ -65,6 +68,7 @@ class PlannerConfig:
     ik_mesh_filter: bool = True
     shard_problems: bool = True
     obstacle_bucket: int = 8
+    time_table: bool = True
 
 
 @dataclasses.dataclass
@@ -288,10 +292,19 @@ class Planner(PlanningHost):
         self.trace_count += 1  # Python side effect: runs only while tracing
         m, ccfg, robot, boxes = self.model, self.cfg.costs, self.robot, self.boxes
 
-        def eps_fn(x, t):
-            from socdiff_jax import model as model_lib
+        from socdiff_jax import model as model_lib
 
-            return model_lib.apply(params, m.model_cfg, x, t)
+        if self.cfg.time_table:
+            T = int(self.schedule.T)
+            table = model_lib.time_projections(params, m.model_cfg, jnp.arange(1, T + 1, dtype=jnp.int32))
+
+            def eps_fn(x, t):
+                # the chain gives every sample the same step: one row of the table per block
+                row = {k: jax.lax.dynamic_slice_in_dim(v, t[0] - 1, 1) for k, v in table.items()}
+                return model_lib.apply(params, m.model_cfg, x, t, time_proj=row)
+        else:
+            def eps_fn(x, t):
+                return model_lib.apply(params, m.model_cfg, x, t)
 
         def cost_fn(q, t):
             return costs_lib.sum_of_costs(q, obstacles, t, ccfg, robot, boxes)

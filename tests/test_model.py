@@ -118,3 +118,26 @@ def test_config_round_trip_and_validation():
     assert model.UNetConfig.from_dict(cfg.to_dict()) == cfg
     with pytest.raises(ValueError):
         model.UNetConfig(dims=(12,))
+
+
+@pytest.mark.parametrize("dtype", ["float32", "bfloat16"])
+def test_precomputed_time_projections_equal_the_network_path(dtype):
+    """apply(..., time_proj=rows of time_projections) equals apply(...) with t, bit for bit on the CPU
+    although the table is computed at another batch; the parameter names are those of a plain init."""
+    import jax
+    import jax.numpy as jnp
+
+    from socdiff_jax import model as M
+
+    cfg = M.UNetConfig(dims=(8, 16), horizon=8, groups=4, time_dim=8, num_res_blocks=1, dtype=dtype)
+    params = M.init_params(cfg, jax.random.PRNGKey(0))
+    names = sorted(k for k in params if k.startswith("ResidualTemporalBlock_"))
+    assert names == [f"ResidualTemporalBlock_{i}" for i in range(len(names))]
+    table = M.time_projections(params, cfg, jnp.arange(1, 33, dtype=jnp.int32))
+    assert sorted(table) == names
+    x = jax.random.normal(jax.random.PRNGKey(1), (5, 8, 7))
+    for t in (1, 17, 32):
+        tt = jnp.full((5,), t, jnp.int32)
+        ref = M.apply(params, cfg, x, tt)
+        got = M.apply(params, cfg, x, tt, time_proj={k: v[t - 1:t] for k, v in table.items()})
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(ref))  # bit-identical on the CPU

@@ -206,3 +206,17 @@ def test_one_checker_per_scene_and_plan_call(plan_and_planner):
         assert p._checker(b) is not p._checker(a) and len(built) == 2
     finally:
         p._checker_factory, p._checkers = None, {}
+
+
+def test_time_table_gives_the_same_plan(tiny_model, plan_and_planner):
+    """The time projections computed once before the loops (PlannerConfig.time_table, the default)
+    give the plan the network's own time path gives, bit for bit on the CPU."""
+    import dataclasses
+
+    p, spec, r = plan_and_planner
+    assert p.cfg.time_table
+    off = planner.Planner(cfg=dataclasses.replace(_cfg(w=0.5, start=T), time_table=False), model=tiny_model)
+    r_off = off.plan(spec, jax.random.PRNGKey(3))
+    np.testing.assert_array_equal(r.trajectory, r_off.trajectory)
+    np.testing.assert_array_equal(r.costs, r_off.costs)
+    np.testing.assert_array_equal(r.u_curve, r_off.u_curve)
