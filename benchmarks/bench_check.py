@@ -128,21 +128,31 @@ def sphere_agreement(rng, scenes: int = 10, configs: int = 400) -> dict:
     return out
 
 
-def bench_mjx(rng, K: int, H: int, save=None) -> dict:
+def bench_mjx(rng, K: int, H: int, save=None, cuboids: int = 20, cylinders: int = 5,
+              variants=("simplified", "full")) -> dict:
     import jax
     import jax.numpy as jnp
 
     from socdiff_jax.check import mjx as mjx_check
 
-    scene = random_scene(rng, num_cuboids=20, num_cylinders=5)
+    scene = random_scene(rng, num_cuboids=cuboids, num_cylinders=cylinders)
     qs = jnp.asarray(random_configs(rng, K * H).reshape(K, H, 7), jnp.float32)
-    out = {"backend": jax.default_backend(), "K": K, "H": H}
-    for simplified in (True, False):  # simplified first: it compiles faster, and a cut run keeps it
-        tag = "simplified" if simplified else "full"
+    # cylinders are convex prisms in MJX (mesh-mesh colliders): they may dominate the compile
+    out = {"backend": jax.default_backend(), "K": K, "H": H, "cuboids": cuboids, "cylinders": cylinders}
+    for tag in variants:  # simplified first: it compiles faster, and a cut run keeps it
+        simplified = tag == "simplified"
         ms = mjx_check.make_mjx_scene(scene, simplified=simplified)
         t = time.perf_counter()
-        print(f"mjx {tag}: scene built, compiling for {K} x {H}", flush=True)
-        env, slf = mjx_check.mjx_check_batch_jit(ms, qs)
+        print(f"mjx {tag}: scene built ({cuboids} cuboids, {cylinders} cylinders), tracing for {K} x {H}", flush=True)
+        lowered = mjx_check.mjx_check_batch_jit.lower(ms, qs)
+        out[f"{tag}_lower_s"] = time.perf_counter() - t
+        print(f"mjx {tag}: traced and lowered in {out[f'{tag}_lower_s']:.1f} s, compiling", flush=True)
+        if save is not None:
+            save(out)
+        compiled = lowered.compile()
+        out[f"{tag}_compile_s"] = time.perf_counter() - t - out[f"{tag}_lower_s"]
+        print(f"mjx {tag}: compiled in {out[f'{tag}_compile_s']:.1f} s", flush=True)
+        env, slf = compiled(ms, qs)
         env.block_until_ready()
         out[f"{tag}_compile_and_first_s"] = time.perf_counter() - t
         print(f"mjx {tag}: compile and first call {out[f'{tag}_compile_and_first_s']:.1f} s", flush=True)
@@ -164,6 +174,8 @@ def main() -> int:
     ap.add_argument("--K", type=int, default=500)
     ap.add_argument("--H", type=int, default=50)
     ap.add_argument("--out", default=str(RESULTS), help="folder for the JSON result")
+    ap.add_argument("--mjx-scene", default="20,5", help="MJX scene: cuboids,cylinders (random, seeded)")
+    ap.add_argument("--mjx-variants", default="simplified,full", help="hull sets to time, in order")
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     result = {"machine": machine(), "cpu_machine": cpu_name(), "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -188,7 +200,9 @@ def main() -> int:
             out.mkdir(parents=True, exist_ok=True)
             (out / name).write_text(json.dumps(result, indent=1))
 
-        result["mjx"] = bench_mjx(rng, args.K, args.H, save)
+        nc, ny = (int(x) for x in args.mjx_scene.split(","))
+        result["mjx"] = bench_mjx(rng, args.K, args.H, save, cuboids=nc, cylinders=ny,
+                                  variants=tuple(args.mjx_variants.split(",")))
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / name).write_text(json.dumps(result, indent=1))
