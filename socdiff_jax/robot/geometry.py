@@ -164,7 +164,11 @@ def link_boxes(robot: Robot) -> LinkBoxes:
 def link_box_poses(robot: Robot, boxes: LinkBoxes, q: jax.Array) -> jax.Array:
     """World pose of each box centre for one configuration: q (7,) -> T_world_box (L, 4, 4)."""
     assert q.shape == (7,), q.shape
-    T_world_frame = forward_kinematics(robot, q)
+    return _box_poses(forward_kinematics(robot, q), boxes)
+
+
+def _box_poses(T_world_frame: jax.Array, boxes: LinkBoxes) -> jax.Array:
+    """World box poses (L, 4, 4) from every frame's world pose (F, 4, 4)."""
     # Static integer indices, not a gather with an index array: the gather's transpose is a
     # scatter-add, and boxes sharing a frame (the hand and fingers) make it collide, which
     # GPUs resolve with atomics in no fixed order (guided plans were not bit-reproducible).
@@ -227,15 +231,13 @@ def _joint_tables(static) -> tuple[tuple, np.ndarray]:
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(0,))
 def _aabbs(static, q, Tpo, axis, Tfb, half):
-    robot, boxes = _unpack(static, Tpo, axis, Tfb, half)
-    return box_aabbs(link_box_poses(robot, boxes, q), half)
+    return link_box_aabbs_autodiff(*_unpack(static, Tpo, axis, Tfb, half), q)
 
 
 def _aabbs_fwd(static, q, Tpo, axis, Tfb, half):
     robot, boxes = _unpack(static, Tpo, axis, Tfb, half)
     frames = forward_kinematics(robot, q)
-    T_sel = jnp.stack([frames[int(f)] for f in boxes.frame])
-    T_world_box = transforms.small_mm(T_sel, Tfb)
+    T_world_box = _box_poses(frames, boxes)
     out = box_aabbs(T_world_box, half)
     joint_frame, _ = _joint_tables(static)
     J_frames = jnp.stack([frames[f] for f in joint_frame])  # (J, 4, 4): the frames the joints turn
