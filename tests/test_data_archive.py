@@ -39,3 +39,14 @@ def test_bad_input_is_refused(tmp_path):
     junk.write_bytes(b"not a zip at all")
     with pytest.raises(ValueError, match="cannot read"):
         archive.load(junk)
+
+
+def test_load_trajectories_reads_both_kinds(tmp_path):
+    g = _smooth(3, 2)
+    plain = tmp_path / "plain.npz"
+    np.savez(plain, global_solutions=g.astype(np.float16))
+    packed = archive.save(tmp_path / "packed.npz", {"global_solutions": g})
+    a, b = archive.load_trajectories(plain), archive.load_trajectories(packed)
+    assert list(a) == list(b) == ["global_solutions"]
+    np.testing.assert_array_equal(a["global_solutions"], g.astype(np.float16))
+    assert np.abs(b["global_solutions"] - g).max() <= 5e-4 + 1e-6

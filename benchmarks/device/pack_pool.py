@@ -22,8 +22,7 @@ def main(argv=None) -> int:
     groups = {"global_solutions": [], "hybrid_solutions": []}
     sources = {}
     for path in a.inputs:
-        with np.load(path) as z:
-            data = archive.load(path) if "format" in z.files else {k: z[k] for k in z.files}
+        data = archive.load_trajectories(path)
         sources[path] = {k: int(len(data.get(k, ()))) for k in groups}
         for k in groups:
             if k in data and len(data[k]):

@@ -7,15 +7,11 @@ import sys
 
 import numpy as np
 
+from socdiff_jax.data import archive
+
 parts = []
 for path in sys.argv[2:]:
-    with np.load(path) as z:
-        if "format" in z.files:
-            from socdiff_jax.data import archive
-
-            groups = archive.load(path)
-        else:
-            groups = {k: z[k] for k in z.files}
+    groups = archive.load_trajectories(path)
     for k in ("global_solutions", "hybrid_solutions"):
         if k in groups and len(groups[k]):
             parts.append(np.asarray(groups[k], np.float32))

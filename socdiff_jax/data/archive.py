@@ -87,3 +87,12 @@ def load(path) -> dict[str, np.ndarray]:
             return decode({k: z[k] for k in z.files})
     except (KeyError, lzma.LZMAError, ValueError, OSError) as exc:
         raise ValueError(f"{path}: cannot read as a trajectory archive ({exc})") from None
+
+
+def load_trajectories(path) -> dict[str, np.ndarray]:
+    """Named trajectory groups from either a compact archive (`save`) or a plain .npz of arrays
+    (e.g. the float16 global_solutions / hybrid_solutions files the device harvests)."""
+    with np.load(path, allow_pickle=False) as z:
+        if "format" not in z.files:
+            return {k: z[k] for k in z.files}
+    return load(path)
