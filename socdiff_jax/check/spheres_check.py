@@ -97,25 +97,39 @@ def _sphere_world(q, Tpo, axis, jidx, parent, sframe, scenter, lframe, lcenter, 
 
 
 @numba.njit(cache=True)
-def _sphere_in_cuboid(px, py, pz, r, cub, b):
+def cuboid_excess(px, py, pz, cub, b):
+    """Point against cuboid b of a `obstacle_tables` table: (squared distance outside, largest axis
+    excess |local| - half; negative on every axis means inside)."""
     dx, dy, dz = px - cub[b, 0], py - cub[b, 1], pz - cub[b, 2]
-    acc = 0.0
+    out2, inside = 0.0, -1e9
     for a in range(3):  # local = R^T d
         loc = cub[b, 3 + a] * dx + cub[b, 6 + a] * dy + cub[b, 9 + a] * dz
         e = abs(loc) - cub[b, 12 + a]
         if e > 0.0:
-            acc += e * e
-    return acc < r * r
+            out2 += e * e
+        inside = max(inside, e)
+    return out2, inside
 
 
 @numba.njit(cache=True)
-def _sphere_in_cylinder(px, py, pz, r, cyl, b):
+def cylinder_excess(px, py, pz, cyl, b):
+    """Point against cylinder b of a `obstacle_tables` table: (radial excess, axial excess), each
+    negative inside."""
     dx, dy, dz = px - cyl[b, 0], py - cyl[b, 1], pz - cyl[b, 2]
     lx = cyl[b, 3] * dx + cyl[b, 6] * dy + cyl[b, 9] * dz
     ly = cyl[b, 4] * dx + cyl[b, 7] * dy + cyl[b, 10] * dz
     lz = cyl[b, 5] * dx + cyl[b, 8] * dy + cyl[b, 11] * dz
-    er = np.sqrt(lx * lx + ly * ly) - cyl[b, 12]
-    ez = abs(lz) - cyl[b, 13]
+    return np.sqrt(lx * lx + ly * ly) - cyl[b, 12], abs(lz) - cyl[b, 13]
+
+
+@numba.njit(cache=True)
+def _sphere_in_cuboid(px, py, pz, r, cub, b):
+    return cuboid_excess(px, py, pz, cub, b)[0] < r * r
+
+
+@numba.njit(cache=True)
+def _sphere_in_cylinder(px, py, pz, r, cyl, b):
+    er, ez = cylinder_excess(px, py, pz, cyl, b)
     acc = 0.0
     if er > 0.0:
         acc += er * er

@@ -469,8 +469,8 @@ def generate(cfg: GenerationConfig, out, *, workers: int = 1, progress: bool = T
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise ValueError(f"{cfg_path}: cannot read this run's configuration ({exc}); "
                              "use a new --out, or delete the file to start the run over") from None
-        if old != cfg.to_json():
-            now = cfg.to_json()
+        now = cfg.to_json()
+        if old != now:
             diff = ", ".join(f"{k}: {old.get(k)!r} there, {now.get(k)!r} now"
                              for k in sorted(set(old) | set(now)) if old.get(k) != now.get(k))
             raise ValueError(f"{cfg_path}: a different configuration was used in this directory ({diff}); "

@@ -28,7 +28,7 @@ from collections.abc import Callable
 import numba
 import numpy as np
 
-from socdiff_jax.check.spheres_check import _fk, _place_spheres
+from socdiff_jax.check.spheres_check import _fk, _place_spheres, cuboid_excess, cylinder_excess
 from socdiff_jax.data.hybrid_expert import STATUSES as _SIMPLE_STATUSES
 from socdiff_jax.data.hybrid_expert import (
     HybridResult,
@@ -166,21 +166,9 @@ def obstacle_tables(obstacles: dict) -> tuple[np.ndarray, np.ndarray]:
 def _signed_distance(px, py, pz, cub, cyl, b_is_cyl, b):
     """Signed distance (m) of a point to cuboid / cylinder b (negative inside)."""
     if not b_is_cyl:
-        dx, dy, dz = px - cub[b, 0], py - cub[b, 1], pz - cub[b, 2]
-        out2, inside = 0.0, -1e9
-        for a in range(3):  # local = R^T d
-            loc = cub[b, 3 + a] * dx + cub[b, 6 + a] * dy + cub[b, 9 + a] * dz
-            e = abs(loc) - cub[b, 12 + a]
-            if e > 0.0:
-                out2 += e * e
-            inside = max(inside, e)
+        out2, inside = cuboid_excess(px, py, pz, cub, b)
         return np.sqrt(out2) if out2 > 0.0 else inside
-    dx, dy, dz = px - cyl[b, 0], py - cyl[b, 1], pz - cyl[b, 2]
-    lx = cyl[b, 3] * dx + cyl[b, 6] * dy + cyl[b, 9] * dz
-    ly = cyl[b, 4] * dx + cyl[b, 7] * dy + cyl[b, 10] * dz
-    lz = cyl[b, 5] * dx + cyl[b, 8] * dy + cyl[b, 11] * dz
-    er = np.sqrt(lx * lx + ly * ly) - cyl[b, 12]
-    ez = abs(lz) - cyl[b, 13]
+    er, ez = cylinder_excess(px, py, pz, cyl, b)
     if er > 0.0 or ez > 0.0:
         return np.sqrt(max(er, 0.0) ** 2 + max(ez, 0.0) ** 2)
     return max(er, ez)
