@@ -34,7 +34,7 @@ def _fk_tables():
 
 
 @numba.njit(cache=True)
-def _fk(q, Tpo, axis, jidx, parent, out):
+def frames_into(q, Tpo, axis, jidx, parent, out):
     """All frames' world transforms (F, 4, 4) into `out` (allocation-free: hot path)."""
     F = Tpo.shape[0]
     T = np.empty((4, 4))
@@ -79,8 +79,8 @@ def _fk(q, Tpo, axis, jidx, parent, out):
 
 
 @numba.njit(cache=True)
-def _place_spheres(frames, sframe, scenter, world):
-    """World centres (S, 3) of sphere centres scenter (S, 3) given in their frames sframe (S,) (frames from _fk)."""
+def place_spheres(frames, sframe, scenter, world):
+    """World centres (S, 3) of sphere centres scenter (S, 3) given in their frames sframe (S,) (frames from frames_into)."""
     for s in range(sframe.shape[0]):
         f = sframe[s]
         for a in range(3):
@@ -91,9 +91,9 @@ def _place_spheres(frames, sframe, scenter, world):
 @numba.njit(cache=True)
 def _sphere_world(q, Tpo, axis, jidx, parent, sframe, scenter, lframe, lcenter, frames, world, lworld):
     """World centres of every sphere (S, 3) and every link's bounding sphere (L, 3)."""
-    _fk(q, Tpo, axis, jidx, parent, frames)
-    _place_spheres(frames, sframe, scenter, world)
-    _place_spheres(frames, lframe, lcenter, lworld)
+    frames_into(q, Tpo, axis, jidx, parent, frames)
+    place_spheres(frames, sframe, scenter, world)
+    place_spheres(frames, lframe, lcenter, lworld)
 
 
 @numba.njit(cache=True)

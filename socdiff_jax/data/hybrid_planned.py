@@ -28,7 +28,7 @@ from collections.abc import Callable
 import numba
 import numpy as np
 
-from socdiff_jax.check.spheres_check import _fk, _place_spheres, cuboid_excess, cylinder_excess
+from socdiff_jax.check.spheres_check import cuboid_excess, cylinder_excess, frames_into, place_spheres
 from socdiff_jax.data.hybrid_expert import STATUSES as _SIMPLE_STATUSES
 from socdiff_jax.data.hybrid_expert import (
     HybridResult,
@@ -229,8 +229,8 @@ def _place(T, local, out):
 @numba.njit(cache=True)
 def _arm_world(q, Tpo, axis, jidx, parent, sframe, scenter, frames, world):
     """World centres (S, 3) of the arm spheres of configuration q (7,) (numba FK)."""
-    _fk(q, Tpo, axis, jidx, parent, frames)
-    _place_spheres(frames, sframe, scenter, world)
+    frames_into(q, Tpo, axis, jidx, parent, frames)
+    place_spheres(frames, sframe, scenter, world)
 
 
 @numba.njit(cache=True)
