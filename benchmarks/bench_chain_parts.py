@@ -29,9 +29,7 @@ import json
 import os
 import pathlib
 import re
-import statistics
 import sys
-import time
 
 import jax
 import jax.numpy as jnp
@@ -42,17 +40,12 @@ from socdiff_jax import evaluate as ev
 from socdiff_jax import model as model_lib
 from socdiff_jax import planner as planner_lib
 from socdiff_jax.provenance import provenance
+from timing import time_calls
 
 
 def _time(fn, repeats: int) -> float:
     """Median wall seconds of fn() (fn blocks until its result is ready); one warm-up call first."""
-    fn()
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return float(statistics.median(ts))
+    return time_calls(fn, repeats, warmup=1).median_s
 
 
 def kernel_count(compiled) -> dict:

@@ -20,6 +20,7 @@ from socdiff_jax.provenance import commit, cpu_name, machine
 from socdiff_jax.check import MeshChecker, SphereChecker
 from socdiff_jax.check.random_scenes import random_configs, random_scene
 from socdiff_jax.robot import panda
+from timing import time_calls
 
 RESULTS = pathlib.Path(__file__).parent / "results"
 
@@ -29,17 +30,11 @@ CPU_TIMES: dict = {}
 
 
 def _median_time(fn, repeats: int, key: str | None = None) -> float:
-    """Median wall-clock seconds of fn(); CPU seconds go to CPU_TIMES[key]."""
-    ts, cs = [], []
-    for _ in range(repeats):
-        c = time.process_time()
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-        cs.append(time.process_time() - c)
+    """Median wall-clock seconds of fn() after one warm-up call; its median CPU seconds go to CPU_TIMES[key]."""
+    t = time_calls(fn, repeats, warmup=1)
     if key:
-        CPU_TIMES[key] = float(np.median(cs))
-    return float(np.median(ts))
+        CPU_TIMES[key] = t.cpu_median_s
+    return t.median_s
 
 
 def smooth_trajectory(rng, H: int = 50) -> np.ndarray:
@@ -158,7 +153,7 @@ def bench_mjx(rng, K: int, H: int, save=None, cuboids: int = 20, cylinders: int 
         print(f"mjx {tag}: compile and first call {out[f'{tag}_compile_and_first_s']:.1f} s", flush=True)
         if save is not None:  # a call cut short keeps the compile time (session 5 lost a 220 s call to no output)
             save(out)
-        out[f"{tag}_run_s"] = _median_time(lambda: mjx_check.mjx_check_batch_jit(ms, qs)[0].block_until_ready(), 5)
+        out[f"{tag}_run_s"] = _median_time(lambda: compiled(ms, qs)[0].block_until_ready(), 5)
         ref = MeshChecker(scene, simplified=simplified).config_report(np.asarray(qs).reshape(-1, 7))
         out[f"{tag}_env_agreement_with_mujoco_cpu"] = float(np.mean(np.asarray(env).reshape(-1) == ref["env_free"]))
         out[f"{tag}_self_agreement_with_mujoco_cpu"] = float(np.mean(np.asarray(slf).reshape(-1) == ref["self_free"]))

@@ -10,7 +10,6 @@ import datetime
 import json
 import os
 import pathlib
-import time
 
 import jax
 import jax.numpy as jnp
@@ -19,6 +18,7 @@ import numpy as np
 from socdiff_jax.provenance import commit, machine
 from socdiff_jax import costs
 from socdiff_jax.robot import geometry, kinematics, panda
+from timing import time_calls
 
 
 def fixture(K: int, H: int, B: int, seed: int = 0):
@@ -36,17 +36,9 @@ def fixture(K: int, H: int, B: int, seed: int = 0):
 
 
 def timeit(fn, args, repeats: int) -> dict:
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(*args))  # compile + first run
-    first = time.perf_counter() - t0
-    jax.block_until_ready(fn(*args))  # warm-up
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t0)
-    return {"median_s": float(np.median(times)), "min_s": float(np.min(times)), "repeats": repeats,
-            "compile_and_first_s": first}
+    """Compile and first run timed apart, one more warm-up call, then `repeats` timed calls."""
+    t = time_calls(lambda: jax.block_until_ready(fn(*args)), repeats, warmup=2)
+    return {"median_s": t.median_s, "min_s": t.min_s, "repeats": repeats, "compile_and_first_s": t.first_s}
 
 
 def main(argv=None) -> int:

@@ -40,6 +40,7 @@ from socdiff_jax import evaluate as ev
 from socdiff_jax import guidance
 from socdiff_jax import planner as planner_lib
 from socdiff_jax.provenance import provenance
+from timing import time_calls
 
 
 def _peak_bytes() -> int | None:
@@ -157,13 +158,8 @@ def peak() -> dict:
         a = jax.random.normal(ka, (n, n), dt)
         b = jax.random.normal(kb, (n, n), dt)
         f = jax.jit(lambda a, b: jnp.dot(a, b, precision=prec))
-        jax.block_until_ready(f(a, b))
-        ts = []
-        for _ in range(10):
-            t0 = time.perf_counter()
-            jax.block_until_ready(f(a, b))
-            ts.append(time.perf_counter() - t0)
-        out[f"matmul_{name}_flops_per_s"] = 2 * n**3 / statistics.median(ts)
+        t = time_calls(lambda: jax.block_until_ready(f(a, b)), 10, warmup=1)
+        out[f"matmul_{name}_flops_per_s"] = 2 * n**3 / t.median_s
     return out
 
 

@@ -15,21 +15,15 @@ import numpy as np
 from socdiff_jax import provenance
 from socdiff_jax.robot import geometry, ik, panda
 from socdiff_jax.robot.kinematics import forward_kinematics, load_robot
+from timing import time_calls
 
 RESULTS = pathlib.Path(__file__).parent / "results" / "robot_cpu.json"
 
 
 def _time(fn, *args, repeats: int) -> dict:
     """Compile (first call), then the median / min of `repeats` timed calls, in seconds."""
-    t = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    first = time.perf_counter() - t
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t)
-    return {"first_call_s": first, "median_s": float(np.median(times)), "min_s": float(np.min(times)), "repeats": repeats}
+    t = time_calls(lambda: jax.block_until_ready(fn(*args)), repeats, warmup=1)
+    return {"first_call_s": t.first_s, "median_s": t.median_s, "min_s": t.min_s, "repeats": repeats}
 
 
 def main(argv=None) -> int:

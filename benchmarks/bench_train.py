@@ -10,7 +10,6 @@ import argparse
 import datetime
 import json
 import pathlib
-import time
 
 import jax
 import jax.numpy as jnp
@@ -18,6 +17,7 @@ import numpy as np
 
 from socdiff_jax.provenance import commit, machine
 from socdiff_jax import diffusion, model, train
+from timing import time_calls
 
 
 def time_train_step(cfg: train.TrainConfig, steps: int = 10, n_data: int = 4096, devices=None) -> dict:
@@ -28,19 +28,15 @@ def time_train_step(cfg: train.TrainConfig, steps: int = 10, n_data: int = 4096,
     data = jax.device_put(jnp.asarray(rng.uniform(-1, 1, (n_data, cfg.model.horizon, 7)), jnp.float32), repl)
     state = jax.device_put(train.init_state(cfg), repl)
     it = train.make_train_iteration(cfg, mesh)
-    t0 = time.perf_counter()
-    state, m = it(state, data)
-    jax.block_until_ready(m)
-    compile_s = time.perf_counter() - t0
-    times = []
-    for _ in range(steps):
-        t0 = time.perf_counter()
-        state, m = it(state, data)
-        jax.block_until_ready(m)
-        times.append(time.perf_counter() - t0)
-    med = float(np.median(times))
-    return {"batch": cfg.batch, "devices": mesh.devices.size, "compile_s": compile_s, "step_s_median": med,
-            "step_s_min": float(np.min(times)), "samples_per_s": cfg.batch / med, "loss": float(m["loss"])}
+    box = {"state": state}
+
+    def step():
+        box["state"], box["m"] = it(box["state"], data)
+        jax.block_until_ready(box["m"])
+
+    t = time_calls(step, steps, warmup=1)
+    return {"batch": cfg.batch, "devices": mesh.devices.size, "compile_s": t.first_s, "step_s_median": t.median_s,
+            "step_s_min": t.min_s, "samples_per_s": cfg.batch / t.median_s, "loss": float(box["m"]["loss"])}
 
 
 def make_chain(mcfg: model.UNetConfig, schedule: diffusion.Schedule, K: int, H: int = 50):
@@ -71,16 +67,9 @@ def time_reverse_chain(mcfg: model.UNetConfig, K: int = 500, T: int = 256, repea
         params = model.cast_params(params, model.DTYPES[mcfg.param_dtype])
     fn = make_chain(mcfg, schedule, K, mcfg.horizon)
     start, goal = jnp.full((7,), -0.5), jnp.full((7,), 0.5)
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(params, start, goal, jax.random.PRNGKey(1)))
-    compile_s = time.perf_counter() - t0
-    times = []
-    for r in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(params, start, goal, jax.random.PRNGKey(2 + r)))
-        times.append(time.perf_counter() - t0)
-    return {"K": K, "T": T, "compile_s": compile_s, "chain_s_median": float(np.median(times)),
-            "chain_s_min": float(np.min(times))}
+    keys = iter(jax.random.split(jax.random.PRNGKey(1), repeats + 1))  # a new key each call
+    t = time_calls(lambda: jax.block_until_ready(fn(params, start, goal, next(keys))), repeats, warmup=1)
+    return {"K": K, "T": T, "compile_s": t.first_s, "chain_s_median": t.median_s, "chain_s_min": t.min_s}
 
 
 def main(argv=None) -> int:
