@@ -37,12 +37,13 @@ def run(args) -> int:
     if args.name not in names:
         raise cli.InputError(f"bench: unknown benchmark {args.name!r}; found {names or 'none'} in {BENCH_DIR}")
     script = BENCH_DIR / f"bench_{args.name}.py"
-    argv0 = sys.argv
+    argv0, path0 = sys.argv, list(sys.path)
     sys.argv = [str(script)] + list(args.args)
+    sys.path.insert(0, str(BENCH_DIR))  # as `python benchmarks/bench_NAME.py` would: its helpers (timing.py) import
     try:
         runpy.run_path(str(script), run_name="__main__")
     except SystemExit as exc:  # the scripts end with sys.exit(main())
         return int(exc.code or 0) if not isinstance(exc.code, str) else 1
     finally:
-        sys.argv = argv0
+        sys.argv, sys.path[:] = argv0, path0
     return cli.EXIT_OK
