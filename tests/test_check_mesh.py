@@ -1,4 +1,5 @@
 """MeshChecker (MuJoCo CPU) against geometric constructions and pybullet closest points."""
+import pytest
 import numpy as np
 import pybullet as pb
 
@@ -124,3 +125,21 @@ def test_cylinder_size_is_radius_and_half_height():
     tall = make_scene(cylinders=[(base, 0.03, 0.70, IDQ)])  # top at p.z + 0.05: collides
     assert MeshChecker(short).config_report(panda.NEUTRAL[None])["env_free"][0]
     assert not MeshChecker(tall).config_report(panda.NEUTRAL[None])["env_free"][0]
+
+
+def test_config_valid_is_configs_valid_one_at_a_time():
+    """The experts' single-configuration query gives configs_valid's answer on free, colliding,
+    self-colliding, out-of-limit and NaN configurations."""
+    rng = np.random.default_rng(11)
+    scene = random_scene(rng, num_cuboids=12, num_cylinders=4)
+    mesh = MeshChecker(scene)
+    qs = random_configs(rng, 400)
+    qs[:40] += rng.uniform(-0.5, 0.5, (40, 7))  # some leave the joint box
+    qs[40] = np.nan
+    qs[41] = panda.JOINT_LIMITS[:, 1] + panda.JOINT_LIMIT_TOLERANCE / 2  # inside the tolerance
+    want = mesh.configs_valid(qs)
+    rep = mesh.config_report(qs)
+    assert want.sum() > 50 and (~rep["env_free"]).sum() > 50 and (~rep["within_limits"]).sum() > 10
+    assert [mesh.config_valid(q) for q in qs] == want.tolist()
+    with pytest.raises(ValueError, match="shape"):
+        mesh.config_valid(qs[:2])

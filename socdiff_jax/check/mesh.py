@@ -95,6 +95,9 @@ class MeshChecker:
         # Obstacles live in the world body (id 0); robot geoms in the link bodies.
         self._is_obstacle = [bool(b == 0) for b in self.model.geom_bodyid]
         self._qpos = self.data.qpos  # a view: writing it needs no attribute lookup per call
+        tol = panda.JOINT_LIMIT_TOLERANCE
+        self._lo = [float(x) - tol for x in panda.JOINT_LIMITS[:, 0]]
+        self._hi = [float(x) + tol for x in panda.JOINT_LIMITS[:, 1]]
 
     def _collide(self, q: np.ndarray):
         """One configuration -> (env_pair or None, self_pair or None)."""
@@ -139,6 +142,25 @@ class MeshChecker:
             "env_pair": env_pairs,
             "self_pair": self_pairs,
         }
+
+    def config_valid(self, q: np.ndarray) -> bool:
+        """One configuration (7,) -> `configs_valid`'s answer for it, without building a report.
+
+        The experts' planners ask this hundreds of thousands of times per shard (the sphere model's
+        rejections go to the meshes): the joint limits first, then one narrow phase, and any
+        penetrating contact (environment or self, the same pair filter) makes it invalid.
+        """
+        q = np.asarray(q, dtype=np.float64)
+        if q.shape != (panda.DOF,):
+            raise ValueError(f"config_valid: q must have shape ({panda.DOF},), got {q.shape}")
+        for x, lo, hi in zip(q.tolist(), self._lo, self._hi):
+            if not lo <= x <= hi:  # NaN fails too, as within_limits' comparisons do
+                return False
+        m, d = self.model, self.data
+        self._qpos[:] = q
+        _kinematics(m, d)
+        _collision(m, d)
+        return d.ncon == 0 or not bool(np.any(d.contact.dist < 0.0))
 
     def configs_valid(self, qs: np.ndarray) -> np.ndarray:
         """(N, 7) -> (N,) bool: env-free, self-free and within joint limits."""

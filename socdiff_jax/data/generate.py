@@ -205,7 +205,7 @@ class _ScenePy:
         if self.sphere.config_valid(q):
             return True
         self.counts["mesh"] += 1
-        return bool(self.mesh.configs_valid(q[None])[0])
+        return self.mesh.config_valid(q)
 
     def motion_valid(self, q0: np.ndarray, q1: np.ndarray, max_step: float) -> bool:
         # One numba call for the whole segment; only a rejected segment is re-checked point by point.
