@@ -22,5 +22,5 @@ taskset -c 0-3 timeout ${PLAN_S:-200} python3 benchmarks/bench_plan.py --set $TS
   --out $W/bench/plan_s7.json --sections latency --buckets 16 --n-latency 2 --repeats 2 --kernel pallas \
   --time-table 1,0 --tag s7 2>&1 | grep '^{\|Error' | cut -c1-300
 echo "plan done at $(elapsed) s"; pack > /dev/null
-HARVEST_NAME=trajectories_s7_speed_f16.npz; source benchmarks/device/harvest_data.sh
+HARVEST_NAME=trajectories_s7_speed.npz; source benchmarks/device/harvest_data.sh
 pack; echo "total $(elapsed) s"

@@ -29,5 +29,5 @@ BUDGET=${BUDGET:-560}; LEFT=$(( BUDGET - 45 - $(elapsed) )); echo "eval with $LE
   taskset -c 0-3 timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py /tmp/ship_pool $TS $W/eval_pool 1800 1 $LEFT dynamic \
   2>&1 | grep '^{\|limit\|Error' | cut -c1-700
 echo "eval done at $(elapsed) s"; pack > /dev/null
-[ -d /tmp/site/mujoco ] && { HARVEST_NAME=trajectories_s7_f16.npz; source benchmarks/device/harvest_data.sh; }
+[ -d /tmp/site/mujoco ] && { HARVEST_NAME=trajectories_s7.npz; source benchmarks/device/harvest_data.sh; }
 pack; echo "total $(elapsed) s"

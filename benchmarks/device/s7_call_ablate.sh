@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Device call "ablations" (#9: Tables 2 and 3, Table 1's guided baselines): each variant on the first problems of
+# the interleaved v1 Both set (the paper's Table 2 is on Both), SET_S seconds each (its compile included), with the
+# pool-trained model when this warm machine holds it (/tmp/ship_pool from s7_call_a.sh), else the shipped one.
+# The dynamic reference on the same problems, same key and order, is the eval folder of the same model.
+# Carry: .whl_core .devcarry/src .devcarry/franka_panda .devcarry/COMMIT
+# Env: VARIANTS (default Table 2's fixed starts and Table 3's x_t), SET_S (default 85), BUDGET (default 560).
+[ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
+source benchmarks/device/common.sh
+source benchmarks/device/start_datagen.sh
+M=$MODEL; [ -d /tmp/ship_pool ] && M=/tmp/ship_pool
+echo "model $M"
+BUDGET=${BUDGET:-560}; LEFT=$(( BUDGET - 40 - $(elapsed) ))
+SOCDIFF_SETS=${SETS:-both} SOCDIFF_SET_S=${SET_S:-85} SOCDIFF_KERNEL=pallas SOCDIFF_BUCKET=16 SOCDIFF_ORDER_BUCKET=16 \
+  SOCDIFF_INTERLEAVE=1 taskset -c 0-3 timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $M $TS \
+  $W/ablate 1800 1 $LEFT ${VARIANTS:-fixed:32 fixed:64 fixed:128 fixed:256 xt} 2>&1 | grep '^{\|limit\|Error' | cut -c1-600
+echo "ablate done at $(elapsed) s"; pack > /dev/null
+HARVEST_NAME=trajectories_s7_ablate.npz; source benchmarks/device/harvest_data.sh
+pack; echo "total $(elapsed) s"
