@@ -173,3 +173,25 @@ def test_hybrid_expert_option_selects_the_planned_expert(monkeypatch, tmp_path):
     assert "hybrid_expert" not in old and gen.GenerationConfig.from_json(old).hybrid_expert == "simple"
     with pytest.raises(ValueError, match="hybrid_expert"):
         gen.GenerationConfig(hybrid_expert="fabrics")
+
+
+def test_testsets_with_the_planned_hybrid_expert(tmp_path):
+    """`hybrid_expert="planned"` changes only the hybrid verdicts: the same seed gives the same
+    problems (global set equal to the simple build's), and the build records which expert decided."""
+    from socdiff_jax.data import testsets
+
+    kw = dict(seed=1, size=2, mix={"toy": 1}, time_limit=2.0, progress=False)
+    simple = testsets.build_testsets(tmp_path / "s", **kw)
+    planned = testsets.build_testsets(tmp_path / "p", hybrid_expert="planned", **kw)
+    assert planned["hybrid_expert"] == "planned" and simple["hybrid_expert"] == "simple"
+    a, b = testsets._read(tmp_path / "s" / "global.h5"), testsets._read(tmp_path / "p" / "global.h5")
+    for k in ("start", "goal", "goal_position", "cuboid_centers", "cylinder_centers", "global_solutions"):
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)  # the global set also stores hybrid columns
+    assert planned["hybrid"]["size"] >= 1
+    with h5py.File(tmp_path / "p" / "hybrid.h5", "r") as f:
+        from socdiff_jax.scene.io import right_gripper_pose
+
+        for traj, pos in zip(f["hybrid_solutions"][()], f["goal_position"][()]):
+            np.testing.assert_allclose(right_gripper_pose(traj[-1].astype(np.float64))[0], pos, atol=1e-4)
+    with pytest.raises(ValueError, match="hybrid_expert"):
+        testsets.build_testsets(tmp_path / "x", hybrid_expert="fabrics", **kw)

@@ -1,7 +1,7 @@
 """Test sets by M-pi-nets' rules, deterministic from a seed.
 
 - global: problems solved by the global expert;
-- hybrid: solved by the (simplified) hybrid expert, goal revised in hindsight;
+- hybrid: solved by the hybrid expert (v1: the simplified one), goal revised in hindsight;
 - both: hybrid-solved (revised goal) and global-solved.
 
 Each scene family's problems come from a generation run of that family alone (problem i is a
@@ -80,7 +80,8 @@ def _write_set(dest: pathlib.Path, arrays: dict, name: str, seed: int) -> None:
 
 
 def build_testsets(out, *, seed: int = 0, size: int = 1800, workers: int = 1, time_limit: float = 15.0,
-                   mix: dict | None = None, attempt_factor: float = 1.5, progress: bool = True) -> dict:
+                   mix: dict | None = None, attempt_factor: float = 1.5, progress: bool = True,
+                   hybrid_expert: str = "simple") -> dict:
     """Build the global / hybrid / both sets (M-pi-nets' rules) and write `checksums.json`.
 
     Per family, one generation run (both experts on every problem) of ceil(count x attempt_factor)
@@ -89,6 +90,11 @@ def build_testsets(out, *, seed: int = 0, size: int = 1800, workers: int = 1, ti
     to the FK of its last configuration; both = hybrid-solved (revised goal) and global-solved
     (our global expert solved the original goal configuration, not the revised one).
     A set with fewer problems than asked reports the shortfall.
+
+    hybrid_expert: `GenerationConfig.hybrid_expert`: "simple" built v1 (its cubby and dresser
+    shortfall: both 1,108, hybrid 1,111 of 1,800); "planned" (OMPL for the floating gripper, then
+    DLS IK with obstacle repulsion) solves about twice as many. With the same seed the problems are
+    the same (problem i is a function of seed, family and i), so only the hybrid verdicts differ.
     """
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -99,6 +105,7 @@ def build_testsets(out, *, seed: int = 0, size: int = 1800, workers: int = 1, ti
         cfg = gen.GenerationConfig(
             scenes=(scene,), n=int(np.ceil(count * attempt_factor)) + 2, seed=seed * 1000 + j,
             shard_size=25, expert=GlobalExpertConfig(time_limit=time_limit), hybrid=True,
+            hybrid_expert=hybrid_expert,
         )
         run_dir = out / "runs" / scene
         gen.generate(cfg, run_dir, workers=workers, progress=progress)
@@ -114,7 +121,7 @@ def build_testsets(out, *, seed: int = 0, size: int = 1800, workers: int = 1, ti
             for k, v in sel.items():
                 parts[name].setdefault(k, []).append(v)
             report[name][scene] = {"wanted": count, "kept": int(len(idx)), "attempted": cfg.n}
-    result: dict = {"seed": seed, "size": size, "counts": counts}
+    result: dict = {"seed": seed, "size": size, "counts": counts, "hybrid_expert": hybrid_expert}
     checksums = {}
     for name in RULES:
         arrays = {k: np.concatenate(v) for k, v in parts[name].items()}
