@@ -92,7 +92,13 @@ class GuidanceConfig:
       recompute_eps: recompute eps on the guided x_t before the reverse step (static).
       variance: "posterior" (beta tilde) or "beta" (static).
       clip_x0: clip x0_hat to [clip_lo, clip_hi] in model space before use (static; default off).
-      clip_lo, clip_hi: clipping box for clip_x0 (model space).
+      clip_lo, clip_hi: clipping box for clip_x0 and clip_xt (model space).
+      clip_xt: with on="xt", evaluate the cost and its gradient at x_t clipped to [clip_lo, clip_hi]
+        (EDMP's convention: its sampler clips the interior waypoints to the joint limits before each
+        guide's gradient and applies that gradient to the unclipped x_t) (static; default off). The
+        step itself is not clipped. Without it a noisy x_t far outside the joint box sees the cost
+        of a configuration the robot cannot take (session 7, H100: on="xt" solved 13 of 48 Both
+        problems, none of 27 tabletop ones, every failure outside the joint limits).
       grad_clip: per-sample max norm of g in model space; 0 disables (static).
       min_detect_steps: the detector may fire only at t <= T - min_detect_steps (static;
         default 1: never at the very first step t = T, where |U~_T - U~_{T+1}| =
@@ -125,6 +131,7 @@ class GuidanceConfig:
     clip_x0: bool = struct.field(pytree_node=False, default=False)
     clip_lo: float = struct.field(pytree_node=False, default=-1.0)
     clip_hi: float = struct.field(pytree_node=False, default=1.0)
+    clip_xt: bool = struct.field(pytree_node=False, default=False)
     grad_clip: float = struct.field(pytree_node=False, default=0.0)
     min_detect_steps: int = struct.field(pytree_node=False, default=1)
     min_start_step: int = struct.field(pytree_node=False, default=0)
@@ -142,6 +149,8 @@ class GuidanceConfig:
             raise ValueError(f"GuidanceConfig.epsilon_scale must be 'ema' or 'K', got {self.epsilon_scale!r}")
         if not (self.mode in ("sum", "ensemble") or self.mode.startswith("single:")):
             raise ValueError(f"GuidanceConfig.mode must be 'sum', 'single:<i>' or 'ensemble', got {self.mode!r}")
+        if self.clip_xt and self.on != "xt":
+            raise ValueError("GuidanceConfig.clip_xt clips x_t for the guidance gradient, so it needs on='xt'")
         if not (isinstance(self.steps_per_iteration, int) and self.steps_per_iteration >= 1):
             raise ValueError(f"GuidanceConfig.steps_per_iteration must be an int >= 1, got {self.steps_per_iteration!r}")
 
@@ -286,7 +295,8 @@ class _Chain:
         with jax.named_scope("guide"):
             x0 = self.x0(x, eps, t)
             if cfg.on == "xt":
-                _, g = self._guide_value_grad(x, t)
+                xg = jnp.clip(x, cfg.clip_lo, cfg.clip_hi) if cfg.clip_xt else x
+                _, g = self._guide_value_grad(xg, t)
                 J = self.costs(x0, t)
             elif cfg.grad_through_denoiser:
                 gi = self.guide_index
@@ -593,3 +603,42 @@ def replay_start(u_from_T, cfg: GuidanceConfig, T: int) -> int:
             return t
         ema_prev = ema
     return 0
+
+
+def variant(name: str, K: int = 500) -> GuidanceConfig:
+    """The GuidanceConfig of a named ablation or baseline variant, as the evaluation sweeps name them.
+
+    Base names: "dynamic" (the paper's method: guidance on x0_hat from the detected start), "off"
+    (unguided), "fixed:S" (guidance at t <= S), "xt" (guidance on x_t, dynamic start), "xt:S" (on x_t
+    from a fixed start S, MPD-style), "ensemble" (EDMP-style: each slice of samples guided by one
+    guide), "single:I" (guide I only). Modifiers, each "+"-joined: "clip" (x0_hat clipped to the
+    joint box), "gclip:X" (per-sample gradient norm capped at X), "xtclip" (with x_t guidance, the
+    gradient taken at x_t clipped to the joint box, EDMP's convention). E.g. "dynamic+clip",
+    "fixed:64+gclip:1", "xt+xtclip".
+    """
+    base, *mods = name.split("+")
+    if base == "dynamic":
+        cfg = GuidanceConfig(K=K)
+    elif base == "off":
+        cfg = GuidanceConfig(K=K, start="off")
+    elif base == "xt":
+        cfg = GuidanceConfig(K=K, on="xt")
+    elif base == "ensemble":
+        cfg = GuidanceConfig(K=K, mode="ensemble")
+    elif base.startswith(("fixed:", "xt:")) and base.split(":", 1)[1].isdigit():
+        cfg = GuidanceConfig(K=K, start=int(base.split(":", 1)[1]), on="xt" if base.startswith("xt:") else "x0")
+    elif base.startswith("single:"):
+        cfg = GuidanceConfig(K=K, mode=base)
+    else:
+        raise ValueError(f"unknown guidance variant {base!r} in {name!r} (dynamic, off, fixed:S, xt, xt:S, "
+                         "ensemble, single:I)")
+    for m in mods:
+        if m == "clip":
+            cfg = cfg.replace(clip_x0=True)
+        elif m == "xtclip":
+            cfg = cfg.replace(clip_xt=True)
+        elif m.startswith("gclip:"):
+            cfg = cfg.replace(grad_clip=float(m.split(":", 1)[1]))
+        else:
+            raise ValueError(f"unknown variant modifier {m!r} in {name!r} (clip, xtclip, gclip:X)")
+    return cfg

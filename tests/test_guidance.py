@@ -432,3 +432,36 @@ def test_steps_per_iteration_gives_the_same_chain(n):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     with pytest.raises(ValueError, match="steps_per_iteration"):
         G.GuidanceConfig(steps_per_iteration=0)
+
+
+def test_clip_xt_takes_the_gradient_at_the_clipped_state():
+    """on="xt" with clip_xt: the gradient of J is evaluated at x_t clipped to the box (EDMP's
+    convention) and only the interior rows are guided; without it, at x_t itself."""
+    Hh, D = 6, 2
+    x = jnp.linspace(-2.5, 2.5, 2 * Hh * D, dtype=jnp.float32).reshape(2, Hh, D)
+    quad = lambda q, t: jnp.sum(q**2)  # gradient 2 q
+    interior = np.ones((Hh, 1), np.float32)
+    interior[[0, -1]] = 0.0
+    for clip_xt, at in ((False, x), (True, jnp.clip(x, -1.0, 1.0))):
+        cfg = G.GuidanceConfig(K=2, on="xt", clip_xt=clip_xt)
+        chain = G._Chain(lambda xx, tt: jnp.zeros_like(xx), quad, SCHED, cfg, None, None, SCHED.T)
+        g, _ = chain.guidance(x, jnp.zeros_like(x), jnp.asarray(10, jnp.int32))
+        np.testing.assert_allclose(np.asarray(g), 2 * np.asarray(at) * interior[None], rtol=1e-6)
+    with pytest.raises(ValueError, match="clip_xt"):
+        G.GuidanceConfig(clip_xt=True)  # on="x0"
+
+
+def test_named_variants():
+    V = G.variant
+    assert V("dynamic", K=8) == G.GuidanceConfig(K=8)
+    assert V("off", K=8).start == "off"
+    assert V("fixed:64", K=8) == G.GuidanceConfig(K=8, start=64)
+    assert V("xt:128", K=8) == G.GuidanceConfig(K=8, on="xt", start=128)
+    assert V("xt+xtclip", K=8) == G.GuidanceConfig(K=8, on="xt", clip_xt=True)
+    assert V("ensemble", K=24).mode == "ensemble" and V("single:3", K=8).mode == "single:3"
+    assert V("fixed:32+clip+gclip:1.5", K=8) == G.GuidanceConfig(K=8, start=32, clip_x0=True, grad_clip=1.5)
+    for bad in ("dynamc", "fixed:x", "dynamic+clipp"):
+        with pytest.raises(ValueError, match="variant"):
+            V(bad)
+    with pytest.raises(ValueError, match="clip_xt"):
+        V("dynamic+xtclip")

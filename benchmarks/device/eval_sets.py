@@ -3,7 +3,8 @@
 Usage: python3 benchmarks/device/eval_sets.py MODEL_DIR TESTSETS_DIR OUT_DIR N CHUNK TIME_LIMIT_S [variant ...]
 variant: dynamic (the paper's method, default), off (unguided), fixed:S, xt (guidance on x_t, dynamic
 start), xt:S (on x_t from a fixed start S, MPD-style), ensemble (EDMP-style), single:I (guide I only),
-each optionally with +clip (clip x0_hat to the joint box) and +gclip:X (per-sample gradient norm cap);
+each optionally with +clip (clip x0_hat to the joint box), +gclip:X (per-sample gradient norm cap) and, with xt,
++xtclip (the cost's gradient taken at x_t clipped to the joint box, EDMP's convention);
 a suffix @DTYPE (e.g. dynamic@float32) runs the U-Net in that compute dtype instead of the model's.
 N problems are spread evenly over each set (its scene mix kept). Env: SOCDIFF_EVAL_K, SOCDIFF_BUCKET,
 SOCDIFF_SETS (comma list, default both,global,hybrid), SOCDIFF_KERNEL (CostConfig.kernel), SOCDIFF_ORDER_BUCKET, SOCDIFF_INTERLEAVE (1: evaluate(interleave=True)), SOCDIFF_SET_S (seconds per set).
@@ -35,34 +36,8 @@ SET_S_LIST = [float(x) for x in os.environ.get("SOCDIFF_SET_S_LIST", "").split("
 
 
 def gcfg(variant: str) -> guidance.GuidanceConfig:
-    """The variant's GuidanceConfig; "+clip" (clip_x0 to the joint box) and "+gclip:X" (grad_clip X)
-    modify any base, e.g. dynamic+clip, fixed:64+gclip:1."""
-    base, *mods = variant.split("+")
-    cfg = _gcfg_base(base)
-    for m in mods:
-        if m == "clip":
-            cfg = cfg.replace(clip_x0=True)
-        elif m.startswith("gclip:"):
-            cfg = cfg.replace(grad_clip=float(m.split(":")[1]))
-        else:
-            raise ValueError(f"unknown variant modifier {m!r} in {variant!r}")
-    return cfg
-
-
-def _gcfg_base(variant: str) -> guidance.GuidanceConfig:
-    if variant == "off":
-        return guidance.GuidanceConfig(K=K, start="off")
-    if variant.startswith("fixed:"):
-        return guidance.GuidanceConfig(K=K, start=int(variant.split(":")[1]))
-    if variant == "xt":
-        return guidance.GuidanceConfig(K=K, on="xt")
-    if variant.startswith("xt:"):  # guidance on x_t from a fixed start (MPD-style)
-        return guidance.GuidanceConfig(K=K, on="xt", start=int(variant.split(":")[1]))
-    if variant == "ensemble":
-        return guidance.GuidanceConfig(K=K, mode="ensemble")
-    if variant.startswith("single:"):  # one guide's cost only, e.g. single:0
-        return guidance.GuidanceConfig(K=K, mode=variant)
-    return guidance.GuidanceConfig(K=K)
+    """The variant's GuidanceConfig (`guidance.variant`: e.g. dynamic, fixed:64+gclip:1, xt+xtclip)."""
+    return guidance.variant(variant, K=K)
 
 
 def main() -> int:
