@@ -29,6 +29,13 @@ def _set_label(meta: dict) -> str:
     return "the pilot sets in `data/testsets/pilot/`"
 
 
+#: Which model each evaluation folder planned with, where its folder name does not say.
+_MODEL_NOTES = {
+    "eval_h100_s7_pool_20261214": " (trained on the 105,912-trajectory pool; the shipped default since session 7)",
+    "eval_h200_s5_20261213": " (trained on 12,367 trajectories; the shipped default of sessions 3-6)",
+    "eval_h200_s4_20261213": " (trained on 12,367 trajectories; the shipped default of sessions 3-6)",
+}
+
 #: Runs whose scored problems are not a fair sample of their set, and why (found after the fact).
 _BIAS_NOTES = {
     "eval_h200_s4_20261213": (
@@ -40,7 +47,14 @@ _BIAS_NOTES = {
 
 def eval_section() -> list[str]:
     out = []
-    for run in sorted(RES.glob("eval_*"), reverse=True):  # newest first
+    def newest(folder):  # the date of its first summary (folder names do not sort by date)
+        for f in sorted(folder.rglob("summary.json")):
+            return str(_load(f).get("date", ""))
+        return ""
+
+    for folder in sorted(RES.glob("eval_*"), key=lambda f: (newest(f), f.name), reverse=True):  # newest first
+        # the one-variant layout (<set>/summary.json) or eval_sets.py's (<variant>/<set>/...): its dynamic rows
+        run = folder / "dynamic" if (folder / "dynamic").is_dir() else folder
         sets = [s for s in ("global", "both", "hybrid") if (run / s / "summary.json").is_file()]
         if not sets:
             continue
@@ -57,15 +71,15 @@ def eval_section() -> list[str]:
                      f"of {first.get('chunk')} until the call's time limit")
         else:
             order = "the first problems of each set by index"
-        order += _BIAS_NOTES.get(run.name, "")
+        order += _BIAS_NOTES.get(folder.name, "")
         commit = f"commit {first['commit']}"
-        if (run / "PROVENANCE.md").is_file():  # planned over several calls and commits
-            commit += f" (the last call's; `{run.name}/PROVENANCE.md` says which commit planned which chunks)"
+        if (folder / "PROVENANCE.md").is_file():  # planned over several calls and commits, or which model
+            commit += f" (`{folder.name}/PROVENANCE.md` says which commit and model planned which chunks)"
         model = pathlib.Path(str(meta.get("model_dir", ""))).name
-        out += [f"### Success on our test sets ({run.name})", "",
+        out += [f"### Success on our test sets ({folder.name})", "",
                 f"Card {first['card']}, {first['date']}, {commit}; K = {meta.get('k')}, T = 256, "
                 f"dynamic start, guidance on the predicted trajectory; model `{model}`"
-                f"{' (the shipped default)' if model in ('default_model', 'ship_adam') else ''}; cost kernel "
+                f"{_MODEL_NOTES.get(folder.name, '')}; cost kernel "
                 f"{meta.get('cost_kernel', 'xla')}. Problems: {_set_label(meta)}, "
                 + order + ".", "",
                 "| set | n | success, paper's criterion % | success, M-pi-nets' criterion % | env coll. % | self coll. % "
@@ -82,10 +96,29 @@ def eval_section() -> list[str]:
             for scene, o in sorted(summ[s]["by_scene_type"].items()):
                 out.append(f"| {s} | {scene} | {o['n']} | {o['success_paper_pct']:.1f} | {o['success_mpinets_pct']:.1f} |")
         out.append("")
-        fig = run / "figure1_start_steps.png"
+        fig = folder / "figure1_start_steps.png"
         if fig.is_file():
             out += ["Chosen guidance start steps per scene type (the paper's Figure 1, with our data; "
                     "`experiments/figure1_start_steps.py`):", "", f"![start steps]({fig.relative_to(ROOT)})", ""]
+    return out
+
+
+def paired_section() -> list[str]:
+    """Two planners on the same problems (experiments/paired_compare.py): the overall rows of each comparison."""
+    out = []
+    for folder in sorted(RES.glob("paired_*")):
+        d = _load(folder / "paired.json")
+        a, b = d["a_label"], d["b_label"]
+        out += [f"### {a} against {b} on the same problems (`{folder.relative_to(ROOT)}/paired.md`, by scene type there)", "",
+                f"From `{d['a']}` ({a}) and `{d['b']}` ({b}), matched by problem digest; p: exact two-sided McNemar "
+                "test on the problems only one of them solved.", "",
+                f"| set | criterion | paired n | {a} % | {b} % | only {a} | only {b} | p |", "|---|---|---|---|---|---|---|---|"]
+        for name, r in d["sets"].items():
+            for key in ("success_paper", "success_mpinets"):
+                c = r[key]
+                out.append(f"| {name} | {key.removeprefix('success_')} | {c['n']} | {c['a_pct']:.1f} | {c['b_pct']:.1f} | "
+                           f"{c['only_a']} | {c['only_b']} | {c['mcnemar_p']:.3g} |")
+        out.append("")
     return out
 
 
@@ -382,7 +415,7 @@ def main() -> int:
              "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
              "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
              "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
-    lines += eval_section() + tables_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
+    lines += eval_section() + paired_section() + tables_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
     text = "\n".join(lines).rstrip() + "\n"
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"
