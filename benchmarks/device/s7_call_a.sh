@@ -2,7 +2,7 @@
 # Device call A of session 7: train on the pool (s7_call_train.sh's first half: no wheels, the pool carried), then,
 # on the same machine while the call's time lasts, s7_call_speed.sh's cost rows (session 6's FK multiply-adds and
 # the AABBs' closed-form gradient against the code they replaced; JAX only, so no wheels are needed).
-# Carry: .devcarry/src .devcarry/franka_panda .devcarry/COMMIT .devdata/pool_s6.npz
+# Carry: .devcarry/src .devcarry/franka_panda .devcarry/COMMIT .devdata/pool_s7.npz (or POOL=pool_s6.npz with that file)
 # Results: $OUT/model_pool.tgz and $OUT/results.tgz (run_pool/, logs/, bench/parts_s7_*.json).
 LIMIT=${LIMIT:-560}
 T0=$(date +%s)

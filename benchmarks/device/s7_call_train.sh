@@ -15,7 +15,7 @@ source benchmarks/device/common.sh
 if [ -z "${NO_WHEELS:-}" ] || [ -d /tmp/site/trimesh ]; then source benchmarks/device/start_datagen.sh
 else ROOT=$PWD; export PYTHONPATH=$ROOT/.devcarry/src; cd .devcarry/src; TS=$ROOT/data/testsets/v1; fi
 if [ -z "${SKIP_TRAIN:-}" ]; then
-  python3 benchmarks/device/prep_data.py /tmp/train.npy $ROOT/.devdata/pool_s6.npz 2>&1 | tail -1
+  python3 benchmarks/device/prep_data.py /tmp/train.npy $ROOT/.devdata/${POOL:-pool_s7.npz} 2>&1 | tail -1
   taskset -c 0-3 python3 -m socdiff_jax train --data /tmp/train.npy --out /tmp/run_pool --optimizer adam --lr 0.001 \
     --dtype bfloat16 --time-limit ${TRAIN_S:-330} --quiet > "$W/logs/train_pool.log" 2>&1
   tail -4 "$W/logs/train_pool.log"; mkdir -p "$W/run_pool"
