@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # Device call "train on the pool" (#6, #8, #9): the full recipe (Adam lr 1e-3, bf16 compute, 2,500 steps at
-# batch 16,384) on the whole verified pool (.devdata/pool_s6.npz: 105,912 trajectories, the compact archive of
+# batch 16,384) on the whole verified pool (.devdata/pool_s7.npz: 118,061 trajectories, POOL=... for another; the compact archive of
 # socdiff_jax.data.archive, 18 MB), exported as bf16 and returned ($OUT/model_pool.tgz); then, as time allows,
 # the new model on the first chunks of the interleaved v1 sets (the same problems, in the same order, as the
 # shipped model's eval_h200_s5_20261213 folder: a paired comparison, one point of the data-size curve at
 # 105,912 against the shipped model's 12,367). Starts the background data generator (its seed in logs/datagen_seed.txt).
 # Carry (the pool and the wheels together exceed 64 MiB with the 25.7 MiB tree):
-#   call 1, train:  .devcarry/src .devcarry/franka_panda .devcarry/COMMIT .devdata/pool_s6.npz   (about 45 MiB)
+#   call 1, train:  .devcarry/src .devcarry/franka_panda .devcarry/COMMIT .devdata/pool_s7.npz   (about 50 MB)
 #   call 2 on the warm machine, evaluate (SKIP_TRAIN=1): .whl_core .devcarry/src .devcarry/franka_panda .devcarry/COMMIT
 # Without wheels the call trains only (no MuJoCo for the final check, no OMPL for the data generator).
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
