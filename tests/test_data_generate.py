@@ -195,3 +195,18 @@ def test_testsets_with_the_planned_hybrid_expert(tmp_path):
             np.testing.assert_allclose(right_gripper_pose(traj[-1].astype(np.float64))[0], pos, atol=1e-4)
     with pytest.raises(ValueError, match="hybrid_expert"):
         testsets.build_testsets(tmp_path / "x", hybrid_expert="fabrics", **kw)
+
+
+def test_testsets_stop_a_family_once_every_set_is_full(tmp_path):
+    """The attempt factor is a cap: the builder runs a family's shards in rounds and stops once every
+    rule has its count, so a generous factor gives the same sets (checksums) as a tight one."""
+    from socdiff_jax.data import testsets
+
+    kw = dict(seed=1, size=2, mix={"toy": 1}, time_limit=2.0, progress=False, shard_size=1)
+    tight = testsets.build_testsets(tmp_path / "t", attempt_factor=1.5, **kw)
+    loose = testsets.build_testsets(tmp_path / "l", attempt_factor=20.0, **kw)
+    for name in ("global", "hybrid", "both"):
+        assert tight[name]["checksum"] == loose[name]["checksum"], name
+    per = loose["global"]["per_scene"]["toy"]
+    assert per["attempt_cap"] == 42 and per["attempted"] < per["attempt_cap"]
+    assert len(list((tmp_path / "l" / "runs" / "toy" / "shards").glob("*.h5"))) == per["attempted"]

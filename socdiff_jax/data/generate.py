@@ -454,8 +454,13 @@ def _run_shard_star(args):
     return summary
 
 
-def generate(cfg: GenerationConfig, out, *, workers: int = 1, progress: bool = True, shard_delay: float = 0.0) -> dict:
-    """Run (or resume) a generation into `out`; returns the data card dict."""
+def generate(cfg: GenerationConfig, out, *, workers: int = 1, progress: bool = True, shard_delay: float = 0.0,
+             shards: range | None = None) -> dict:
+    """Run (or resume) a generation into `out`; returns the data card dict.
+
+    shards: only these shard indices (default all); the others stay to a later call with the same
+    configuration (the test-set builder runs a family's shards in rounds and stops once it has enough).
+    """
     import multiprocessing as mp
 
     from tqdm import tqdm
@@ -480,9 +485,11 @@ def generate(cfg: GenerationConfig, out, *, workers: int = 1, progress: bool = T
         tmp.write_text(json.dumps(cfg.to_json(), indent=1))
         os.replace(tmp, cfg_path)
     ranges = shard_ranges(cfg.n, cfg.shard_size)
-    todo = [k for k in range(len(ranges)) if read_shard_summary(shard_path(out, k)) is None]
-    bar = tqdm(total=len(ranges), initial=len(ranges) - len(todo), unit="shard", disable=not progress,
-               desc="experts")
+    wanted = range(len(ranges)) if shards is None else [k for k in shards if 0 <= k < len(ranges)]
+    todo = [k for k in wanted if read_shard_summary(shard_path(out, k)) is None]
+    bar = tqdm(total=len(wanted), initial=len(wanted) - len(todo), unit="shard", disable=not progress,
+               desc="experts" if shards is None else f"experts (shards {wanted[0] if wanted else 0}-"
+                                                      f"{wanted[-1] if wanted else 0} of {len(ranges)})")
     if todo:
         if workers <= 1:
             for k in todo:

@@ -79,9 +79,36 @@ def _write_set(dest: pathlib.Path, arrays: dict, name: str, seed: int) -> None:
     os.replace(tmp, dest)
 
 
+def _prefix_counts(run_dir: pathlib.Path, num_shards: int) -> tuple[int, dict]:
+    """(shards done from index 0 without a gap, {rule: problems in them that satisfy it})."""
+    import h5py
+
+    counts = {name: 0 for name in RULES}
+    k = 0
+    while k < num_shards and gen.read_shard_summary(gen.shard_path(run_dir, k)) is not None:
+        with h5py.File(gen.shard_path(run_dir, k), "r") as f:
+            g, h = np.asarray(f["global_success"], bool), np.asarray(f["hybrid_success"], bool)
+        for name, m in (("global", g), ("hybrid", h), ("both", g & h)):
+            counts[name] += int(m.sum())
+        k += 1
+    return k, counts
+
+
+def _generate_until_enough(cfg, run_dir: pathlib.Path, count: int, *, workers: int, progress: bool) -> None:
+    """Run the family's shards in rounds of max(4, 2 x workers), in index order, until the shards done
+    from index 0 hold `count` problems of every rule (or all cfg.n problems are done)."""
+    num = len(gen.shard_ranges(cfg.n, cfg.shard_size))
+    step = max(4, 2 * workers)
+    while True:
+        done, counts = _prefix_counts(run_dir, num)
+        if done >= num or min(counts.values()) >= count:
+            return
+        gen.generate(cfg, run_dir, workers=workers, progress=progress, shards=range(done, min(num, done + step)))
+
+
 def build_testsets(out, *, seed: int = 0, size: int = 1800, workers: int = 1, time_limit: float = 15.0,
                    mix: dict | None = None, attempt_factor: float = 1.5, progress: bool = True,
-                   hybrid_expert: str = "simple") -> dict:
+                   hybrid_expert: str = "simple", shard_size: int = 25) -> dict:
     """Build the global / hybrid / both sets (M-pi-nets' rules) and write `checksums.json`.
 
     Per family, one generation run (both experts on every problem) of ceil(count x attempt_factor)
@@ -89,7 +116,9 @@ def build_testsets(out, *, seed: int = 0, size: int = 1800, workers: int = 1, ti
     global = the global expert solved it; hybrid = the hybrid expert solved it, goal pose revised
     to the FK of its last configuration; both = hybrid-solved (revised goal) and global-solved
     (our global expert solved the original goal configuration, not the revised one).
-    A set with fewer problems than asked reports the shortfall.
+    A set with fewer problems than asked reports the shortfall. The attempts are a cap: a family's
+    shards run in rounds (in index order) and stop once the problems done hold `count` of every set's
+    rule, so the sets do not depend on the attempt factor once it is large enough (test).
 
     hybrid_expert: `GenerationConfig.hybrid_expert`: "simple" built v1 (its cubby and dresser
     shortfall: both 1,108, hybrid 1,111 of 1,800); "planned" (OMPL for the floating gripper, then
@@ -104,11 +133,11 @@ def build_testsets(out, *, seed: int = 0, size: int = 1800, workers: int = 1, ti
     for j, (scene, count) in enumerate(counts.items()):
         cfg = gen.GenerationConfig(
             scenes=(scene,), n=int(np.ceil(count * attempt_factor)) + 2, seed=seed * 1000 + j,
-            shard_size=25, expert=GlobalExpertConfig(time_limit=time_limit), hybrid=True,
+            shard_size=shard_size, expert=GlobalExpertConfig(time_limit=time_limit), hybrid=True,
             hybrid_expert=hybrid_expert,
         )
         run_dir = out / "runs" / scene
-        gen.generate(cfg, run_dir, workers=workers, progress=progress)
+        _generate_until_enough(cfg, run_dir, count, workers=workers, progress=progress)
         data = _read(gen.merge(run_dir))
         data["both_success"] = data["global_success"] & data["hybrid_success"]
         for name, (mask_key, revise) in RULES.items():
@@ -120,7 +149,8 @@ def build_testsets(out, *, seed: int = 0, size: int = 1800, workers: int = 1, ti
                 sel["goal_quaternion"] = sel["hybrid_goal_quaternion"]
             for k, v in sel.items():
                 parts[name].setdefault(k, []).append(v)
-            report[name][scene] = {"wanted": count, "kept": int(len(idx)), "attempted": cfg.n}
+            report[name][scene] = {"wanted": count, "kept": int(len(idx)), "attempted": int(len(data["start"])),
+                                   "attempt_cap": cfg.n}
     result: dict = {"seed": seed, "size": size, "counts": counts, "hybrid_expert": hybrid_expert}
     checksums = {}
     for name in RULES:
