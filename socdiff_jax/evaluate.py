@@ -158,10 +158,15 @@ def load_testset(path, *, use_goal_q: bool = False) -> list:
                 raise InputError(f"{path}: field '{k}': missing dataset")
         a = {k: f[k][()] for k in f}
         rule = f.attrs.get("rule", "")
+        side = f.attrs.get("solutions_file")
         scene_names = json.loads(f.attrs["scene_types"]) if "scene_types" in f.attrs else list(SCENE_TYPES)
         problem_names = json.loads(f.attrs["problem_types"]) if "problem_types" in f.attrs else list(PROBLEM_TYPES)
     revised = rule in ("hybrid", "both")
     sol_key = "hybrid_solutions" if revised else "global_solutions"
+    if use_goal_q and side and sol_key not in a:  # solutions kept beside the file (testsets' "archive")
+        from socdiff_jax.data import archive
+
+        a.update(archive.load(path.with_name(str(side))))
     specs = []
     for i in range(a["start"].shape[0]):
         si, pi = int(a["scene_type"][i]), int(a["problem_type"][i])

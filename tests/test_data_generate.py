@@ -210,3 +210,33 @@ def test_testsets_stop_a_family_once_every_set_is_full(tmp_path):
     per = loose["global"]["per_scene"]["toy"]
     assert per["attempt_cap"] == 42 and per["attempted"] < per["attempt_cap"]
     assert len(list((tmp_path / "l" / "runs" / "toy" / "shards").glob("*.h5"))) == per["attempted"]
+
+
+def test_testsets_with_solutions_in_an_archive(tmp_path):
+    """solutions="archive": the set files hold no solution arrays, the compact archive beside each does
+    (1e-3 rad steps); the checksum covers both, evaluation loads the problems, and the hindsight goal
+    configuration comes from the archive."""
+    from socdiff_jax import evaluate as ev
+    from socdiff_jax.commands import view
+    from socdiff_jax.data import testsets
+
+    kw = dict(seed=1, size=2, mix={"toy": 1}, time_limit=2.0, progress=False)
+    inline = testsets.build_testsets(tmp_path / "i", **kw)
+    arch = testsets.build_testsets(tmp_path / "a", solutions="archive", **kw)
+    assert arch["solutions"] == "archive" and testsets.verify_checksums(tmp_path / "a") == {
+        "global": True, "hybrid": True, "both": True}
+    for name in ("global", "hybrid", "both"):
+        with h5py.File(tmp_path / "a" / f"{name}.h5", "r") as f:
+            assert "global_solutions" not in f and f.attrs["solutions_file"] == f"{name}_solutions.npz"
+        a, b = testsets.read_set(tmp_path / "i" / f"{name}.h5"), testsets.read_set(tmp_path / "a" / f"{name}.h5")
+        assert set(a) == set(b)
+        np.testing.assert_allclose(b["hybrid_solutions"], a["hybrid_solutions"], atol=5.1e-4)
+        np.testing.assert_array_equal(b["start"], a["start"])
+    specs = ev.load_testset(tmp_path / "a" / "hybrid.h5", use_goal_q=True)
+    want = testsets.read_set(tmp_path / "a" / "hybrid.h5")["hybrid_solutions"][:, -1]
+    np.testing.assert_allclose([s.goal_q for s in specs], want, atol=1e-6)
+    first = testsets.read_set(tmp_path / "a" / "hybrid.h5")["hybrid_solutions"][0]
+    np.testing.assert_allclose(view.expert_trajectory(str(tmp_path / "a" / "hybrid.h5"), 0), first, atol=1e-6)
+    assert inline["solutions"] == "inline"
+    with pytest.raises(ValueError, match="solutions"):
+        testsets.build_testsets(tmp_path / "x", solutions="zip", **kw)

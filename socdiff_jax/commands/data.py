@@ -43,6 +43,9 @@ def register(parser: argparse.ArgumentParser) -> None:
     t.add_argument("--hybrid-expert", default="simple", choices=("simple", "planned"),
                    help="hybrid expert deciding the hybrid and both sets: simple built v1; planned fills "
                         "more of them in cubbies and drawers (same problems for the same seed)")
+    t.add_argument("--solutions", default="inline", choices=("inline", "archive"),
+                   help="expert solutions inside each set file as float32 (v1) or beside it as a compact archive "
+                        "(1e-3 rad steps, about a tenth of the size)")
     t.add_argument("--scenes", default=None, help=argparse.SUPPRESS)  # tests: e.g. "toy"
     t.set_defaults(func=run_testsets)
     v = sub.add_parser("verify", help="mesh-check every stored trajectory against its own stored obstacles")
@@ -98,7 +101,8 @@ def run_testsets(args) -> int:
     mix = None if args.scenes is None else {s: 1 for s in args.scenes.split(",")}
     result = testsets.build_testsets(args.out, seed=args.seed, size=args.size, workers=args.workers,
                                      time_limit=args.time_limit, mix=mix,
-                                     attempt_factor=args.attempt_factor, hybrid_expert=args.hybrid_expert)
+                                     attempt_factor=args.attempt_factor, hybrid_expert=args.hybrid_expert,
+                                     solutions=args.solutions)
     print(json.dumps(result))
     return 0
 

@@ -37,7 +37,7 @@ def _is_testset(path) -> bool:
 
     try:
         with h5py.File(path, "r") as f:
-            return "start" in f and ("global_solutions" in f or "hybrid_solutions" in f)
+            return "start" in f and ("global_solutions" in f or "hybrid_solutions" in f or "solutions_file" in f.attrs)
     except OSError:
         return False
 
@@ -71,13 +71,16 @@ def expert_trajectory(path: str, index: int):
 
     if not _is_testset(path):
         raise InputError(f"{path}: --expert needs a test-set HDF5 file (with global_solutions)")
+    from socdiff_jax.data.testsets import read_set
+
     with h5py.File(path, "r") as f:
         key = "hybrid_solutions" if f.attrs.get("rule", "") in ("hybrid", "both") else "global_solutions"
-        if key not in f:
-            raise InputError(f"{path}: field '{key}': missing dataset")
-        if not 0 <= index < f[key].shape[0]:
-            raise InputError(f"{path}: --index {index} outside [0, {f[key].shape[0]})")
-        return np.asarray(f[key][index], np.float64)
+    arrays = read_set(path)  # the file's arrays and, for sets written with solutions="archive", the archive beside it
+    if key not in arrays:
+        raise InputError(f"{path}: field '{key}': missing dataset")
+    if not 0 <= index < arrays[key].shape[0]:
+        raise InputError(f"{path}: --index {index} outside [0, {arrays[key].shape[0]})")
+    return np.asarray(arrays[key][index], np.float64)
 
 
 def _trajectory_meta(path: str) -> dict:

@@ -54,6 +54,26 @@ def _read(path) -> dict:
         return {k: f[k][()] for k in f.keys()}
 
 
+#: The expert solutions' arrays, which `solutions="archive"` keeps beside a set file instead of in it.
+SOLUTION_KEYS = ("global_solutions", "hybrid_solutions")
+
+
+def read_set(path) -> dict:
+    """Every array of a test set: its HDF5 file's, plus the expert solutions from the compact archive
+    beside it when the set was written with solutions="archive" (the file's `solutions_file` attribute)."""
+    import h5py
+
+    path = pathlib.Path(path)
+    with h5py.File(path, "r") as f:
+        arrays = {k: f[k][()] for k in f.keys()}
+        side = f.attrs.get("solutions_file")
+    if side:
+        from socdiff_jax.data import archive
+
+        arrays.update(archive.load(path.with_name(str(side))))
+    return arrays
+
+
 #: Which problems each set keeps (masks in the generated data) and whether goals are revised.
 RULES = {
     "global": ("global_success", False),
@@ -62,12 +82,29 @@ RULES = {
 }
 
 
-def _write_set(dest: pathlib.Path, arrays: dict, name: str, seed: int) -> None:
+def _write_set(dest: pathlib.Path, arrays: dict, name: str, seed: int, solutions: str = "inline") -> dict:
+    """Write one set; returns its arrays as stored (what the checksum covers).
+
+    solutions: "inline" (v1: the expert solutions as float32 arrays in the file) or "archive" (in
+    `<name>_solutions.npz` beside it, the compact archive of `socdiff_jax.data.archive`: 1e-3 rad steps,
+    about a tenth of the size, so three 1,800-problem sets stay within a device call's carry).
+    """
     import h5py
 
+    if solutions not in ("inline", "archive"):
+        raise ValueError(f"solutions must be 'inline' or 'archive', got {solutions!r}")
+    stored = dict(arrays)
+    in_file = dict(arrays)
+    side = None
+    if solutions == "archive":
+        from socdiff_jax.data import archive
+
+        side = f"{name}_solutions.npz"
+        archive.save(dest.with_name(side), {k: in_file.pop(k) for k in SOLUTION_KEYS if k in in_file})
+        stored.update(archive.load(dest.with_name(side)))  # the quantised values are what is kept
     tmp = dest.with_name(dest.name + ".tmp")
     with h5py.File(tmp, "w") as f:
-        for k, v in arrays.items():
+        for k, v in in_file.items():
             # gzip: the padded obstacle arrays are mostly zeros (a 1,800-problem set shrinks ~5x);
             # the checksum is over the arrays, so it does not depend on the compression
             f.create_dataset(k, data=v, **({"compression": "gzip", "compression_opts": 6} if v.ndim else {}))
@@ -76,7 +113,10 @@ def _write_set(dest: pathlib.Path, arrays: dict, name: str, seed: int) -> None:
         f.attrs["seed"] = seed
         f.attrs["scene_types"] = json.dumps(gen.SCENE_TYPES)
         f.attrs["problem_types"] = json.dumps(gen.PROBLEM_TYPES)
+        if side:
+            f.attrs["solutions_file"] = side
     os.replace(tmp, dest)
+    return stored
 
 
 def _prefix_counts(run_dir: pathlib.Path, num_shards: int) -> tuple[int, dict]:
@@ -108,7 +148,7 @@ def _generate_until_enough(cfg, run_dir: pathlib.Path, count: int, *, workers: i
 
 def build_testsets(out, *, seed: int = 0, size: int = 1800, workers: int = 1, time_limit: float = 15.0,
                    mix: dict | None = None, attempt_factor: float = 1.5, progress: bool = True,
-                   hybrid_expert: str = "simple", shard_size: int = 25) -> dict:
+                   hybrid_expert: str = "simple", shard_size: int = 25, solutions: str = "inline") -> dict:
     """Build the global / hybrid / both sets (M-pi-nets' rules) and write `checksums.json`.
 
     Per family, one generation run (both experts on every problem) of ceil(count x attempt_factor)
@@ -124,7 +164,10 @@ def build_testsets(out, *, seed: int = 0, size: int = 1800, workers: int = 1, ti
     shortfall: both 1,108, hybrid 1,111 of 1,800); "planned" (OMPL for the floating gripper, then
     DLS IK with obstacle repulsion) solves about twice as many. With the same seed the problems are
     the same (problem i is a function of seed, family and i), so only the hybrid verdicts differ.
+    solutions: where each set keeps its expert solutions (`_write_set`): "inline" (v1) or "archive".
     """
+    if solutions not in ("inline", "archive"):  # before hours of generation, not after
+        raise ValueError(f"solutions must be 'inline' or 'archive', got {solutions!r}")
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
     counts = scene_counts(size, mix)
@@ -151,13 +194,13 @@ def build_testsets(out, *, seed: int = 0, size: int = 1800, workers: int = 1, ti
                 parts[name].setdefault(k, []).append(v)
             report[name][scene] = {"wanted": count, "kept": int(len(idx)), "attempted": int(len(data["start"])),
                                    "attempt_cap": cfg.n}
-    result: dict = {"seed": seed, "size": size, "counts": counts, "hybrid_expert": hybrid_expert}
+    result: dict = {"seed": seed, "size": size, "counts": counts, "hybrid_expert": hybrid_expert,
+                    "solutions": solutions}
     checksums = {}
     for name in RULES:
         arrays = {k: np.concatenate(v) for k, v in parts[name].items()}
         dest = out / f"{name}.h5"
-        _write_set(dest, arrays, name, seed)
-        checksums[name] = array_checksum(arrays)
+        checksums[name] = array_checksum(_write_set(dest, arrays, name, seed, solutions))
         result[name] = {"file": str(dest), "checksum": checksums[name], "size": int(len(arrays["start"])),
                         "per_scene": report[name]}
     from socdiff_jax.scene.io import atomic_write
@@ -171,4 +214,4 @@ def verify_checksums(out) -> dict:
     """{set name: True if its file's arrays still hash to the stored checksum}."""
     out = pathlib.Path(out)
     stored = json.loads((out / "checksums.json").read_text())
-    return {name: array_checksum(_read(out / f"{name}.h5")) == digest for name, digest in stored.items()}
+    return {name: array_checksum(read_set(out / f"{name}.h5")) == digest for name, digest in stored.items()}
