@@ -18,11 +18,15 @@ if [ -n "${RESUME_FROM:-}" ]; then
     [ -d "$W/eval_full/dynamic/$s" ] || { mkdir -p $W/eval_full/dynamic; cp -r "$ROOT/$RESUME_FROM/$s" $W/eval_full/dynamic/$s; }
   done
 fi
+# EVAL_MODEL: the model directory the resumed folders' run.json names (a resume must match it), e.g. /tmp/ship_pool
+# for eval_h100_s7_pool_20261214; a missing one is a copy of the shipped model (which that one is since session 7).
+M=${EVAL_MODEL:-$MODEL}
+[ "$M" != "$MODEL" ] && [ ! -d "$M" ] && { mkdir -p "$M"; cp "$MODEL/config.json" "$MODEL/params.npz" "$M/"; }
 KER=$(cat /tmp/kernel_choice 2>/dev/null || echo ${KER:-pallas}); echo "kernel $KER"
 LEFT=$(( BUDGET - 45 - $(elapsed) )); echo "eval with $LEFT s"
 [ $LEFT -gt 60 ] && SOCDIFF_SETS=${SETS:-global,hybrid,both} SOCDIFF_SET_S=${SET_S:-inf} SOCDIFF_SET_S_LIST=${SET_S_LIST:-} SOCDIFF_KERNEL=$KER \
   SOCDIFF_BUCKET=16 SOCDIFF_ORDER_BUCKET=16 SOCDIFF_INTERLEAVE=1 \
-  taskset -c 0-3 timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $MODEL $TS $W/eval_full 1800 ${P:-1} $LEFT dynamic \
+  taskset -c 0-3 timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $M $TS $W/eval_full 1800 ${P:-1} $LEFT dynamic \
   2>&1 | grep '^{\|limit\|Error' | cut -c1-700
 echo "eval done at $(elapsed) s"; pack > /dev/null
 HARVEST_NAME=trajectories_s5_f16.npz; source benchmarks/device/harvest_data.sh
