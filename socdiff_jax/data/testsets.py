@@ -91,8 +91,6 @@ def _write_set(dest: pathlib.Path, arrays: dict, name: str, seed: int, solutions
     """
     import h5py
 
-    if solutions not in ("inline", "archive"):
-        raise ValueError(f"solutions must be 'inline' or 'archive', got {solutions!r}")
     stored = dict(arrays)
     in_file = dict(arrays)
     side = None
@@ -102,19 +100,15 @@ def _write_set(dest: pathlib.Path, arrays: dict, name: str, seed: int, solutions
         side = f"{name}_solutions.npz"
         archive.save(dest.with_name(side), {k: in_file.pop(k) for k in SOLUTION_KEYS if k in in_file})
         stored.update(archive.load(dest.with_name(side)))  # the quantised values are what is kept
+    attrs = {"format": "socdiff.testset/1", "rule": name, "seed": seed, "scene_types": json.dumps(gen.SCENE_TYPES),
+             "problem_types": json.dumps(gen.PROBLEM_TYPES), **({"solutions_file": side} if side else {})}
     tmp = dest.with_name(dest.name + ".tmp")
     with h5py.File(tmp, "w") as f:
         for k, v in in_file.items():
             # gzip: the padded obstacle arrays are mostly zeros (a 1,800-problem set shrinks ~5x);
             # the checksum is over the arrays, so it does not depend on the compression
             f.create_dataset(k, data=v, **({"compression": "gzip", "compression_opts": 6} if v.ndim else {}))
-        f.attrs["format"] = "socdiff.testset/1"
-        f.attrs["rule"] = name
-        f.attrs["seed"] = seed
-        f.attrs["scene_types"] = json.dumps(gen.SCENE_TYPES)
-        f.attrs["problem_types"] = json.dumps(gen.PROBLEM_TYPES)
-        if side:
-            f.attrs["solutions_file"] = side
+        f.attrs.update(attrs)
     os.replace(tmp, dest)
     return stored
 
