@@ -164,9 +164,9 @@ def load_testset(path, *, use_goal_q: bool = False) -> list:
     revised = rule in ("hybrid", "both")
     sol_key = "hybrid_solutions" if revised else "global_solutions"
     if use_goal_q and side and sol_key not in a:  # solutions kept beside the file (testsets' "archive")
-        from socdiff_jax.data import archive
+        from socdiff_jax.data.testsets import read_solutions
 
-        a.update(archive.load(path.with_name(str(side))))
+        a.update(read_solutions(path, side))
     specs = []
     for i in range(a["start"].shape[0]):
         si, pi = int(a["scene_type"][i]), int(a["problem_type"][i])

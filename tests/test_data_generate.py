@@ -184,7 +184,7 @@ def test_testsets_with_the_planned_hybrid_expert(tmp_path):
     simple = testsets.build_testsets(tmp_path / "s", **kw)
     planned = testsets.build_testsets(tmp_path / "p", hybrid_expert="planned", **kw)
     assert planned["hybrid_expert"] == "planned" and simple["hybrid_expert"] == "simple"
-    a, b = testsets._read(tmp_path / "s" / "global.h5"), testsets._read(tmp_path / "p" / "global.h5")
+    a, b = testsets.read_set(tmp_path / "s" / "global.h5"), testsets.read_set(tmp_path / "p" / "global.h5")
     for k in ("start", "goal", "goal_position", "cuboid_centers", "cylinder_centers", "global_solutions"):
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)  # the global set also stores hybrid columns
     assert planned["hybrid"]["size"] >= 1

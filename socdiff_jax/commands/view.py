@@ -71,16 +71,19 @@ def expert_trajectory(path: str, index: int):
 
     if not _is_testset(path):
         raise InputError(f"{path}: --expert needs a test-set HDF5 file (with global_solutions)")
-    from socdiff_jax.data.testsets import read_set
+    from socdiff_jax.data.testsets import read_solutions
 
     with h5py.File(path, "r") as f:
         key = "hybrid_solutions" if f.attrs.get("rule", "") in ("hybrid", "both") else "global_solutions"
-    arrays = read_set(path)  # the file's arrays and, for sets written with solutions="archive", the archive beside it
-    if key not in arrays:
+        side = f.attrs.get("solutions_file")
+        sols = f[key][()] if key in f else None
+    if sols is None and side:  # a set written with solutions="archive" keeps them beside the file
+        sols = read_solutions(path, side).get(key)
+    if sols is None:
         raise InputError(f"{path}: field '{key}': missing dataset")
-    if not 0 <= index < arrays[key].shape[0]:
-        raise InputError(f"{path}: --index {index} outside [0, {arrays[key].shape[0]})")
-    return np.asarray(arrays[key][index], np.float64)
+    if not 0 <= index < sols.shape[0]:
+        raise InputError(f"{path}: --index {index} outside [0, {sols.shape[0]})")
+    return np.asarray(sols[index], np.float64)
 
 
 def _trajectory_meta(path: str) -> dict:

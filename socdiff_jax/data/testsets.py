@@ -47,30 +47,28 @@ def array_checksum(arrays: dict) -> str:
     return h.hexdigest()
 
 
-def _read(path) -> dict:
-    import h5py
-
-    with h5py.File(path, "r") as f:
-        return {k: f[k][()] for k in f.keys()}
-
-
 #: The expert solutions' arrays, which `solutions="archive"` keeps beside a set file instead of in it.
 SOLUTION_KEYS = ("global_solutions", "hybrid_solutions")
 
 
+def read_solutions(path, side) -> dict:
+    """The expert solutions a set written with solutions="archive" keeps beside its file `path`
+    (`side`: the file's `solutions_file` attribute): {global_solutions, hybrid_solutions}."""
+    from socdiff_jax.data import archive
+
+    return archive.load(pathlib.Path(path).with_name(str(side)))
+
+
 def read_set(path) -> dict:
-    """Every array of a test set: its HDF5 file's, plus the expert solutions from the compact archive
-    beside it when the set was written with solutions="archive" (the file's `solutions_file` attribute)."""
+    """Every array of an HDF5 file (a test set, or a generation run's merged file), plus the expert
+    solutions from the archive beside it when the set was written with solutions="archive"."""
     import h5py
 
-    path = pathlib.Path(path)
     with h5py.File(path, "r") as f:
         arrays = {k: f[k][()] for k in f.keys()}
         side = f.attrs.get("solutions_file")
     if side:
-        from socdiff_jax.data import archive
-
-        arrays.update(archive.load(path.with_name(str(side))))
+        arrays.update(read_solutions(path, side))
     return arrays
 
 
@@ -80,6 +78,12 @@ RULES = {
     "hybrid": ("hybrid_success", True),
     "both": ("both_success", True),
 }
+
+
+def _rule_masks(global_success: np.ndarray, hybrid_success: np.ndarray) -> dict:
+    """{RULES' mask key: (N,) bool}: both is hybrid-solved and global-solved."""
+    g, h = np.asarray(global_success, bool), np.asarray(hybrid_success, bool)
+    return {"global_success": g, "hybrid_success": h, "both_success": g & h}
 
 
 def _write_set(dest: pathlib.Path, arrays: dict, name: str, seed: int, solutions: str = "inline") -> dict:
@@ -99,7 +103,7 @@ def _write_set(dest: pathlib.Path, arrays: dict, name: str, seed: int, solutions
 
         side = f"{name}_solutions.npz"
         archive.save(dest.with_name(side), {k: in_file.pop(k) for k in SOLUTION_KEYS if k in in_file})
-        stored.update(archive.load(dest.with_name(side)))  # the quantised values are what is kept
+        stored.update(read_solutions(dest, side))  # the quantised values are what is kept
     attrs = {"format": "socdiff.testset/1", "rule": name, "seed": seed, "scene_types": json.dumps(gen.SCENE_TYPES),
              "problem_types": json.dumps(gen.PROBLEM_TYPES), **({"solutions_file": side} if side else {})}
     tmp = dest.with_name(dest.name + ".tmp")
@@ -121,9 +125,9 @@ def _prefix_counts(run_dir: pathlib.Path, num_shards: int) -> tuple[int, dict]:
     k = 0
     while k < num_shards and gen.read_shard_summary(gen.shard_path(run_dir, k)) is not None:
         with h5py.File(gen.shard_path(run_dir, k), "r") as f:
-            g, h = np.asarray(f["global_success"], bool), np.asarray(f["hybrid_success"], bool)
-        for name, m in (("global", g), ("hybrid", h), ("both", g & h)):
-            counts[name] += int(m.sum())
+            masks = _rule_masks(f["global_success"], f["hybrid_success"])
+        for name, (mask_key, _) in RULES.items():
+            counts[name] += int(masks[mask_key].sum())
         k += 1
     return k, counts
 
@@ -175,12 +179,12 @@ def build_testsets(out, *, seed: int = 0, size: int = 1800, workers: int = 1, ti
         )
         run_dir = out / "runs" / scene
         _generate_until_enough(cfg, run_dir, count, workers=workers, progress=progress)
-        data = _read(gen.merge(run_dir))
-        data["both_success"] = data["global_success"] & data["hybrid_success"]
+        data = read_set(gen.merge(run_dir))
+        masks = _rule_masks(data["global_success"], data["hybrid_success"])
         for name, (mask_key, revise) in RULES.items():
-            idx = np.flatnonzero(data[mask_key])
+            idx = np.flatnonzero(masks[mask_key])
             idx = idx[np.argsort(data["problem_index"][idx], kind="stable")][:count]
-            sel = {k: v[idx] for k, v in data.items() if k != "both_success"}
+            sel = {k: v[idx] for k, v in data.items()}
             if revise:
                 sel["goal_position"] = sel["hybrid_goal_position"]
                 sel["goal_quaternion"] = sel["hybrid_goal_quaternion"]
