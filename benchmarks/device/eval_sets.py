@@ -35,11 +35,6 @@ SET_S = float(os.environ.get("SOCDIFF_SET_S", "inf"))  # time limit of each set 
 SET_S_LIST = [float(x) for x in os.environ.get("SOCDIFF_SET_S_LIST", "").split(",") if x]
 
 
-def gcfg(variant: str) -> guidance.GuidanceConfig:
-    """The variant's GuidanceConfig (`guidance.variant`: e.g. dynamic, fixed:64+gclip:1, xt+xtclip)."""
-    return guidance.variant(variant, K=K)
-
-
 def main() -> int:
     model_dir, ts_dir, out_dir = sys.argv[1], pathlib.Path(sys.argv[2]), pathlib.Path(sys.argv[3])
     n, chunk, limit = int(sys.argv[4]), int(sys.argv[5]), float(sys.argv[6])
@@ -57,7 +52,8 @@ def main() -> int:
             m = checkpoint.load_model(model_dir)
             model = dataclasses.replace(m, model_cfg=dataclasses.replace(m.model_cfg, dtype=unet_dtype))
         p = planner_lib.Planner(model_dir=model_dir, model=model,
-                                cfg=planner_lib.PlannerConfig(guidance=gcfg(base), obstacle_bucket=BUCKET, costs=ccfg))
+                                cfg=planner_lib.PlannerConfig(guidance=guidance.variant(base, K=K), obstacle_bucket=BUCKET,
+                                                                costs=ccfg))
         for si, name in enumerate(SETS):
             path = ts_dir / f"{name}.h5"
             if not path.is_file():
