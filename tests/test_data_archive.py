@@ -50,3 +50,23 @@ def test_load_trajectories_reads_both_kinds(tmp_path):
     assert list(a) == list(b) == ["global_solutions"]
     np.testing.assert_array_equal(a["global_solutions"], g.astype(np.float16))
     assert np.abs(b["global_solutions"] - g).max() <= 5e-4 + 1e-6
+
+
+def test_labels_round_trip_per_group_and_old_archives_have_none(tmp_path):
+    g, h = _smooth(4, 3), _smooth(2, 4)
+    labels = {"scene_type": {"global_solutions": ["dresser", "cubby", "dresser", "tabletop"],
+                             "hybrid_solutions": ["cubby", "merged_cubby"]}}
+    p = archive.save(tmp_path / "l.npz", {"global_solutions": g, "hybrid_solutions": h}, labels=labels)
+    back = archive.load_labels(p)
+    assert list(back) == ["scene_type"]
+    for k, v in labels["scene_type"].items():
+        assert back["scene_type"][k].tolist() == v
+    # the trajectories read as without labels
+    out = archive.load(p)
+    assert out["hybrid_solutions"].shape == (2, 50, 7) and np.abs(out["global_solutions"] - g).max() <= 5e-4 + 1e-6
+    assert archive.load_labels(archive.save(tmp_path / "n.npz", {"global_solutions": g})) == {}
+    with pytest.raises(ValueError, match="expected"):
+        archive.encode({"global_solutions": g}, labels={"scene_type": {"global_solutions": ["a"]}})
+    with pytest.raises(ValueError, match="cover exactly"):
+        archive.encode({"global_solutions": g, "hybrid_solutions": h},
+                       labels={"scene_type": {"global_solutions": ["a"] * 4}})

@@ -20,22 +20,27 @@ def main(argv=None) -> int:
     ap.add_argument("--step", type=float, default=1e-3)
     a = ap.parse_args(argv)
     groups = {"global_solutions": [], "hybrid_solutions": []}
+    scene = {k: [] for k in groups}  # each trajectory's scene type, "unknown" where a source has none
     sources = {}
     for path in a.inputs:
         data = archive.load_trajectories(path)
+        st = archive.load_labels(path).get("scene_type", {})
         sources[path] = {k: int(len(data.get(k, ()))) for k in groups}
         for k in groups:
             if k in data and len(data[k]):
                 groups[k].append(np.asarray(data[k], np.float32))
+                scene[k].append(np.asarray(st[k]) if k in st else np.full(len(data[k]), "unknown"))
     joined = {k: np.concatenate(v) for k, v in groups.items() if v}
-    out = archive.save(a.out, joined, step=a.step)
+    labels = {"scene_type": {k: np.concatenate(scene[k]) for k in joined}}
+    mix = {k: dict(zip(*[x.tolist() for x in np.unique(v, return_counts=True)])) for k, v in labels["scene_type"].items()}
+    out = archive.save(a.out, joined, step=a.step, labels=labels)
     back = archive.load(out)
     err = max(float(np.abs(back[k] - joined[k]).max()) for k in joined)
     print(json.dumps({"out": str(out), "bytes": out.stat().st_size, "counts": {k: len(v) for k, v in joined.items()},
-                      "max_abs_error_rad": err, "sources": sources}))
+                      "max_abs_error_rad": err, "scene_types": mix, "sources": sources}))
     pathlib.Path(str(out) + ".json").write_text(json.dumps({"counts": {k: len(v) for k, v in joined.items()},
                                                              "step": a.step, "max_abs_error_rad": err,
-                                                             "sources": sources}, indent=1))
+                                                             "scene_types": mix, "sources": sources}, indent=1))
     return 0
 
 

@@ -10,7 +10,9 @@ compresses them with LZMA: about 0.18 MB per 1,000 trajectories on our expert da
 Layout (one `.npz`, uncompressed): `format` ("socdiff.trajectory_archive/1"), `step` (rad),
 `shape` (N, H, D), `names` and `counts` (the named groups, e.g. global_solutions and
 hybrid_solutions, stored one after another), `payload` (uint8: LZMA of the int16 residuals,
-waypoint-major).
+waypoint-major). Optional labels, one per trajectory in the same order (e.g. `scene_type`), are stored as
+`label_<name>` (uint8 codes) and `label_<name>_values` (the strings the codes index): `load_labels` reads
+them back per group, and `load` ignores them, so an archive without labels reads as before.
 """
 from __future__ import annotations
 
@@ -34,8 +36,34 @@ def _integrate(r: np.ndarray) -> np.ndarray:
     return np.cumsum(d1, axis=1)
 
 
-def encode(groups: dict[str, np.ndarray], step: float = 1e-3) -> dict:
-    """Named (n_i, H, D) float arrays -> the archive's arrays (write them with `save`)."""
+def _encode_labels(labels: dict, counts: dict[str, int]) -> dict:
+    """{label: {group: (n_group,) strings}} -> `label_<name>` codes and `label_<name>_values`."""
+    out = {}
+    for name, per_group in labels.items():
+        if not str(name).isidentifier():
+            raise ValueError(f"encode: label name {name!r} must be an identifier")
+        missing = set(counts) - set(per_group)
+        if missing or set(per_group) - set(counts):
+            raise ValueError(f"encode: label {name!r} must cover exactly the groups {sorted(counts)}, "
+                             f"got {sorted(per_group)}")
+        vals = []
+        for g, n in counts.items():
+            v = np.asarray(per_group[g]).astype(str)
+            if v.shape != (n,):
+                raise ValueError(f"encode: label {name!r} of group {g!r} has shape {v.shape}, expected ({n},)")
+            vals.append(v)
+        allv = np.concatenate(vals) if vals else np.zeros(0, str)
+        uniq, codes = np.unique(allv, return_inverse=True)
+        if len(uniq) > 255:
+            raise ValueError(f"encode: label {name!r} has {len(uniq)} distinct values (at most 255)")
+        out[f"label_{name}"] = codes.astype(np.uint8)
+        out[f"label_{name}_values"] = uniq
+    return out
+
+
+def encode(groups: dict[str, np.ndarray], step: float = 1e-3, labels: dict | None = None) -> dict:
+    """Named (n_i, H, D) float arrays -> the archive's arrays (write them with `save`).
+    labels: optional {name: {group: (n_i,) strings}}, one value per trajectory (e.g. its scene type)."""
     if not groups:
         raise ValueError("encode: no trajectories given")
     if not step > 0:
@@ -52,9 +80,12 @@ def encode(groups: dict[str, np.ndarray], step: float = 1e-3) -> dict:
         raise ValueError(f"encode: residuals exceed int16 at step {step} rad (range {r.min()}..{r.max()}); "
                          "use a coarser step")
     payload = lzma.compress(r.astype(np.int16).tobytes(), preset=6)
-    return {"format": np.asarray(FORMAT), "step": np.asarray(step), "shape": np.asarray(x.shape),
-            "names": np.asarray(list(groups)), "counts": np.asarray([len(a) for a in arrays]),
-            "payload": np.frombuffer(payload, np.uint8)}
+    out = {"format": np.asarray(FORMAT), "step": np.asarray(step), "shape": np.asarray(x.shape),
+           "names": np.asarray(list(groups)), "counts": np.asarray([len(a) for a in arrays]),
+           "payload": np.frombuffer(payload, np.uint8)}
+    if labels:
+        out.update(_encode_labels(labels, {g: len(a) for g, a in zip(groups, arrays)}))
+    return out
 
 
 def decode(arrays) -> dict[str, np.ndarray]:
@@ -71,11 +102,11 @@ def decode(arrays) -> dict[str, np.ndarray]:
     return out
 
 
-def save(path, groups: dict[str, np.ndarray], step: float = 1e-3) -> pathlib.Path:
-    """Write an archive (atomically: a killed write leaves no half file)."""
+def save(path, groups: dict[str, np.ndarray], step: float = 1e-3, labels: dict | None = None) -> pathlib.Path:
+    """Write an archive (atomically: a killed write leaves no half file); labels as in `encode`."""
     path = pathlib.Path(path)
     tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, **encode(groups, step))
+    np.savez(tmp, **encode(groups, step, labels))
     os.replace(tmp, path)
     return path
 
@@ -87,6 +118,25 @@ def load(path) -> dict[str, np.ndarray]:
             return decode({k: z[k] for k in z.files})
     except (KeyError, lzma.LZMAError, ValueError, OSError) as exc:
         raise ValueError(f"{path}: cannot read as a trajectory archive ({exc})") from None
+
+
+def load_labels(path) -> dict[str, dict[str, np.ndarray]]:
+    """An archive's per-trajectory labels, {name: {group: (n_group,) strings}}; {} if it has none
+    (archives written before labels existed, and plain float16 .npz files)."""
+    with np.load(path, allow_pickle=False) as z:
+        if "format" not in z.files:
+            return {}
+        counts = [(str(g), int(n)) for g, n in zip(z["names"], z["counts"])]
+        out = {}
+        for key in z.files:
+            if key.startswith("label_") and not key.endswith("_values"):
+                vals = z[key + "_values"][z[key]]
+                per, i = {}, 0
+                for g, n in counts:
+                    per[g] = vals[i:i + n]
+                    i += n
+                out[key[len("label_"):]] = per
+        return out
 
 
 def load_trajectories(path) -> dict[str, np.ndarray]:
