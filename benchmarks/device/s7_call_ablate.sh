@@ -8,7 +8,10 @@
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
 source benchmarks/device/common.sh
 source benchmarks/device/start_datagen.sh
-M=$MODEL; [ -d /tmp/ship_pool ] && M=/tmp/ship_pool
+# Always /tmp/ship_pool (a copy of the shipped model, which is the pool model since session 7, when missing), so
+# run.json names the same model_dir as the dynamic reference folder eval_h100_s7_pool_20261214 (paper_tables.py
+# pairs a variant with dynamic on the same problems only when the two name one model).
+M=/tmp/ship_pool; [ -d $M ] || { mkdir -p $M; cp "$MODEL/config.json" "$MODEL/params.npz" $M/; }
 echo "model $M"
 BUDGET=${BUDGET:-560}; LEFT=$(( BUDGET - 40 - $(elapsed) ))
 SOCDIFF_SETS=${SETS:-both} SOCDIFF_SET_S=${SET_S:-85} SOCDIFF_KERNEL=pallas SOCDIFF_BUCKET=16 SOCDIFF_ORDER_BUCKET=16 \
