@@ -28,6 +28,9 @@ import sys
 
 from socdiff_jax.cli import EXIT_BAD_INPUT, InputError
 
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import paired_compare  # noqa: E402  (the same folder: records by digest, McNemar)
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 DEFAULT_OMPL = ROOT / "experiments" / "results" / "ompl_baseline"
 DEFAULT_OUT = ROOT / "experiments" / "results" / "tables"
@@ -301,6 +304,30 @@ def cell(run: Run | None, metric: str) -> str:
     return f"{head} ({n}{err})"
 
 
+def paired_with_dynamic(run: Run | None, dyn: Run | None, metric: str) -> dict | None:
+    """The run and the dynamic start on exactly the problems both scored (by digest), when both are ours,
+    name one model and differ: {n, variant_pct, dynamic_pct, only_variant, only_dynamic, mcnemar_p}; else None.
+    An ablation run on the first problems of an interleaved set is then read against the same problems."""
+    if run is None or dyn is None or run.variant == "dynamic" or run.layout == "ompl" or dyn.layout == "ompl":
+        return None
+    if not run.model_dir or run.model_dir != dyn.model_dir:
+        return None
+    folder = lambda r: (ROOT / r.file).parent if not pathlib.Path(r.file).is_absolute() else pathlib.Path(r.file).parent
+    ra, rd = paired_compare.records(folder(run)), paired_compare.records(folder(dyn))
+    c = paired_compare.compare(ra, rd, metric.removesuffix("_pct"))
+    if not c["n"]:
+        return None
+    return {"n": c["n"], "variant_pct": c["a_pct"], "dynamic_pct": c["b_pct"], "only_variant": c["only_a"],
+            "only_dynamic": c["only_b"], "mcnemar_p": c["mcnemar_p"]}
+
+
+def _paired_text(p: dict | None) -> str:
+    if p is None:
+        return ""
+    return (f"; on the same {p['n']}: {p['variant_pct']:.1f} vs dynamic {p['dynamic_pct']:.1f}% "
+            f"(McNemar p {p['mcnemar_p']:.2g})")
+
+
 def _paper_cell(x) -> str:
     return "-" if x is None else f"{x:.2f}"
 
@@ -347,7 +374,8 @@ def build(runs: dict, metric: str) -> dict:
                     "value_pct": r.values.get(metric), **{m: r.values.get(m) for m in METRICS}, "n": r.n,
                     "total": r.n if r.complete else r.total, "complete": r.complete, "errors": r.errors,
                     "scene_n": r.scene_n, "file": r.file, "card": r.card, "commit": r.commit, "date": r.date, "k": r.k,
-                    "cell": cell(r, metric)}
+                    "cell": cell(r, metric),
+                    "paired_with_dynamic": paired_with_dynamic(r, runs.get(("dynamic", s)), metric)}
             paper = {s: None if row.paper_method is None else row.paper[i] for i, s in enumerate(SETS)}
             rows.append({"method": row.label, "variant": row.variant, "ours": ours,
                          "paper_method": row.paper_method, "paper_pct": paper,
@@ -379,7 +407,7 @@ def markdown(tables: dict, runs: dict, metric: str, overridden: list[dict]) -> s
             cells = []
             for s in SETS:
                 r = runs.get((row["variant"], s))
-                cells.append(cell(r, metric))
+                cells.append(cell(r, metric) + _paired_text(paired_with_dynamic(r, runs.get(("dynamic", s)), metric)))
                 if r is not None:
                     used.append(r)
             pm = row["paper_method"] or "-"

@@ -163,3 +163,26 @@ def test_transcription_matches_paper_latex():
     got = [tuple(_num(p) for p in ln.rstrip().rstrip("\\").split("&")[1:]) for ln in rows]
     assert got == list(pt.PAPER_TABLE3.values())
     assert "tau}_t" in rows[0] and "hat{\\tau}_0" in rows[1]  # row order: x_t first, predicted x̂0 second
+
+
+def test_a_variant_is_read_against_dynamic_on_the_same_problems(tmp_path):
+    """fixed:64 scored 3 problems, dynamic 5 (the same model); the cell adds both on the 3 shared digests."""
+    T, F = True, False
+    root = tmp_path / "ev"
+    _write_summary(root / "dynamic" / "both", "both", "dynamic", [(T, T)] * 4 + [(F, F)])
+    _write_summary(root / "fixed:64" / "both", "both", "fixed:64", [(F, F), (T, T), (F, F)])
+    dyn = {f"d{i}": sp for i, sp in enumerate([T, T, F, T, T])}  # d2 fails under dynamic
+    fix = {"d0": F, "d1": T, "d2": F}
+    for v, recs in (("dynamic", dyn), ("fixed:64", fix)):
+        (root / v / "both" / "results_0000.jsonl").write_text("".join(
+            json.dumps({"digest": d, "error": None, "success_paper": sp, "success_mpinets": sp}) + "\n"
+            for d, sp in recs.items()))
+    out = tmp_path / "out"
+    assert pt.main(["--eval", str(root), "--no-ompl", "--out", str(out)]) == 0
+    md = (out / "tables.md").read_text()
+    both = _row(md, T2, "fixed start step 64")[3]
+    assert both.startswith("33.3% (n=3)") and "on the same 3: 33.3 vs dynamic 66.7%" in both
+    assert "on the same" not in _row(md, T2, "dynamic start (ours)")[3]
+    p = json.loads((out / "tables.json").read_text())["tables"]["table2"]["rows"]
+    pw = [r for r in p if r["variant"] == "fixed:64"][0]["ours"]["both"]["paired_with_dynamic"]
+    assert pw["n"] == 3 and pw["only_variant"] == 0 and pw["only_dynamic"] == 1
