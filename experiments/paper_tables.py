@@ -281,6 +281,8 @@ def table2_rows(runs: dict) -> list[Row]:
 def table3_rows(runs: dict) -> list[Row]:
     """Guidance on the noisy x_t against guidance on the predicted x̂0 (both with the dynamic start)."""
     return [Row("guidance on x_t (dynamic start)", "xt", "Current Trajectory(τ_t)", PAPER_TABLE3["Current Trajectory(τ_t)"]),
+            Row("guidance on x_t, gradient taken at x_t clipped to the joint limits (EDMP's sampler)", "xt+xtclip",
+                None, (None, None, None)),
             Row("guidance on x̂0 (dynamic start, ours)", "dynamic", "Predicted Trajectory(τ̂_0)",
                 PAPER_TABLE3["Predicted Trajectory(τ̂_0)"])]
 
