@@ -124,7 +124,7 @@ def paired_section() -> list[str]:
 
 def testset_section() -> list[str]:
     out = []
-    for version in ("v1", "pilot"):
+    for version in ("v2", "v1", "pilot"):
         card = ROOT / "data" / "testsets" / version / "testsets.json"
         if not card.is_file():
             continue

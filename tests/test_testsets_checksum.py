@@ -1,4 +1,5 @@
 """The shipped pilot test sets still hash to their stored checksums."""
+import json
 import pathlib
 
 from socdiff_jax.data import testsets
@@ -56,3 +57,54 @@ def test_v1_problems_are_the_pilot_problems_of_the_same_seed():
                 for k in ("start", "goal_position", "cuboid_centers", "cuboid_dims", "global_solutions"):
                     np.testing.assert_array_equal(a[k][()][i], b[k][()][j[0]])
         assert matched >= 55  # of the pilot's 60
+
+
+V2 = PILOT.parent / "v2"
+
+
+def test_v2_testsets_are_full_match_their_checksums_and_read_with_solutions():
+    import json
+
+    import numpy as np
+
+    assert testsets.verify_checksums(V2) == {"global": True, "both": True, "hybrid": True}
+    card = json.loads((V2 / "testsets.json").read_text())
+    assert card["hybrid_expert"] == "planned" and card["solutions"] == "archive"
+    for name in ("global", "both", "hybrid"):  # the planned hybrid expert fills every family
+        assert card[name]["size"] == 1800
+        assert {f: v["kept"] for f, v in card[name]["per_scene"].items()} == testsets.scene_counts(1800)
+    d = testsets.read_set(V2 / "both.h5")
+    # both = solved by the global and the hybrid expert: each row carries both solutions, 50 x 7, finite
+    assert d["global_solutions"].shape == d["hybrid_solutions"].shape == (1800, 50, 7)
+    assert np.isfinite(d["global_solutions"]).all() and np.isfinite(d["hybrid_solutions"]).all()
+
+
+def test_v2_problems_are_the_v1_problems_of_the_same_seed():
+    """Same seed, same families: every problem v1 and v2 global both kept has the same obstacles, problem type
+    and goal pose (to 1e-5, float32 rounding: the FK's products became multiply-adds between the two builds, session 6).
+    A start that is an IK solution of a sampled pose (task-oriented and neutral-goal problems) can land in another
+    IK branch after that change: measured, 73 of 1,793 matched problems; neutral starts never differ."""
+    import h5py
+    import numpy as np
+
+    keys = ("scene_type", "problem_index", "problem_type", "start", "goal_position", "goal_quaternion",
+            "cuboid_centers", "cuboid_dims", "cylinder_centers", "cylinder_radii")
+    with h5py.File(V1 / "global.h5") as fa, h5py.File(V2 / "global.h5") as fb:
+        a, b = ({k: f[k][()] for k in keys} for f in (fa, fb))
+        neutral_start = json.loads(fa.attrs["problem_types"]).index("neutral_start")
+    matched = same_start = 0
+    for i in range(len(a["scene_type"])):
+        j = np.flatnonzero((b["scene_type"] == a["scene_type"][i]) & (b["problem_index"] == a["problem_index"][i]))
+        if len(j) == 0:
+            continue
+        matched, j = matched + 1, j[0]
+        assert a["problem_type"][i] == b["problem_type"][j]
+        for k in ("cuboid_centers", "cuboid_dims", "cylinder_centers", "cylinder_radii"):
+            np.testing.assert_array_equal(a[k][i], b[k][j])
+        np.testing.assert_allclose(a["goal_position"][i], b["goal_position"][j], atol=1e-5)
+        qa, qb = a["goal_quaternion"][i], b["goal_quaternion"][j]  # q and -q are one rotation
+        assert min(np.abs(qa - qb).max(), np.abs(qa + qb).max()) < 1e-5
+        same = np.array_equal(a["start"][i], b["start"][j])
+        assert same or a["problem_type"][i] != neutral_start
+        same_start += same
+    assert matched >= 1700 and same_start >= 0.95 * matched  # of v1's 1,800
