@@ -2,7 +2,7 @@
 # (seed DATAGEN_SEED, default one drawn from the clock when a fresh machine starts it, written to
 # /tmp/datagen_seed and $W/logs/datagen_seed.txt: a reused seed regenerates the same problems, so the
 # pool would hold duplicates; session 4 used 606, session 6 707; the planned hybrid expert; 12 workers on cores 4-15, detached so it outlives the call while the machine stays warm)
-# started unless it is already running. Sets ROOT, TS (the v1 test sets) and MODEL (the shipped model).
+# started unless it is already running. Sets ROOT, TS (the test sets: data/testsets/$TS_VERSION, default v1) and MODEL (the shipped model).
 ROOT=$PWD; export PYTHONPATH=$ROOT/.devcarry/src:/tmp/site
 cd .devcarry/src
 if ! pgrep -f "data generate" > /dev/null; then
@@ -12,5 +12,5 @@ if ! pgrep -f "data generate" > /dev/null; then
     --n 400000 --workers 12 --per-scene 16 --shard-size 32 --out /tmp/data --seed $(cat /tmp/datagen_seed) --hybrid-expert planned --no-merge > /tmp/datagen.log 2>&1" \
     < /dev/null > /dev/null 2>&1 &
 fi
-TS=$ROOT/data/testsets/v1; MODEL=$ROOT/socdiff_jax/assets/default_model
+TS=$ROOT/data/testsets/${TS_VERSION:-v1}; MODEL=$ROOT/socdiff_jax/assets/default_model
 cp /tmp/datagen_seed $W/logs/datagen_seed.txt 2>/dev/null
