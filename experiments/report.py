@@ -24,6 +24,8 @@ def _load(path):
 
 def _set_label(meta: dict) -> str:
     f = str(meta.get("set_file", ""))
+    if "/v2/" in f:
+        return "the v2 sets in `data/testsets/v2/` (1,800 problems each, under \"The v2 test sets\")"
     if "/v1/" in f:
         return "the v1 sets in `data/testsets/v1/` (sizes under \"The v1 test sets\")"
     return "the pilot sets in `data/testsets/pilot/`"
