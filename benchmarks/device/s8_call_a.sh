@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Device call A of session 8 (#10, #9): the profiler trace of one guided step's parts (profile_parts.py: the costs'
-# value + gradient and value with the Pallas kernel, the U-Net forward in the chain's form; about 90 s), then the
-# ablations on the interleaved Both set with the shipped (pool) model (s7_call_ablate.sh: VARIANTS, SET_S each)
-# in what is left of BUDGET. Carry: .whl_core .devcarry/src .devcarry/franka_panda .devcarry/COMMIT
+# value + gradient and value with the Pallas kernel, the U-Net forward in the chain's form; about 90 s), then THEN
+# (default the ablations, s7_call_ablate.sh: VARIANTS, SET_S each, on the interleaved Both set with the shipped
+# model; or s5_call_b.sh: the dynamic evaluation, SETS / SET_S) in what is left of BUDGET. TS_VERSION picks the sets. Carry: .whl_core .devcarry/src .devcarry/franka_panda .devcarry/COMMIT
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
 source benchmarks/device/common.sh
 source benchmarks/device/start_datagen.sh
@@ -13,4 +13,4 @@ taskset -c 0-3 timeout ${PROF_S:-110} python3 benchmarks/profile_parts.py --set 
 echo "profile done at $(elapsed) s"; pack > /dev/null
 cd $ROOT
 export BUDGET=$(( ${BUDGET:-570} - $(elapsed) )) SKIP_INSTALL=1
-bash benchmarks/device/s7_call_ablate.sh
+bash ${THEN:-benchmarks/device/s7_call_ablate.sh}
