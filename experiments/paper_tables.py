@@ -314,8 +314,7 @@ def paired_with_dynamic(run: Run | None, dyn: Run | None, metric: str) -> dict |
         return None
     if not run.model_dir or run.model_dir != dyn.model_dir:
         return None
-    folder = lambda r: (ROOT / r.file).parent if not pathlib.Path(r.file).is_absolute() else pathlib.Path(r.file).parent
-    ra, rd = paired_compare.records(folder(run)), paired_compare.records(folder(dyn))
+    ra, rd = (paired_compare.records((ROOT / r.file).parent) for r in (run, dyn))  # ROOT / an absolute path = it
     c = paired_compare.compare(ra, rd, metric.removesuffix("_pct"))
     if not c["n"]:
         return None
@@ -409,7 +408,8 @@ def markdown(tables: dict, runs: dict, metric: str, overridden: list[dict]) -> s
             cells = []
             for s in SETS:
                 r = runs.get((row["variant"], s))
-                cells.append(cell(r, metric) + _paired_text(paired_with_dynamic(r, runs.get(("dynamic", s)), metric)))
+                ours = row["ours"][s]
+                cells.append(cell(r, metric) + _paired_text(ours["paired_with_dynamic"] if ours else None))
                 if r is not None:
                     used.append(r)
             pm = row["paper_method"] or "-"

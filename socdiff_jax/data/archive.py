@@ -40,8 +40,8 @@ def _encode_labels(labels: dict, counts: dict[str, int]) -> dict:
     """{label: {group: (n_group,) strings}} -> `label_<name>` codes and `label_<name>_values`."""
     out = {}
     for name, per_group in labels.items():
-        if not str(name).isidentifier():
-            raise ValueError(f"encode: label name {name!r} must be an identifier")
+        if not str(name).isidentifier() or str(name).endswith("_values"):
+            raise ValueError(f"encode: label name {name!r} must be an identifier not ending in _values")
         missing = set(counts) - set(per_group)
         if missing or set(per_group) - set(counts):
             raise ValueError(f"encode: label {name!r} must cover exactly the groups {sorted(counts)}, "
