@@ -119,13 +119,28 @@ def unet_rows(m, K: int, H: int, steps: int, repeats: int) -> dict:
     return out
 
 
-def cost_rows(p: planner_lib.Planner, spec, K: int, H: int, steps: int, repeats: int, kernels) -> dict:
-    import dataclasses
-
+def cost_inputs(p: planner_lib.Planner, spec, K: int, H: int):
+    """One problem's packed obstacles and K noisy (H, 7) trajectories around its start: the costs' inputs."""
     problem = p._as_problem(spec)
     ob = p.obstacles(problem.scene)
     q0 = jnp.asarray(problem.start, jnp.float32)
-    x0 = q0 + 0.3 * jax.random.normal(jax.random.PRNGKey(1), (K, H, 7), jnp.float32)
+    return ob, q0 + 0.3 * jax.random.normal(jax.random.PRNGKey(1), (K, H, 7), jnp.float32)
+
+
+def add_common_args(ap: argparse.ArgumentParser) -> None:
+    """The options this script and profile_parts.py share: set, output, model, K, horizon, obstacle bucket."""
+    ap.add_argument("--set", required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--model", default=None)
+    ap.add_argument("--k", type=int, default=500)
+    ap.add_argument("--horizon", type=int, default=50)
+    ap.add_argument("--bucket", type=int, default=16)
+
+
+def cost_rows(p: planner_lib.Planner, spec, K: int, H: int, steps: int, repeats: int, kernels) -> dict:
+    import dataclasses
+
+    ob, x0 = cost_inputs(p, spec, K, H)
     out = {"obstacle_slots": int(ob.mask.shape[0]), "obstacles": int(np.sum(np.asarray(ob.mask)))}
     robot, boxes = p.robot, p.boxes
     for kern in kernels:
@@ -147,14 +162,9 @@ def cost_rows(p: planner_lib.Planner, spec, K: int, H: int, steps: int, repeats:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--set", required=True)
-    ap.add_argument("--out", required=True)
-    ap.add_argument("--model", default=None)
-    ap.add_argument("--k", type=int, default=500)
-    ap.add_argument("--horizon", type=int, default=50)
+    add_common_args(ap)
     ap.add_argument("--steps", type=int, default=256)
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--bucket", type=int, default=16)
     ap.add_argument("--kernels", default="xla,pallas")
     ap.add_argument("--sections", default="unet,costs")
     ap.add_argument("--tag", default="default")

@@ -36,6 +36,9 @@ from socdiff_jax import model as model_lib
 from socdiff_jax import planner as planner_lib
 from socdiff_jax.provenance import provenance
 
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from bench_chain_parts import add_common_args, cost_inputs  # noqa: E402
+
 
 def summarise_trace(trace: dict, calls: int, top: int = 40) -> dict:
     """Sum a Chrome/Perfetto trace's complete events ('ph' == 'X') by kernel name on the device streams.
@@ -97,10 +100,7 @@ def profile(fn, args, calls: int, log_dir: str, keep: pathlib.Path | None = None
 
 def build_parts(p: planner_lib.Planner, spec, K: int, H: int, kernel: str) -> dict:
     """Each part as (jitted fn, args): the costs' value + gradient at batch K, the U-Net forward at batch K."""
-    problem = p._as_problem(spec)
-    ob = p.obstacles(problem.scene)
-    q0 = jnp.asarray(problem.start, jnp.float32)
-    x0 = q0 + 0.3 * jax.random.normal(jax.random.PRNGKey(1), (K, H, 7), jnp.float32)
+    ob, x0 = cost_inputs(p, spec, K, H)
     ccfg = dataclasses.replace(p.cfg.costs, kernel=kernel)
     robot, boxes = p.robot, p.boxes
     vg = jax.jit(jax.vmap(lambda q: costs_lib.value_and_guidance_gradient(q, ob, 100, ccfg, robot, boxes)))
@@ -117,12 +117,7 @@ def build_parts(p: planner_lib.Planner, spec, K: int, H: int, kernel: str) -> di
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--set", required=True)
-    ap.add_argument("--out", required=True)
-    ap.add_argument("--model", default=None)
-    ap.add_argument("--k", type=int, default=500)
-    ap.add_argument("--horizon", type=int, default=50)
-    ap.add_argument("--bucket", type=int, default=16)
+    add_common_args(ap)
     ap.add_argument("--kernel", default="pallas", help="CostConfig.kernel for the cost parts: xla, pallas, auto")
     ap.add_argument("--parts", default="costs_vg,costs_value,unet_table")
     ap.add_argument("--calls", type=int, default=20)
