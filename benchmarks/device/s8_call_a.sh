@@ -6,11 +6,7 @@
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
 source benchmarks/device/common.sh
 source benchmarks/device/start_datagen.sh
-mkdir -p $W/bench/profile
-taskset -c 0-3 timeout ${PROF_S:-110} python3 benchmarks/profile_parts.py --set $TS/global.h5 --model $MODEL \
-  --kernel pallas --parts costs_vg,costs_value,unet_table --out $W/bench/profile/profile_s8_pallas.json --tag s8_pallas 2>&1 \
-  | grep '^{\|Error' | cut -c1-900
-echo "profile done at $(elapsed) s"; pack > /dev/null
+source $ROOT/benchmarks/device/profile_step.sh
 cd $ROOT
 export BUDGET=$(( ${BUDGET:-570} - $(elapsed) )) SKIP_INSTALL=1
 bash ${THEN:-benchmarks/device/s7_call_ablate.sh}
