@@ -275,7 +275,10 @@ def tables_section() -> list[str]:
     return (["#" + lines[i] + " (`experiments/paper_tables.py`; Tables 2 and 3 and every source: "
              "`experiments/results/tables/tables.md`)"] + lines[i + 1:j]
             + ["Our cells use subsets (n per cell) of our regenerated sets, not the paper's problems; CHOMP and "
-               "the OMPL planners ran on one CPU core.", ""])
+               "the OMPL planners ran on one CPU core.", ""]
+            + ([f"The same tables on the v2 sets (1,800 problems each in M-pi-nets' mix; baselines so far): "
+                f"`{(RES / 'tables_v2' / 'tables.md').relative_to(ROOT)}`.", ""]
+               if (RES / "tables_v2" / "tables.md").is_file() else []))
 
 
 def figure2_section() -> list[str]:
@@ -294,8 +297,14 @@ def figure2_section() -> list[str]:
     return out
 
 
+def _set_name(path: str) -> str:
+    """data/testsets/v2/both.h5 -> 'v2/both' (the build and the set)."""
+    p = pathlib.Path(path)
+    return f"{p.parent.name}/{p.stem}"
+
+
 def peers_section() -> list[str]:
-    files = sorted((RES / "ompl_baseline").glob("*.json"))
+    files = sorted(RES.glob("ompl_baseline*/*.json"))  # ompl_baseline (v1 sets), ompl_baseline_v2, ...
     if not files:
         return []
     out = ["### Classical peers: OMPL on our problems (one CPU core)", "",
@@ -311,7 +320,7 @@ def peers_section() -> list[str]:
            "|---|---|---|---|---|---|---|---|---|"]
     for f in files:
         d = _load(f)
-        out.append(f"| {pathlib.Path(d['set']).stem} | {d['planner']} | {d['budget_s']:g} | {d['n']} | "
+        out.append(f"| {_set_name(d['set'])} | {d['planner']} | {d['budget_s']:g} | {d['n']} | "
                    f"{d['success_paper_pct']:.1f} | {d['success_mpinets_pct']:.1f} | {d['time_s_mean']:.3f} | "
                    f"{d['time_s_median']:.3f} | {d['machine']} |")
     out += ["", "By scene type (success paper %):", "", "| set | planner | " + " | ".join(
@@ -321,7 +330,7 @@ def peers_section() -> list[str]:
         ps = d["per_scene"]
         cells = " | ".join(f"{ps[k]['success_paper_pct']:.0f} ({ps[k]['n']})" if k in ps else "-"
                            for k in ("tabletop", "cubby", "merged_cubby", "dresser"))
-        out.append(f"| {pathlib.Path(d['set']).stem} | {d['planner']} | {cells} |")
+        out.append(f"| {_set_name(d['set'])} | {d['planner']} | {cells} |")
     return out + [""]
 
 
