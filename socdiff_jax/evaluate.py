@@ -105,16 +105,33 @@ class EvaluateConfig:
 # ----------------------------------------------------------------------------- problem sets
 
 
+#: The source checkout this package sits in (where `data/testsets/` ships).
+_CHECKOUT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def testsets_candidates(testsets_dir) -> list[pathlib.Path]:
+    """Where a --testsets-dir value may point, in order: the path as given (relative to the working directory),
+    the same path inside the source checkout, and a bare build name (v1, v2, pilot) under its data/testsets/."""
+    d = pathlib.Path(testsets_dir)
+    out = [d]
+    if not d.is_absolute():
+        out += [_CHECKOUT / d, _CHECKOUT / "data" / "testsets" / d]
+    return list(dict.fromkeys(out))
+
+
 def resolve_set(name_or_path: str, testsets_dir=DEFAULT_TESTSETS_DIR) -> pathlib.Path:
-    """A named set -> `testsets_dir/<name>.h5`; anything else is taken as a file path."""
+    """A named set -> `<testsets_dir>/<name>.h5` (testsets_dir as in `testsets_candidates`, so the named sets are
+    found from any working directory and `v2` names data/testsets/v2); anything else is taken as a file path."""
     from socdiff_jax.cli import InputError
 
     if name_or_path in NAMED_SETS:
-        path = pathlib.Path(testsets_dir) / f"{name_or_path}.h5"
-        if not path.is_file():
-            raise InputError(f"{path}: no such file (test set {name_or_path!r}; build it with "
-                             f"`socdiff data testsets --out {testsets_dir}` or pass --testsets-dir)")
-        return path
+        tried = [d / f"{name_or_path}.h5" for d in testsets_candidates(testsets_dir)]
+        for path in tried:
+            if path.is_file():
+                return path
+        raise InputError(f"{tried[0]}: no such file (test set {name_or_path!r}; also looked for "
+                         f"{', '.join(str(p) for p in tried[1:]) or 'nothing else'}; build it with "
+                         f"`socdiff data testsets --out {testsets_dir}` or pass --testsets-dir)")
     path = pathlib.Path(name_or_path)
     if not path.is_file():
         raise InputError(f"{path}: no such file (--set takes {'|'.join(NAMED_SETS)} or a problem-set file)")

@@ -6,6 +6,7 @@ random U-Net (K=4, H=8, T=8).
 """
 import json
 import os
+import pathlib
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
@@ -484,3 +485,18 @@ def test_start_is_warmup_flags_flat_prefixes_only():
     assert start_is_warmup([1.0] * 30, 227) is True
     assert start_is_warmup([1.0, 1.0005, 1.2] + [1.0] * 20, 233) is False
     assert start_is_warmup(None, 227) is None and start_is_warmup([1.0], 0) is None
+
+
+def test_named_sets_resolve_from_any_directory_and_by_build_name(tmp_path, monkeypatch):
+    """The shipped sets are found outside the checkout, and a bare build name (v2) means data/testsets/v2."""
+    from socdiff_jax.cli import InputError
+
+    monkeypatch.chdir(tmp_path)
+    repo = pathlib.Path(ev.__file__).resolve().parents[1]
+    assert ev.resolve_set("both") == repo / "data" / "testsets" / "v1" / "both.h5"
+    assert ev.resolve_set("hybrid", "v2") == repo / "data" / "testsets" / "v2" / "hybrid.h5"
+    (tmp_path / "mine").mkdir()
+    _write_testset(tmp_path / "mine" / "global.h5", "global")  # the working directory comes first
+    assert ev.resolve_set("global", "mine") == pathlib.Path("mine") / "global.h5"
+    with pytest.raises(InputError, match="also looked for"):
+        ev.resolve_set("both", "no_such_build")

@@ -44,7 +44,8 @@ def register(parser) -> None:
     parser.add_argument("--select", choices=("first", "spread"), default="first",
                         help="with --n: the first N problems, or N evenly spaced ones (keeps the set's scene mix)")
     parser.add_argument("--testsets-dir", default=DEFAULT_TESTSETS_DIR,
-                        help=f"folder of global.h5 / both.h5 / hybrid.h5 (default {DEFAULT_TESTSETS_DIR})")
+                        help=f"folder of global.h5 / both.h5 / hybrid.h5, or a build name: v1, v2, pilot "
+                             f"(default {DEFAULT_TESTSETS_DIR}; found from any working directory)")
     parser.add_argument("--out", default=None, help="evaluation folder (default runs/evaluate/<set>)")
     parser.add_argument("--chunk", type=int, default=8, help="problems per chunk / plan_batch call (default 8)")
     parser.add_argument("--time-limit", type=float, default=None,
