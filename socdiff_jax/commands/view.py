@@ -73,17 +73,20 @@ def expert_trajectory(path: str, index: int):
         raise InputError(f"{path}: --expert needs a test-set HDF5 file (with global_solutions)")
     from socdiff_jax.data.testsets import read_solutions
 
+    def row(sols):
+        if not 0 <= index < sols.shape[0]:
+            raise InputError(f"{path}: --index {index} outside [0, {sols.shape[0]})")
+        return np.asarray(sols[index], np.float64)
+
     with h5py.File(path, "r") as f:
         key = "hybrid_solutions" if f.attrs.get("rule", "") in ("hybrid", "both") else "global_solutions"
         side = f.attrs.get("solutions_file")
-        sols = f[key][()] if key in f else None
-    if sols is None and side:  # a set written with solutions="archive" keeps them beside the file
-        sols = read_solutions(path, side).get(key)
+        if key in f:  # solutions inside the file: read only the one row
+            return row(f[key])
+    sols = read_solutions(path, side).get(key) if side else None  # solutions="archive": beside the file
     if sols is None:
         raise InputError(f"{path}: field '{key}': missing dataset")
-    if not 0 <= index < sols.shape[0]:
-        raise InputError(f"{path}: --index {index} outside [0, {sols.shape[0]})")
-    return np.asarray(sols[index], np.float64)
+    return row(sols)
 
 
 def _trajectory_meta(path: str) -> dict:
