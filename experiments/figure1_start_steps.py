@@ -19,13 +19,13 @@ import numpy as np  # noqa: E402
 
 def start_steps(eval_dir: pathlib.Path, sets) -> dict:
     """{scene type: [start step, ...]} over the records of the given sets."""
+    from socdiff_jax import evaluate as ev
+
     out: dict = {}
     for s in sets:
-        for path in sorted((eval_dir / s).glob("results_*.jsonl")):
-            for line in path.read_text().splitlines():
-                r = json.loads(line)
-                if r.get("error") is None and r.get("start_step") is not None:
-                    out.setdefault(r["scene_type"], []).append(int(r["start_step"]))
+        for r in ev.read_results(eval_dir / s):
+            if r.get("error") is None and r.get("start_step") is not None:
+                out.setdefault(r["scene_type"], []).append(int(r["start_step"]))
     return out
 
 

@@ -27,14 +27,11 @@ CRITERIA = ("success_paper", "success_mpinets")
 
 
 def records(folder: pathlib.Path) -> dict:
-    """{digest: record} of every scored problem (no error) in one set's folder."""
-    out = {}
-    for path in sorted(folder.glob("results_[0-9]*.jsonl")):
-        for line in path.read_text().splitlines():
-            r = json.loads(line)
-            if r.get("error") is None and r.get("digest"):
-                out[r["digest"]] = r
-    return out
+    """{digest: record} of every scored problem (no error) in one set's folder (`evaluate.read_results`:
+    its readable chunk files of evaluate's record format)."""
+    from socdiff_jax import evaluate as ev
+
+    return {r["digest"]: r for r in ev.read_results(folder) if r.get("error") is None and r.get("digest")}
 
 
 def mcnemar_p(b: int, c: int) -> float:

@@ -175,8 +175,9 @@ def test_a_variant_is_read_against_dynamic_on_the_same_problems(tmp_path):
     fix = {"d0": F, "d1": T, "d2": F}
     for v, recs in (("dynamic", dyn), ("fixed:64", fix)):
         (root / v / "both" / "results_0000.jsonl").write_text("".join(
-            json.dumps({"digest": d, "error": None, "success_paper": sp, "success_mpinets": sp}) + "\n"
-            for d, sp in recs.items()))
+            json.dumps({"format": ev.RESULT_FORMAT, "index": i, "digest": d, "error": None, "success_paper": sp,
+                        "success_mpinets": sp}) + "\n"
+            for i, (d, sp) in enumerate(recs.items())))
     out = tmp_path / "out"
     assert pt.main(["--eval", str(root), "--no-ompl", "--out", str(out)]) == 0
     md = (out / "tables.md").read_text()
