@@ -209,6 +209,7 @@ def test_testsets_stop_a_family_once_every_set_is_full(tmp_path):
         assert tight[name]["checksum"] == loose[name]["checksum"], name
     per = loose["global"]["per_scene"]["toy"]
     assert per["attempt_cap"] == 42 and per["attempted"] < per["attempt_cap"]
+    assert (tight["attempt_factor"], loose["attempt_factor"]) == (1.5, 20.0)  # the record names the cap
     assert len(list((tmp_path / "l" / "runs" / "toy" / "shards").glob("*.h5"))) == per["attempted"]
 
 

@@ -193,7 +193,7 @@ def build_testsets(out, *, seed: int = 0, size: int = 1800, workers: int = 1, ti
             report[name][scene] = {"wanted": count, "kept": int(len(idx)), "attempted": int(len(data["start"])),
                                    "attempt_cap": cfg.n}
     result: dict = {"seed": seed, "size": size, "counts": counts, "hybrid_expert": hybrid_expert,
-                    "solutions": solutions}
+                    "solutions": solutions, "attempt_factor": attempt_factor}
     checksums = {}
     for name in RULES:
         arrays = {k: np.concatenate(v) for k, v in parts[name].items()}
