@@ -27,7 +27,7 @@ from socdiff_jax import metrics as metrics_lib
 
 NAMED_SETS = ("global", "both", "hybrid")
 #: Where `evaluate` looks for named sets unless told otherwise (`socdiff data testsets --out`).
-DEFAULT_TESTSETS_DIR = "data/testsets/v1"  # the shipped 1,800-problem sets (also: data/testsets/pilot)
+DEFAULT_TESTSETS_DIR = "data/testsets/v2"  # 1,800 problems per set in M-pi-nets' mix (also: v1, pilot)
 RESULT_FORMAT = "socdiff.evaluation_result/1"
 SUMMARY_FORMAT = "socdiff.evaluation/1"
 RUN_FORMAT = "socdiff.evaluation_run/1"

@@ -493,8 +493,8 @@ def test_named_sets_resolve_from_any_directory_and_by_build_name(tmp_path, monke
 
     monkeypatch.chdir(tmp_path)
     repo = pathlib.Path(ev.__file__).resolve().parents[1]
-    assert ev.resolve_set("both") == repo / "data" / "testsets" / "v1" / "both.h5"
-    assert ev.resolve_set("hybrid", "v2") == repo / "data" / "testsets" / "v2" / "hybrid.h5"
+    assert ev.resolve_set("both") == repo / "data" / "testsets" / "v2" / "both.h5"  # the default build
+    assert ev.resolve_set("hybrid", "v1") == repo / "data" / "testsets" / "v1" / "hybrid.h5"
     (tmp_path / "mine").mkdir()
     _write_testset(tmp_path / "mine" / "global.h5", "global")  # the working directory comes first
     assert ev.resolve_set("global", "mine") == pathlib.Path("mine") / "global.h5"
