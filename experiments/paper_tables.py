@@ -23,7 +23,6 @@ import dataclasses
 import datetime
 import json
 import pathlib
-import re
 import sys
 
 from socdiff_jax.cli import EXIT_BAD_INPUT, InputError
@@ -64,7 +63,6 @@ PAPER_TABLE3 = {
     "Predicted Trajectory(τ̂_0)": (94.22, 96.88, 96.66),
 }
 OMPL_NAMES = {"rrtconnect": "RRT-Connect", "bitstar": "BIT*"}
-_VARIANT = re.compile(r"^(dynamic|off|xt|ensemble|fixed:\d+|xt:\d+|single:\d+)$")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -449,8 +447,12 @@ def main(argv=None) -> int:
     ap.add_argument("--metric", choices=METRICS, default="success_paper_pct")
     ap.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT)
     args = ap.parse_args(argv)
-    if args.legacy_variant is not None and not _VARIANT.match(args.legacy_variant):
-        ap.error(f"--legacy-variant {args.legacy_variant!r} is not a variant of eval_sets.py")
+    if args.legacy_variant is not None:
+        from socdiff_jax.guidance import variant  # the one parser of variant names
+        try:
+            variant(args.legacy_variant)
+        except ValueError as exc:
+            ap.error(f"--legacy-variant: {exc}")
     try:
         groups = [load_eval_root(d, args.legacy_variant) for d in args.eval]
         ompl_dirs = [] if args.no_ompl else (args.ompl or ([DEFAULT_OMPL] if DEFAULT_OMPL.is_dir() else []))

@@ -114,6 +114,8 @@ def test_mpinets_metric(tree):
 def test_bad_inputs(tree, tmp_path):
     legacy, out = tree[0], tree[4]
     assert pt.main(["--eval", str(legacy), "--legacy-variant", "off", "--no-ompl", "--out", str(out)]) == 3
+    with pytest.raises(SystemExit):  # not a variant name guidance.variant knows
+        pt.main(["--eval", str(legacy), "--legacy-variant", "fixd:64", "--no-ompl", "--out", str(out)])
     bad = tmp_path / "bad"
     _write_summary(bad / "off" / "global", "both", "off", [(True, True)])  # meta.set disagrees with the folder
     assert pt.main(["--eval", str(bad), "--no-ompl", "--out", str(out)]) == 3
