@@ -138,14 +138,18 @@ def resolve_set(name_or_path: str, testsets_dir=DEFAULT_TESTSETS_DIR) -> pathlib
     return path
 
 
-def _is_testset_file(path: pathlib.Path) -> bool:
+def is_testset_file(path) -> bool:
+    """Whether `path` is a test-set HDF5 file (`socdiff data testsets`; its format attribute, or for older files a
+    `start` dataset beside expert solutions, in the file or in a sidecar archive) rather than a problem set."""
+    path = pathlib.Path(path)
     if path.suffix.lower() not in (".h5", ".hdf5"):
         return False
     import h5py
 
     try:
         with h5py.File(path, "r") as f:
-            return f.attrs.get("format") == TESTSET_FORMAT or ("global_solutions" in f and "start" in f)
+            return f.attrs.get("format") == TESTSET_FORMAT or ("start" in f and (
+                "global_solutions" in f or "hybrid_solutions" in f or "solutions_file" in f.attrs))
     except OSError:
         return False
 
@@ -265,7 +269,7 @@ def load_problems(path, n: int | None = None, *, use_goal_q: bool = False, selec
     from socdiff_jax.scene import io
 
     path = pathlib.Path(path)
-    if _is_testset_file(path):
+    if is_testset_file(path):
         specs = load_testset(path, use_goal_q=use_goal_q)
     else:
         specs = io.load_problem_set(path)

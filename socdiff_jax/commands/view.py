@@ -28,20 +28,6 @@ def register(parser) -> None:
     parser.set_defaults(func=run)
 
 
-def _is_testset(path) -> bool:
-    import pathlib
-
-    if pathlib.Path(path).suffix.lower() not in (".h5", ".hdf5"):
-        return False
-    import h5py
-
-    try:
-        with h5py.File(path, "r") as f:
-            return "start" in f and ("global_solutions" in f or "hybrid_solutions" in f or "solutions_file" in f.attrs)
-    except OSError:
-        return False
-
-
 def load_problem_arg(path: str, index: int):
     """A ProblemSpec from a .json file, or entry `index` of a problem set / test set (InputError otherwise)."""
     import pathlib
@@ -51,9 +37,9 @@ def load_problem_arg(path: str, index: int):
 
     if pathlib.Path(path).suffix == ".json":
         return io.load_problem(path)
-    if _is_testset(path):
-        from socdiff_jax import evaluate
+    from socdiff_jax import evaluate
 
+    if evaluate.is_testset_file(path):
         specs = evaluate.load_testset(path)
     else:
         specs = io.load_problem_set(path)
@@ -67,9 +53,10 @@ def expert_trajectory(path: str, index: int):
     import h5py
     import numpy as np
 
+    from socdiff_jax import evaluate
     from socdiff_jax.cli import InputError
 
-    if not _is_testset(path):
+    if not evaluate.is_testset_file(path):
         raise InputError(f"{path}: --expert needs a test-set HDF5 file (with global_solutions)")
     from socdiff_jax.data.testsets import read_solutions
 
