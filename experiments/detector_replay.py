@@ -39,12 +39,11 @@ FLAT_TOL = ev.WARMUP_TOL
 def curves_from_eval(root: pathlib.Path) -> list[dict]:
     """{source, set, scene_type, start, u (t = T ...)} of every record with a U prefix."""
     out = []
-    for path in sorted(root.rglob("results_*.jsonl")):
-        for line in path.read_text().splitlines():
-            r = json.loads(line)
+    for folder in sorted({p.parent for p in root.rglob("results_[0-9]*.jsonl")}):
+        source = str(folder.relative_to(ROOT) if folder.is_relative_to(ROOT) else folder)
+        for r in ev.read_results(folder):  # evaluate's own reader: by problem index, unreadable chunks skipped
             if r.get("u_prefix") and r.get("start_step") is not None:
-                out.append({"source": str(path.parent.relative_to(ROOT) if path.is_relative_to(ROOT) else path.parent),
-                            "set": path.parent.name, "scene_type": r["scene_type"],
+                out.append({"source": source, "set": folder.name, "scene_type": r["scene_type"],
                             "start": int(r["start_step"]), "u": np.asarray(r["u_prefix"], np.float64)})
     return out
 

@@ -8,18 +8,19 @@ import numpy as np
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "experiments"))
 import detector_replay as DR
 
+from socdiff_jax import evaluate as ev
 from socdiff_jax import guidance as G
 
 
-def _record(scene, u_from_T):
+def _record(index, scene, u_from_T):
     cfg = G.GuidanceConfig()
     s = G.replay_start(u_from_T, cfg, DR.T)
-    return {"scene_type": scene, "start_step": s, "u_prefix": [float(x) for x in u_from_T[: DR.T - s + 1]]}
+    return {"format": ev.RESULT_FORMAT, "index": index, "scene_type": scene, "start_step": s, "u_prefix": [float(x) for x in u_from_T[: DR.T - s + 1]]}
 
 
 def test_replay_counts_flat_curves_and_agrees_with_records(tmp_path):
     rising = np.concatenate([np.ones(5), np.linspace(1, 400, 60), np.full(DR.T - 65, 400.0)])
-    recs = [_record("dresser", np.ones(DR.T)), _record("tabletop", rising)]
+    recs = [_record(0, "dresser", np.ones(DR.T)), _record(1, "tabletop", rising)]
     d = tmp_path / "eval" / "global"
     d.mkdir(parents=True)
     (d / "results_0000.jsonl").write_text("\n".join(json.dumps(r) for r in recs) + "\n")
