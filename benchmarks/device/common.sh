@@ -16,4 +16,20 @@ W=/tmp/o; mkdir -p "$W/logs" "$W/bench"
 pack() { tar czf "$OUT/results.tgz" -C "$W" . ; ls -la "$OUT"; }
 elapsed() { echo $(( $(date +%s) - T_START )); }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$W/logs/gpu.txt"
+# A returned compilation cache (pack_cache below; carried as .devcarry/jcc/<card>.tgz) seeds a fresh machine's, so its
+# first plan loads the programs instead of compiling them (about 70 s for the planner at K = 500). JAX keys each entry
+# by the program, the compile options and the card, so an entry of changed code or another card is simply missed.
+CARD_TAG=$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1 | tr -c 'A-Za-z0-9\n' '_')
+if [ -f ".devcarry/jcc/$CARD_TAG.tgz" ] && [ ! -d "$JAX_COMPILATION_CACHE_DIR" ]; then
+  mkdir -p "$JAX_COMPILATION_CACHE_DIR" && tar xzf ".devcarry/jcc/$CARD_TAG.tgz" -C "$JAX_COMPILATION_CACHE_DIR" \
+    && echo "compilation cache: $(ls "$JAX_COMPILATION_CACHE_DIR" | wc -l) entries from .devcarry/jcc/$CARD_TAG.tgz"
+fi
+# Return the compilation cache as $OUT/jcc_<card>.tgz when it is under JCC_MAX_MB (default 12; a returned file may
+# have 16 MiB): copy it to .devcarry/jcc/<card>.tgz here for the next session's calls.
+pack_cache() {
+  [ -d "$JAX_COMPILATION_CACHE_DIR" ] || return 0
+  tar czf /tmp/jcc.tgz -C "$JAX_COMPILATION_CACHE_DIR" . && local mb=$(( $(stat -c %s /tmp/jcc.tgz) / 1048576 ))
+  if [ "$mb" -lt "${JCC_MAX_MB:-12}" ]; then cp /tmp/jcc.tgz "$OUT/jcc_$CARD_TAG.tgz"; echo "compilation cache returned ($mb MiB)";
+  else echo "compilation cache $mb MiB: not returned"; fi
+}
 python3 -c "import jax, mujoco, ompl, numba; print('jax', jax.__version__, jax.devices(), 'mujoco', mujoco.__version__, 'numba', numba.__version__)" 2>&1 | tail -1

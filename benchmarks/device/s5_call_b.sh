@@ -30,4 +30,4 @@ LEFT=$(( BUDGET - 45 - $(elapsed) )); echo "eval with $LEFT s"
   2>&1 | grep '^{\|limit\|Error' | cut -c1-700
 echo "eval done at $(elapsed) s"; pack > /dev/null
 HARVEST_NAME=trajectories_s5_f16.npz; source benchmarks/device/harvest_data.sh
-pack; echo "total $(elapsed) s"
+pack_cache; pack; echo "total $(elapsed) s"
