@@ -31,8 +31,11 @@ def _set_label(meta: dict) -> str:
     return "the pilot sets in `data/testsets/pilot/`"
 
 
+#: An evaluation folder whose sets all have fewer problems than this is shown after the others, marked small.
+SMALL_N = 30
 #: Which model each evaluation folder planned with, where its folder name does not say.
 _MODEL_NOTES = {
+    "eval_h100_s9_v2_20261214": " (trained on the 105,912-trajectory pool; the shipped default since session 7)",
     "eval_h100_s7_pool_20261214": " (trained on the 105,912-trajectory pool; the shipped default since session 7)",
     "eval_h200_s5_20261213": " (trained on 12,367 trajectories; the shipped default of sessions 3-6)",
     "eval_h200_s4_20261213": " (trained on 12,367 trajectories; the shipped default of sessions 3-6)",
@@ -54,7 +57,12 @@ def eval_section() -> list[str]:
             return str(_load(f).get("date", ""))
         return ""
 
-    for folder in sorted(RES.glob("eval_*"), key=lambda f: (newest(f), f.name), reverse=True):  # newest first
+    def scored(folder):  # the largest n of its dynamic sets
+        return max((int(_load(f).get("overall", {}).get("n", 0)) for f in folder.rglob("summary.json")), default=0)
+
+    folders = sorted(RES.glob("eval_*"), key=lambda f: (newest(f), f.name), reverse=True)  # newest first
+    # a folder with fewer than SMALL_N problems in every set comes after the others: a first look, not a headline
+    for folder in [f for f in folders if scored(f) >= SMALL_N] + [f for f in folders if scored(f) < SMALL_N]:
         # the one-variant layout (<set>/summary.json) or eval_sets.py's (<variant>/<set>/...): its dynamic rows
         run = folder / "dynamic" if (folder / "dynamic").is_dir() else folder
         sets = [s for s in ("global", "both", "hybrid") if (run / s / "summary.json").is_file()]
@@ -74,6 +82,9 @@ def eval_section() -> list[str]:
         else:
             order = "the first problems of each set by index"
         order += _BIAS_NOTES.get(folder.name, "")
+        if scored(folder) < SMALL_N:
+            order += (f". **Small sample:** at most {scored(folder)} problems a set, too few to compare with any other "
+                      "row; the run is resumable and continues in later device calls")
         commit = f"commit {first['commit']}"
         if (folder / "PROVENANCE.md").is_file():  # planned over several calls and commits, or which model
             commit += f" (`{folder.name}/PROVENANCE.md` says which commit and model planned which chunks)"
@@ -192,6 +203,12 @@ def speed_section() -> list[str]:
             out.append(f"| one plan, K={d['k']}, T=256, shipped model (IK + chain + check), {what}, warm | median "
                        f"{lat['median_total_s']:.3f} s (chain {lat['median_chain_s']:.3f} s) over {len(lat['rows'])} problems "
                        f"x {len(lat['rows'][0]['warm'])}{det} | {d['card']} | `{p.name}` |")
+        for th in d.get("throughput", []):  # bench_plan.py --sections throughput: P problems per chain
+            set_name = pathlib.Path(str(d.get("set", "?")))
+            out.append(f"| throughput, K={th['k']}, {th['P']} problems per chain, bucket {th['bucket']}, "
+                       f"{th['problems']} problems of {set_name.parent.name}/{set_name.stem}, warm pass | "
+                       f"{th['problems_per_s']:.2f} problems/s ({th['warm_pass_s']:.1f} s; cold pass "
+                       f"{th['cold_pass_s']:.0f} s with {th['compiles']} compiles) | {d['card']} | `{p.name}` |")
         if "floor" in d:
             f = d["floor"]
             out.append(f"| one plan, K={d['k']}, guidance off (the method's floor), warm | median {f['median_total_s']:.3f} s "
