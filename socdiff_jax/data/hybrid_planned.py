@@ -27,8 +27,16 @@ from collections.abc import Callable
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba.core import cgutils
+from numba.extending import intrinsic
 
-from socdiff_jax.check.spheres_check import cuboid_excess, cylinder_excess, frames_into, place_spheres
+from socdiff_jax.check.spheres_check import (
+    cuboid_excess,
+    cylinder_excess,
+    frames_into,
+    place_spheres,
+)
 from socdiff_jax.data.hybrid_expert import STATUSES as _SIMPLE_STATUSES
 from socdiff_jax.data.hybrid_expert import (
     HybridResult,
@@ -37,7 +45,6 @@ from socdiff_jax.data.hybrid_expert import (
     _quat_to_R,
     _R_to_quat,
     _rotvec,
-    gripper_error_and_jacobian,
     judge,
 )
 from socdiff_jax.robot import panda
@@ -226,6 +233,33 @@ def _place(T, local, out):
             out[s, a] = T[a, 0] * local[s, 0] + T[a, 1] * local[s, 1] + T[a, 2] * local[s, 2] + T[a, 3]
 
 
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """Fused multiply-add a * b + c, rounded once (LLVM's llvm.fma: exact on every target)."""
+    sig = numba.types.float64(numba.types.float64, numba.types.float64, numba.types.float64)
+
+    def codegen(context, builder, signature, args):
+        d = ir.DoubleType()
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(d, [d, d, d]), "llvm.fma.f64")
+        return builder.call(fn, args)
+
+    return sig, codegen
+
+
+@numba.njit(cache=True)
+def _mm_fma(A, B, out):
+    """out = A @ B for square (n, n) blocks, each entry the running fma over the inner index from 0.0:
+    the rounding of numpy's (OpenBLAS's) small dgemm, so that the result equals numpy's bit for bit
+    (checked by benchmarks/check_hybrid_kernels.py against `hybrid_expert.gripper_error_and_jacobian`)."""
+    n = out.shape[0]
+    for i in range(n):
+        for k in range(n):
+            acc = 0.0
+            for l in range(n):
+                acc = _fma(A[i, l], B[l, k], acc)
+            out[i, k] = acc
+
+
 @numba.njit(cache=True)
 def _arm_world(q, Tpo, axis, jidx, parent, sframe, scenter, frames, world):
     """World centres (S, 3) of the arm spheres of configuration q (7,) (numba FK)."""
@@ -244,6 +278,102 @@ def _penalty_and_grad(q, eps, tables, sframe, env, scenter, srad, cub, cyl, marg
         qq[j] = q[j] + eps
         _arm_world(qq, Tpo, axis, jidx, parent, sframe, scenter, frames, world)
         grad[j] = (_penalty(world, srad, env, cub, cyl, margin) - p0) / eps
+        qq[j] = q[j]
+    return p0
+
+
+@numba.njit(cache=True)
+def _penalty_tail(world, rad, env, cub, cyl, margin, s0, acc, prefix):
+    """`_penalty`'s running sum continued from sphere s0 with acc (the sum over spheres < s0); the
+    sum before each sphere s >= s0 goes into prefix[s] (prefix[S] = the total) when prefix has S + 1
+    entries."""
+    store = prefix.shape[0] == world.shape[0] + 1
+    for s in range(s0, world.shape[0]):
+        if store:
+            prefix[s] = acc
+        if not env[s]:
+            continue
+        px, py, pz = world[s, 0], world[s, 1], world[s, 2]
+        for b in range(cub.shape[0]):
+            g = margin - _near_distance(px, py, pz, rad[s], cub, cyl, False, b, margin)
+            if g > 0.0:
+                acc += g * g
+        for b in range(cyl.shape[0]):
+            g = margin - _near_distance(px, py, pz, rad[s], cub, cyl, True, b, margin)
+            if g > 0.0:
+                acc += g * g
+    if store:
+        prefix[world.shape[0]] = acc
+    return acc
+
+
+@numba.njit(cache=True)
+def _frames_tail(q, Tpo, axis, jidx, parent, out, f0):
+    """`frames_into`'s loop from frame f0 on (frames < f0 already in out): the same arithmetic."""
+    T = np.empty((4, 4))
+    R = np.empty((3, 3))
+    for f in range(f0, Tpo.shape[0]):
+        j = jidx[f]
+        if j >= 0:
+            x, y, z = axis[f, 0], axis[f, 1], axis[f, 2]
+            c, s = np.cos(q[j]), np.sin(q[j])
+            C = 1.0 - c
+            R[0, 0] = c + x * x * C
+            R[0, 1] = x * y * C - z * s
+            R[0, 2] = x * z * C + y * s
+            R[1, 0] = y * x * C + z * s
+            R[1, 1] = c + y * y * C
+            R[1, 2] = y * z * C - x * s
+            R[2, 0] = z * x * C - y * s
+            R[2, 1] = z * y * C + x * s
+            R[2, 2] = c + z * z * C
+            for a in range(4):
+                for b in range(3):
+                    T[a, b] = Tpo[f, a, 0] * R[0, b] + Tpo[f, a, 1] * R[1, b] + Tpo[f, a, 2] * R[2, b]
+                T[a, 3] = Tpo[f, a, 3]
+        else:
+            for a in range(4):
+                for b in range(4):
+                    T[a, b] = Tpo[f, a, b]
+        p = parent[f]
+        if p < 0:
+            for a in range(4):
+                for b in range(4):
+                    out[f, a, b] = T[a, b]
+        else:
+            for a in range(3):
+                for b in range(4):
+                    out[f, a, b] = (out[p, a, 0] * T[0, b] + out[p, a, 1] * T[1, b]
+                                    + out[p, a, 2] * T[2, b] + out[p, a, 3] * T[3, b])
+            out[f, 3, 0] = 0.0
+            out[f, 3, 1] = 0.0
+            out[f, 3, 2] = 0.0
+            out[f, 3, 3] = 1.0
+
+
+@numba.njit(cache=True)
+def _penalty_and_grad_tail(q, eps, tables, sframe, env, scenter, srad, cub, cyl, margin, frames, world, grad,
+                           jframe, jsphere, base, prefix):
+    """`_penalty_and_grad`, the same numbers bit for bit, with less work: moving joint j changes only
+    frames >= jframe[j] (its frame and, in the Panda's chain order, every later one) and so only the
+    spheres >= jsphere[j] (spheres are sorted by frame); the penalty's running sum over the spheres
+    before them is the unmoved one's, prefix[jsphere[j]]. base: scratch (F, 4, 4) of the unmoved frames."""
+    Tpo, axis, jidx, parent = tables
+    frames_into(q, Tpo, axis, jidx, parent, base)
+    place_spheres(base, sframe, scenter, world)
+    p0 = _penalty_tail(world, srad, env, cub, cyl, margin, 0, 0.0, prefix)
+    qq = q.copy()
+    for j in range(q.shape[0]):
+        qq[j] = q[j] + eps
+        frames[:, :, :] = base
+        _frames_tail(qq, Tpo, axis, jidx, parent, frames, jframe[j])
+        s0 = jsphere[j]
+        for s in range(s0, sframe.shape[0]):
+            f = sframe[s]
+            for a in range(3):
+                world[s, a] = (frames[f, a, 0] * scenter[s, 0] + frames[f, a, 1] * scenter[s, 1]
+                               + frames[f, a, 2] * scenter[s, 2] + frames[f, a, 3])
+        grad[j] = (_penalty_tail(world, srad, env, cub, cyl, margin, s0, prefix[s0], prefix[:0]) - p0) / eps
         qq[j] = q[j]
     return p0
 
@@ -301,6 +431,27 @@ class GripperChecker:
         return bool(_geodesic_ok(x, y, z, frac, R0, k, theta, self.local, self.rad, self.cub, self.cyl, params,
                                  self._T, self._world))
 
+    def context(self, params: np.ndarray, R0: np.ndarray | None = None, k: np.ndarray | None = None,
+                theta: float = 0.0, L: float = 1.0) -> np.ndarray:
+        """Everything `_se3_ok_ctx` / `_geodesic_ok_ctx` read, packed into one float64 buffer (layout in
+        `_ctx_views`), so that OMPL's per-state callback passes numba one array instead of ten: the
+        same checks as `state_ok` / `geodesic_ok(x, y, z, u / L, R0, k, theta, params)`, bit for bit."""
+        R0 = np.eye(3) if R0 is None else np.asarray(R0, np.float64)
+        k = np.array([0.0, 0.0, 1.0]) if k is None else np.asarray(k, np.float64)
+        K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+        KK = np.empty((3, 3))
+        _mm_fma(K, K, KK)  # = numba's K @ K in _geodesic_ok (BLAS dgemm rounds as a running fma)
+        G, B, Y = len(self.local), len(self.cub), len(self.cyl)
+        head = np.array([G, B, self.cub.shape[1], Y, self.cyl.shape[1]], np.float64)
+        gloc = self.local.mean(axis=0)
+        # The gripper's bounding sphere (see _free): + the 1e-9 cutoff + 1 mm against rounding.
+        gR = float(np.max(np.linalg.norm(self.local - gloc, axis=1) + self.rad)) + 1e-9 + 1e-3
+        parts = [head, self.local.ravel(), self.rad, self.cub.ravel(), self.cyl.ravel(),
+                 np.asarray(params, np.float64), np.eye(4).ravel(), np.zeros(3 * G), R0.ravel(), k,
+                 np.array([float(theta), float(L)]), K.ravel(), KK.ravel(), np.zeros(18), gloc, [gR],
+                 np.zeros(B + Y)]
+        return np.ascontiguousarray(np.concatenate(parts), np.float64)
+
 
 @numba.njit(cache=True)
 def _pose_ok(T, local, rad, cub, cyl, params, world):
@@ -319,6 +470,65 @@ def _pose_ok(T, local, rad, cub, cyl, params, world):
         return False
     _place(T, local, world)
     return _min_clearance(world, rad, cub, cyl, 1e-9) > 0.0
+
+
+@numba.njit(cache=True)
+def _free(world, rad, cub, cyl, gx, gy, gz, gR, skip):
+    """`_min_clearance(world, rad, cub, cyl, 1e-9) > 0.0` (the same answer in every case), faster.
+
+    An obstacle whose bounding sphere is farther than gR from the gripper's centre (gx, gy, gz), gR
+    bounding every sphere (its distance from the centre + its radius) plus the 1e-9 cutoff plus 1 mm
+    against rounding, has every pair pruned there (`_near_distance` gives +inf): skipping it changes
+    nothing, the other pairs are visited in the same order with the same running minimum. And once
+    the minimum is <= 0 it can only fall: the answer is False. skip: scratch (B + Y,)."""
+    B, Y = cub.shape[0], cyl.shape[0]
+    near = 0
+    for b in range(B):
+        dx, dy, dz = gx - cub[b, 0], gy - cub[b, 1], gz - cub[b, 2]
+        lim = cub[b, 15] + gR
+        far = dx * dx + dy * dy + dz * dz > lim * lim
+        skip[b] = 1.0 if far else 0.0
+        near += 0 if far else 1
+    for b in range(Y):
+        dx, dy, dz = gx - cyl[b, 0], gy - cyl[b, 1], gz - cyl[b, 2]
+        lim = cyl[b, 14] + gR
+        far = dx * dx + dy * dy + dz * dz > lim * lim
+        skip[B + b] = 1.0 if far else 0.0
+        near += 0 if far else 1
+    if near == 0:
+        return True
+    best = 1e-9
+    for s in range(world.shape[0]):
+        px, py, pz = world[s, 0], world[s, 1], world[s, 2]
+        for b in range(B):
+            if skip[b] == 0.0:
+                best = min(best, _near_distance(px, py, pz, rad[s], cub, cyl, False, b, best))
+        for b in range(Y):
+            if skip[B + b] == 0.0:
+                best = min(best, _near_distance(px, py, pz, rad[s], cub, cyl, True, b, best))
+        if best <= 0.0:
+            return False
+    return best > 0.0
+
+
+@numba.njit(cache=True)
+def _pose_free(T, local, rad, cub, cyl, params, world, gloc, gR, skip):
+    """`_pose_ok(T, local, rad, cub, cyl, params, world)` through `_free` (T a rotation: it moves the
+    gripper's bounding sphere, centre gloc (3,) local, rigidly)."""
+    x, y, z = T[0, 3], T[1, 3], T[2, 3]
+    if x < params[0] or y < params[1] or z < params[2] or x > params[3] or y > params[4] or z > params[5]:
+        return False
+    wx, wy, wz = x - _WRIST_OFFSET * T[0, 2], y - _WRIST_OFFSET * T[1, 2], z - _WRIST_OFFSET * T[2, 2]
+    dx, dy, dz = wx - params[6], wy - params[7], wz - params[8]
+    if dx * dx + dy * dy + dz * dz > params[9] * params[9]:
+        return False
+    if x * x + y * y < params[10] * params[10] or wx * wx + wy * wy < params[10] * params[10]:
+        return False
+    _place(T, local, world)
+    gx = T[0, 0] * gloc[0] + T[0, 1] * gloc[1] + T[0, 2] * gloc[2] + T[0, 3]
+    gy = T[1, 0] * gloc[0] + T[1, 1] * gloc[1] + T[1, 2] * gloc[2] + T[1, 3]
+    gz = T[2, 0] * gloc[0] + T[2, 1] * gloc[1] + T[2, 2] * gloc[2] + T[2, 3]
+    return _free(world, rad, cub, cyl, gx, gy, gz, gR, skip)
 
 
 @numba.njit(cache=True)
@@ -348,6 +558,96 @@ def _geodesic_ok(x, y, z, frac, R0, k, theta, local, rad, cub, cyl, params, T, w
     return _pose_ok(T, local, rad, cub, cyl, params, world)
 
 
+_WARM: list = []
+
+
+def warm_numba() -> float:
+    """Compile (or load from numba's cache) the kernels OMPL's validity callbacks call, once per process;
+    returns the seconds it took (0 after the first call).
+
+    Without it the first geodesic / SE(3) solve of a process compiles `_geodesic_ok_ctx` / `_se3_ok_ctx` inside
+    its first validity check, i.e. inside the planner's `time_limit`: a solve that hits the time limit
+    before `check_budget` gives a path that depends on the machine's speed (measured: 1.5 s for the
+    first check after a code change, the solve then stopped by time)."""
+    if _WARM:
+        return 0.0
+    from socdiff_jax.data.generate import _empty_obstacles
+
+    t0 = time.perf_counter()
+    checker = GripperChecker(_empty_obstacles(), 0.0)
+    buf = checker.context(np.zeros(11))
+    _geodesic_ok_ctx(0.0, 0.0, 0.0, 0.0, buf)
+    _se3_ok_ctx(0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, buf)
+    _WARM.append(True)
+    return time.perf_counter() - t0
+
+
+@numba.njit(cache=True)
+def _ctx_views(buf):
+    """Views of a `GripperChecker.context` buffer: local (G, 3), rad (G,), cub (B, 16), cyl (Y, 15),
+    params (11,), T (4, 4) and world (G, 3) scratch, R0 (3, 3), k (3,), theta, L, K, KK (3, 3), R, Rf
+    (3, 3) scratch, the gripper's bounding sphere (local centre (3,), radius), skip (B + Y,) scratch."""
+    G, B, cb, Y, cy = int(buf[0]), int(buf[1]), int(buf[2]), int(buf[3]), int(buf[4])
+    o = 5
+    local = buf[o:o + 3 * G].reshape((G, 3))
+    o += 3 * G
+    rad = buf[o:o + G]
+    o += G
+    cub = buf[o:o + B * cb].reshape((B, cb))
+    o += B * cb
+    cyl = buf[o:o + Y * cy].reshape((Y, cy))
+    o += Y * cy
+    params = buf[o:o + 11]
+    o += 11
+    T = buf[o:o + 16].reshape((4, 4))
+    o += 16
+    world = buf[o:o + 3 * G].reshape((G, 3))
+    o += 3 * G
+    R0 = buf[o:o + 9].reshape((3, 3))
+    k = buf[o + 9:o + 12]
+    theta, L = buf[o + 12], buf[o + 13]
+    o += 14
+    K = buf[o:o + 9].reshape((3, 3))
+    KK = buf[o + 9:o + 18].reshape((3, 3))
+    R = buf[o + 18:o + 27].reshape((3, 3))
+    Rf = buf[o + 27:o + 36].reshape((3, 3))
+    o += 36
+    gloc, gR, skip = buf[o:o + 3], buf[o + 3], buf[o + 4:o + 4 + B + Y]
+    return local, rad, cub, cyl, params, T, world, R0, k, theta, L, K, KK, R, Rf, gloc, gR, skip
+
+
+@numba.njit(cache=True)
+def _se3_ok_ctx(x, y, z, qw, qx, qy, qz, buf):
+    """`_se3_ok` with its arrays in one context buffer (OMPL's SE(3) hot path): the same pose, then
+    `_pose_free` (= `_pose_ok`)."""
+    local, rad, cub, cyl, params, T, world, _, _, _, _, _, _, _, _, gloc, gR, skip = _ctx_views(buf)
+    n = np.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    w, a, b, c = qw / n, qx / n, qy / n, qz / n
+    T[0, 0], T[0, 1], T[0, 2] = 1 - 2 * (b * b + c * c), 2 * (a * b - w * c), 2 * (a * c + w * b)
+    T[1, 0], T[1, 1], T[1, 2] = 2 * (a * b + w * c), 1 - 2 * (a * a + c * c), 2 * (b * c - w * a)
+    T[2, 0], T[2, 1], T[2, 2] = 2 * (a * c - w * b), 2 * (b * c + w * a), 1 - 2 * (a * a + b * b)
+    T[0, 3], T[1, 3], T[2, 3] = x, y, z
+    return _pose_free(T, local, rad, cub, cyl, params, world, gloc, gR, skip)
+
+
+@numba.njit(cache=True)
+def _geodesic_ok_ctx(x, y, z, u, buf):
+    """`_geodesic_ok(x, y, z, u / L, ...)` with its arrays in one context buffer and K @ K precomputed:
+    the same arithmetic (R = (I + sin K) + (1 - cos) KK, then R @ R0 as a running fma, as BLAS rounds it)."""
+    local, rad, cub, cyl, params, T, world, R0, _k, theta, L, K, KK, R, Rf, gloc, gR, skip = _ctx_views(buf)
+    ph = (u / L) * theta
+    sn, cs = np.sin(ph), 1.0 - np.cos(ph)
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = ((1.0 if i == j else 0.0) + sn * K[i, j]) + cs * KK[i, j]
+    _mm_fma(R, R0, Rf)
+    for i in range(3):
+        for j in range(3):
+            T[i, j] = Rf[i, j]
+    T[0, 3], T[1, 3], T[2, 3] = x, y, z
+    return _pose_free(T, local, rad, cub, cyl, params, world, gloc, gR, skip)
+
+
 def gripper_valid_from_obstacles(obstacles: dict, margin: float = HybridPlannedConfig.gripper_margin
                                  ) -> Callable[[np.ndarray], bool]:
     """A `gripper_valid(T (4, 4)) -> bool` for a scene's obstacle dict (generate.py's `prob.obstacles`)."""
@@ -370,14 +670,35 @@ class ArmRepulsion:
         self.margin = float(margin)
         self._frames = np.zeros((len(panda.FRAME_NAMES), 4, 4))
         self._world = np.zeros((len(frames), 3))
+        # `_penalty_and_grad_tail`'s tables, where its premise holds (else `_penalty_and_grad`): joint j's
+        # frame, every frame after it a descendant of it (and none before), spheres sorted by frame.
+        _, _, jidx, parent = self.tables
+        self._jframe = np.array([int(np.flatnonzero(jidx == j)[0]) for j in range(7)], np.int64)
+        self._jsphere = np.array([int(np.searchsorted(self.sframe, f)) for f in self._jframe], np.int64)
+
+        def descends(f: int, a: int) -> bool:
+            while f >= 0 and f != a:
+                f = int(parent[f])
+            return f == a
+
+        F = len(jidx)
+        self._tail = bool(np.all(np.diff(self.sframe) >= 0)) and all(
+            descends(f, int(a)) == (f >= a) for a in self._jframe for f in range(F))
+        self._base = np.zeros_like(self._frames)
+        self._prefix = np.zeros(len(frames) + 1)
 
     def __call__(self, q: np.ndarray, eps: float = 1e-5) -> tuple[float, np.ndarray]:
         """q (7,) -> (penalty, gradient (7,))."""
         q = np.ascontiguousarray(q, dtype=np.float64)
         assert q.shape == (7,), q.shape
         g = np.zeros(7)
-        p = _penalty_and_grad(q, eps, self.tables, self.sframe, self.env, self.scenter, self.srad, self.cub,
-                              self.cyl, self.margin, self._frames, self._world, g)
+        if self._tail:
+            p = _penalty_and_grad_tail(q, eps, self.tables, self.sframe, self.env, self.scenter, self.srad, self.cub,
+                                       self.cyl, self.margin, self._frames, self._world, g, self._jframe,
+                                       self._jsphere, self._base, self._prefix)
+        else:
+            p = _penalty_and_grad(q, eps, self.tables, self.sframe, self.env, self.scenter, self.srad, self.cub,
+                                  self.cyl, self.margin, self._frames, self._world, g)
         return float(p), g
 
 
@@ -487,10 +808,10 @@ def _plan_gripper_once(T_start, T_goal, gripper_valid, seed, cfg: HybridPlannedC
     if cfg.geodesic_first:
         mid = _ompl_geodesic(_pose(a, R0), _pose(b, Rg), ok, seed, cfg, checker, params)
     if mid is None:
-        fast = None
+        counted = None
         if checker is not None:
-            fast = lambda s: checker.state_ok(s.getX(), s.getY(), s.getZ(), *_quat_of(s), params)
-        mid = _ompl_se3(_pose(a, R0), _pose(b, Rg), ok, seed, cfg, fast)
+            counted = _se3_counted(checker.context(params))  # = checker.state_ok(..., params), counted
+        mid = _ompl_se3(_pose(a, R0), _pose(b, Rg), ok, seed, cfg, counted=counted)
     if mid is None:
         return None, "no_path"
     return head + mid + tail, "planned"
@@ -536,6 +857,34 @@ def _counted(fn: Callable, count: list) -> Callable:
     return valid
 
 
+def _se3_counted(buf: np.ndarray) -> Callable[[list], Callable]:
+    """count -> OMPL SE(3) validity checker of a `GripperChecker.context` buffer that counts its calls:
+    one Python frame and one numba call per state (OMPL's hot path)."""
+
+    def make(count: list) -> Callable:
+        def valid(s) -> bool:
+            count[0] += 1
+            r = s.rotation()
+            return _se3_ok_ctx(s.getX(), s.getY(), s.getZ(), r.w, r.x, r.y, r.z, buf)
+
+        return valid
+
+    return make
+
+
+def _geodesic_counted(buf: np.ndarray) -> Callable[[list], Callable]:
+    """count -> OMPL (x, y, z, u) validity checker of a `GripperChecker.context` buffer, counted."""
+
+    def make(count: list) -> Callable:
+        def valid(s) -> bool:
+            count[0] += 1
+            return _geodesic_ok_ctx(s[0], s[1], s[2], s[3], buf)
+
+        return valid
+
+    return make
+
+
 def _simplify(og, si, p, cfg: HybridPlannedConfig) -> None:
     # Iteration-bounded simplification: reproducible for a fixed seed (no time budget).
     ps = og.PathSimplifier(si)
@@ -566,10 +915,21 @@ def _position_bounds(ob, dims: int, cfg: HybridPlannedConfig):
     return bounds
 
 
-def _solve_path(ob, og, space, ss, valid: Callable, s0, s1, cfg: HybridPlannedConfig) -> list | None:
-    """Counted validity checker, motion resolution, start and goal, solve, simplify: the path's states, or None."""
+def _solve_path(ob, og, space, ss, valid: Callable | None, s0, s1, cfg: HybridPlannedConfig,
+                counted: Callable[[list], Callable] | None = None) -> list | None:
+    """Counted validity checker, motion resolution, start and goal, solve, simplify: the path's states, or None.
+
+    `counted` (count -> checker that increments count[0] per call), when given, replaces `valid`.
+
+    An end the checker rejects cannot be on an exact solution: the planner would only spin until its
+    time limit (measured: the geodesic goal, whose orientation `_rotvec` gets wrong for turns near pi,
+    is rejected on about 1 in 4 cubby problems), so that case returns None at once. The next plan
+    reseeds OMPL, so skipping the solve changes nothing else."""
+    probe = counted([0]) if counted is not None else valid
+    if not (probe(s0) and probe(s1)):
+        return None
     count = [0]
-    ss.setStateValidityChecker(_counted(valid, count))
+    ss.setStateValidityChecker(counted(count) if counted is not None else _counted(valid, count))
     si = ss.getSpaceInformation()
     si.setStateValidityCheckingResolution(cfg.ompl_resolution / space.getMaximumExtent())
     ss.setStartAndGoalStates(s0, s1)
@@ -606,15 +966,17 @@ def _ompl_geodesic(T0: np.ndarray, T1: np.ndarray, ok: Callable, seed: int | Non
     def R_of(u: float) -> np.ndarray:
         return _axis_angle((u / L) * theta * k) @ R0
 
+    counted = None
     if checker is not None:
-        valid = lambda s: checker.geodesic_ok(s[0], s[1], s[2], s[3] / L, R0, k, theta, params)
+        # = checker.geodesic_ok(s[0], s[1], s[2], s[3] / L, R0, k, theta, params), one numba call per state
+        valid, counted = None, _geodesic_counted(checker.context(params, R0, k, theta, L))
     else:
         valid = lambda s: ok(_pose(np.array([s[0], s[1], s[2]]), R_of(s[3])))
     s0, s1 = space.allocState(), space.allocState()
     for i in range(3):
         s0[i], s1[i] = float(T0[i, 3]), float(T1[i, 3])
     s0[3], s1[3] = 0.0, L
-    st = _solve_path(ob, og, space, ss, valid, s0, s1, cfg)
+    st = _solve_path(ob, og, space, ss, valid, s0, s1, cfg, counted=counted)
     if st is None:
         return None
     out = [(np.array([s[0], s[1], s[2]]), R_of(s[3])) for s in st]
@@ -628,8 +990,9 @@ def _quat_of(s) -> tuple:
 
 
 def _ompl_se3(T0: np.ndarray, T1: np.ndarray, ok: Callable, seed: int | None, cfg: HybridPlannedConfig,
-              fast: Callable | None = None):
-    """RRT-Connect in SE(3) between poses (4, 4) under `ok(T)` (or the equivalent `fast(state)`); simplified vertices."""
+              fast: Callable | None = None, counted: Callable[[list], Callable] | None = None):
+    """RRT-Connect in SE(3) between poses (4, 4) under `ok(T)` (or the equivalent `fast(state)`, or the
+    counting checker `counted(count)` makes); simplified vertices."""
     from ompl import base as ob
     from ompl import geometric as og
 
@@ -654,12 +1017,139 @@ def _ompl_se3(T0: np.ndarray, T1: np.ndarray, ok: Callable, seed: int | None, cf
         return s
 
     valid = fast if fast is not None else (lambda s: ok(to_T(s)))
-    st = _solve_path(ob, og, space, ss, valid, state(T0), state(T1), cfg)
+    st = _solve_path(ob, og, space, ss, valid, state(T0), state(T1), cfg, counted=counted)
     if st is None:
         return None
     out = [(T[:3, 3].copy(), T[:3, :3].copy()) for T in (to_T(s) for s in st)]
     out[0], out[-1] = (T0[:3, 3].copy(), T0[:3, :3].copy()), (T1[:3, 3].copy(), T1[:3, :3].copy())
     return out
+
+
+# ------------------------------------------------------------------ the follower's pose error and Jacobian
+
+
+@numba.njit(cache=True)
+def _gripper_rel(q, eps, Tpo, jidx, parent, KK, K, chain, Rt, frames, Ts, Ms, cs):
+    """First half of `gripper_error_and_jacobian` in one call: right_gripper poses Ts (8, 4, 4) of q and
+    q + eps e_j (only the frames on right_gripper's chain), the rotations Ms (8, 3, 3) whose rotation
+    vectors are wanted (row 0: Rt R^T, row 1 + j: R_j R^T) and their (trace - 1) / 2 clipped to [-1, 1]
+    into cs (8,): np.arccos of those is taken by numpy (its SIMD arccos is not libm's)."""
+    J = np.zeros((4, 4))
+    T = np.empty((4, 4))
+    Rn = np.empty((3, 3))
+    RT = np.empty((3, 3))
+    qq = np.empty(7)
+    for r in range(8):
+        for i in range(7):
+            qq[i] = q[i] + eps * (1.0 if r - 1 == i else 0.0)
+        for m in range(chain.shape[0]):
+            f = chain[m]
+            j = jidx[f]
+            if j >= 0:
+                c, s = np.cos(qq[j]), np.sin(qq[j])
+                for a in range(3):
+                    for b in range(3):
+                        J[a, b] = ((1.0 if a == b else 0.0) + s * K[f, a, b]) + (1.0 - c) * KK[f, a, b]
+                J[3, 3] = 1.0
+                _mm_fma(Tpo[f], J, T)
+            else:
+                T[:, :] = Tpo[f]
+            p = parent[f]
+            if p < 0:
+                frames[f] = T
+            else:
+                _mm_fma(frames[p], T, frames[f])
+        Ts[r] = frames[chain[chain.shape[0] - 1]]
+    for a in range(3):
+        for b in range(3):
+            RT[a, b] = Ts[0, b, a]
+    for r in range(8):
+        if r == 0:
+            _mm_fma(Rt, RT, Ms[0])
+        else:
+            for a in range(3):
+                for b in range(3):
+                    Rn[a, b] = Ts[r, a, b]
+            _mm_fma(Rn, RT, Ms[r])
+        M = Ms[r]
+        c = ((M[0, 0] + M[1, 1]) + M[2, 2] - 1.0) / 2.0
+        cs[r] = -1.0 if c < -1.0 else (1.0 if c > 1.0 else c)  # noqa: FURB136 - np.clip's NaN too
+
+
+@numba.njit(cache=True)
+def _gripper_finish(pt, eps, Ts, Ms, angles, e, Jac):
+    """Second half: e (6,) and the Jacobian (6, 7) from `_gripper_rel`'s outputs and angles = arccos(cs);
+    returns a mask (8,) of the rotations near pi, whose rotation vectors the caller fills in."""
+    near = np.zeros(8, np.bool_)
+    for a in range(3):
+        e[a] = pt[a] - Ts[0, a, 3]
+        for j in range(7):
+            Jac[a, j] = (Ts[1 + j, a, 3] - Ts[0, a, 3]) / eps
+    for r in range(8):
+        M, angle = Ms[r], angles[r]
+        w0, w1, w2 = M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]
+        if angle < 1e-6:
+            v0, v1, v2 = 0.5 * w0, 0.5 * w1, 0.5 * w2
+        elif np.pi - angle < 1e-4:
+            near[r] = True
+            continue
+        else:
+            fac = angle / (2.0 * np.sin(angle))
+            v0, v1, v2 = fac * w0, fac * w1, fac * w2
+        if r == 0:
+            e[3], e[4], e[5] = v0, v1, v2
+        else:
+            Jac[3, r - 1], Jac[4, r - 1], Jac[5, r - 1] = v0 / eps, v1 / eps, v2 / eps
+    return near
+
+
+class _GripperJacobian:
+    """`hybrid_expert.gripper_error_and_jacobian` (the same numbers bit for bit) in two numba calls and
+    one numpy arccos, with scratch arrays reused: the follower's hot path."""
+
+    def __init__(self):
+        from socdiff_jax.check.spheres_check import _fk_tables
+
+        Tpo, axis, jidx, parent = _fk_tables()
+        F = len(jidx)
+        chain, f = [], panda.FRAME_INDEX["right_gripper"]
+        while f >= 0:
+            chain.append(f)
+            f = int(parent[f])
+        # Parents come before children in the tables, so ascending order is FK order.
+        self.chain = np.array(sorted(chain), np.int64)
+        assert all(parent[f] < f for f in self.chain)
+        self.Tpo, self.jidx, self.parent = np.ascontiguousarray(Tpo), jidx, parent
+        self.K, self.KK = np.zeros((F, 3, 3)), np.zeros((F, 3, 3))
+        for f in range(F):
+            a = axis[f]
+            K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+            self.K[f], self.KK[f] = K, K @ K  # as forward_kinematics_np forms them
+        self.frames = np.zeros((F, 4, 4))
+        self.Ts, self.Ms, self.cs = np.zeros((8, 4, 4)), np.zeros((8, 3, 3)), np.zeros(8)
+
+    def __call__(self, q: np.ndarray, pt: np.ndarray, Rt: np.ndarray, eps: float = 1e-6):
+        """q (7,), target (pt (3,), Rt (3, 3)) -> e (6,), J (6, 7), as gripper_error_and_jacobian."""
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        pt = np.ascontiguousarray(pt, dtype=np.float64)
+        Rt = np.ascontiguousarray(Rt, dtype=np.float64)
+        _gripper_rel(q, float(eps), self.Tpo, self.jidx, self.parent, self.KK, self.K, self.chain, Rt, self.frames,
+                     self.Ts, self.Ms, self.cs)
+        e, J = np.empty(6), np.empty((6, 7))
+        near = _gripper_finish(pt, float(eps), self.Ts, self.Ms, np.arccos(self.cs), e, J)
+        if near.any():  # rotations near pi: the reference's own branch
+            for r in np.flatnonzero(near):
+                v = _rotvec(self.Ms[r].copy())
+                if r == 0:
+                    e[3:] = v
+                else:
+                    J[3:, r - 1] = v / eps
+        return e, J
+
+
+@functools.lru_cache(maxsize=1)
+def _gripper_jacobian() -> _GripperJacobian:
+    return _GripperJacobian()
 
 
 # ------------------------------------------------------------------ the follower
@@ -675,17 +1165,19 @@ def track_gripper_path(
     obstacle repulsion. Returns the joint path (len(targets), 7), row 0 = start."""
     lo, hi = panda.JOINT_LIMITS[:, 0] + 1e-3, panda.JOINT_LIMITS[:, 1] - 1e-3
     eps = 1e-6
+    jacobian = _gripper_jacobian()  # gripper_error_and_jacobian's numbers, in numba
+    eye6, eye7, damping = np.eye(6), np.eye(7), cfg.damping**2 * np.eye(6)
     q = np.asarray(start, dtype=np.float64).copy()
     qs = [q.copy()]
     n = len(targets) - 1
     for k in range(1, n + 1):
         pt, Rt = targets[k]
         for it in range(cfg.max_iters_per_step + (3 if k == n else 0)):
-            e, J = gripper_error_and_jacobian(q, pt, Rt, eps)
+            e, J = jacobian(q, pt, Rt, eps)
             if it >= cfg.iters_per_step and np.linalg.norm(e[:3]) < cfg.track_tolerance and \
                     np.linalg.norm(e[3:]) < 10 * cfg.track_tolerance:
                 break  # close enough: more iterations only while the error is large
-            J_pinv = J.T @ np.linalg.solve(J @ J.T + cfg.damping**2 * np.eye(6), np.eye(6))
+            J_pinv = J.T @ np.linalg.solve(J @ J.T + damping, eye6)
             secondary = cfg.null_gain * (start - q)
             # Joint-limit avoidance: DLS steps into a clipped joint stall the tracking (the
             # main cause of misses measured on generated problems).
@@ -695,7 +1187,7 @@ def track_gripper_path(
                 pen, g = repulsion(q)
                 if pen > 0.0:
                     secondary = secondary - cfg.repulsion_gain * g
-            dq = J_pinv @ e + (np.eye(7) - J_pinv @ J) @ secondary
+            dq = J_pinv @ e + (eye7 - J_pinv @ J) @ secondary
             m = np.max(np.abs(dq))
             if m > cfg.max_joint_step:
                 dq *= cfg.max_joint_step / m
@@ -745,6 +1237,7 @@ def plan_hybrid_planned(
     """
     from socdiff_jax.data import smoothing
 
+    warm_numba()  # outside OMPL's time limits (and this call's times)
     t0 = time.perf_counter()
     start = np.asarray(start, dtype=np.float64)
     assert start.shape == (7,), start.shape
