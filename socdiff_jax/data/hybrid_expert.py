@@ -86,12 +86,29 @@ def _rotvec(R: np.ndarray) -> np.ndarray:
     w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
     if angle < 1e-6:
         return 0.5 * w
-    if np.pi - angle < 1e-4:  # near pi the antisymmetric part vanishes: (R + I) / 2 = k k^T
-        B = (R + np.eye(3)) / 2.0
-        i = int(np.argmax(np.diag(B)))
-        axis = B[:, i] / np.sqrt(max(B[i, i], 1e-12))
-        return angle * axis / max(np.linalg.norm(axis), 1e-12)
+    if angle > NEAR_PI:
+        return _rotvec_near_pi(R, c, w)
     return angle / (2.0 * np.sin(angle)) * w
+
+
+#: Above this angle (rad) `_rotvec` takes the turn's angle from atan2 and its axis from the symmetric part.
+NEAR_PI = 3.0
+
+
+def _rotvec_near_pi(R: np.ndarray, c: float, w: np.ndarray) -> np.ndarray:
+    """`_rotvec` for turns within about 0.14 rad of pi, where arccos of the trace is ill-conditioned: the FK's
+    rotations are orthonormal only to about 1e-8, so arccos said pi - 2e-4 for a turn of pi, and the general
+    formula then gave a vector of about 1e-3 rad. The angle is atan2(|w| / 2, c) (|w| / 2 = sin(angle) for a
+    true rotation), the axis k from the symmetric part, (R + R^T) / 2 = c I + (1 - c) k k^T, which holds no
+    sin(angle) K term, with the sense the antisymmetric part w = 2 sin(angle) k gives."""
+    angle = float(np.arctan2(0.5 * np.linalg.norm(w), c))
+    M = ((R + R.T) / 2.0 - c * np.eye(3)) / max(1.0 - c, 1e-12)  # k k^T
+    i = int(np.argmax(np.diag(M)))
+    axis = M[:, i] / np.sqrt(max(M[i, i], 1e-12))
+    axis = axis / max(np.linalg.norm(axis), 1e-12)
+    if float(axis @ w) < 0.0:
+        axis = -axis
+    return angle * axis
 
 
 def _axis_angle(v: np.ndarray) -> np.ndarray:

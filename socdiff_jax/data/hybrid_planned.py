@@ -39,6 +39,7 @@ from socdiff_jax.check.spheres_check import (
 )
 from socdiff_jax.data.hybrid_expert import STATUSES as _SIMPLE_STATUSES
 from socdiff_jax.data.hybrid_expert import (
+    NEAR_PI,
     HybridResult,
     _axis_angle,
     _gripper_T,
@@ -1077,7 +1078,7 @@ def _gripper_rel(q, eps, Tpo, jidx, parent, KK, K, chain, Rt, frames, Ts, Ms, cs
 
 
 @numba.njit(cache=True)
-def _gripper_finish(pt, eps, Ts, Ms, angles, e, Jac):
+def _gripper_finish(pt, eps, Ts, Ms, angles, e, Jac, near_pi):
     """Second half: e (6,) and the Jacobian (6, 7) from `_gripper_rel`'s outputs and angles = arccos(cs);
     returns a mask (8,) of the rotations near pi, whose rotation vectors the caller fills in."""
     near = np.zeros(8, np.bool_)
@@ -1090,8 +1091,8 @@ def _gripper_finish(pt, eps, Ts, Ms, angles, e, Jac):
         w0, w1, w2 = M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]
         if angle < 1e-6:
             v0, v1, v2 = 0.5 * w0, 0.5 * w1, 0.5 * w2
-        elif np.pi - angle < 1e-4:
-            near[r] = True
+        elif angle > near_pi:
+            near[r] = True  # hybrid_expert.NEAR_PI: the caller's _rotvec
             continue
         else:
             fac = angle / (2.0 * np.sin(angle))
@@ -1136,7 +1137,7 @@ class _GripperJacobian:
         _gripper_rel(q, float(eps), self.Tpo, self.jidx, self.parent, self.KK, self.K, self.chain, Rt, self.frames,
                      self.Ts, self.Ms, self.cs)
         e, J = np.empty(6), np.empty((6, 7))
-        near = _gripper_finish(pt, float(eps), self.Ts, self.Ms, np.arccos(self.cs), e, J)
+        near = _gripper_finish(pt, float(eps), self.Ts, self.Ms, np.arccos(self.cs), e, J, NEAR_PI)
         if near.any():  # rotations near pi: the reference's own branch
             for r in np.flatnonzero(near):
                 v = _rotvec(self.Ms[r].copy())
