@@ -34,3 +34,32 @@ def test_rotvec_near_pi_of_slightly_off_orthonormal_rotations():
         assert np.abs(_axis_angle(v) - R).max() < 1e-5, (n, short, v)
         if short == 0.0:
             assert abs(np.linalg.norm(v) - np.pi) < 1e-6 and abs(abs(v @ axis) - np.pi) < 1e-5
+
+
+def test_solve_stops_a_planner_that_ignores_its_termination_condition(monkeypatch):
+    """OMPL 2.0.1's AORRTC once ran past 1,000,000 checks against a 50,000-check budget and a 1 s limit, ignoring
+    its termination condition. Here the condition never fires (patched), so only the checker's hard stop at twice
+    the budget (ChecksExhausted, raised through OMPL) ends the solve; the planner's solution is kept."""
+    import math
+
+    from ompl import base as ob
+    from ompl import geometric as og
+
+    from socdiff_jax.data import hybrid_planned as hp
+
+    cfg = hp.HybridPlannedConfig(check_budget=500, time_limit=60.0)
+    space = ob.RealVectorStateSpace(2)
+    bounds = ob.RealVectorBounds(2)
+    bounds.setLow(0.0)
+    bounds.setHigh(1.0)
+    space.setBounds(bounds)
+    ss = og.SimpleSetup(space)
+    count = [0, math.inf]
+    ss.setStateValidityChecker(hp._counted(lambda s: not (0.45 < s[0] < 0.55 and s[1] < 0.8), count))  # a wall
+    s0, s1 = space.allocState(), space.allocState()
+    s0[0], s0[1], s1[0], s1[1] = 0.1, 0.1, 0.9, 0.9
+    ss.setStartAndGoalStates(s0, s1)
+    monkeypatch.setattr(ob, "plannerOrTerminationCondition",
+                        lambda a, b: ob.PlannerTerminationCondition(lambda: False))
+    assert hp._solve_quiet(ob, og, ss, ss.getSpaceInformation(), count, cfg) is True
+    assert count[0] == 2 * cfg.check_budget + 1 and count[1] == math.inf  # stopped by the checker, limit reset

@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import itertools
+import math
 import time
 from collections.abc import Callable
 
@@ -846,13 +847,31 @@ def _solve_quiet(ob, og, ss, si, count: list, cfg: HybridPlannedConfig) -> bool:
     budget = count[0] + cfg.check_budget
     ptc = ob.plannerOrTerminationCondition(ob.PlannerTerminationCondition(lambda: count[0] >= budget),
                                            ob.timedPlannerTerminationCondition(cfg.time_limit))
-    ss.solve(ptc)
+    # OMPL 2.0.1's AORRTC can run on without consulting its termination condition (seen: a merged-cubby
+    # geodesic solve past 1,000,000 checks and 25 s against a 50,000-check budget and a 1 s limit, which stalled
+    # the data generator's workers). The counting checker then raises once the checks pass twice the budget:
+    # a solve that honours the condition stops near the budget and never gets there.
+    count[1] = budget + cfg.check_budget
+    try:
+        ss.solve(ptc)
+    except ChecksExhausted:
+        pass  # keep what the planner has found (its solutions are complete paths in the problem definition)
+    finally:
+        count[1] = math.inf
     return bool(ss.haveExactSolutionPath())
 
 
+class ChecksExhausted(RuntimeError):
+    """A planner went on past twice its validity-check budget (`_solve_quiet`): raised by the counting checker."""
+
+
 def _counted(fn: Callable, count: list) -> Callable:
+    """fn counted in count[0]; ChecksExhausted once count[0] passes count[1] (set during a solve)."""
+
     def valid(s) -> bool:
         count[0] += 1
+        if count[0] > count[1]:
+            raise ChecksExhausted(count[0])
         return fn(s)
 
     return valid
@@ -865,6 +884,8 @@ def _se3_counted(buf: np.ndarray) -> Callable[[list], Callable]:
     def make(count: list) -> Callable:
         def valid(s) -> bool:
             count[0] += 1
+            if count[0] > count[1]:
+                raise ChecksExhausted(count[0])
             r = s.rotation()
             return _se3_ok_ctx(s.getX(), s.getY(), s.getZ(), r.w, r.x, r.y, r.z, buf)
 
@@ -879,6 +900,8 @@ def _geodesic_counted(buf: np.ndarray) -> Callable[[list], Callable]:
     def make(count: list) -> Callable:
         def valid(s) -> bool:
             count[0] += 1
+            if count[0] > count[1]:
+                raise ChecksExhausted(count[0])
             return _geodesic_ok_ctx(s[0], s[1], s[2], s[3], buf)
 
         return valid
@@ -926,10 +949,10 @@ def _solve_path(ob, og, space, ss, valid: Callable | None, s0, s1, cfg: HybridPl
     time limit (measured: the geodesic goal, whose orientation `_rotvec` gets wrong for turns near pi,
     is rejected on about 1 in 4 cubby problems), so that case returns None at once. The next plan
     reseeds OMPL, so skipping the solve changes nothing else."""
-    probe = counted([0]) if counted is not None else valid
+    probe = counted([0, math.inf]) if counted is not None else valid
     if not (probe(s0) and probe(s1)):
         return None
-    count = [0]
+    count = [0, math.inf]  # checks so far, and the count past which the checker raises ChecksExhausted
     ss.setStateValidityChecker(counted(count) if counted is not None else _counted(valid, count))
     si = ss.getSpaceInformation()
     si.setStateValidityCheckingResolution(cfg.ompl_resolution / space.getMaximumExtent())
