@@ -36,10 +36,15 @@ def _fk_tables():
 @numba.njit(cache=True)
 def frames_into(q, Tpo, axis, jidx, parent, out):
     """All frames' world transforms (F, 4, 4) into `out` (allocation-free: hot path)."""
-    F = Tpo.shape[0]
+    frames_tail(q, Tpo, axis, jidx, parent, out, 0)
+
+
+@numba.njit(cache=True)
+def frames_tail(q, Tpo, axis, jidx, parent, out, f0):
+    """`frames_into` from frame f0 on, frames < f0 already in `out` (parents come before their children)."""
     T = np.empty((4, 4))
     R = np.empty((3, 3))
-    for f in range(F):
+    for f in range(f0, Tpo.shape[0]):
         j = jidx[f]
         if j >= 0:
             x, y, z = axis[f, 0], axis[f, 1], axis[f, 2]

@@ -36,6 +36,7 @@ from socdiff_jax.check.spheres_check import (
     cuboid_excess,
     cylinder_excess,
     frames_into,
+    frames_tail,
     place_spheres,
 )
 from socdiff_jax.data.hybrid_expert import STATUSES as _SIMPLE_STATUSES
@@ -211,20 +212,7 @@ def _min_clearance(world, rad, cub, cyl, cutoff):
 @numba.njit(cache=True)
 def _penalty(world, rad, env, cub, cyl, margin):
     """Sum over env spheres and obstacles of max(0, margin - distance)^2 (C1 in the centres)."""
-    acc = 0.0
-    for s in range(world.shape[0]):
-        if not env[s]:
-            continue
-        px, py, pz = world[s, 0], world[s, 1], world[s, 2]
-        for b in range(cub.shape[0]):
-            g = margin - _near_distance(px, py, pz, rad[s], cub, cyl, False, b, margin)
-            if g > 0.0:
-                acc += g * g
-        for b in range(cyl.shape[0]):
-            g = margin - _near_distance(px, py, pz, rad[s], cub, cyl, True, b, margin)
-            if g > 0.0:
-                acc += g * g
-    return acc
+    return _penalty_tail(world, rad, env, cub, cyl, margin, 0, 0.0, np.empty(0))
 
 
 @numba.njit(cache=True)
@@ -310,50 +298,6 @@ def _penalty_tail(world, rad, env, cub, cyl, margin, s0, acc, prefix):
 
 
 @numba.njit(cache=True)
-def _frames_tail(q, Tpo, axis, jidx, parent, out, f0):
-    """`frames_into`'s loop from frame f0 on (frames < f0 already in out): the same arithmetic."""
-    T = np.empty((4, 4))
-    R = np.empty((3, 3))
-    for f in range(f0, Tpo.shape[0]):
-        j = jidx[f]
-        if j >= 0:
-            x, y, z = axis[f, 0], axis[f, 1], axis[f, 2]
-            c, s = np.cos(q[j]), np.sin(q[j])
-            C = 1.0 - c
-            R[0, 0] = c + x * x * C
-            R[0, 1] = x * y * C - z * s
-            R[0, 2] = x * z * C + y * s
-            R[1, 0] = y * x * C + z * s
-            R[1, 1] = c + y * y * C
-            R[1, 2] = y * z * C - x * s
-            R[2, 0] = z * x * C - y * s
-            R[2, 1] = z * y * C + x * s
-            R[2, 2] = c + z * z * C
-            for a in range(4):
-                for b in range(3):
-                    T[a, b] = Tpo[f, a, 0] * R[0, b] + Tpo[f, a, 1] * R[1, b] + Tpo[f, a, 2] * R[2, b]
-                T[a, 3] = Tpo[f, a, 3]
-        else:
-            for a in range(4):
-                for b in range(4):
-                    T[a, b] = Tpo[f, a, b]
-        p = parent[f]
-        if p < 0:
-            for a in range(4):
-                for b in range(4):
-                    out[f, a, b] = T[a, b]
-        else:
-            for a in range(3):
-                for b in range(4):
-                    out[f, a, b] = (out[p, a, 0] * T[0, b] + out[p, a, 1] * T[1, b]
-                                    + out[p, a, 2] * T[2, b] + out[p, a, 3] * T[3, b])
-            out[f, 3, 0] = 0.0
-            out[f, 3, 1] = 0.0
-            out[f, 3, 2] = 0.0
-            out[f, 3, 3] = 1.0
-
-
-@numba.njit(cache=True)
 def _penalty_and_grad_tail(q, eps, tables, sframe, env, scenter, srad, cub, cyl, margin, frames, world, grad,
                            jframe, jsphere, base, prefix):
     """`_penalty_and_grad`, the same numbers bit for bit, with less work: moving joint j changes only
@@ -368,7 +312,7 @@ def _penalty_and_grad_tail(q, eps, tables, sframe, env, scenter, srad, cub, cyl,
     for j in range(q.shape[0]):
         qq[j] = q[j] + eps
         frames[:, :, :] = base
-        _frames_tail(qq, Tpo, axis, jidx, parent, frames, jframe[j])
+        frames_tail(qq, Tpo, axis, jidx, parent, frames, jframe[j])
         s0 = jsphere[j]
         for s in range(s0, sframe.shape[0]):
             f = sframe[s]
@@ -461,6 +405,16 @@ def _pose_ok(T, local, rad, cub, cyl, params, world):
 
     params: position low (3), high (3), shoulder (3), reach radius, base radius.
     """
+    if not _workspace_ok(T, params):
+        return False
+    _place(T, local, world)
+    return _min_clearance(world, rad, cub, cyl, 1e-9) > 0.0
+
+
+@numba.njit(cache=True)
+def _workspace_ok(T, params):
+    """The planned gripper's workspace rules for pose T (4, 4) (params as `_pose_ok`'s): inside the position
+    box, the wrist within reach of the shoulder, the gripper and wrist points outside the base's radius."""
     x, y, z = T[0, 3], T[1, 3], T[2, 3]
     if x < params[0] or y < params[1] or z < params[2] or x > params[3] or y > params[4] or z > params[5]:
         return False
@@ -468,10 +422,7 @@ def _pose_ok(T, local, rad, cub, cyl, params, world):
     dx, dy, dz = wx - params[6], wy - params[7], wz - params[8]
     if dx * dx + dy * dy + dz * dz > params[9] * params[9]:
         return False
-    if x * x + y * y < params[10] * params[10] or wx * wx + wy * wy < params[10] * params[10]:
-        return False
-    _place(T, local, world)
-    return _min_clearance(world, rad, cub, cyl, 1e-9) > 0.0
+    return not (x * x + y * y < params[10] * params[10] or wx * wx + wy * wy < params[10] * params[10])
 
 
 @numba.njit(cache=True)
@@ -517,14 +468,7 @@ def _free(world, rad, cub, cyl, gx, gy, gz, gR, skip):
 def _pose_free(T, local, rad, cub, cyl, params, world, gloc, gR, skip):
     """`_pose_ok(T, local, rad, cub, cyl, params, world)` through `_free` (T a rotation: it moves the
     gripper's bounding sphere, centre gloc (3,) local, rigidly)."""
-    x, y, z = T[0, 3], T[1, 3], T[2, 3]
-    if x < params[0] or y < params[1] or z < params[2] or x > params[3] or y > params[4] or z > params[5]:
-        return False
-    wx, wy, wz = x - _WRIST_OFFSET * T[0, 2], y - _WRIST_OFFSET * T[1, 2], z - _WRIST_OFFSET * T[2, 2]
-    dx, dy, dz = wx - params[6], wy - params[7], wz - params[8]
-    if dx * dx + dy * dy + dz * dz > params[9] * params[9]:
-        return False
-    if x * x + y * y < params[10] * params[10] or wx * wx + wy * wy < params[10] * params[10]:
+    if not _workspace_ok(T, params):
         return False
     _place(T, local, world)
     gx = T[0, 0] * gloc[0] + T[0, 1] * gloc[1] + T[0, 2] * gloc[2] + T[0, 3]
@@ -534,14 +478,20 @@ def _pose_free(T, local, rad, cub, cyl, params, world, gloc, gR, skip):
 
 
 @numba.njit(cache=True)
-def _se3_ok(x, y, z, qw, qx, qy, qz, local, rad, cub, cyl, params, T, world):
-    """`_pose_ok` of one SE(3) state (position, quaternion wxyz): one numba call (OMPL's hot path)."""
+def _quat_pose(T, x, y, z, qw, qx, qy, qz):
+    """T (4, 4) <- the pose of position (x, y, z) and quaternion (qw, qx, qy, qz), normalised (rows 0-2)."""
     n = np.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     w, a, b, c = qw / n, qx / n, qy / n, qz / n
     T[0, 0], T[0, 1], T[0, 2] = 1 - 2 * (b * b + c * c), 2 * (a * b - w * c), 2 * (a * c + w * b)
     T[1, 0], T[1, 1], T[1, 2] = 2 * (a * b + w * c), 1 - 2 * (a * a + c * c), 2 * (b * c - w * a)
     T[2, 0], T[2, 1], T[2, 2] = 2 * (a * c - w * b), 2 * (b * c + w * a), 1 - 2 * (a * a + b * b)
     T[0, 3], T[1, 3], T[2, 3] = x, y, z
+
+
+@numba.njit(cache=True)
+def _se3_ok(x, y, z, qw, qx, qy, qz, local, rad, cub, cyl, params, T, world):
+    """`_pose_ok` of one SE(3) state (position, quaternion wxyz): one numba call (OMPL's hot path)."""
+    _quat_pose(T, x, y, z, qw, qx, qy, qz)
     return _pose_ok(T, local, rad, cub, cyl, params, world)
 
 
@@ -623,12 +573,7 @@ def _se3_ok_ctx(x, y, z, qw, qx, qy, qz, buf):
     """`_se3_ok` with its arrays in one context buffer (OMPL's SE(3) hot path): the same pose, then
     `_pose_free` (= `_pose_ok`)."""
     local, rad, cub, cyl, params, T, world, _, _, _, _, _, _, _, _, gloc, gR, skip = _ctx_views(buf)
-    n = np.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-    w, a, b, c = qw / n, qx / n, qy / n, qz / n
-    T[0, 0], T[0, 1], T[0, 2] = 1 - 2 * (b * b + c * c), 2 * (a * b - w * c), 2 * (a * c + w * b)
-    T[1, 0], T[1, 1], T[1, 2] = 2 * (a * b + w * c), 1 - 2 * (a * a + c * c), 2 * (b * c - w * a)
-    T[2, 0], T[2, 1], T[2, 2] = 2 * (a * c - w * b), 2 * (b * c + w * a), 1 - 2 * (a * a + b * b)
-    T[0, 3], T[1, 3], T[2, 3] = x, y, z
+    _quat_pose(T, x, y, z, qw, qx, qy, qz)
     return _pose_free(T, local, rad, cub, cyl, params, world, gloc, gR, skip)
 
 
