@@ -15,6 +15,7 @@ the reported time is the whole pipeline (IK + planning + smoothing), one process
 from __future__ import annotations
 
 import argparse
+import gzip
 import json
 import os
 import pathlib
@@ -51,7 +52,7 @@ def ik_goals(robot, spec, key, checker) -> np.ndarray:
     return q[checker.configs_valid(q)]
 
 
-def run(set_path, n: int, planner: str, budget: float, out_dir, seed: int = 0) -> dict:
+def run(set_path, n: int, planner: str, budget: float, out_dir, seed: int = 0, gz: bool = False) -> dict:
     from socdiff_jax.data import generate as gen
     from socdiff_jax.data import global_expert
     from socdiff_jax.robot.kinematics import load_robot
@@ -104,9 +105,10 @@ def run(set_path, n: int, planner: str, budget: float, out_dir, seed: int = 0) -
     }
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    dest = out / f"{pathlib.Path(set_path).stem}_{planner}_{budget:g}s.json"
+    dest = out / f"{pathlib.Path(set_path).stem}_{planner}_{budget:g}s.json{'.gz' if gz else ''}"
     tmp = dest.with_name(dest.name + ".tmp")
-    tmp.write_text(json.dumps(ev._jsonable(summary), indent=1))
+    text = json.dumps(ev._jsonable(summary), indent=1)
+    tmp.write_bytes(gzip.compress(text.encode(), mtime=0) if gz else text.encode())
     os.replace(tmp, dest)
     return summary
 
@@ -119,9 +121,11 @@ def main(argv=None) -> int:
     ap.add_argument("--budget", type=float, default=1.0, help="OMPL planning time per problem (s)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=str(RESULTS))
+    ap.add_argument("--gzip", action="store_true", help="write <out>/<name>.json.gz (whole-set runs: about 1.6 MB a "
+                    "set as JSON, which every device call would carry)")
     a = ap.parse_args(argv)
     for planner in a.planners.split(","):
-        s = run(a.set, a.n, planner, a.budget, a.out, a.seed)
+        s = run(a.set, a.n, planner, a.budget, a.out, a.seed, gz=a.gzip)
         print(json.dumps({k: s[k] for k in ("planner", "budget_s", "n", "success_paper_pct", "success_mpinets_pct",
                                              "time_s_mean", "time_s_median")}))
     return 0

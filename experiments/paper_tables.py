@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime
+import gzip
 import json
 import pathlib
 import sys
@@ -139,8 +140,9 @@ def _show(path: pathlib.Path) -> str:
 
 def _read_json(path: pathlib.Path) -> dict:
     try:
-        d = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raw = gzip.decompress(path.read_bytes()) if path.suffix == ".gz" else path.read_bytes()
+        d = json.loads(raw)
+    except (OSError, EOFError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise InputError(f"{path}: not readable JSON ({exc})") from exc
     if not isinstance(d, dict):
         raise InputError(f"{path}: top level must be an object")
@@ -207,7 +209,7 @@ def load_ompl_dir(root: pathlib.Path) -> list[Run]:
     if not root.is_dir():
         raise InputError(f"{root}: --ompl directory does not exist")
     runs = []
-    for path in sorted(root.glob("*.json")):
+    for path in sorted([*root.glob("*.json"), *root.glob("*.json.gz")]):  # ompl_baseline.py --gzip: .json.gz
         d = _read_json(path)
         planner = str(_field(d, path, "planner"))
         budget = float(_field(d, path, "budget_s"))

@@ -7,6 +7,7 @@ Usage: python experiments/report.py
 """
 from __future__ import annotations
 
+import gzip
 import json
 import pathlib
 
@@ -19,7 +20,8 @@ PAPER = {"global": 94.22, "both": 96.88, "hybrid": 96.66}
 
 
 def _load(path):
-    return json.loads(pathlib.Path(path).read_text())
+    p = pathlib.Path(path)
+    return json.loads(gzip.decompress(p.read_bytes()) if p.suffix == ".gz" else p.read_bytes())
 
 
 def _set_label(meta: dict) -> str:
@@ -321,7 +323,8 @@ def _set_name(path: str) -> str:
 
 
 def peers_section() -> list[str]:
-    files = sorted(RES.glob("ompl_baseline*/*.json"))  # ompl_baseline (v1 sets), ompl_baseline_v2, ...
+    # ompl_baseline (v1 sets), ompl_baseline_v2, ...; whole-set runs are stored gzipped (ompl_baseline.py --gzip)
+    files = sorted([*RES.glob("ompl_baseline*/*.json"), *RES.glob("ompl_baseline*/*.json.gz")])
     if not files:
         return []
     out = ["### Classical peers: OMPL on our problems (one CPU core)", "",

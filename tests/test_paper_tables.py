@@ -5,6 +5,7 @@ The fake summaries are made by socdiff_jax.evaluate.summarize from hand-built pe
 have the real file format; the expected percentages are counted by hand from those records.
 """
 import importlib.util
+import gzip
 import json
 import os
 import pathlib
@@ -68,6 +69,10 @@ def tree(tmp_path):
         "card": "cpu: test", "commit": "abc1234", "date": "2026-01-01", "set": "data/testsets/v1/global.h5",
         "n": 10, "planner": "rrtconnect", "budget_s": 1.0, "success_paper_pct": 90.0, "success_mpinets_pct": 80.0,
         "rows": [{"status": "ok"}] * 10}))
+    (ompl / "both_rrtconnect_1s.json.gz").write_bytes(gzip.compress(json.dumps({  # ompl_baseline.py --gzip
+        "card": "cpu: test", "commit": "abc1234", "date": "2026-01-01", "set": "data/testsets/v2/both.h5",
+        "n": 20, "planner": "rrtconnect", "budget_s": 1.0, "success_paper_pct": 85.0, "success_mpinets_pct": 80.0,
+        "rows": [{"status": "ok"}] * 20}).encode()))
     return legacy, new, later, ompl, tmp_path / "out"
 
 
@@ -86,7 +91,7 @@ def test_cells_not_run_and_overrides(tree):
     assert ours[1:5] == ["`dynamic`", "not run", "75.0% (n=4)", "50.0% (n=2 of 5, incomplete)"]
     assert _row(md, T1, EDMP)[2:5] == ["not run"] * 3
     assert _row(md, T1, "Unguided diffusion")[2:5] == ["not run"] * 3
-    assert _row(md, T1, "RRT-Connect (OMPL, 1 s budget)")[2:5] == ["90.0% (n=10)", "not run", "not run"]
+    assert _row(md, T1, "RRT-Connect (OMPL, 1 s budget)")[2:5] == ["90.0% (n=10)", "85.0% (n=20)", "not run"]
     assert _row(md, T1, "BIT* (OMPL)")[2:5] == ["not run"] * 3  # no BIT* file: row kept, not run
     fixed64 = _row(md, T2, "fixed start step 64")
     assert fixed64[2:5] == ["33.3% (n=3)", "80.0% (n=5)", "not run"]
