@@ -24,12 +24,12 @@ if [ -f ".devcarry/jcc/$CARD_TAG.tgz" ] && [ ! -d "$JAX_COMPILATION_CACHE_DIR" ]
   mkdir -p "$JAX_COMPILATION_CACHE_DIR" && tar xzf ".devcarry/jcc/$CARD_TAG.tgz" -C "$JAX_COMPILATION_CACHE_DIR" \
     && echo "compilation cache: $(ls "$JAX_COMPILATION_CACHE_DIR" | wc -l) entries from .devcarry/jcc/$CARD_TAG.tgz"
 fi
-# Return the compilation cache as $OUT/jcc_<card>.tgz when it is under JCC_MAX_MB (default 12; a returned file may
+# Return the compilation cache as $OUT/jcc_<card>.tgz when it is under JCC_MAX_MB (default 10, so that the tree (33 MiB), .whl_lite (14) and .devcarry stay under the 64 MiB carry; a returned file may
 # have 16 MiB): copy it to .devcarry/jcc/<card>.tgz here for the next session's calls.
 pack_cache() {
   [ -d "$JAX_COMPILATION_CACHE_DIR" ] || return 0
   tar czf /tmp/jcc.tgz -C "$JAX_COMPILATION_CACHE_DIR" . && local mb=$(( $(stat -c %s /tmp/jcc.tgz) / 1048576 ))
-  if [ "$mb" -lt "${JCC_MAX_MB:-12}" ]; then cp /tmp/jcc.tgz "$OUT/jcc_$CARD_TAG.tgz"; echo "compilation cache returned ($mb MiB)";
+  if [ "$mb" -lt "${JCC_MAX_MB:-10}" ]; then cp /tmp/jcc.tgz "$OUT/jcc_$CARD_TAG.tgz"; echo "compilation cache returned ($mb MiB)";
   else echo "compilation cache $mb MiB: not returned"; fi
 }
 python3 -c "import jax, mujoco, ompl, numba; print('jax', jax.__version__, jax.devices(), 'mujoco', mujoco.__version__, 'numba', numba.__version__)" 2>&1 | tail -1
