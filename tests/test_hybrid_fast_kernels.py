@@ -55,7 +55,7 @@ def test_solve_stops_a_planner_that_ignores_its_termination_condition(monkeypatc
     space.setBounds(bounds)
     ss = og.SimpleSetup(space)
     count = [0, math.inf]
-    ss.setStateValidityChecker(hp._counted(lambda s: not (0.45 < s[0] < 0.55 and s[1] < 0.8), count))  # a wall
+    ss.setStateValidityChecker(hp._counted(lambda s: not (0.45 < s[0] < 0.55 and s[1] < 0.8))(count))  # a wall
     s0, s1 = space.allocState(), space.allocState()
     s0[0], s0[1], s1[0], s1[1] = 0.1, 0.1, 0.9, 0.9
     ss.setStartAndGoalStates(s0, s1)

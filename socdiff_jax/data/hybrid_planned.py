@@ -39,7 +39,6 @@ from socdiff_jax.check.spheres_check import (
     frames_tail,
     place_spheres,
 )
-from socdiff_jax.data.hybrid_expert import STATUSES as _SIMPLE_STATUSES
 from socdiff_jax.data.hybrid_expert import (
     NEAR_PI,
     HybridResult,
@@ -50,6 +49,7 @@ from socdiff_jax.data.hybrid_expert import (
     _rotvec,
     judge,
 )
+from socdiff_jax.data.hybrid_expert import STATUSES as _SIMPLE_STATUSES
 from socdiff_jax.robot import panda
 
 #: plan_hybrid's statuses plus "no_path" (the gripper planner found no path).
@@ -810,16 +810,20 @@ class ChecksExhausted(RuntimeError):
     """A planner went on past twice its validity-check budget (`_solve_quiet`): raised by the counting checker."""
 
 
-def _counted(fn: Callable, count: list) -> Callable:
-    """fn counted in count[0]; ChecksExhausted once count[0] passes count[1] (set during a solve)."""
+def _counted(fn: Callable) -> Callable[[list], Callable]:
+    """count -> OMPL validity checker fn, counted in count[0]; ChecksExhausted once count[0] passes count[1] (set
+    during a solve). The same shape as `_se3_counted` / `_geodesic_counted`, for checkers of any Python fn."""
 
-    def valid(s) -> bool:
-        count[0] += 1
-        if count[0] > count[1]:
-            raise ChecksExhausted(count[0])
-        return fn(s)
+    def make(count: list) -> Callable:
+        def valid(s) -> bool:
+            count[0] += 1
+            if count[0] > count[1]:
+                raise ChecksExhausted(count[0])
+            return fn(s)
 
-    return valid
+        return valid
+
+    return make
 
 
 def _se3_counted(buf: np.ndarray) -> Callable[[list], Callable]:
@@ -884,21 +888,22 @@ def _position_bounds(ob, dims: int, cfg: HybridPlannedConfig):
     return bounds
 
 
-def _solve_path(ob, og, space, ss, valid: Callable | None, s0, s1, cfg: HybridPlannedConfig,
-                counted: Callable[[list], Callable] | None = None) -> list | None:
+def _solve_path(ob, og, space, ss, counted: Callable[[list], Callable], s0, s1,
+                cfg: HybridPlannedConfig) -> list | None:
     """Counted validity checker, motion resolution, start and goal, solve, simplify: the path's states, or None.
 
-    `counted` (count -> checker that increments count[0] per call), when given, replaces `valid`.
+    counted: count -> OMPL validity checker that increments count[0] per call (`_counted`, `_se3_counted`,
+    `_geodesic_counted`).
 
     An end the checker rejects cannot be on an exact solution: the planner would only spin until its
-    time limit (measured: the geodesic goal, whose orientation `_rotvec` gets wrong for turns near pi,
-    is rejected on about 1 in 4 cubby problems), so that case returns None at once. The next plan
+    time limit (measured before `_rotvec`'s fix for turns near pi: the geodesic goal was rejected on about 1 in 4
+    cubby problems), so that case returns None at once. The next plan
     reseeds OMPL, so skipping the solve changes nothing else."""
-    probe = counted([0, math.inf]) if counted is not None else valid
+    probe = counted([0, math.inf])
     if not (probe(s0) and probe(s1)):
         return None
     count = [0, math.inf]  # checks so far, and the count past which the checker raises ChecksExhausted
-    ss.setStateValidityChecker(counted(count) if counted is not None else _counted(valid, count))
+    ss.setStateValidityChecker(counted(count))
     si = ss.getSpaceInformation()
     si.setStateValidityCheckingResolution(cfg.ompl_resolution / space.getMaximumExtent())
     ss.setStartAndGoalStates(s0, s1)
@@ -935,17 +940,16 @@ def _ompl_geodesic(T0: np.ndarray, T1: np.ndarray, ok: Callable, seed: int | Non
     def R_of(u: float) -> np.ndarray:
         return _axis_angle((u / L) * theta * k) @ R0
 
-    counted = None
     if checker is not None:
         # = checker.geodesic_ok(s[0], s[1], s[2], s[3] / L, R0, k, theta, params), one numba call per state
-        valid, counted = None, _geodesic_counted(checker.context(params, R0, k, theta, L))
+        counted = _geodesic_counted(checker.context(params, R0, k, theta, L))
     else:
-        valid = lambda s: ok(_pose(np.array([s[0], s[1], s[2]]), R_of(s[3])))
+        counted = _counted(lambda s: ok(_pose(np.array([s[0], s[1], s[2]]), R_of(s[3]))))
     s0, s1 = space.allocState(), space.allocState()
     for i in range(3):
         s0[i], s1[i] = float(T0[i, 3]), float(T1[i, 3])
     s0[3], s1[3] = 0.0, L
-    st = _solve_path(ob, og, space, ss, valid, s0, s1, cfg, counted=counted)
+    st = _solve_path(ob, og, space, ss, counted, s0, s1, cfg)
     if st is None:
         return None
     out = [(np.array([s[0], s[1], s[2]]), R_of(s[3])) for s in st]
@@ -953,15 +957,10 @@ def _ompl_geodesic(T0: np.ndarray, T1: np.ndarray, ok: Callable, seed: int | Non
     return out
 
 
-def _quat_of(s) -> tuple:
-    r = s.rotation()
-    return r.w, r.x, r.y, r.z
-
-
 def _ompl_se3(T0: np.ndarray, T1: np.ndarray, ok: Callable, seed: int | None, cfg: HybridPlannedConfig,
-              fast: Callable | None = None, counted: Callable[[list], Callable] | None = None):
-    """RRT-Connect in SE(3) between poses (4, 4) under `ok(T)` (or the equivalent `fast(state)`, or the
-    counting checker `counted(count)` makes); simplified vertices."""
+              counted: Callable[[list], Callable] | None = None):
+    """RRT-Connect in SE(3) between poses (4, 4) under `ok(T)` (or the equivalent counting checker
+    `counted(count)` makes); simplified vertices."""
     from ompl import base as ob
     from ompl import geometric as og
 
@@ -985,8 +984,7 @@ def _ompl_se3(T0: np.ndarray, T1: np.ndarray, ok: Callable, seed: int | None, cf
         r.w, r.x, r.y, r.z = float(w), float(x), float(y), float(z)
         return s
 
-    valid = fast if fast is not None else (lambda s: ok(to_T(s)))
-    st = _solve_path(ob, og, space, ss, valid, state(T0), state(T1), cfg, counted=counted)
+    st = _solve_path(ob, og, space, ss, counted or _counted(lambda s: ok(to_T(s))), state(T0), state(T1), cfg)
     if st is None:
         return None
     out = [(T[:3, 3].copy(), T[:3, :3].copy()) for T in (to_T(s) for s in st)]
