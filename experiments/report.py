@@ -63,8 +63,9 @@ def eval_section() -> list[str]:
         return max((int(_load(f).get("overall", {}).get("n", 0)) for f in folder.rglob("summary.json")), default=0)
 
     folders = sorted(RES.glob("eval_*"), key=lambda f: (newest(f), f.name), reverse=True)  # newest first
+    n_max = {f: scored(f) for f in folders}
     # a folder with fewer than SMALL_N problems in every set comes after the others: a first look, not a headline
-    for folder in [f for f in folders if scored(f) >= SMALL_N] + [f for f in folders if scored(f) < SMALL_N]:
+    for folder in [f for f in folders if n_max[f] >= SMALL_N] + [f for f in folders if n_max[f] < SMALL_N]:
         # the one-variant layout (<set>/summary.json) or eval_sets.py's (<variant>/<set>/...): its dynamic rows
         run = folder / "dynamic" if (folder / "dynamic").is_dir() else folder
         sets = [s for s in ("global", "both", "hybrid") if (run / s / "summary.json").is_file()]
@@ -84,8 +85,8 @@ def eval_section() -> list[str]:
         else:
             order = "the first problems of each set by index"
         order += _BIAS_NOTES.get(folder.name, "")
-        if scored(folder) < SMALL_N:
-            order += (f". **Small sample:** at most {scored(folder)} problems a set, too few to compare with any other "
+        if n_max[folder] < SMALL_N:
+            order += (f". **Small sample:** at most {n_max[folder]} problems a set, too few to compare with any other "
                       "row; the run is resumable and continues in later device calls")
         commit = f"commit {first['commit']}"
         if (folder / "PROVENANCE.md").is_file():  # planned over several calls and commits, or which model
@@ -206,9 +207,8 @@ def speed_section() -> list[str]:
                        f"{lat['median_total_s']:.3f} s (chain {lat['median_chain_s']:.3f} s) over {len(lat['rows'])} problems "
                        f"x {len(lat['rows'][0]['warm'])}{det} | {d['card']} | `{p.name}` |")
         for th in d.get("throughput", []):  # bench_plan.py --sections throughput: P problems per chain
-            set_name = pathlib.Path(str(d.get("set", "?")))
             out.append(f"| throughput, K={th['k']}, {th['P']} problems per chain, bucket {th['bucket']}, "
-                       f"{th['problems']} problems of {set_name.parent.name}/{set_name.stem}, warm pass | "
+                       f"{th['problems']} problems of {_set_name(str(d.get('set', '?')))}, warm pass | "
                        f"{th['problems_per_s']:.2f} problems/s ({th['warm_pass_s']:.1f} s; cold pass "
                        f"{th['cold_pass_s']:.0f} s with {th['compiles']} compiles) | {d['card']} | `{p.name}` |")
         if "floor" in d:
