@@ -37,7 +37,7 @@ def _set_label(meta: dict) -> str:
 SMALL_N = 30
 #: Which model each evaluation folder planned with, where its folder name does not say.
 _MODEL_NOTES = {
-    "eval_h100_s9_v2_20261214": " (trained on the 105,912-trajectory pool; the shipped default since session 7)",
+    "eval_h100_s10_v2_20261221": " (trained on the 105,912-trajectory pool; the shipped default since session 7)",
     "eval_h100_s7_pool_20261214": " (trained on the 105,912-trajectory pool; the shipped default since session 7)",
     "eval_h200_s5_20261213": " (trained on 12,367 trajectories; the shipped default of sessions 3-6)",
     "eval_h200_s4_20261213": " (trained on 12,367 trajectories; the shipped default of sessions 3-6)",
@@ -49,6 +49,15 @@ _BIAS_NOTES = {
         ". **Biased sample:** both sets list their scene families in order and end with dresser, so the runs that "
         "stopped early (global at 85 of 100, hybrid at 97 of 100) left out their last problems, all dresser: global "
         "scored 18 of its 33 dresser problems, hybrid 2 of 5. Session 5's interleaved run (above) scores the set's mix"),
+}
+
+
+#: Runs whose plan times are not latency figures, and why (read from the folder's PROVENANCE.md).
+_TIMING_NOTES = {
+    "eval_h100_s10_v2_20261221": (
+        ". **Plan times are not latency:** the expert data generator (12 workers on the other 12 cores) loaded the "
+        "host throughout; the chain took a median 0.48 s while it was starting and 0.75-0.77 s once it ran "
+        "(PROVENANCE.md), so the plan column is about 1.6x a quiet machine's"),
 }
 
 
@@ -84,7 +93,7 @@ def eval_section() -> list[str]:
                      f"of {first.get('chunk')} until the call's time limit")
         else:
             order = "the first problems of each set by index"
-        order += _BIAS_NOTES.get(folder.name, "")
+        order += _BIAS_NOTES.get(folder.name, "") + _TIMING_NOTES.get(folder.name, "")
         if n_max[folder] < SMALL_N:
             order += (f". **Small sample:** at most {n_max[folder]} problems a set, too few to compare with any other "
                       "row; the run is resumable and continues in later device calls")
