@@ -135,8 +135,11 @@ def bench_mjx(rng, K: int, H: int, save=None, cuboids: int = 20, cylinders: int 
     # cylinders are convex prisms in MJX (mesh-mesh colliders): they may dominate the compile
     out = {"backend": jax.default_backend(), "K": K, "H": H, "cuboids": cuboids, "cylinders": cylinders}
     for tag in variants:  # simplified first: it compiles faster, and a cut run keeps it
-        simplified = tag == "simplified"
-        ms = mjx_check.make_mjx_scene(scene, simplified=simplified)
+        hulls, _, self_pairs = tag.partition(":")  # e.g. "simplified", "simplified:touching", "full"
+        if hulls not in ("simplified", "full"):
+            raise ValueError(f"MJX variant {tag!r}: hulls must be simplified or full (then :mpinets|touching|none)")
+        simplified = hulls == "simplified"
+        ms = mjx_check.make_mjx_scene(scene, simplified=simplified, self_pairs=self_pairs or "mpinets")
         t = time.perf_counter()
         print(f"mjx {tag}: scene built ({cuboids} cuboids, {cylinders} cylinders), tracing for {K} x {H}", flush=True)
         lowered = mjx_check.mjx_check_batch_jit.lower(ms, qs)
@@ -170,7 +173,9 @@ def main() -> int:
     ap.add_argument("--H", type=int, default=50)
     ap.add_argument("--out", default=str(RESULTS), help="folder for the JSON result")
     ap.add_argument("--mjx-scene", default="20,5", help="MJX scene: cuboids,cylinders (random, seeded)")
-    ap.add_argument("--mjx-variants", default="simplified,full", help="hull sets to time, in order")
+    ap.add_argument("--mjx-variants", default="simplified,full",
+                    help="hull sets to time, in order, each optionally :<self pairs> (mpinets, touching, none), "
+                         "e.g. simplified,simplified:touching")
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     result = {"machine": machine(), "cpu_machine": cpu_name(), "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),

@@ -35,11 +35,15 @@ def _prism(radius: float, height: float, sides: int = CYLINDER_SIDES) -> np.ndar
 
 
 def build_mjx_spec(scene=None, *, simplified: bool = True, pad_cuboids: int | None = None,
-                   pad_cylinders: int | None = None) -> mujoco.MjSpec:
-    """MjSpec for MJX: cylinders as prisms; optional padding so that scenes share one compile."""
+                   pad_cylinders: int | None = None, self_pairs: str = "mpinets") -> mujoco.MjSpec:
+    """MjSpec for MJX: cylinders as prisms; optional padding so that scenes share one compile.
+
+    self_pairs: as `mujoco_model.build_spec` ("touching" skips the pairs never seen touching: fewer
+    collision functions to compile and run).
+    """
     from socdiff_jax.check.mujoco_model import OBSTACLE_BIT, obstacle_arrays
 
-    spec = mujoco_model.build_spec(None, simplified=simplified)
+    spec = mujoco_model.build_spec(None, simplified=simplified, self_pairs=self_pairs)
     obs = obstacle_arrays(scene)
     cuboids = list(obs["cuboids"])
     cylinders = list(obs["cylinders"])
@@ -76,9 +80,10 @@ class MjxScene:
 
 
 def make_mjx_scene(scene=None, *, simplified: bool = True, pad_cuboids: int | None = None,
-                   pad_cylinders: int | None = None, device=None) -> MjxScene:
+                   pad_cylinders: int | None = None, device=None, self_pairs: str = "mpinets") -> MjxScene:
     """Build and upload the MJX model of a scene (None: self-collision only)."""
-    m = build_mjx_spec(scene, simplified=simplified, pad_cuboids=pad_cuboids, pad_cylinders=pad_cylinders).compile()
+    m = build_mjx_spec(scene, simplified=simplified, pad_cuboids=pad_cuboids, pad_cylinders=pad_cylinders,
+                       self_pairs=self_pairs).compile()
     return MjxScene(model=mjx.put_model(m, device=device), is_obstacle=jnp.asarray(m.geom_bodyid == 0))
 
 

@@ -39,8 +39,26 @@ EXCLUDED_SELF_PAIRS = tuple(
        ("panda_leftfinger", "panda_rightfinger")]
 )
 
+#: Checked pairs never seen touching (MoveIt's "never in collision" test): 0 of 300,000 configurations drawn
+#: uniformly in the joint limits and 0 of 200,000 expert waypoints, with the full and with the capped hulls
+#: (`benchmarks/self_collision_pairs.py`, benchmarks/results/self_collision_pairs*_cpu_20261221.json). The MuJoCo
+#: check keeps them (M-pi-nets' rules); MJX may skip them (`self_pairs="touching"`): it compiles one collision
+#: function per mesh pair and has no broad phase. A sampled list, not a proof: a rare configuration could touch.
+NEVER_TOUCHING_SELF_PAIRS = (
+    ("panda_link0", "panda_link2"), ("panda_link0", "panda_link3"), ("panda_link0", "panda_link4"),
+    ("panda_link1", "panda_link3"), ("panda_link1", "panda_link4"), ("panda_link2", "panda_link4"),
+    ("panda_link3", "panda_link5"), ("panda_link3", "panda_link6"), ("panda_link3", "panda_link7"),
+    ("panda_link3", "panda_hand"), ("panda_link3", "panda_leftfinger"), ("panda_link3", "panda_rightfinger"),
+    ("panda_link4", "panda_link6"), ("panda_link4", "panda_link7"), ("panda_link4", "panda_hand"),
+    ("panda_link4", "panda_leftfinger"), ("panda_link4", "panda_rightfinger"),
+)
+#: Which self-collision pairs a model checks: M-pi-nets' rules, those minus NEVER_TOUCHING_SELF_PAIRS, or none.
+SELF_PAIRS = ("mpinets", "touching", "none")
 
-def _robot_spec(simplified: bool) -> mujoco.MjSpec:
+
+def _robot_spec(simplified: bool, self_pairs: str = "mpinets") -> mujoco.MjSpec:
+    if self_pairs not in SELF_PAIRS:
+        raise ValueError(f"self_pairs must be one of {SELF_PAIRS}, got {self_pairs!r}")
     text = panda.urdf_path().read_text().replace("package://", "")
     spec = mujoco.MjSpec.from_string(text)
     spec.compiler.meshdir = str(panda.pybullet_panda_dir())
@@ -58,10 +76,12 @@ def _robot_spec(simplified: bool) -> mujoco.MjSpec:
         for mesh in spec.meshes:
             mesh.maxhullvert = SIMPLIFIED_MAXHULLVERT
     for geom in spec.geoms:
-        geom.contype, geom.conaffinity = ROBOT_BIT, ROBOT_BIT | OBSTACLE_BIT
+        # robot-robot contacts need ROBOT_BIT in conaffinity; "none" leaves robot vs obstacles only
+        geom.contype = ROBOT_BIT
+        geom.conaffinity = OBSTACLE_BIT if self_pairs == "none" else ROBOT_BIT | OBSTACLE_BIT
         geom.margin, geom.gap = 0.0, 0.0
         geom.name = geom.parent.name  # one collision mesh per link
-    for a, b in EXCLUDED_SELF_PAIRS:
+    for a, b in EXCLUDED_SELF_PAIRS + (NEVER_TOUCHING_SELF_PAIRS if self_pairs == "touching" else ()):
         spec.add_exclude(bodyname1=a, bodyname2=b)
     spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_FILTERPARENT)  # rules are explicit
     return spec
@@ -85,9 +105,13 @@ def obstacle_arrays(scene) -> dict:
     return out
 
 
-def build_spec(scene=None, *, simplified: bool = False) -> mujoco.MjSpec:
-    """MjSpec of the Panda at the origin plus the scene's masked-in cuboids and cylinders."""
-    spec = _robot_spec(simplified)
+def build_spec(scene=None, *, simplified: bool = False, self_pairs: str = "mpinets") -> mujoco.MjSpec:
+    """MjSpec of the Panda at the origin plus the scene's masked-in cuboids and cylinders.
+
+    self_pairs: "mpinets" (every pair M-pi-nets checks, the default), "touching" (without
+    NEVER_TOUCHING_SELF_PAIRS) or "none" (robot vs obstacles only).
+    """
+    spec = _robot_spec(simplified, self_pairs)
     obs = obstacle_arrays(scene)
     world = spec.worldbody
     for i, (c, dm, qt) in enumerate(obs["cuboids"]):
