@@ -10,7 +10,7 @@ ROOT=$PWD; export PYTHONPATH=$ROOT/.devcarry/src:/tmp/site; cd .devcarry/src
 for sc in ${SCENES:-20,0 20,5}; do
   [ $(elapsed) -gt ${MJX_AFTER:-330} ] && { echo "no time for $sc"; continue; }
   taskset -c 0-7 timeout ${MJX_S:-300} python3 benchmarks/bench_check.py --mjx-only --mjx-scene $sc \
-    --mjx-variants ${HULLS:-simplified,full} --out $W/bench/mjx_${sc/,/_} > $W/logs/mjx_${sc/,/_}.log 2>&1
+    --mjx-variants ${HULLS:-simplified:touching,simplified} --out $W/bench/mjx_${sc/,/_} > $W/logs/mjx_${sc/,/_}.log 2>&1
   grep '^mjx' $W/logs/mjx_${sc/,/_}.log; tail -c 400 $W/logs/mjx_${sc/,/_}.log; echo "scene $sc done at $(elapsed) s"; pack > /dev/null
 done
 pack; echo "total $(elapsed) s"
