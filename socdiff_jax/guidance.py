@@ -83,7 +83,11 @@ class GuidanceConfig:
         invariant to U's level: for a constant U it fires once the EMA has settled (about 29
         steps at gamma 0.9), and at the plateau otherwise.
       K: number of parallel samples (static).
-      start: "dynamic", "off", or an int s (guidance at t <= s) (static).
+      start: "dynamic", "off", an int s (guidance at t <= s), or "fixed" (guidance at
+        t <= fixed_start) (static).
+      fixed_start: the start step of start="fixed"; a leaf, so chains of different fixed starts
+        share one compiled program (`with_traced_start` turns start=s into start="fixed",
+        fixed_start=s; the planner does so at its jit boundary). Unused otherwise.
       on: "x0" (cost and gradient on x0_hat, the paper) or "xt" (on the noisy x_t) (static).
       grad_through_denoiser: chain rule through eps_fn when on="x0" (static; default False).
       mode: "sum", "single:<i>" (guide i of the guide cost only) or "ensemble" (EDMP-style:
@@ -120,6 +124,7 @@ class GuidanceConfig:
     lam: float = 0.1
     gamma: float = 0.9
     epsilon_rel: float = 5e-3
+    fixed_start: int = 0
     K: int = struct.field(pytree_node=False, default=500)
     epsilon_scale: str = struct.field(pytree_node=False, default="ema")
     start: str | int = struct.field(pytree_node=False, default="dynamic")
@@ -139,8 +144,10 @@ class GuidanceConfig:
     steps_per_iteration: int = struct.field(pytree_node=False, default=1)
 
     def __post_init__(self):
-        if not (self.start in ("dynamic", "off") or (isinstance(self.start, int) and self.start >= 0)):
-            raise ValueError(f"GuidanceConfig.start must be 'dynamic', 'off' or an int >= 0, got {self.start!r}")
+        if not (self.start in ("dynamic", "off", "fixed") or (isinstance(self.start, int) and self.start >= 0)):
+            raise ValueError(f"GuidanceConfig.start must be 'dynamic', 'off', 'fixed' or an int >= 0, got {self.start!r}")
+        if self.start == "fixed" and isinstance(self.fixed_start, int) and self.fixed_start < 0:
+            raise ValueError(f"GuidanceConfig.fixed_start must be >= 0, got {self.fixed_start!r}")
         if self.on not in ("x0", "xt"):
             raise ValueError(f"GuidanceConfig.on must be 'x0' or 'xt', got {self.on!r}")
         if self.variance not in ("posterior", "beta"):
@@ -341,12 +348,26 @@ class _Chain:
         cfg = self.cfg
         if cfg.start == "off":
             return jnp.asarray(False)
+        if cfg.start == "fixed":
+            return t <= cfg.fixed_start
         if cfg.start != "dynamic":
             return t <= int(cfg.start)
         ok = (t <= self.T - cfg.min_detect_steps) & (delta < cfg.threshold(u_ema))
         if cfg.min_start_step > 0:
             ok = ok | (t <= cfg.min_start_step)
         return ok
+
+
+def with_traced_start(cfg: GuidanceConfig) -> GuidanceConfig:
+    """The same chain with an int start carried as the traced leaf `fixed_start` (start="fixed").
+
+    A static start is part of the config's tree structure, so every fixed start compiles its own
+    program (about 45 s at K = 500 on an H100, session 10); as a leaf they share one. Other
+    starts are returned unchanged.
+    """
+    if isinstance(cfg.start, int) and not isinstance(cfg.start, bool):
+        return cfg.replace(start="fixed", fixed_start=cfg.start)
+    return cfg
 
 
 def _steps(body, active, n: int):

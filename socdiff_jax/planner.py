@@ -347,7 +347,8 @@ class Planner(PlanningHost):
         goal_q, from_ik, ik_ok = self.goal(problem, key_ik, obstacles)
         t1 = time.perf_counter()
         r = self._chain_jit(self.model.params, jnp.asarray(problem.start, jnp.float32),
-                            jnp.asarray(goal_q, jnp.float32), obstacles, key_chain, self.cfg.guidance)
+                            jnp.asarray(goal_q, jnp.float32), obstacles, key_chain,
+                            guidance.with_traced_start(self.cfg.guidance))
         r = jax.block_until_ready(r)
         t2 = time.perf_counter()
         trajs = np.asarray(r.trajectories, np.float64)
@@ -396,7 +397,8 @@ class Planner(PlanningHost):
         starts = jnp.stack([jnp.asarray(p.start, jnp.float32) for p in problems])
         goal_qs = jnp.stack([jnp.asarray(g[0], jnp.float32) for g in goals])
         starts, goal_qs, obstacles, chain_keys = self._shard_problems((starts, goal_qs, obstacles, chain_keys), P)
-        r = self._chain_batch_jit(self.model.params, starts, goal_qs, obstacles, chain_keys, self.cfg.guidance)
+        r = self._chain_batch_jit(self.model.params, starts, goal_qs, obstacles, chain_keys,
+                                 guidance.with_traced_start(self.cfg.guidance))
         return {"problems": problems, "goals": goals, "result": r, "checkers": checkers,
                 "t0": t0, "t1": t1, "t_launch": time.perf_counter()}
 

@@ -465,3 +465,34 @@ def test_named_variants():
             V(bad)
     with pytest.raises(ValueError, match="clip_xt"):
         V("dynamic+xtclip")
+
+
+def test_traced_fixed_start_is_the_static_chain_in_one_program():
+    # with_traced_start moves an int start into a leaf: the same chain bit for bit, and one
+    # compiled program for every start step (each static start compiles its own).
+    traces = []
+
+    def run(cfg, key):
+        traces.append(cfg.start)  # runs only while tracing
+        return G.sample_chain(gaussian_eps, _lin_cost, SCHED, MU[0], MU[-1], key, cfg, H=H)
+
+    traced_fn = jax.jit(run)
+    key = jax.random.PRNGKey(5)
+    for s in (3, 7, 12):
+        static = G.GuidanceConfig(K=K, w=0.3, start=s)
+        ref = jax.jit(run)(static, key)
+        got = traced_fn(G.with_traced_start(static), key)
+        assert int(got.start_step) == int(ref.start_step) == s
+        np.testing.assert_array_equal(np.asarray(got.trajectories), np.asarray(ref.trajectories))
+        np.testing.assert_array_equal(np.asarray(got.guide_mask), np.asarray(ref.guide_mask))
+    assert traces == [3, "fixed", 7, 12]  # three static traces, one traced (at the first call)
+
+
+def test_with_traced_start_leaves_other_starts_alone():
+    for cfg in (G.GuidanceConfig(K=4), G.GuidanceConfig(K=4, start="off"), G.GuidanceConfig(K=4, start="fixed",
+                                                                                          fixed_start=9)):
+        assert G.with_traced_start(cfg) is cfg
+    c = G.with_traced_start(G.GuidanceConfig(K=4, start=0, on="xt"))
+    assert (c.start, c.fixed_start, c.on) == ("fixed", 0, "xt")
+    with pytest.raises(ValueError, match="fixed_start"):
+        G.GuidanceConfig(start="fixed", fixed_start=-1)

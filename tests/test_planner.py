@@ -2,6 +2,7 @@
 
 Uses a tiny random U-Net (K=4, H=8, T=8), the real sum of costs and the real MuJoCo mesh checker.
 """
+import dataclasses
 import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
@@ -56,7 +57,8 @@ def test_plan_selects_first_valid_in_cost_order(plan_and_planner):
     np.testing.assert_allclose(r.trajectory[0], spec.start, atol=1e-5)
     np.testing.assert_allclose(r.trajectory[-1], spec.goal_q, atol=1e-5)
     assert r.start_step == T and not r.goal_from_ik
-    # independent re-check: re-run the chain's candidates through a fresh MuJoCo checker
+    # independent re-check: re-run the chain's candidates through a fresh MuJoCo checker. This call passes
+    # the static int start (plan() passes it as a traced leaf): the equality below also checks the two agree
     res = p._chain_jit(p.model.params, jnp.asarray(spec.start, jnp.float32), jnp.asarray(spec.goal_q, jnp.float32),
                        p.obstacles(io.to_problem(spec).scene), jax.random.split(
                            jax.random.PRNGKey(3))[1], p.cfg.guidance)
@@ -106,12 +108,13 @@ def test_guidance_lowers_real_cost(tiny_model, plan_and_planner):
     ob = p.obstacles(prob.scene)  # the bucketed boxes plan() uses: the same executable
     start, goal = jnp.asarray(spec.start, jnp.float32), jnp.asarray(spec.goal_q, jnp.float32)
     got = []
+    traces = p.trace_count
     for w in (0.0, 0.5):
-        # w is a traced leaf: the same executable serves both
-        g = p.cfg.guidance.replace(w=w)
+        # w is a traced leaf: plan()'s executable (its int start a leaf too) serves both
+        g = guidance.with_traced_start(p.cfg.guidance.replace(w=w))
         got.append([float(jnp.mean(p._chain_jit(p.model.params, start, goal, ob, k, g).cost))
                     for k in jax.random.split(jax.random.PRNGKey(0), 2)])
-    assert p.trace_count == 1
+    assert p.trace_count == traces
     j_off, j_on = np.mean(got[0]), np.mean(got[1])
     assert j_off > 0 and j_on < 0.7 * j_off, (got,)
 
@@ -220,3 +223,16 @@ def test_time_table_gives_the_same_plan(tiny_model, plan_and_planner):
     np.testing.assert_array_equal(r.trajectory, r_off.trajectory)
     np.testing.assert_array_equal(r.costs, r_off.costs)
     np.testing.assert_array_equal(r.u_curve, r_off.u_curve)
+
+
+def test_fixed_starts_share_one_compile(tiny_model):
+    # the planner carries an int start as a traced leaf (guidance.with_traced_start): a sweep over
+    # fixed starts compiles once, and each plan still starts guidance at its own step
+    p = planner.Planner(cfg=_cfg(w=0.5, start=2), model=tiny_model)
+    spec, key = _spec(), jax.random.PRNGKey(4)
+    steps = []
+    for s in (2, 5, 7):
+        p.cfg = dataclasses.replace(p.cfg, guidance=p.cfg.guidance.replace(start=s))
+        steps.append(p.plan(spec, key).start_step)
+    assert p.trace_count == 1
+    assert steps == [2, 5, 7]
