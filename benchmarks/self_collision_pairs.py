@@ -26,9 +26,9 @@ from tqdm import tqdm
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from socdiff_jax import provenance  # noqa: E402
-from socdiff_jax.check import mujoco_model  # noqa: E402
-from socdiff_jax.robot import panda  # noqa: E402
+from socdiff_jax import provenance
+from socdiff_jax.check import mujoco_model
+from socdiff_jax.robot import panda
 
 
 def candidate_pairs(m: mujoco.MjModel) -> list[tuple[str, str]]:
@@ -85,7 +85,7 @@ def main(argv=None) -> int:
     result = {
         **provenance.provenance(),
         "simplified_hulls": a.simplified,
-        "configurations": {k: int(len(v)) for k, v in sources.items()},
+        "configurations": {k: len(v) for k, v in sources.items()},
         "trajectory_files": a.traj,
         "seconds": time.perf_counter() - t0,
         "candidate_pairs": len(pairs),

@@ -16,7 +16,8 @@ def _git(repo, *args):
 
 
 def _run(repo):
-    return subprocess.run(["bash", str(repo / "restore_archive.sh")], cwd=repo, capture_output=True, text=True)
+    return subprocess.run(["bash", str(repo / "restore_archive.sh")], cwd=repo, capture_output=True, text=True,
+                          check=False)
 
 
 @pytest.fixture()

@@ -44,8 +44,8 @@ def test_never_list_does_not_touch_on_fresh_samples():
     qs = np.random.default_rng(12345).uniform(panda.JOINT_LIMITS[:, 0], panda.JOINT_LIMITS[:, 1], (4000, 7))
     counts = scp.count_touching(m, qs, "test")
     assert sum(counts.values()) > 100  # the sample does reach self-contact (wrist folds)
-    assert not {p: counts[p] for p in map(lambda p: tuple(sorted(p)), mujoco_model.NEVER_TOUCHING_SELF_PAIRS)
-                if counts.get(p)}
+    listed = [tuple(sorted(p)) for p in mujoco_model.NEVER_TOUCHING_SELF_PAIRS]
+    assert not {p: counts[p] for p in listed if counts.get(p)}
 
 
 def test_touching_model_gives_the_same_self_verdicts():
