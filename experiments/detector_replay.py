@@ -39,7 +39,8 @@ FLAT_TOL = ev.WARMUP_TOL
 def curves_from_eval(root: pathlib.Path) -> list[dict]:
     """{source, set, scene_type, start, u (t = T ...)} of every record with a U prefix."""
     out = []
-    for folder in sorted({p.parent for p in root.rglob("results_[0-9]*.jsonl")}):
+    folders = {p.parent for p in root.rglob("results_[0-9]*.jsonl")} | {p.parent for p in root.rglob(ev.PACKED_NAME)}
+    for folder in sorted(folders):
         source = str(folder.relative_to(ROOT) if folder.is_relative_to(ROOT) else folder)
         for r in ev.read_results(folder):  # evaluate's own reader: by problem index, unreadable chunks skipped
             if r.get("u_prefix") and r.get("start_step") is not None:

@@ -4,6 +4,8 @@ Layout of an evaluation folder `out_dir`:
   run.json            what the run is (chunk size, planner settings); a resume must match it;
   results_XXXX.jsonl  one JSON object per problem of chunk XXXX (problems [XXXX*P, (XXXX+1)*P)),
                       written to a temporary file and os.replace'd: a chunk file is whole or absent;
+  results_packed.jsonl.gz  finished chunks' records packed into one gzipped file (`pack_results`, for
+                      committed folders: about 5x smaller); read and resumed from like the chunk files;
   summary.json        aggregate numbers (overall, per scene type, per problem type) + device/date/commit;
   summary.md          the same as Markdown tables.
 Chunk c is planned with key fold_in(key, c), so a resumed run plans every chunk exactly as an
@@ -13,6 +15,7 @@ problem index and problem digest (sha256 of the problem's JSON) as the current p
 from __future__ import annotations
 
 import dataclasses
+import gzip
 import hashlib
 import json
 import math
@@ -449,14 +452,67 @@ def read_chunk(path, expected: Sequence[tuple[int, str]] | None = None) -> list[
     return recs
 
 
-def read_results(out_dir) -> list[dict]:
-    """Every record of every readable chunk file in out_dir, by problem index."""
-    recs = []
+#: The file `pack_results` writes: every finished chunk's records, gzipped JSON Lines in chunk order.
+PACKED_NAME = "results_packed.jsonl.gz"
+
+
+def read_packed(out_dir) -> dict[int, list[dict]]:
+    """Records of out_dir's packed file by chunk, in file order ({} if it is absent or unreadable)."""
+    path = pathlib.Path(out_dir) / PACKED_NAME
+    if not path.is_file():
+        return {}
+    try:
+        lines = gzip.decompress(path.read_bytes()).decode().splitlines()
+        recs = [json.loads(line) for line in lines if line.strip()]
+    except (OSError, EOFError, UnicodeDecodeError, json.JSONDecodeError):
+        return {}
+    if any(r.get("format") != RESULT_FORMAT or not isinstance(r.get("chunk"), int) for r in recs):
+        return {}
+    out: dict[int, list[dict]] = {}
+    for r in recs:
+        out.setdefault(r["chunk"], []).append(r)
+    return out
+
+
+def _chunk_records(out_dir) -> dict[int, list[dict]]:
+    """Every readable chunk's records: the packed file's, then each chunk file's (a chunk file wins)."""
+    chunks = read_packed(out_dir)
     for p in sorted(pathlib.Path(out_dir).glob("results_[0-9]*.jsonl")):
         r = read_chunk(p)
         if r:
-            recs.extend(r)
-    return sorted(recs, key=lambda r: r["index"])
+            chunks[int(p.stem.split("_")[1])] = r
+    return chunks
+
+
+def read_results(out_dir) -> list[dict]:
+    """Every record of every readable chunk (chunk files and the packed file) in out_dir, by problem index."""
+    return sorted((r for recs in _chunk_records(out_dir).values() for r in recs), key=lambda r: r["index"])
+
+
+def pack_results(out_dir) -> dict:
+    """Pack out_dir's chunk files (and an earlier packed file) into PACKED_NAME; remove the chunk files.
+
+    The packed file is written atomically and read back before any chunk file is removed, so an
+    interruption leaves the folder readable. Unreadable chunk files are left in place. Returns
+    {"chunks": packed chunk count, "records": their record count, "removed": chunk files removed}.
+    """
+    out_dir = pathlib.Path(out_dir)
+    chunks = _chunk_records(out_dir)
+    if not chunks:
+        return {"chunks": 0, "records": 0, "removed": 0}
+    text = "".join(json.dumps(r, separators=(",", ":")) + "\n" for c in sorted(chunks) for r in chunks[c])
+    from socdiff_jax.scene import io
+
+    blob = gzip.compress(text.encode(), mtime=0)
+    io.atomic_write(out_dir / PACKED_NAME, lambda f: f.write(blob), mode="wb")
+    if read_packed(out_dir) != chunks:  # pragma: no cover - a disk that lies
+        raise OSError(f"{out_dir / PACKED_NAME}: read-back differs from what was written; chunk files kept")
+    removed = 0
+    for p in out_dir.glob("results_[0-9]*.jsonl"):
+        if read_chunk(p):
+            p.unlink()
+            removed += 1
+    return {"chunks": len(chunks), "records": sum(len(v) for v in chunks.values()), "removed": removed}
 
 
 # ----------------------------------------------------------------------------- the run
@@ -484,7 +540,8 @@ def _run_manifest(out_dir: pathlib.Path, chunk: int, meta: dict, resume: bool) -
 
 
 def _clear(out_dir: pathlib.Path) -> None:
-    for p in list(out_dir.glob("results_[0-9]*.jsonl")) + [out_dir / "summary.json", out_dir / "summary.md"]:
+    for p in list(out_dir.glob("results_[0-9]*.jsonl")) + [out_dir / n for n in (PACKED_NAME, "summary.json",
+                                                                                   "summary.md")]:
         if p.exists():
             p.unlink()
 
@@ -619,8 +676,15 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
     n_chunks = (N + chunk - 1) // chunk
     order = evaluation_order(problems, order_bucket, interleave, chunk=chunk)
     ranges = [order[c * chunk: min(N, (c + 1) * chunk)] for c in range(n_chunks)]
-    done = [resume and read_chunk(chunk_path(out_dir, c), [(i, digests[i]) for i in r]) is not None
-            for c, r in enumerate(ranges)]
+    packed = read_packed(out_dir) if resume else {}
+
+    def _finished(c, r) -> bool:  # a matching chunk file, else a matching packed chunk
+        want = [(i, digests[i]) for i in r]
+        if read_chunk(chunk_path(out_dir, c), want) is not None:
+            return True
+        return [(x.get("index"), x.get("digest")) for x in packed.get(c, ())] == want
+
+    done = [resume and _finished(c, r) for c, r in enumerate(ranges)]
     bar = None
     if progress:
         from tqdm import tqdm

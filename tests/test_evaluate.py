@@ -205,6 +205,42 @@ def test_resume_after_kill_equals_uninterrupted(reference_run, specs, tmp_path):
     assert ev.read_results(tmp_path) == ev.read_results(ref_out)
 
 
+def test_packed_folder_reads_and_resumes_like_chunk_files(reference_run, specs, tmp_path):
+    import shutil
+
+    ref_out, ref, _ = reference_run
+    out = tmp_path / "run"
+    shutil.copytree(ref_out, out)
+    before = ev.read_results(out)
+    assert ev.pack_results(out) == {"chunks": 2, "records": 4, "removed": 2}
+    assert not list(out.glob("results_[0-9]*.jsonl")) and (out / ev.PACKED_NAME).is_file()
+    assert ev.read_results(out) == before
+    blob = (out / ev.PACKED_NAME).read_bytes()
+    assert ev.pack_results(out)["removed"] == 0 and (out / ev.PACKED_NAME).read_bytes() == blob  # deterministic
+    again = FakePlanner()
+    s = ev.evaluate(specs, again, jax.random.PRNGKey(0), out, chunk=2, progress=False, meta={"set": "fake"})
+    assert again.calls == [] and _strip(s) == _strip(ref)  # nothing replanned
+    # other problems: the packed chunk no longer matches, so it is planned again (and its file wins)
+    other = list(reversed(specs))
+    again = FakePlanner()
+    ev.evaluate(other, again, jax.random.PRNGKey(0), out, chunk=2, progress=False, meta={"set": "fake"})
+    assert len(again.calls) == 2 and len(list(out.glob("results_[0-9]*.jsonl"))) == 2
+    # a torn packed file reads as none: every chunk is planned again
+    shutil.rmtree(out)
+    shutil.copytree(ref_out, out)
+    ev.pack_results(out)
+    (out / ev.PACKED_NAME).write_bytes(blob[: len(blob) // 2])
+    assert ev.read_results(out) == []
+    again = FakePlanner()
+    ev.evaluate(specs, again, jax.random.PRNGKey(0), out, chunk=2, progress=False, meta={"set": "fake"})
+    assert len(again.calls) == 2 and ev.read_results(out) == before
+    # no resume clears it
+    ev.pack_results(out)
+    ev.evaluate(specs, FakePlanner(), jax.random.PRNGKey(0), out, chunk=2, progress=False, meta={"set": "fake"},
+                resume=False)
+    assert not (out / ev.PACKED_NAME).exists()
+
+
 def test_time_limit_stops_cleanly_after_a_chunk(reference_run, specs, tmp_path):
     _, ref, _ = reference_run
     s = ev.evaluate(specs, FakePlanner(), jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False,
