@@ -5,7 +5,7 @@ Layout of an evaluation folder `out_dir`:
   results_XXXX.jsonl  one JSON object per problem of chunk XXXX (problems [XXXX*P, (XXXX+1)*P)),
                       written to a temporary file and os.replace'd: a chunk file is whole or absent;
   results_packed.jsonl.gz  finished chunks' records packed into one gzipped file (`pack_results`, for
-                      committed folders: about 5x smaller); read and resumed from like the chunk files;
+                      committed folders: about 6x smaller); read and resumed from like the chunk files;
   summary.json        aggregate numbers (overall, per scene type, per problem type) + device/date/commit;
   summary.md          the same as Markdown tables.
 Chunk c is planned with key fold_in(key, c), so a resumed run plans every chunk exactly as an
@@ -678,10 +678,11 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
     ranges = [order[c * chunk: min(N, (c + 1) * chunk)] for c in range(n_chunks)]
     packed = read_packed(out_dir) if resume else {}
 
-    def _finished(c, r) -> bool:  # a matching chunk file, else a matching packed chunk
+    def _finished(c, r) -> bool:  # its chunk file matches; with no chunk file, its packed records match
         want = [(i, digests[i]) for i in r]
-        if read_chunk(chunk_path(out_dir, c), want) is not None:
-            return True
+        path = chunk_path(out_dir, c)
+        if path.exists():  # read_results prefers a chunk file over the packed copy, so judge by it
+            return read_chunk(path, want) is not None
         return [(x.get("index"), x.get("digest")) for x in packed.get(c, ())] == want
 
     done = [resume and _finished(c, r) for c, r in enumerate(ranges)]

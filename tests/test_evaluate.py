@@ -225,6 +225,10 @@ def test_packed_folder_reads_and_resumes_like_chunk_files(reference_run, specs, 
     again = FakePlanner()
     ev.evaluate(other, again, jax.random.PRNGKey(0), out, chunk=2, progress=False, meta={"set": "fake"})
     assert len(again.calls) == 2 and len(list(out.glob("results_[0-9]*.jsonl"))) == 2
+    # back to the first problems: the (now stale) chunk files win over the packed copy, so they are replanned
+    again = FakePlanner()
+    s = ev.evaluate(specs, again, jax.random.PRNGKey(0), out, chunk=2, progress=False, meta={"set": "fake"})
+    assert len(again.calls) == 2 and _strip(s) == _strip(ref) and ev.read_results(out) == before
     # a torn packed file reads as none: every chunk is planned again
     shutil.rmtree(out)
     shutil.copytree(ref_out, out)
