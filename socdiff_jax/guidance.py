@@ -87,7 +87,9 @@ class GuidanceConfig:
         t <= fixed_start) (static).
       fixed_start: the start step of start="fixed"; a leaf, so chains of different fixed starts
         share one compiled program (`with_traced_start` turns start=s into start="fixed",
-        fixed_start=s; the planner does so at its jit boundary). Unused otherwise.
+        fixed_start=s; the planner does so at its jit boundary). A float, so that jax.grad over a
+        whole config still works (its gradient is zero); compared with the integer step t. Unused
+        otherwise.
       on: "x0" (cost and gradient on x0_hat, the paper) or "xt" (on the noisy x_t) (static).
       grad_through_denoiser: chain rule through eps_fn when on="x0" (static; default False).
       mode: "sum", "single:<i>" (guide i of the guide cost only) or "ensemble" (EDMP-style:
@@ -124,7 +126,7 @@ class GuidanceConfig:
     lam: float = 0.1
     gamma: float = 0.9
     epsilon_rel: float = 5e-3
-    fixed_start: int = 0
+    fixed_start: float = 0.0
     K: int = struct.field(pytree_node=False, default=500)
     epsilon_scale: str = struct.field(pytree_node=False, default="ema")
     start: str | int = struct.field(pytree_node=False, default="dynamic")
@@ -146,7 +148,7 @@ class GuidanceConfig:
     def __post_init__(self):
         if not (self.start in ("dynamic", "off", "fixed") or (isinstance(self.start, int) and self.start >= 0)):
             raise ValueError(f"GuidanceConfig.start must be 'dynamic', 'off', 'fixed' or an int >= 0, got {self.start!r}")
-        if self.start == "fixed" and isinstance(self.fixed_start, int) and self.fixed_start < 0:
+        if self.start == "fixed" and isinstance(self.fixed_start, (int, float)) and self.fixed_start < 0:
             raise ValueError(f"GuidanceConfig.fixed_start must be >= 0, got {self.fixed_start!r}")
         if self.on not in ("x0", "xt"):
             raise ValueError(f"GuidanceConfig.on must be 'x0' or 'xt', got {self.on!r}")
@@ -366,7 +368,7 @@ def with_traced_start(cfg: GuidanceConfig) -> GuidanceConfig:
     starts are returned unchanged.
     """
     if isinstance(cfg.start, int) and not isinstance(cfg.start, bool):
-        return cfg.replace(start="fixed", fixed_start=cfg.start)
+        return cfg.replace(start="fixed", fixed_start=float(cfg.start))
     return cfg
 
 

@@ -493,6 +493,9 @@ def test_with_traced_start_leaves_other_starts_alone():
                                                                                           fixed_start=9)):
         assert G.with_traced_start(cfg) is cfg
     c = G.with_traced_start(G.GuidanceConfig(K=4, start=0, on="xt"))
-    assert (c.start, c.fixed_start, c.on) == ("fixed", 0, "xt")
+    assert (c.start, c.fixed_start, c.on) == ("fixed", 0.0, "xt")
+    # every leaf is a float, so jax.grad over a whole config works
+    g = jax.grad(lambda cfg: cfg.w * cfg.fixed_start + cfg.lam)(G.with_traced_start(G.GuidanceConfig(K=4, start=7)))
+    assert (g.w, g.fixed_start, g.lam) == (7.0, 0.1, 1.0)
     with pytest.raises(ValueError, match="fixed_start"):
         G.GuidanceConfig(start="fixed", fixed_start=-1)
