@@ -431,21 +431,34 @@ def _atomic_write_text(path: pathlib.Path, text: str) -> None:
     io.atomic_write(path, lambda f: f.write(text))
 
 
+def _jsonl(records: Sequence[dict]) -> str:
+    """Records as compact JSON Lines (the text of a chunk file and of the packed file)."""
+    return "".join(json.dumps(r, separators=(",", ":")) + "\n" for r in records)
+
+
+def _parse_jsonl(text: str) -> list[dict] | None:
+    """Result records of JSON Lines text, or None if a line is not JSON or not a result record."""
+    try:
+        recs = [json.loads(line) for line in text.splitlines() if line.strip()]
+    except json.JSONDecodeError:
+        return None
+    return None if any(r.get("format") != RESULT_FORMAT for r in recs) else recs
+
+
 def write_chunk(out_dir, c: int, records: Sequence[dict]) -> pathlib.Path:
     """Write one chunk's records as JSON Lines, atomically."""
     path = chunk_path(out_dir, c)
-    _atomic_write_text(path, "".join(json.dumps(r, separators=(",", ":")) + "\n" for r in records))
+    _atomic_write_text(path, _jsonl(records))
     return path
 
 
 def read_chunk(path, expected: Sequence[tuple[int, str]] | None = None) -> list[dict] | None:
     """Records of a chunk file, or None if unreadable or not matching expected (index, digest) pairs."""
     try:
-        lines = pathlib.Path(path).read_text().splitlines()
-        recs = [json.loads(line) for line in lines if line.strip()]
-    except (OSError, json.JSONDecodeError):
+        recs = _parse_jsonl(pathlib.Path(path).read_text())
+    except OSError:
         return None
-    if any(r.get("format") != RESULT_FORMAT for r in recs):
+    if recs is None:
         return None
     if expected is not None and [(r.get("index"), r.get("digest")) for r in recs] != list(expected):
         return None
@@ -462,11 +475,10 @@ def read_packed(out_dir) -> dict[int, list[dict]]:
     if not path.is_file():
         return {}
     try:
-        lines = gzip.decompress(path.read_bytes()).decode().splitlines()
-        recs = [json.loads(line) for line in lines if line.strip()]
-    except (OSError, EOFError, UnicodeDecodeError, json.JSONDecodeError):
+        recs = _parse_jsonl(gzip.decompress(path.read_bytes()).decode())
+    except (OSError, EOFError, UnicodeDecodeError):
         return {}
-    if any(r.get("format") != RESULT_FORMAT or not isinstance(r.get("chunk"), int) for r in recs):
+    if recs is None or any(not isinstance(r.get("chunk"), int) for r in recs):
         return {}
     out: dict[int, list[dict]] = {}
     for r in recs:
@@ -474,14 +486,20 @@ def read_packed(out_dir) -> dict[int, list[dict]]:
     return out
 
 
-def _chunk_records(out_dir) -> dict[int, list[dict]]:
-    """Every readable chunk's records: the packed file's, then each chunk file's (a chunk file wins)."""
-    chunks = read_packed(out_dir)
+def _chunk_files(out_dir) -> dict[int, tuple[pathlib.Path, list[dict]]]:
+    """Each readable, non-empty chunk file of out_dir: chunk -> (path, records)."""
+    out = {}
     for p in sorted(pathlib.Path(out_dir).glob("results_[0-9]*.jsonl")):
         r = read_chunk(p)
         if r:
-            chunks[int(p.stem.split("_")[1])] = r
-    return chunks
+            out[int(p.stem.split("_")[1])] = (p, r)
+    return out
+
+
+def _chunk_records(out_dir, files=None) -> dict[int, list[dict]]:
+    """Every readable chunk's records: the packed file's, then each chunk file's (a chunk file wins)."""
+    files = _chunk_files(out_dir) if files is None else files
+    return {**read_packed(out_dir), **{c: recs for c, (_, recs) in files.items()}}
 
 
 def read_results(out_dir) -> list[dict]:
@@ -497,22 +515,19 @@ def pack_results(out_dir) -> dict:
     {"chunks": packed chunk count, "records": their record count, "removed": chunk files removed}.
     """
     out_dir = pathlib.Path(out_dir)
-    chunks = _chunk_records(out_dir)
+    files = _chunk_files(out_dir)
+    chunks = _chunk_records(out_dir, files)
     if not chunks:
         return {"chunks": 0, "records": 0, "removed": 0}
-    text = "".join(json.dumps(r, separators=(",", ":")) + "\n" for c in sorted(chunks) for r in chunks[c])
     from socdiff_jax.scene import io
 
-    blob = gzip.compress(text.encode(), mtime=0)
+    blob = gzip.compress(_jsonl([r for c in sorted(chunks) for r in chunks[c]]).encode(), mtime=0)
     io.atomic_write(out_dir / PACKED_NAME, lambda f: f.write(blob), mode="wb")
     if read_packed(out_dir) != chunks:  # pragma: no cover - a disk that lies
         raise OSError(f"{out_dir / PACKED_NAME}: read-back differs from what was written; chunk files kept")
-    removed = 0
-    for p in out_dir.glob("results_[0-9]*.jsonl"):
-        if read_chunk(p):
-            p.unlink()
-            removed += 1
-    return {"chunks": len(chunks), "records": sum(len(v) for v in chunks.values()), "removed": removed}
+    for path, _ in files.values():
+        path.unlink()
+    return {"chunks": len(chunks), "records": sum(len(v) for v in chunks.values()), "removed": len(files)}
 
 
 # ----------------------------------------------------------------------------- the run
