@@ -57,11 +57,11 @@ def test_plan_selects_first_valid_in_cost_order(plan_and_planner):
     np.testing.assert_allclose(r.trajectory[0], spec.start, atol=1e-5)
     np.testing.assert_allclose(r.trajectory[-1], spec.goal_q, atol=1e-5)
     assert r.start_step == T and not r.goal_from_ik
-    # independent re-check: re-run the chain's candidates through a fresh MuJoCo checker. This call passes
-    # the static int start (plan() passes it as a traced leaf): the equality below also checks the two agree
+    # independent re-check: re-run the chain's candidates (plan()'s executable: its int start as a traced leaf)
+    # through a fresh MuJoCo checker
     res = p._chain_jit(p.model.params, jnp.asarray(spec.start, jnp.float32), jnp.asarray(spec.goal_q, jnp.float32),
                        p.obstacles(io.to_problem(spec).scene), jax.random.split(
-                           jax.random.PRNGKey(3))[1], p.cfg.guidance)
+                           jax.random.PRNGKey(3))[1], guidance.with_traced_start(p.cfg.guidance))
     checker = MeshChecker(io.to_problem(spec).scene)
     valid = [checker.check_trajectory(np.asarray(x, np.float64)).valid for x in res.trajectories]
     order = np.argsort(np.asarray(res.cost), kind="stable")
@@ -108,13 +108,12 @@ def test_guidance_lowers_real_cost(tiny_model, plan_and_planner):
     ob = p.obstacles(prob.scene)  # the bucketed boxes plan() uses: the same executable
     start, goal = jnp.asarray(spec.start, jnp.float32), jnp.asarray(spec.goal_q, jnp.float32)
     got = []
-    traces = p.trace_count
     for w in (0.0, 0.5):
         # w is a traced leaf: plan()'s executable (its int start a leaf too) serves both
         g = guidance.with_traced_start(p.cfg.guidance.replace(w=w))
         got.append([float(jnp.mean(p._chain_jit(p.model.params, start, goal, ob, k, g).cost))
                     for k in jax.random.split(jax.random.PRNGKey(0), 2)])
-    assert p.trace_count == traces
+    assert p.trace_count == 1
     j_off, j_on = np.mean(got[0]), np.mean(got[1])
     assert j_off > 0 and j_on < 0.7 * j_off, (got,)
 
