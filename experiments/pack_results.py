@@ -1,7 +1,8 @@
 """Pack evaluation folders' chunk files into one gzipped file each (`evaluate.pack_results`), for committing.
 
-A committed evaluation of a whole 1,800-problem set is about 2.7 MB of small JSON files, and every device
-call carries the tree (64 MiB at most); packed it is about a fifth of that. Packed folders read, report and
+A committed evaluation of a whole 1,800-problem set is about 2.3 MB of small JSON files (about 1.3 KB a
+record), and every device call carries the tree (64 MiB at most); packed it is about a sixth of that (the
+committed folders of session 10: 4.11 MB -> 0.68 MB). Packed folders read, report and
 resume as before (`evaluate.read_results`, `evaluate.evaluate`).
 
 Usage: python experiments/pack_results.py FOLDER [FOLDER ...]   (each searched for evaluation folders: run.json)
