@@ -123,45 +123,65 @@ def sphere_agreement(rng, scenes: int = 10, configs: int = 400) -> dict:
     return out
 
 
+def _time_mjx_variant(out, tag, scene, qs, simplified, self_pairs, batch_size, K, H, cuboids, cylinders, save):
+    """Lower, compile, run and check one MJX variant, writing its times and agreement into out."""
+    import jax
+
+    from socdiff_jax.check import mjx as mjx_check
+
+    ms = mjx_check.make_mjx_scene(scene, simplified=simplified, self_pairs=self_pairs)
+    t = time.perf_counter()
+    print(f"mjx {tag}: scene built ({cuboids} cuboids, {cylinders} cylinders), tracing for {K} x {H}"
+          f"{f' in batches of {batch_size}' if batch_size else ''}", flush=True)
+    lowered = mjx_check.mjx_check_batch_jit.lower(ms, qs, batch_size=batch_size)
+    out[f"{tag}_lower_s"] = time.perf_counter() - t
+    print(f"mjx {tag}: traced and lowered in {out[f'{tag}_lower_s']:.1f} s, compiling", flush=True)
+    if save is not None:
+        save(out)
+    compiled = lowered.compile()
+    out[f"{tag}_compile_s"] = time.perf_counter() - t - out[f"{tag}_lower_s"]
+    print(f"mjx {tag}: compiled in {out[f'{tag}_compile_s']:.1f} s", flush=True)
+    env, slf = compiled(ms, qs)
+    env.block_until_ready()
+    out[f"{tag}_compile_and_first_s"] = time.perf_counter() - t
+    print(f"mjx {tag}: compile and first call {out[f'{tag}_compile_and_first_s']:.1f} s", flush=True)
+    if save is not None:  # a call cut short keeps the compile time (session 5 lost a 220 s call to no output)
+        save(out)
+    out[f"{tag}_run_s"] = _median_time(lambda: compiled(ms, qs)[0].block_until_ready(), 5)
+    stats = jax.devices()[0].memory_stats() if hasattr(jax.devices()[0], "memory_stats") else None
+    if stats and "peak_bytes_in_use" in stats:
+        out[f"{tag}_peak_gpu_bytes_process"] = int(stats["peak_bytes_in_use"])
+    ref = MeshChecker(scene, simplified=simplified).config_report(np.asarray(qs).reshape(-1, 7))
+    out[f"{tag}_env_agreement_with_mujoco_cpu"] = float(np.mean(np.asarray(env).reshape(-1) == ref["env_free"]))
+    out[f"{tag}_self_agreement_with_mujoco_cpu"] = float(np.mean(np.asarray(slf).reshape(-1) == ref["self_free"]))
+    if save is not None:
+        save(out)
+
+
 def bench_mjx(rng, K: int, H: int, save=None, cuboids: int = 20, cylinders: int = 5,
               variants=("simplified", "full")) -> dict:
     import jax
     import jax.numpy as jnp
-
-    from socdiff_jax.check import mjx as mjx_check
 
     scene = random_scene(rng, num_cuboids=cuboids, num_cylinders=cylinders)
     qs = jnp.asarray(random_configs(rng, K * H).reshape(K, H, 7), jnp.float32)
     # cylinders are convex prisms in MJX (mesh-mesh colliders): they may dominate the compile
     out = {"backend": jax.default_backend(), "K": K, "H": H, "cuboids": cuboids, "cylinders": cylinders}
     for tag in variants:  # simplified first: it compiles faster, and a cut run keeps it
-        hulls, _, self_pairs = tag.partition(":")  # e.g. "simplified", "simplified:touching", "full"
+        spec, _, batch = tag.partition("@")  # e.g. "full:none@5000": 5,000 configurations per batch
+        hulls, _, self_pairs = spec.partition(":")  # e.g. "simplified", "simplified:touching", "full"
         if hulls not in ("simplified", "full"):
-            raise ValueError(f"MJX variant {tag!r}: hulls must be simplified or full (then :mpinets|touching|none)")
-        simplified = hulls == "simplified"
-        ms = mjx_check.make_mjx_scene(scene, simplified=simplified, self_pairs=self_pairs or "mpinets")
-        t = time.perf_counter()
-        print(f"mjx {tag}: scene built ({cuboids} cuboids, {cylinders} cylinders), tracing for {K} x {H}", flush=True)
-        lowered = mjx_check.mjx_check_batch_jit.lower(ms, qs)
-        out[f"{tag}_lower_s"] = time.perf_counter() - t
-        print(f"mjx {tag}: traced and lowered in {out[f'{tag}_lower_s']:.1f} s, compiling", flush=True)
-        if save is not None:
-            save(out)
-        compiled = lowered.compile()
-        out[f"{tag}_compile_s"] = time.perf_counter() - t - out[f"{tag}_lower_s"]
-        print(f"mjx {tag}: compiled in {out[f'{tag}_compile_s']:.1f} s", flush=True)
-        env, slf = compiled(ms, qs)
-        env.block_until_ready()
-        out[f"{tag}_compile_and_first_s"] = time.perf_counter() - t
-        print(f"mjx {tag}: compile and first call {out[f'{tag}_compile_and_first_s']:.1f} s", flush=True)
-        if save is not None:  # a call cut short keeps the compile time (session 5 lost a 220 s call to no output)
-            save(out)
-        out[f"{tag}_run_s"] = _median_time(lambda: compiled(ms, qs)[0].block_until_ready(), 5)
-        ref = MeshChecker(scene, simplified=simplified).config_report(np.asarray(qs).reshape(-1, 7))
-        out[f"{tag}_env_agreement_with_mujoco_cpu"] = float(np.mean(np.asarray(env).reshape(-1) == ref["env_free"]))
-        out[f"{tag}_self_agreement_with_mujoco_cpu"] = float(np.mean(np.asarray(slf).reshape(-1) == ref["self_free"]))
-        if save is not None:
-            save(out)
+            raise ValueError(f"MJX variant {tag!r}: hulls must be simplified or full (then :mpinets|touching|none, "
+                             "then @BATCH)")
+        batch_size = int(batch) if batch else None
+        try:
+            _time_mjx_variant(out, tag, scene, qs, hulls == "simplified", self_pairs or "mpinets", batch_size, K, H,
+                              cuboids, cylinders, save)
+        except Exception as e:  # noqa: BLE001 - e.g. out of GPU memory: record it and time the next variant
+            out[f"{tag}_error"] = f"{type(e).__name__}: {str(e).splitlines()[0][:300] if str(e) else ''}"
+            print(f"mjx {tag}: failed: {out[f'{tag}_error']}", flush=True)
+            if save is not None:
+                save(out)
     return out
 
 

@@ -55,9 +55,9 @@ _BIAS_NOTES = {
 #: Runs whose plan times are not latency figures, and why (read from the folder's PROVENANCE.md).
 _TIMING_NOTES = {
     "eval_h100_s10_v2_20261221": (
-        ". **Plan times are not latency:** the expert data generator (12 workers on the other 12 cores) loaded the "
-        "host throughout; the chain took a median 0.48 s while it was starting and 0.75-0.77 s once it ran "
-        "(PROVENANCE.md), so the plan column is about 1.6x a quiet machine's"),
+        ". **The plan column mixes two host loads:** session 10's plans ran beside the expert data generator (12 "
+        "workers on the other 12 cores; median 0.90 s a plan), session 11's with it off (median 0.565 s); the "
+        "latency rows under Speed separate them (`benchmarks/eval_latency.py`)"),
 }
 
 
@@ -241,6 +241,31 @@ def speed_section() -> list[str]:
             out.append(f"| costs per chain step, K={d['k']}, bucket {c['obstacle_slots']}{flags}, FK products as "
                        f"{ {'small': 'multiply-adds', 'dot': 'dots'}.get(d.get('mm'), 'dots') }: value / value + gradient ({', '.join(kern)}) | {vals} ms | {d['card']} | "
                        f"`{p.name}` |")
+    for p in sorted(BENCH.glob("latency_*_2026*.json")):  # benchmarks/eval_latency.py: an evaluation's own plan timings
+        d = _load(p)
+        a = d.get("all", {})
+        if "parts_s" not in a:
+            continue
+        cards = sorted({str(v.get("card")) for v in d["sets"].values()})
+        pt, fam = a["parts_s"], a.get("total_s_by_scene", {})
+        fams = ", ".join(f"{f} {v['median']:.2f}" for f, v in sorted(fam.items()))
+        out.append(f"| one plan at P = 1 in an evaluation, K=500, T=256, {d['label']}: median total (IK / chain / check) "
+                   f"| {pt['total']['median']:.3f} s ({pt['ik']['median']:.3f} / {pt['chain']['median']:.3f} / "
+                   f"{pt['check']['median']:.3f} s) over {pt['total']['n']} plans, p90 {pt['total']['p90']:.2f} s; by family "
+                   f"{fams} s | {', '.join(cards)} | `{p.name}` |")
+    for p in sorted(BENCH.glob("bench_check_mjx_*_2026*.json")):  # benchmarks/bench_check.py --mjx-only
+        d = _load(p)
+        m = d.get("mjx", {})
+        tags = [k[: -len("_run_s")] for k in m if k.endswith("_run_s")]
+        for t in tags:
+            out.append(f"| MJX mesh check, {m['K']} x {m['H']} configurations, {m['cuboids']} cuboids, hulls:self pairs "
+                       f"`{t}`: run / compile | {m[t + '_run_s']:.3f} s / {m[t + '_compile_s']:.0f} s (agreement with "
+                       f"MuJoCo CPU: env {m[t + '_env_agreement_with_mujoco_cpu']:.4f}, self "
+                       f"{m[t + '_self_agreement_with_mujoco_cpu']:.4f}) | {d['machine'].replace('gpu: ', '')} | `{p.name}` |")
+        for k, v in m.items():
+            if k.endswith("_error"):
+                out.append(f"| MJX mesh check, {m['K']} x {m['H']}, `{k[:-len('_error')]}` | failed: {v[:120]} | "
+                           f"{d['machine'].replace('gpu: ', '')} | `{p.name}` |")
     p = BENCH / "plan_smoke_h100_first_model.json"
     if p.is_file():
         d = _load(p)
@@ -304,9 +329,26 @@ def tables_section() -> list[str]:
              "`experiments/results/tables/tables.md`)"] + lines[i + 1:j]
             + ["Our cells use subsets (n per cell) of our regenerated sets, not the paper's problems; CHOMP and "
                "the OMPL planners ran on one CPU core.", ""]
-            + ([f"The same tables on the v2 sets (1,800 problems each in M-pi-nets' mix; baselines so far): "
-                f"`{(RES / 'tables_v2' / 'tables.md').relative_to(ROOT)}`.", ""]
+            + ([f"The same tables on the v2 sets (1,800 problems each in M-pi-nets' mix): "
+                f"`{(RES / 'tables_v2' / 'tables.md').relative_to(ROOT)}`. Its Table 2 (fixed guidance start "
+                "steps against dynamic, v2 Both, each variant paired with dynamic on the same problems):", ""]
+               + _table_rows(RES / "tables_v2" / "tables.md", "## Table 2")
                if (RES / "tables_v2" / "tables.md").is_file() else []))
+
+
+def _table_rows(path: pathlib.Path, heading: str) -> list[str]:
+    """The Markdown table under `heading` in a tables.md file, and a blank line."""
+    lines = path.read_text().splitlines()
+    i = next((k for k, line in enumerate(lines) if line.startswith(heading)), None)
+    if i is None:
+        return []
+    rows = []
+    for line in lines[i + 1:]:
+        if line.startswith("|"):
+            rows.append(line)
+        elif rows:
+            break
+    return rows + [""]
 
 
 def figure2_section() -> list[str]:

@@ -31,3 +31,34 @@ def test_mjx_matches_mujoco_cpu():
     env, slf = mjx_check.mjx_check_batch_jit(ms, jnp.asarray(qs.reshape(1, 4, 7), jnp.float32))
     np.testing.assert_array_equal(np.asarray(env)[0], ref["env_free"])
     np.testing.assert_array_equal(np.asarray(slf)[0], ref["self_free"])
+    # in batches of 3 configurations (one full, one partial): the same verdicts
+    env3, slf3 = mjx_check.mjx_check_batch_jit(ms, jnp.asarray(qs.reshape(2, 2, 7), jnp.float32), batch_size=3)
+    np.testing.assert_array_equal(np.asarray(env3).reshape(-1), ref["env_free"])
+    np.testing.assert_array_equal(np.asarray(slf3).reshape(-1), ref["self_free"])
+
+
+@pytest.mark.parametrize("batch_size", [None, 1, 3, 7, 50])
+def test_map_configs_batches_match_one_vmap(batch_size):
+    """The batched path (lax.map over batches, a partial last one included) gives the vmap's results in order."""
+    import jax.numpy as jnp
+
+    from socdiff_jax.check.mjx import map_configs
+
+    qs = jnp.asarray(np.random.default_rng(0).normal(size=(7, 3)), jnp.float32)
+
+    def fn(q):
+        return q.sum(), q[0] > 0
+
+    got_s, got_b = map_configs(fn, qs, batch_size)
+    np.testing.assert_allclose(np.asarray(got_s), np.asarray(qs).sum(axis=1), rtol=1e-6)
+    np.testing.assert_array_equal(np.asarray(got_b), np.asarray(qs)[:, 0] > 0)
+
+
+@pytest.mark.parametrize("bad", [0, -2])
+def test_map_configs_rejects_bad_batch(bad):
+    import jax.numpy as jnp
+
+    from socdiff_jax.check.mjx import map_configs
+
+    with pytest.raises(ValueError, match="batch_size"):
+        map_configs(lambda q: q, jnp.zeros((4, 2)), bad)

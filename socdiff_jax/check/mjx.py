@@ -100,14 +100,27 @@ def check_config(ms: MjxScene, q: jax.Array) -> tuple[jax.Array, jax.Array]:
     return ~jnp.any(pen & env), ~jnp.any(pen & ~env)
 
 
-def mjx_check_batch(ms: MjxScene, qs: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Trajectories (K, H, 7) -> env_free (K, H), self_free (K, H); vmapped once over K*H."""
+def map_configs(fn, qs: jax.Array, batch_size: int | None = None):
+    """fn over the rows of qs (N, D): one vmap when batch_size is None or >= N, else lax.map over batches
+    of batch_size rows (vmapped inside; a last partial batch included), so that peak memory scales with
+    batch_size instead of N. Same results either way."""
+    if batch_size is not None and batch_size < 1:
+        raise ValueError(f"batch_size must be a positive int or None, got {batch_size!r}")
+    if batch_size is None or batch_size >= qs.shape[0]:
+        return jax.vmap(fn)(qs)
+    return jax.lax.map(fn, qs, batch_size=batch_size)
+
+
+def mjx_check_batch(ms: MjxScene, qs: jax.Array, batch_size: int | None = None) -> tuple[jax.Array, jax.Array]:
+    """Trajectories (K, H, 7) -> env_free (K, H), self_free (K, H); vmapped once over K*H configurations,
+    or over batches of batch_size of them in sequence (full hulls at 500 x 50 need more than an H100's
+    80 GB in one batch: benchmarks/results/bench_check_mjx_h100_s11_full_oom_20261221.log)."""
     K, H, D = qs.shape
     assert D == panda.DOF, qs.shape
     with jax.named_scope("check"):
-        env, slf = jax.vmap(functools.partial(check_config, ms))(qs.reshape(K * H, D))
+        env, slf = map_configs(functools.partial(check_config, ms), qs.reshape(K * H, D), batch_size)
     return env.reshape(K, H), slf.reshape(K, H)
 
 
-#: Jitted entry: the MjxScene is an argument, so scenes of one padded size share a compile.
-mjx_check_batch_jit = jax.jit(mjx_check_batch)
+#: Jitted entry: the MjxScene is an argument, so scenes of one padded size share a compile; batch_size is static.
+mjx_check_batch_jit = jax.jit(mjx_check_batch, static_argnames=("batch_size",))

@@ -1,0 +1,61 @@
+"""benchmarks/eval_latency.py: latency rows from an evaluation's own records, by chunk range."""
+import importlib.util
+import json
+import pathlib
+
+import numpy as np
+import pytest
+
+from socdiff_jax.evaluate import RESULT_FORMAT, write_chunk
+
+SCRIPT = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "eval_latency.py"
+
+
+def _load():
+    spec = importlib.util.spec_from_file_location("eval_latency", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _record(chunk, total, *, compiled=False, scene="tabletop", ok=True):
+    return {"format": RESULT_FORMAT, "index": chunk, "chunk": chunk, "compiled": compiled, "scene_type": scene, "success_paper": ok,
+            "start_step": 230, "timings": {"ik": 0.1 * total, "chain": 0.8 * total, "check": 0.1 * total,
+                                           "total": total}}
+
+
+def _write_set(root, name, totals, compiled=()):
+    d = root / "dynamic" / name
+    d.mkdir(parents=True)
+    (d / "run.json").write_text(json.dumps({"meta": {"set": name, "k": 500}}))
+    (d / "summary.json").write_text(json.dumps({"card": "Fake GPU", "commit": "abc1234", "date": "2026-01-01"}))
+    for c, t in enumerate(totals):
+        rec = _record(c, t, compiled=c in compiled, scene="dresser" if c % 2 else "tabletop", ok=c != 3)
+        write_chunk(d, c, [rec])
+
+
+def test_chunk_range_and_compiles_left_out(tmp_path):
+    mod = _load()
+    _write_set(tmp_path, "both", [9.0, 1.0, 2.0, 3.0, 4.0, 50.0], compiled=(4,))
+    out = tmp_path / "lat.json"
+    assert mod.main([str(tmp_path), "--from-chunk", "both=1", "--to-chunk", "both=5", "--label", "x",
+                     "--out", str(out)]) == 0
+    d = json.loads(out.read_text())
+    s = d["sets"]["both"]
+    assert s["records"] == 4 and s["compiled_excluded"] == 1  # chunks 1-4; chunk 4 compiled
+    assert s["card"] == "Fake GPU" and s["eval_commit"] == "abc1234"
+    tot = s["parts_s"]["total"]
+    assert tot["n"] == 3 and tot["median"] == pytest.approx(2.0) and tot["mean"] == pytest.approx(2.0)
+    assert s["parts_s"]["chain"]["median"] == pytest.approx(1.6)
+    assert s["total_s_by_scene"]["dresser"]["median"] == pytest.approx(np.median([1.0, 3.0]))
+    assert s["chain_s_by_outcome"]["failed"]["n"] == 1  # chunk 3
+    assert d["all"]["parts_s"]["total"]["n"] == 3
+
+
+def test_bad_range_spec_is_a_clear_error(tmp_path):
+    mod = _load()
+    _write_set(tmp_path, "both", [1.0])
+    with pytest.raises(SystemExit, match="SET=CHUNK"):
+        mod.main([str(tmp_path), "--from-chunk", "both", "--out", str(tmp_path / "o.json")])
+    with pytest.raises(SystemExit, match="not a folder"):
+        mod.main([str(tmp_path), "--variant", "nope", "--out", str(tmp_path / "o.json")])
