@@ -4,7 +4,9 @@ An evaluation at P = 1 times every plan (`timings`: ik, chain, check, total seco
 around each part, blocked on the device). This script summarises those timings for the chunks a
 given device call planned, so that a latency row names exactly which plans it is made of: e.g. the
 chunks planned with the background data generator off (`NO_DATAGEN=1`) and not the ones planned while
-it loaded the host. Records whose plan compiled (`compiled: true`) are left out and counted.
+it loaded the host. Records whose plan compiled (`compiled: true`) are left out and counted, and so are
+records planned beside other evaluation processes on the same GPU (`"worker": [i, n]`, n > 1: throughput,
+not latency).
 
 Usage:
   python benchmarks/eval_latency.py EVAL_ROOT --variant dynamic --from-chunk both=159,hybrid=152,global=150 \
@@ -33,8 +35,10 @@ def _stats(values: list[float]) -> dict:
 def summarise(records: list[dict]) -> dict:
     """Median / mean / p10 / p90 of each timed part over the records that did not compile, overall and
     per scene family."""
-    warm = [r for r in records if not r.get("compiled") and r.get("timings")]
-    out = {"records": len(records), "compiled_excluded": len(records) - len(warm)}
+    alone = [r for r in records if (r.get("worker") or [0, 1])[1] == 1]
+    warm = [r for r in alone if not r.get("compiled") and r.get("timings")]
+    out = {"records": len(records), "concurrent_excluded": len(records) - len(alone),
+           "compiled_excluded": len(alone) - len(warm)}
     if not warm:
         return out
     out["parts_s"] = {p: _stats([r["timings"][p] for r in warm]) for p in PARTS}

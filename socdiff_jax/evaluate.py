@@ -646,7 +646,7 @@ def evaluation_order(problems: Sequence, order_bucket: int = 0, interleave: bool
 def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resume: bool = True,
              progress: bool = True, time_limit: float | None = None, dt: float = metrics_lib.DT,
              save_trajectories: bool = False, meta: dict | None = None, pad_last_chunk: bool = True,
-             order_bucket: int = 0, interleave: bool = False) -> dict:
+             order_bucket: int = 0, interleave: bool = False, worker: tuple[int, int] | None = None) -> dict:
     """Plan, check and score every problem in chunks of P; write chunk files, summary.json and summary.md.
 
     Args:
@@ -666,6 +666,11 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
         (`bucket_order`; records keep each problem's index); 0 keeps the given order.
       interleave: plan in `interleaved_order`, so a stopped run's records are a spread sample of
         the set (with order_bucket, sorted by bucket within blocks of 8 chunks: `evaluation_order`).
+      worker: (i, n): this is worker i of n processes sharing out_dir (e.g. n planners on one GPU);
+        it plans only chunks c with c % n == i, so the n of them move through the evaluation order
+        side by side and a stopped run is still a spread prefix. Each record then says
+        "worker": [i, n] (its plan times were taken beside n - 1 others: throughput, not latency).
+        The summary counts every worker's records found in out_dir when this one ends.
     Returns:
       the summary dict (also in out_dir/summary.json); "complete" says whether every chunk is done.
     """
@@ -673,11 +678,15 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
 
     if chunk < 1:
         raise ValueError(f"evaluate: chunk must be >= 1, got {chunk}")
+    wi, wn = (0, 1) if worker is None else (int(worker[0]), int(worker[1]))
+    if wn < 1 or not 0 <= wi < wn:
+        raise ValueError(f"evaluate: worker must be (i, n) with 0 <= i < n, got {worker!r}")
     t_start = time.perf_counter()
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     for p in out_dir.glob(".results_*.tmp"):  # a killed writer's leftovers; never read as results
-        p.unlink()
+        if wn == 1 or time.time() - p.stat().st_mtime > 3600:  # another worker's may be in flight
+            p.unlink(missing_ok=True)
     if not resume:
         _clear(out_dir)
     meta = dict(meta or {})
@@ -701,6 +710,7 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
         return [(x.get("index"), x.get("digest")) for x in packed.get(c, ())] == want
 
     done = [resume and _finished(c, r) for c, r in enumerate(ranges)]
+    mine = [c % wn == wi for c in range(n_chunks)]
     bar = None
     if progress:
         from tqdm import tqdm
@@ -714,6 +724,9 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
         recs = [_record(i, s, digests[i], c, res, wall / len(specs), compiled, dt=dt,
                         save_trajectory=save_trajectories, error=err)
                 for i, s, res, err in zip(r, specs, results, errors)]
+        if wn > 1:
+            for rec in recs:
+                rec["worker"] = [wi, wn]
         write_chunk(out_dir, c, recs)
         done[c] = True
         if bar is not None:
@@ -722,7 +735,7 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
     try:
         if not pipelined:
             for c, r in enumerate(ranges):
-                if done[c]:
+                if done[c] or not mine[c]:
                     continue
                 elapsed = time.perf_counter() - t_start
                 if time_limit is not None and ran > 0 and elapsed + last_chunk_s > time_limit:
@@ -739,7 +752,7 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
             # c's mesh checks run on the host, so the device never waits for the CPU check.
             pending = None  # (c, r, specs, handle, compiled)
             t_prev = time.perf_counter()
-            todo = [c for c in range(n_chunks) if not done[c]]
+            todo = [c for c in range(n_chunks) if not done[c] and mine[c]]
             for pos in range(len(todo) + 1):
                 nxt = None
                 if pos < len(todo):
@@ -782,6 +795,8 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
     finally:
         if bar is not None:
             bar.close()
+    if wn > 1:  # the other workers' chunks: whatever they have written by now
+        done = [done[c] or _finished(c, r) for c, r in enumerate(ranges)]
     records = [rec for rec in read_results(out_dir) if rec["index"] < N and rec["digest"] == digests[rec["index"]]]
     summary = summarize(records, total=N, meta=meta)
     summary["complete"] = bool(all(done))
@@ -790,6 +805,8 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
     summary["chunks_done"] = int(sum(done))
     summary["chunks_total"] = n_chunks
     summary["elapsed_s_this_call"] = time.perf_counter() - t_start
+    if wn > 1:
+        summary["workers"] = wn
     write_summary(out_dir, summary)
     return summary
 

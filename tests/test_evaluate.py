@@ -7,6 +7,7 @@ random U-Net (K=4, H=8, T=8).
 import json
 import os
 import pathlib
+import time
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
@@ -540,3 +541,33 @@ def test_named_sets_resolve_from_any_directory_and_by_build_name(tmp_path, monke
     assert ev.resolve_set("global", "mine") == pathlib.Path("mine") / "global.h5"
     with pytest.raises(InputError, match="also looked for"):
         ev.resolve_set("both", "no_such_build")
+
+
+def test_workers_split_chunks_and_together_equal_one_run(reference_run, specs, tmp_path):
+    """worker (i, n): each plans chunks c % n == i; the union is the single run's records."""
+    ref_out, ref, ref_planner = reference_run
+    stale, fresh = tmp_path / ".results_0009.jsonl.old.tmp", tmp_path / ".results_0008.jsonl.live.tmp"
+    for p in (stale, fresh):
+        p.write_text("x")
+    os.utime(stale, (time.time() - 7200, time.time() - 7200))
+    w0, w1 = FakePlanner(), FakePlanner()
+    s0 = ev.evaluate(specs, w0, jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, meta={"set": "fake"},
+                     worker=(0, 2))
+    assert not stale.exists() and fresh.exists()  # another worker's file in flight is left alone
+    assert [ids for ids, _ in w0.calls] == [ids for ids, _ in ref_planner.calls][0::2]
+    assert not s0["complete"] and s0["workers"] == 2
+    s1 = ev.evaluate(specs, w1, jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, meta={"set": "fake"},
+                     worker=(1, 2))
+    assert [ids for ids, _ in w1.calls] == [ids for ids, _ in ref_planner.calls][1::2]
+    for (_, k), (_, k_ref) in zip(w1.calls, ref_planner.calls[1::2]):
+        np.testing.assert_array_equal(k, k_ref)  # chunk c keeps its key fold_in(key, c)
+    got = ev.read_results(tmp_path)
+    assert all(r["worker"] == [r["chunk"] % 2, 2] for r in got)
+    assert [{k: v for k, v in r.items() if k != "worker"} for r in got] == ev.read_results(ref_out)
+    assert _strip(s1) == _strip(ref) and s1["complete"]
+
+
+@pytest.mark.parametrize("bad", [(2, 2), (-1, 2), (0, 0)])
+def test_bad_worker_is_refused(specs, tmp_path, bad):
+    with pytest.raises(ValueError, match="worker"):
+        ev.evaluate(specs, FakePlanner(), jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, worker=bad)

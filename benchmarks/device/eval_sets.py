@@ -7,7 +7,8 @@ each optionally with +clip (clip x0_hat to the joint box), +gclip:X (per-sample 
 +xtclip (the cost's gradient taken at x_t clipped to the joint box, EDMP's convention);
 a suffix @DTYPE (e.g. dynamic@float32) runs the U-Net in that compute dtype instead of the model's.
 N problems are spread evenly over each set (its scene mix kept). Env: SOCDIFF_EVAL_K, SOCDIFF_BUCKET,
-SOCDIFF_SETS (comma list, default both,global,hybrid), SOCDIFF_KERNEL (CostConfig.kernel), SOCDIFF_ORDER_BUCKET, SOCDIFF_INTERLEAVE (1: evaluate(interleave=True)), SOCDIFF_SET_S (seconds per set).
+SOCDIFF_SETS (comma list, default both,global,hybrid), SOCDIFF_KERNEL (CostConfig.kernel), SOCDIFF_ORDER_BUCKET, SOCDIFF_INTERLEAVE (1: evaluate(interleave=True)), SOCDIFF_SET_S (seconds per set),
+SOCDIFF_WORKER ("i/n": this process is worker i of n sharing the folders, evaluate(worker=(i, n))).
 Each variant runs on every set (global, both, hybrid) that exists in TESTSETS_DIR, as far as the
 time limit allows; summaries go to OUT_DIR/<variant>/<set>/summary.{json,md}.
 """
@@ -33,6 +34,8 @@ INTERLEAVE = os.environ.get("SOCDIFF_INTERLEAVE", "0") == "1"  # evaluate(interl
 SET_S = float(os.environ.get("SOCDIFF_SET_S", "inf"))  # time limit of each set (so a cut leaves every set some)
 # per-set limits in SETS order (comma list, e.g. 200,130,130), overriding SOCDIFF_SET_S where given
 SET_S_LIST = [float(x) for x in os.environ.get("SOCDIFF_SET_S_LIST", "").split(",") if x]
+_W = os.environ.get("SOCDIFF_WORKER", "")
+WORKER = tuple(int(x) for x in _W.split("/")) if _W else None  # e.g. "1/3" -> (1, 3)
 
 
 def main() -> int:
@@ -68,9 +71,9 @@ def main() -> int:
                     "order_bucket": ORDER_BUCKET}
             s = ev.evaluate(problems, p, jax.random.PRNGKey(0), out_dir / variant / name, chunk=chunk,
                             progress=False, time_limit=left, meta=meta, order_bucket=ORDER_BUCKET,
-                            interleave=INTERLEAVE)
+                            interleave=INTERLEAVE, worker=WORKER)
             o = s["overall"]
-            print(json.dumps({"variant": variant, "set": name, "done": s["problems_done"],
+            print(json.dumps({"variant": variant, "set": name, "worker": _W or None, "done": s["problems_done"],
                               "success_paper_pct": o.get("success_paper_pct"), "success_mpinets_pct": o.get("success_mpinets_pct"),
                               "plan_time": o.get("plan_time_s"), "start_step": o.get("start_step"),
                               "elapsed_s": round(time.perf_counter() - t0, 1)}, default=str)[:600])

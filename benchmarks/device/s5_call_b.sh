@@ -24,10 +24,21 @@ M=${EVAL_MODEL:-$MODEL}
 [ "$M" != "$MODEL" ] && [ ! -d "$M" ] && { mkdir -p "$M"; cp "$MODEL/config.json" "$MODEL/params.npz" "$M/"; }
 KER=$(cat /tmp/kernel_choice 2>/dev/null || echo ${KER:-pallas}); echo "kernel $KER"
 LEFT=$(( BUDGET - 45 - $(elapsed) )); echo "eval with $LEFT s"
-[ $LEFT -gt 60 ] && SOCDIFF_SETS=${SETS:-global,hybrid,both} SOCDIFF_SET_S=${SET_S:-inf} SOCDIFF_SET_S_LIST=${SET_S_LIST:-} SOCDIFF_KERNEL=$KER \
-  SOCDIFF_BUCKET=16 SOCDIFF_ORDER_BUCKET=16 SOCDIFF_INTERLEAVE=1 \
-  taskset -c 0-3 timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $M $TS $W/eval_full 1800 ${P:-1} $LEFT dynamic \
-  2>&1 | grep '^{\|limit\|Error' | cut -c1-700
+# WORKERS=n (default 1): n evaluation processes share the GPU and the folders (evaluate(worker=(i, n)): worker i
+# plans chunks c % n == i), each on its own 4 cores (0-3, 4-7, ...; so at most 4, and with NO_DATAGEN=1: the
+# generator uses cores 4-15) and 0.8/n of the GPU memory. If one plan leaves the GPU idle while the host works (its
+# time grew 1.6x beside a CPU load in session 11), n plans in flight fill those gaps: the records' plan times are
+# then throughput, not latency (each record says "worker": [i, n]).
+NW=${WORKERS:-1}; EPIDS=""
+[ $LEFT -gt 60 ] && for i in $(seq 0 $(( NW - 1 ))); do
+  WENV=""; [ "$NW" -gt 1 ] && WENV="SOCDIFF_WORKER=$i/$NW XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.8 / $NW, 3))")"
+  env $WENV SOCDIFF_SETS=${SETS:-global,hybrid,both} SOCDIFF_SET_S=${SET_S:-inf} SOCDIFF_SET_S_LIST=${SET_S_LIST:-} \
+    SOCDIFF_KERNEL=$KER SOCDIFF_BUCKET=16 SOCDIFF_ORDER_BUCKET=16 SOCDIFF_INTERLEAVE=1 \
+    taskset -c $(( 4 * i ))-$(( 4 * i + 3 )) timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $M $TS \
+    $W/eval_full 1800 ${P:-1} $LEFT dynamic 2>&1 | grep '^{\|limit\|Error' | cut -c1-700 &
+  EPIDS="$EPIDS $!"
+done
+for pid in $EPIDS; do wait $pid; done  # these only: a plain wait would wait for the background generator too
 echo "eval done at $(elapsed) s"; pack > /dev/null
 HARVEST_NAME=trajectories_s5_f16.npz; source benchmarks/device/harvest_data.sh
 pack_cache; pack; echo "total $(elapsed) s"
