@@ -54,7 +54,6 @@ import numpy as np
 from flax import struct
 
 from socdiff_jax import diffusion
-from socdiff_jax.robot import panda
 
 #: Number of guides in the sum of costs (5 IV + 7 SV), used by mode="ensemble".
 NUM_GUIDES = 12
@@ -107,13 +106,6 @@ class GuidanceConfig:
         of a configuration the robot cannot take (session 7, H100: on="xt" solved 13 of 48 Both
         problems, none of 27 tabletop ones, every failure outside the joint limits).
       grad_clip: per-sample max norm of g in model space; 0 disables (static).
-      limit_weight: weight of a joint-limit penalty added to the guidance gradient only (static; default
-        0 = off, the paper's J alone): limit_weight * sum over interior waypoints and joints of
-        relu(q - upper)^2 + relu(lower - q)^2, q the guided trajectory (x0_hat, or x_t with on="xt") in
-        radians, its gradient pulled back to model space. The detector's U_t and the final ranking keep
-        the paper's J. Not in the paper: an option for the v2 finding that guiding more steps drives
-        dresser trajectories out of the joint limits (session 11,
-        `experiments/results/ablate_h100_s11_v2_20261221/breakdown_both.md`).
       min_detect_steps: the detector may fire only at t <= T - min_detect_steps (static;
         default 1: never at the very first step t = T, where |U~_T - U~_{T+1}| =
         (1-gamma) U_T is an artefact of U~_{T+1} = 0).
@@ -148,7 +140,6 @@ class GuidanceConfig:
     clip_hi: float = struct.field(pytree_node=False, default=1.0)
     clip_xt: bool = struct.field(pytree_node=False, default=False)
     grad_clip: float = struct.field(pytree_node=False, default=0.0)
-    limit_weight: float = struct.field(pytree_node=False, default=0.0)
     min_detect_steps: int = struct.field(pytree_node=False, default=1)
     min_start_step: int = struct.field(pytree_node=False, default=0)
     soft_tau_rel: float = struct.field(pytree_node=False, default=0.1)
@@ -307,13 +298,6 @@ class _Chain:
         gi = self.guide_index if self.guide_index is not None else jnp.zeros((x.shape[0],), jnp.int32)
         return jax.vmap(jax.value_and_grad(f))(x, gi)
 
-    def _limit_penalty(self, xi):
-        """() sum of squared joint-limit excess (radians) of one model-space trajectory (H, D), interior only."""
-        q = self.unnorm(xi)
-        lo, hi = (jnp.asarray(panda.JOINT_LIMITS[:, j], q.dtype) for j in (0, 1))
-        excess = jax.nn.relu(q - hi) + jax.nn.relu(lo - q)
-        return jnp.sum(excess[1:-1] ** 2)
-
     def guidance(self, x, eps, t):
         """(K,H,D) guidance direction g at step t and (K,) summed cost J(x0_hat)."""
         cfg = self.cfg
@@ -337,8 +321,6 @@ class _Chain:
             else:
                 val, g = self._guide_value_grad(x0, t)
                 J = val if self.guide_index is None else self.costs(x0, t)
-            if cfg.limit_weight > 0:
-                g = g + cfg.limit_weight * jax.vmap(jax.grad(self._limit_penalty))(x if cfg.on == "xt" else x0)
             if cfg.grad_clip > 0:
                 n = jnp.sqrt(jnp.sum(g * g, axis=(1, 2), keepdims=True))
                 # clamp the norm from below so that g = 0 gives scale 1, not 0/0
@@ -654,9 +636,8 @@ def variant(name: str, K: int = 500) -> GuidanceConfig:
     from a fixed start S, MPD-style), "ensemble" (EDMP-style: each slice of samples guided by one
     guide), "single:I" (guide I only). Modifiers, each "+"-joined: "clip" (x0_hat clipped to the
     joint box), "gclip:X" (per-sample gradient norm capped at X), "xtclip" (with x_t guidance, the
-    gradient taken at x_t clipped to the joint box, EDMP's convention), "lim:W" (a joint-limit penalty of
-    weight W in the guidance gradient, `GuidanceConfig.limit_weight`). E.g. "dynamic+clip",
-    "fixed:64+gclip:1", "xt+xtclip", "dynamic+lim:10".
+    gradient taken at x_t clipped to the joint box, EDMP's convention). E.g. "dynamic+clip",
+    "fixed:64+gclip:1", "xt+xtclip".
     """
     base, *mods = name.split("+")
     if base == "dynamic":
@@ -681,8 +662,6 @@ def variant(name: str, K: int = 500) -> GuidanceConfig:
             cfg = cfg.replace(clip_xt=True)
         elif m.startswith("gclip:"):
             cfg = cfg.replace(grad_clip=float(m.split(":", 1)[1]))
-        elif m.startswith("lim:"):
-            cfg = cfg.replace(limit_weight=float(m.split(":", 1)[1]))
         else:
-            raise ValueError(f"unknown variant modifier {m!r} in {name!r} (clip, xtclip, gclip:X, lim:W)")
+            raise ValueError(f"unknown variant modifier {m!r} in {name!r} (clip, xtclip, gclip:X)")
     return cfg

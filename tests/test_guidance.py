@@ -451,36 +451,6 @@ def test_clip_xt_takes_the_gradient_at_the_clipped_state():
         G.GuidanceConfig(clip_xt=True)  # on="x0"
 
 
-@pytest.mark.parametrize("on", ["xt", "x0"])
-def test_limit_weight_adds_the_joint_limit_penalty_gradient(on):
-    """limit_weight: g gains W * d/dq sum relu(q - hi)^2 + relu(lo - q)^2 (numpy reference) on interior
-    rows; trajectories inside the limits get the unchanged gradient; J (detector, ranking) is unchanged."""
-    from socdiff_jax.robot import panda
-
-    Hh, Dd = 6, 7
-    lo, hi = panda.JOINT_LIMITS[:, 0], panda.JOINT_LIMITS[:, 1]
-    rng = np.random.default_rng(0)
-    q = rng.uniform(lo - 0.5, hi + 0.5, size=(3, Hh, Dd)).astype(np.float32)
-    q[2] = np.clip(q[2], lo + 1e-3, hi - 1e-3)  # sample 2 inside the limits
-    quad = lambda traj, t: 0.5 * jnp.sum(traj**2)  # gradient traj
-    interior = np.ones((Hh, 1), np.float32)
-    interior[[0, -1]] = 0.0
-    t = jnp.asarray(1, jnp.int32)  # abar_1 close to 1: x0_hat = x / sqrt(abar_1) with eps = 0
-    ab = float(SCHED.at("alphas_cumprod", 1))
-    out = {}
-    for W in (0.0, 3.0):
-        cfg = G.GuidanceConfig(K=3, on=on, limit_weight=W)
-        chain = G._Chain(lambda xx, tt: jnp.zeros_like(xx), quad, SCHED, cfg, None, None, SCHED.T)
-        out[W] = [np.asarray(a) for a in chain.guidance(jnp.asarray(q), jnp.zeros_like(jnp.asarray(q)), t)]
-    at = q if on == "xt" else q / np.sqrt(ab)
-    pen = 2 * (np.maximum(at - hi, 0) - np.maximum(lo - at, 0))
-    np.testing.assert_allclose(out[3.0][0] - out[0.0][0], 3.0 * pen * interior[None], rtol=1e-5, atol=1e-5)
-    np.testing.assert_array_equal(out[3.0][1], out[0.0][1])  # J unchanged
-    if on == "xt":
-        np.testing.assert_array_equal(out[3.0][0][2], out[0.0][0][2])  # inside the limits: no change
-    assert G.variant("dynamic+lim:10", K=8) == G.GuidanceConfig(K=8, limit_weight=10.0)
-
-
 def test_named_variants():
     V = G.variant
     assert V("dynamic", K=8) == G.GuidanceConfig(K=8)
