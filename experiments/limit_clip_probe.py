@@ -28,10 +28,10 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from socdiff_jax import evaluate as ev
-from socdiff_jax import guidance
 from socdiff_jax import planner as planner_lib
 from socdiff_jax.check import within_limits
 from socdiff_jax.provenance import provenance
+from socdiff_jax.robot import panda
 
 
 def picked_indices(eval_dir: pathlib.Path, set_name: str, n: int, n_ok: int, scene: str | None = None) -> list[int]:
@@ -48,8 +48,7 @@ def picked_indices(eval_dir: pathlib.Path, set_name: str, n: int, n_ok: int, sce
 @functools.cache
 def planner(variant: str, k: int):
     """One Planner per variant for the whole run (a new one per plan would load the model and compile again)."""
-    cfg = planner_lib.PlannerConfig(guidance=guidance.variant(variant, K=k), obstacle_bucket=16)
-    return planner_lib.Planner(cfg=cfg)
+    return planner_lib.Planner(cfg=planner_lib.variant_config(variant, K=k, obstacle_bucket=16))
 
 
 def probe(problem, variant: str, k: int, key) -> dict:
@@ -66,8 +65,13 @@ def probe(problem, variant: str, k: int, key) -> dict:
     # radians, thousands of interpolated configurations): mesh-check only those within the limits
     valid = np.array([bool(ok) and checker.check_trajectory(c, resolution_rad=cfg.check_resolution_rad).valid
                       for c, ok in zip(cands, in_lim)])
+    lo, hi = panda.JOINT_LIMITS[:, 0], panda.JOINT_LIMITS[:, 1]
+    excess = np.maximum(cands - hi, 0.0) + np.maximum(lo - cands, 0.0)  # radians outside the limits
+    finite = np.all(np.isfinite(cands), axis=(1, 2))
     return {"variant": variant, "success": bool(r.success), "start_step": int(r.start_step),
             "within_limits_pct": 100.0 * in_lim.mean(), "mesh_valid_pct": 100.0 * valid.mean(),
+            "finite_pct": 100.0 * finite.mean(),
+            "median_max_excess_rad": float(np.median(excess[finite].max(axis=(1, 2)))) if finite.any() else None,
             "min_cost": float(np.min(r.costs)), "plan_s": wall}
 
 
@@ -106,6 +110,11 @@ def main() -> int:
     return 0
 
 
+def _fmt(x, spec: str) -> str:
+    """A table cell: '-' for a value older rows lack (or None)."""
+    return "-" if x is None else format(x, spec)
+
+
 def write(out: pathlib.Path, a, eval_dir: pathlib.Path, idx: list, rows: list) -> None:
     out.mkdir(parents=True, exist_ok=True)
     res = {**provenance(), "eval": str(eval_dir), "set": a.set, "k": a.k, "problems": idx, "rows": rows,
@@ -124,18 +133,20 @@ def write(out: pathlib.Path, a, eval_dir: pathlib.Path, idx: list, rows: list) -
               f"limits) and solved the other {a.n_ok} at K = 500 (column 'K=500'). Same key per problem for every row."),
              "",
              ("| problem | scene | type | K=500 success | variant | success | start | candidates within limits % | "
-              "candidates mesh-valid % | min J |"),
-             "|---|---|---|---|---|---|---|---|---|---|"]
+              "candidates mesh-valid % | candidates finite % | median of max radians outside the limits | min J |"),
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['index']} | {r['scene_type']} | {r['problem_type']} | {r['recorded_success_k500']} | "
                      f"{r['variant']} | {r['success']} | "
-                     f"{r['start_step']} | {r['within_limits_pct']:.1f} | {r['mesh_valid_pct']:.1f} | {r['min_cost']:.3g} |")
+                     f"{r['start_step']} | {r['within_limits_pct']:.1f} | {r['mesh_valid_pct']:.1f} | "
+                     f"{_fmt(r.get('finite_pct'), '.1f')} | {_fmt(r.get('median_max_excess_rad'), '.3g')} | "
+                     f"{r['min_cost']:.3g} |")
     for v in a.variants:
         if f"summary_{v}" not in res:
             continue
         m = res[f"summary_{v}"]
         lines.append(f"| all | | | | {v} | {m['success']} of {m['problems']} | | {m['mean_within_limits_pct']:.1f} | "
-                     f"{m['mean_mesh_valid_pct']:.1f} | |")
+                     f"{m['mean_mesh_valid_pct']:.1f} | | | |")
     (out / "probe.md").write_text("\n".join(lines) + "\n")
 
 

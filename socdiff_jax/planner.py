@@ -106,6 +106,26 @@ class PlanResult:
     candidates: np.ndarray | None = None
 
 
+#: Cost variants a variant name may end in ("%name"): how the guidance gradient combines the guides.
+#: "norm" keeps J (so the detector's U_t and the final ranking) and normalises each EDMP-normalised
+#: guide's gradient (`CostConfig.apply_normalization`); "edmp" also applies EDMP's per-guide scales.
+COST_VARIANTS = {
+    "paper": costs_lib.CostConfig.paper_default,
+    "norm": lambda: costs_lib.CostConfig(apply_normalization=True),
+    "edmp": costs_lib.CostConfig.edmp,
+}
+
+
+def variant_config(name: str, *, K: int = 500, obstacle_bucket: int = 8, kernel: str = "xla") -> PlannerConfig:
+    """The PlannerConfig of a named variant "GUIDANCE[%COSTS]", e.g. "dynamic", "fixed:32+gclip:1",
+    "dynamic%norm": `guidance.variant(GUIDANCE)` and `COST_VARIANTS[COSTS]` (default "paper")."""
+    gname, sep, cname = name.partition("%")
+    if sep and cname not in COST_VARIANTS:
+        raise ValueError(f"unknown cost variant {cname!r} in {name!r} ({', '.join(COST_VARIANTS)})")
+    ccfg = COST_VARIANTS[cname or "paper"]().replace(kernel=kernel)
+    return PlannerConfig(guidance=guidance.variant(gname, K=K), costs=ccfg, obstacle_bucket=obstacle_bucket)
+
+
 def config_intersection_volume(robot, boxes, q: jax.Array, obstacles: costs_lib.ObstacleBoxes) -> jax.Array:
     """Summed overlap volume (m^3) of the robot boxes at q (7,) with the raw obstacle AABBs -> ()."""
     from socdiff_jax.robot import geometry

@@ -235,3 +235,21 @@ def test_fixed_starts_share_one_compile(tiny_model):
         steps.append(p.plan(spec, key).start_step)
     assert p.trace_count == 1
     assert steps == [2, 5, 7]
+
+
+def test_variant_config_names_guidance_and_costs():
+    from socdiff_jax import costs as costs_lib
+    from socdiff_jax import guidance as G
+    from socdiff_jax import planner as P
+
+    c = P.variant_config("fixed:32+gclip:1", K=8, obstacle_bucket=16, kernel="pallas")
+    assert c.guidance == G.variant("fixed:32+gclip:1", K=8) and c.obstacle_bucket == 16
+    assert c.costs == costs_lib.CostConfig(kernel="pallas")  # the paper's J unless named
+    assert P.variant_config("dynamic", K=8) == P.PlannerConfig(guidance=G.GuidanceConfig(K=8))
+    n = P.variant_config("dynamic%norm", K=8).costs
+    assert n.apply_normalization and not n.apply_scales
+    assert P.variant_config("dynamic%edmp", K=8).costs == costs_lib.CostConfig.edmp()
+    with pytest.raises(ValueError, match="cost variant"):
+        P.variant_config("dynamic%nrm")
+    with pytest.raises(ValueError, match="variant"):
+        P.variant_config("dynamc%norm")

@@ -5,6 +5,8 @@ variant: dynamic (the paper's method, default), off (unguided), fixed:S, xt (gui
 start), xt:S (on x_t from a fixed start S, MPD-style), ensemble (EDMP-style), single:I (guide I only),
 each optionally with +clip (clip x0_hat to the joint box), +gclip:X (per-sample gradient norm cap) and, with xt,
 +xtclip (the cost's gradient taken at x_t clipped to the joint box, EDMP's convention);
+a suffix %COSTS (planner.COST_VARIANTS: paper (default), norm = EDMP's per-guide gradient normalisation with J
+unchanged, edmp = its scales too; e.g. dynamic%norm) picks how the guides' gradients combine, and
 a suffix @DTYPE (e.g. dynamic@float32) runs the U-Net in that compute dtype instead of the model's.
 N problems are spread evenly over each set (its scene mix kept). Env: SOCDIFF_EVAL_K, SOCDIFF_BUCKET,
 SOCDIFF_SETS (comma list, default both,global,hybrid), SOCDIFF_KERNEL (CostConfig.kernel), SOCDIFF_ORDER_BUCKET, SOCDIFF_INTERLEAVE (1: evaluate(interleave=True)), SOCDIFF_SET_S (seconds per set),
@@ -21,9 +23,7 @@ import time
 import jax
 
 from socdiff_jax import evaluate as ev
-from socdiff_jax import costs as costs_lib
-from socdiff_jax import guidance, planner as planner_lib
-
+from socdiff_jax import planner as planner_lib
 
 K = int(os.environ.get("SOCDIFF_EVAL_K", "500"))  # smaller only for CPU dry runs
 BUCKET = int(os.environ.get("SOCDIFF_BUCKET", "16"))  # obstacle bucket (PlannerConfig.obstacle_bucket)
@@ -44,7 +44,6 @@ def main() -> int:
     variants = sys.argv[7:] or ["dynamic"]
     t0 = time.perf_counter()
     for variant in variants:
-        ccfg = costs_lib.CostConfig(kernel=KERNEL)
         base, _, unet_dtype = variant.partition("@")  # e.g. dynamic@float32: the U-Net computes in fp32
         model = None
         if unet_dtype:
@@ -55,8 +54,7 @@ def main() -> int:
             m = checkpoint.load_model(model_dir)
             model = dataclasses.replace(m, model_cfg=dataclasses.replace(m.model_cfg, dtype=unet_dtype))
         p = planner_lib.Planner(model_dir=model_dir, model=model,
-                                cfg=planner_lib.PlannerConfig(guidance=guidance.variant(base, K=K), obstacle_bucket=BUCKET,
-                                                                costs=ccfg))
+                                cfg=planner_lib.variant_config(base, K=K, obstacle_bucket=BUCKET, kernel=KERNEL))
         for si, name in enumerate(SETS):
             path = ts_dir / f"{name}.h5"
             if not path.is_file():
