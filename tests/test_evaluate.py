@@ -391,6 +391,17 @@ def test_cli_end_to_end_with_fake_planner(specs, tmp_path, monkeypatch, capsys):
     assert cli.main(["evaluate", "--set", "global", "--testsets-dir", str(tmp_path)]) == cli.EXIT_BAD_INPUT
     with pytest.raises(SystemExit):
         cli.main(["evaluate", "--set", "x", "--mode", "single:x"])
+    # --worker I/N: two commands share one folder and together plan every chunk
+    argv_w = argv[:4] + [str(tmp_path / "ev_w")] + argv[5:]
+    assert cli.main(argv_w + ["--worker", "0/2"]) == 0
+    assert not json.loads((tmp_path / "ev_w" / "summary.json").read_text())["complete"]
+    assert cli.main(argv_w + ["--worker", "1/2"]) == 0
+    s_w = json.loads((tmp_path / "ev_w" / "summary.json").read_text())
+    assert s_w["complete"] and s_w["workers"] == 2
+    assert [r["worker"] for r in ev.read_results(tmp_path / "ev_w")] == [[0, 2]] * 3 + [[1, 2]]  # chunks of 3
+    for bad in ("2/2", "x", "1/0"):
+        with pytest.raises(SystemExit):
+            cli.main(argv_w + ["--worker", bad])
 
 
 @pytest.mark.slow  # ~75 s on 2 loaded cores: compiling the vmapped chain dominates

@@ -63,8 +63,21 @@ def register(parser) -> None:
                         help="give the planner the stored goal configuration (default: the goal pose, IK in the planner)")
     parser.add_argument("--save-trajectories", action="store_true", help="keep chosen trajectories in the records")
     parser.add_argument("--no-resume", action="store_true", help="discard finished chunks in OUT and start over")
+    parser.add_argument("--worker", type=_worker, default=None, metavar="I/N",
+                        help="this process is worker I of N sharing OUT (run N such commands, I = 0..N-1, e.g. on "
+                             "one GPU): it plans chunks c with c %% N == I; their plan times are then throughput")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
+
+
+def _worker(value: str) -> tuple[int, int]:
+    try:
+        i, n = (int(x) for x in value.split("/"))
+    except ValueError:
+        i, n = -1, 0
+    if n < 1 or not 0 <= i < n:
+        raise argparse.ArgumentTypeError(f"--worker must be I/N with 0 <= I < N, got {value!r}")
+    return i, n
 
 
 def run(args) -> int:
@@ -116,7 +129,8 @@ def run(args) -> int:
         summary = ev.evaluate(problems, p, jax.random.PRNGKey(cfg.seed), out, chunk=cfg.chunk,
                               resume=not args.no_resume, progress=not args.no_progress,
                               time_limit=left, dt=cfg.dt, save_trajectories=cfg.save_trajectories,
-                              meta=meta, order_bucket=args.order_bucket, interleave=args.interleave)
+                              meta=meta, order_bucket=args.order_bucket, interleave=args.interleave,
+                              worker=args.worker)
     except ValueError as exc:  # a resume that does not match the folder's run
         raise cli.InputError(str(exc)) from exc
     print(ev.print_table(summary))
