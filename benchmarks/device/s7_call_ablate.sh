@@ -14,7 +14,10 @@ source benchmarks/device/start_datagen.sh
 M=/tmp/ship_pool; [ -d $M ] || { mkdir -p $M; cp "$MODEL/config.json" "$MODEL/params.npz" $M/; }
 echo "model $M"
 BUDGET=${BUDGET:-560}; LEFT=$(( BUDGET - 40 - $(elapsed) ))
-SOCDIFF_SETS=${SETS:-both} SOCDIFF_SET_S=${SET_S:-85} SOCDIFF_KERNEL=pallas SOCDIFF_BUCKET=16 SOCDIFF_ORDER_BUCKET=16 \
+# OBSTACLE_BUCKET (default 16): 48 packs every v2 scene (at most 48 boxes) into one program per variant (one compile of
+# about 45 s instead of three, for buckets 16 / 32 / 48), at about 3x the cost work on the smaller scenes: the better
+# trade for a variant's first slice of about 100 s. A folder resumes only with the bucket it was started with.
+SOCDIFF_SETS=${SETS:-both} SOCDIFF_SET_S=${SET_S:-85} SOCDIFF_KERNEL=pallas SOCDIFF_BUCKET=${OBSTACLE_BUCKET:-16} SOCDIFF_ORDER_BUCKET=16 \
   SOCDIFF_INTERLEAVE=1 taskset -c 0-3 timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $M $TS \
   $W/ablate 1800 1 $LEFT ${VARIANTS:-fixed:32 fixed:64 fixed:128 fixed:256 xt} 2>&1 | grep '^{\|limit\|Error' | cut -c1-600
 echo "ablate done at $(elapsed) s"; pack > /dev/null
