@@ -360,7 +360,24 @@ def _plan_fields(result) -> dict:
                  if g("costs") is not None and g("index") is not None else None),
         "u_prefix": u,
         "start_is_warmup": start_is_warmup(u, g("start_step")),
+        **_candidate_limits(g("candidates")),
     }
+
+
+def _candidate_limits(candidates) -> dict:
+    """How the K candidates sit against the joint limits: how many stay within them, and the median over
+    candidates of each one's largest excess in radians ({} when the result carries no candidates)."""
+    if candidates is None:
+        return {}
+    from socdiff_jax.check import limit_excess, within_limits
+
+    c = np.asarray(candidates, np.float64)
+    if c.ndim != 3:
+        return {}
+    inside = np.all(within_limits(c.reshape(-1, c.shape[-1])).reshape(c.shape[:2]), axis=1)
+    ex = limit_excess(c).max(axis=1)  # (K,) nan where a candidate is not finite
+    return {"candidates_within_limits": int(inside.sum()), "candidates": int(c.shape[0]),
+            "candidates_median_limit_excess_rad": float(np.nanmedian(ex)) if np.isfinite(ex).any() else None}
 
 
 #: |U_t - 1| at or under this at every step from T to the start: one sample held all the softmax weight.

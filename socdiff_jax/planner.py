@@ -349,6 +349,16 @@ class Planner(PlanningHost):
         msg = (f"candidate {idx} (J={cost[idx]:.3g}) passed the mesh check after {n} checks"
                if ok else f"none of the {n} checked candidates (of K={K}) passed the mesh check; "
                           f"returning the lowest-J candidate {idx} (J={cost[idx]:.3g}), success False")
+        if not ok:
+            from socdiff_jax.check import limit_excess, within_limits
+
+            trajs = np.asarray(r.trajectories)
+            inside = int(np.sum(np.all(within_limits(trajs.reshape(-1, trajs.shape[-1])).reshape(trajs.shape[:2]), axis=1)))
+            if inside < K:
+                far = float(np.nanmax(limit_excess(trajs))) if np.isfinite(trajs).any() else float("nan")
+                msg += (f"; {inside} of {K} candidates stay within the joint limits (the farthest goes {far:.3g} rad "
+                        "outside): guidance may be overpowering the model here (a later fixed start or a gradient "
+                        "cap keeps samples closer)")
         if from_ik and not ik_ok:
             msg += "; IK found no exact goal, used the best try"
         return PlanResult(

@@ -253,3 +253,28 @@ def test_variant_config_names_guidance_and_costs():
         P.variant_config("dynamic%nrm")
     with pytest.raises(ValueError, match="variant"):
         P.variant_config("dynamc%norm")
+
+
+def test_failed_plan_says_how_far_candidates_leave_the_limits():
+    import types
+
+    from socdiff_jax import evaluate as ev
+    from socdiff_jax import planner as P
+    from socdiff_jax.check import limit_excess
+    from socdiff_jax.robot import panda
+
+    lo, hi = panda.JOINT_LIMITS[:, 0], panda.JOINT_LIMITS[:, 1]
+    q = np.tile(panda.NEUTRAL, (3, 4, 1))
+    q[1, 2, 0] = hi[0] + 0.5  # candidate 1: joint 0 half a radian over
+    q[2, 1, 3] = lo[3] - 2.0  # candidate 2: joint 3 two radians under
+    np.testing.assert_allclose(limit_excess(q).max(axis=1), [0.0, 0.5, 2.0], atol=1e-12)
+    assert np.isnan(limit_excess(np.full((1, 7), np.nan)))[0]
+    r = types.SimpleNamespace(cost=np.array([0.3, 0.1, 0.2]), trajectories=q, start_step=200,
+                              u_curve=np.ones(8), u_ema_curve=np.ones(8))
+    res = P.Planner._result(None, r, 1, False, 3, q[0, -1], True, True, {"total": 1.0})
+    assert "1 of 3 candidates stay within the joint limits (the farthest goes 2 rad outside)" in res.message
+    ok = P.Planner._result(None, r, 0, True, 1, q[0, -1], True, True, {"total": 1.0})
+    assert "joint limits" not in ok.message
+    f = ev._plan_fields(res)
+    assert f["candidates_within_limits"] == 1 and f["candidates"] == 3
+    assert f["candidates_median_limit_excess_rad"] == pytest.approx(0.5)

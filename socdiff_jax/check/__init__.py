@@ -1,7 +1,8 @@
 """Collision checking: MuJoCo mesh checks (CPU and MJX) and a fast conservative sphere model."""
-from socdiff_jax.check.mesh import DEFAULT_RESOLUTION_RAD, MeshChecker, TrajectoryReport, interpolate, within_limits
+from socdiff_jax.check.mesh import (DEFAULT_RESOLUTION_RAD, MeshChecker, TrajectoryReport, interpolate, limit_excess,
+                                    within_limits)
 
-__all__ = ["DEFAULT_RESOLUTION_RAD", "MeshChecker", "TrajectoryReport", "interpolate", "within_limits"]
+__all__ = ["DEFAULT_RESOLUTION_RAD", "MeshChecker", "TrajectoryReport", "interpolate", "limit_excess", "within_limits"]
 from socdiff_jax.check.report import check_problem, check_problem_arrays, right_gripper_pose  # noqa: E402
 
 __all__ += ["check_problem", "check_problem_arrays", "right_gripper_pose"]

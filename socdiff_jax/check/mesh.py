@@ -62,6 +62,14 @@ def within_limits(qs: np.ndarray, tol: float = panda.JOINT_LIMIT_TOLERANCE) -> n
     return np.all((qs >= lo) & (qs <= hi), axis=-1)
 
 
+def limit_excess(qs: np.ndarray) -> np.ndarray:
+    """(..., 7) -> (...,) radians by which the farthest joint lies outside JOINT_LIMITS (0 inside; nan
+    where a joint is not finite)."""
+    qs = np.asarray(qs, dtype=np.float64)
+    lo, hi = panda.JOINT_LIMITS[:, 0], panda.JOINT_LIMITS[:, 1]
+    return np.max(np.maximum(qs - hi, 0.0) + np.maximum(lo - qs, 0.0), axis=-1)
+
+
 def interpolate(waypoints: np.ndarray, resolution_rad: float) -> tuple[np.ndarray, np.ndarray]:
     """Linear joint-space densification: (H, 7) -> configs (M, 7), positions (M,) in [0, H-1].
 
