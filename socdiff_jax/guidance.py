@@ -28,7 +28,10 @@ Joint-space normalisation. The model may live in a normalised space x (e.g. [-1,
 joint) while costs take radians: the sampler calls `cost_fn(unnormalize(x0_hat))` and takes
 the gradient with respect to the model-space x0_hat, so the chain rule of `unnormalize`
 (a per-joint scale (hi - lo) / 2 for the affine map) is part of g. The step size w is thus
-in model-space units, as in a model trained on normalised data.
+in model-space units, as in a model trained on normalised data (`step_space="model"`, default).
+With `step_space="radians"` the step moves the radian trajectory by w dJ/dq, as the update line
+reads for a model in raw joint angles (EDMP's): g is divided by the square of unnormalize's slope,
+so for a joint of half-range 2.9 rad the step is 8.4x smaller than the model-space one.
 
 Loop structure. `sample_chain` runs two loops: `detect_start`, a `lax.while_loop` over a
 `DetectorState` that runs the unguided chain from T down until the detector fires (or
@@ -106,6 +109,8 @@ class GuidanceConfig:
         of a configuration the robot cannot take (session 7, H100: on="xt" solved 13 of 48 Both
         problems, none of 27 tabletop ones, every failure outside the joint limits).
       grad_clip: per-sample max norm of g in model space; 0 disables (static).
+      step_space: "model" (default: tau_t -= w dJ/dx in the model's normalised space) or "radians"
+        (the update moves the trajectory in radians by w dJ/dq; see the module notes) (static).
       min_detect_steps: the detector may fire only at t <= T - min_detect_steps (static;
         default 1: never at the very first step t = T, where |U~_T - U~_{T+1}| =
         (1-gamma) U_T is an artefact of U~_{T+1} = 0).
@@ -140,6 +145,7 @@ class GuidanceConfig:
     clip_hi: float = struct.field(pytree_node=False, default=1.0)
     clip_xt: bool = struct.field(pytree_node=False, default=False)
     grad_clip: float = struct.field(pytree_node=False, default=0.0)
+    step_space: str = struct.field(pytree_node=False, default="model")
     min_detect_steps: int = struct.field(pytree_node=False, default=1)
     min_start_step: int = struct.field(pytree_node=False, default=0)
     soft_tau_rel: float = struct.field(pytree_node=False, default=0.1)
@@ -154,6 +160,8 @@ class GuidanceConfig:
             raise ValueError(f"GuidanceConfig.on must be 'x0' or 'xt', got {self.on!r}")
         if self.variance not in ("posterior", "beta"):
             raise ValueError(f"GuidanceConfig.variance must be 'posterior' or 'beta', got {self.variance!r}")
+        if self.step_space not in ("model", "radians"):
+            raise ValueError(f"GuidanceConfig.step_space must be 'model' or 'radians', got {self.step_space!r}")
         if self.epsilon_scale not in ("ema", "K"):
             raise ValueError(f"GuidanceConfig.epsilon_scale must be 'ema' or 'K', got {self.epsilon_scale!r}")
         if not (self.mode in ("sum", "ensemble") or self.mode.startswith("single:")):
@@ -321,6 +329,10 @@ class _Chain:
             else:
                 val, g = self._guide_value_grad(x0, t)
                 J = val if self.guide_index is None else self.costs(x0, t)
+            if cfg.step_space == "radians":
+                # dq/dx per entry of an affine unnormalize (1 for raw radians): dq = (dq/dx)^2 dJ/dx = dJ/dq
+                slope = jax.jvp(self.unnorm, (x0[0],), (jnp.ones_like(x0[0]),))[1]
+                g = g / (slope * slope)[None]
             if cfg.grad_clip > 0:
                 n = jnp.sqrt(jnp.sum(g * g, axis=(1, 2), keepdims=True))
                 # clamp the norm from below so that g = 0 gives scale 1, not 0/0
@@ -636,8 +648,8 @@ def variant(name: str, K: int = 500) -> GuidanceConfig:
     from a fixed start S, MPD-style), "ensemble" (EDMP-style: each slice of samples guided by one
     guide), "single:I" (guide I only). Modifiers, each "+"-joined: "clip" (x0_hat clipped to the
     joint box), "gclip:X" (per-sample gradient norm capped at X), "xtclip" (with x_t guidance, the
-    gradient taken at x_t clipped to the joint box, EDMP's convention). E.g. "dynamic+clip",
-    "fixed:64+gclip:1", "xt+xtclip".
+    gradient taken at x_t clipped to the joint box, EDMP's convention), "rad" (the step in radians:
+    `step_space="radians"`). E.g. "dynamic+clip", "fixed:64+gclip:1", "xt+xtclip", "dynamic+rad".
     """
     base, *mods = name.split("+")
     if base == "dynamic":
@@ -662,6 +674,8 @@ def variant(name: str, K: int = 500) -> GuidanceConfig:
             cfg = cfg.replace(clip_xt=True)
         elif m.startswith("gclip:"):
             cfg = cfg.replace(grad_clip=float(m.split(":", 1)[1]))
+        elif m == "rad":
+            cfg = cfg.replace(step_space="radians")
         else:
-            raise ValueError(f"unknown variant modifier {m!r} in {name!r} (clip, xtclip, gclip:X)")
+            raise ValueError(f"unknown variant modifier {m!r} in {name!r} (clip, xtclip, gclip:X, rad)")
     return cfg

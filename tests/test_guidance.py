@@ -451,6 +451,29 @@ def test_clip_xt_takes_the_gradient_at_the_clipped_state():
         G.GuidanceConfig(clip_xt=True)  # on="x0"
 
 
+def test_step_space_radians_moves_the_radian_trajectory_by_w_dJ_dq():
+    """step_space="radians": with q = unnormalize(x) = a x + b, the guidance direction in model space is
+    (dJ/dx) / a^2 = (dJ/dq) / a, so the radian step a * dx is w dJ/dq; "model" keeps dJ/dx."""
+    Hh, Dd = 5, 3
+    a_ = jnp.asarray([2.0, 0.5, 1.0], jnp.float32)
+    unnorm = lambda xx: a_ * xx + 0.3
+    x = jnp.asarray(np.random.default_rng(1).normal(size=(2, Hh, Dd)), jnp.float32)
+    quad = lambda q, t: 0.5 * jnp.sum(q**2)  # dJ/dq = q
+    interior = np.ones((Hh, 1), np.float32)
+    interior[[0, -1]] = 0.0
+    out = {}
+    for space in ("model", "radians"):
+        cfg = G.GuidanceConfig(K=2, on="xt", step_space=space)
+        chain = G._Chain(lambda xx, tt: jnp.zeros_like(xx), quad, SCHED, cfg, None, unnorm, SCHED.T)
+        out[space] = np.asarray(chain.guidance(x, jnp.zeros_like(x), jnp.asarray(3, jnp.int32))[0])
+    q = np.asarray(unnorm(x))
+    np.testing.assert_allclose(out["model"], q * np.asarray(a_) * interior[None], rtol=1e-5)  # dJ/dx = a q
+    np.testing.assert_allclose(out["radians"] * np.asarray(a_), q * interior[None], rtol=1e-5, atol=1e-7)
+    assert G.variant("dynamic+rad", K=8) == G.GuidanceConfig(K=8, step_space="radians")
+    with pytest.raises(ValueError, match="step_space"):
+        G.GuidanceConfig(step_space="rad")
+
+
 def test_named_variants():
     V = G.variant
     assert V("dynamic", K=8) == G.GuidanceConfig(K=8)
