@@ -13,9 +13,12 @@ BUDGET=${BUDGET:-540}
 [ -n "${AGREE:-}" ] && source benchmarks/device/agree_kernel.sh
 # On a fresh machine, RESUME_FROM=experiments/results/eval_h200_s5_20261213 (committed, so it travels with the
 # tree) seeds the folders: evaluate() resumes them (same chunking and settings; run.json says which).
+# EVAL_VARIANT (default dynamic): the planner variant (eval_sets.py's names, e.g. dynamic+rad); OBSTACLE_BUCKET
+# (default 16) must match the folders resumed (an ablation folder started at 48 resumes only at 48).
+EV=${EVAL_VARIANT:-dynamic}
 if [ -n "${RESUME_FROM:-}" ]; then
   for s in global hybrid both; do
-    [ -d "$W/eval_full/dynamic/$s" ] || { mkdir -p $W/eval_full/dynamic; cp -r "$ROOT/$RESUME_FROM/$s" $W/eval_full/dynamic/$s; }
+    [ -d "$W/eval_full/$EV/$s" ] || [ ! -d "$ROOT/$RESUME_FROM/$s" ] || { mkdir -p $W/eval_full/$EV; cp -r "$ROOT/$RESUME_FROM/$s" $W/eval_full/$EV/$s; }
   done
 fi
 # EVAL_MODEL: the model directory the resumed folders' run.json names (a resume must match it), e.g. /tmp/ship_pool
@@ -33,9 +36,9 @@ NW=${WORKERS:-1}; EPIDS=""
 [ $LEFT -gt 60 ] && for i in $(seq 0 $(( NW - 1 ))); do
   WENV=""; [ "$NW" -gt 1 ] && WENV="SOCDIFF_WORKER=$i/$NW XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.8 / $NW, 3))")"
   env $WENV SOCDIFF_SETS=${SETS:-global,hybrid,both} SOCDIFF_SET_S=${SET_S:-inf} SOCDIFF_SET_S_LIST=${SET_S_LIST:-} \
-    SOCDIFF_KERNEL=$KER SOCDIFF_BUCKET=16 SOCDIFF_ORDER_BUCKET=16 SOCDIFF_INTERLEAVE=1 \
+    SOCDIFF_KERNEL=$KER SOCDIFF_BUCKET=${OBSTACLE_BUCKET:-16} SOCDIFF_ORDER_BUCKET=16 SOCDIFF_INTERLEAVE=1 \
     taskset -c $(( 4 * i ))-$(( 4 * i + 3 )) timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $M $TS \
-    $W/eval_full 1800 ${P:-1} $LEFT dynamic 2>&1 | grep '^{\|limit\|Error' | cut -c1-700 &
+    $W/eval_full 1800 ${P:-1} $LEFT $EV 2>&1 | grep '^{\|limit\|Error' | cut -c1-700 &
   EPIDS="$EPIDS $!"
 done
 for pid in $EPIDS; do wait $pid; done  # these only: a plain wait would wait for the background generator too
