@@ -429,7 +429,9 @@ def markdown(tables: dict, runs: dict, metric: str, overridden: list[dict]) -> s
     other = sorted(k for k in runs if k not in tabled)
     if other:
         lines += ["## Other runs found (in no table)", ""]
-        lines += [f"- `{v}`/{s}: {cell(runs[(v, s)], metric)}, `{runs[(v, s)].file}`" for v, s in other] + [""]
+        lines += [f"- `{v}`/{s}: {cell(runs[(v, s)], metric)}"
+                  f"{_paired_text(paired_with_dynamic(runs[(v, s)], runs.get(('dynamic', s)), metric))}, "
+                  f"`{runs[(v, s)].file}`" for v, s in other] + [""]
     if overridden:
         lines += ["## Overridden by a later --eval", ""]
         lines += [f"- `{o['variant']}`/{o['set']}: `{o['dropped']}` replaced by `{o['kept']}`" for o in overridden] + [""]

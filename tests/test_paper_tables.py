@@ -173,14 +173,17 @@ def test_transcription_matches_paper_latex():
 
 
 def test_a_variant_is_read_against_dynamic_on_the_same_problems(tmp_path):
-    """fixed:64 scored 3 problems, dynamic 5 (the same model); the cell adds both on the 3 shared digests."""
+    """fixed:64 scored 3 problems, dynamic 5 (the same model); the cell adds both on the 3 shared digests.
+    A variant in no table (dynamic+rad) is listed under 'Other runs' with the same pairing."""
     T, F = True, False
     root = tmp_path / "ev"
     _write_summary(root / "dynamic" / "both", "both", "dynamic", [(T, T)] * 4 + [(F, F)])
     _write_summary(root / "fixed:64" / "both", "both", "fixed:64", [(F, F), (T, T), (F, F)])
+    _write_summary(root / "dynamic+rad" / "both", "both", "dynamic+rad", [(T, T), (T, T)])
     dyn = {f"d{i}": sp for i, sp in enumerate([T, T, F, T, T])}  # d2 fails under dynamic
     fix = {"d0": F, "d1": T, "d2": F}
-    for v, recs in (("dynamic", dyn), ("fixed:64", fix)):
+    rad = {"d1": T, "d2": T}
+    for v, recs in (("dynamic", dyn), ("fixed:64", fix), ("dynamic+rad", rad)):
         (root / v / "both" / "results_0000.jsonl").write_text("".join(
             json.dumps({"format": ev.RESULT_FORMAT, "index": i, "digest": d, "error": None, "success_paper": sp,
                         "success_mpinets": sp}) + "\n"
@@ -194,3 +197,5 @@ def test_a_variant_is_read_against_dynamic_on_the_same_problems(tmp_path):
     p = json.loads((out / "tables.json").read_text())["tables"]["table2"]["rows"]
     pw = [r for r in p if r["variant"] == "fixed:64"][0]["ours"]["both"]["paired_with_dynamic"]
     assert pw["n"] == 3 and pw["only_variant"] == 0 and pw["only_dynamic"] == 1
+    other = md.split("## Other runs found (in no table)", 1)[1]
+    assert "`dynamic+rad`/both: 100.0% (n=2); on the same 2: 100.0 vs dynamic 50.0%" in other
