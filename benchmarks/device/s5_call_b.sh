@@ -38,7 +38,7 @@ NW=${WORKERS:-1}; EPIDS=""
   env $WENV SOCDIFF_SETS=${SETS:-global,hybrid,both} SOCDIFF_SET_S=${SET_S:-inf} SOCDIFF_SET_S_LIST=${SET_S_LIST:-} \
     SOCDIFF_KERNEL=$KER SOCDIFF_BUCKET=${OBSTACLE_BUCKET:-16} SOCDIFF_ORDER_BUCKET=16 SOCDIFF_INTERLEAVE=1 \
     taskset -c $(( 4 * i ))-$(( 4 * i + 3 )) timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $M $TS \
-    $W/eval_full 1800 ${P:-1} $LEFT $EV 2>&1 | grep '^{\|limit\|Error' | cut -c1-700 &
+    $W/eval_full 1800 ${P:-1} $LEFT $EV 2>&1 | grep '^{\|limit\|Error\|taskset' | cut -c1-700 &
   EPIDS="$EPIDS $!"
 done
 for pid in $EPIDS; do wait $pid; done  # these only: a plain wait would wait for the background generator too
