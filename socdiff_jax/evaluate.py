@@ -54,6 +54,8 @@ class EvaluateConfig:
       testsets_dir: folder of the named sets (`<name>.h5`).
       time_limit: seconds; no new chunk starts once the next one would end after it (None: no limit).
       k, start, on, mode, w, lam: guidance settings (mode "off" = no guidance, i.e. start "off").
+      variant: a named planner variant instead of start / on / mode (`planner.variant_config`, e.g.
+        "dynamic+rad", "fixed:32+gclip:1", "dynamic%norm"); w and lam still apply. None: not used.
       model_dir: model directory (None: the planner's default).
       seed: PRNG seed of the run.
       use_goal_q: give the planner the stored goal configuration (default: pose only, IK in the planner).
@@ -78,11 +80,14 @@ class EvaluateConfig:
     use_goal_q: bool = False
     save_trajectories: bool = False
     dt: float = metrics_lib.DT
+    variant: str | None = None
 
     def guidance_config(self):
-        """The planner's GuidanceConfig for k / start / on / mode."""
+        """The planner's GuidanceConfig for k / start / on / mode (or the named variant, with w and lam)."""
         from socdiff_jax import guidance
 
+        if self.variant is not None:
+            return self.planner_config().guidance
         start, mode = self.start, self.mode
         if mode == "off":
             start, mode = "off", "sum"
@@ -92,6 +97,9 @@ class EvaluateConfig:
         """planner.PlannerConfig with this run's guidance settings."""
         from socdiff_jax import planner
 
+        if self.variant is not None:
+            cfg = planner.variant_config(self.variant, K=self.k)
+            return dataclasses.replace(cfg, guidance=cfg.guidance.replace(w=self.w, lam=self.lam))
         return planner.PlannerConfig(guidance=self.guidance_config())
 
     def set_path(self) -> pathlib.Path:
@@ -102,7 +110,8 @@ class EvaluateConfig:
         """The settings a resumed run must share (not n, time_limit, paths of outputs)."""
         return {"k": self.k, "start": self.start, "on": self.on, "mode": self.mode, "w": self.w, "lam": self.lam,
                 "model_dir": self.model_dir,
-                "seed": self.seed, "use_goal_q": self.use_goal_q, "dt": self.dt}
+                "seed": self.seed, "use_goal_q": self.use_goal_q, "dt": self.dt,
+                **({"variant": self.variant} if self.variant is not None else {})}
 
 
 # ----------------------------------------------------------------------------- problem sets

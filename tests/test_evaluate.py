@@ -404,6 +404,31 @@ def test_cli_end_to_end_with_fake_planner(specs, tmp_path, monkeypatch, capsys):
             cli.main(argv_w + ["--worker", bad])
 
 
+def test_cli_variant_names_the_planner_config(specs, tmp_path, monkeypatch):
+    from socdiff_jax import cli, planner
+
+    io.save_problem_set(specs, tmp_path / "set.jsonl")
+    seen = []
+
+    class CliFake(FakePlanner):
+        def __init__(self, model_dir=None, cfg=None, **kw):
+            super().__init__()
+            self.schedule = type("S", (), {"T": 256})()
+            seen.append(cfg)
+
+    monkeypatch.setattr(planner, "Planner", CliFake)
+    base = ["evaluate", "--set", str(tmp_path / "set.jsonl"), "--chunk", "2", "--k", "4", "--no-progress"]
+    assert cli.main(base + ["--out", str(tmp_path / "v"), "--variant", "fixed:32+rad%norm", "--w", "0.05"]) == 0
+    g = seen[-1].guidance
+    assert (g.K, g.start, g.step_space, g.w) == (4, 32, "radians", 0.05) and seen[-1].costs.apply_normalization
+    meta = json.loads((tmp_path / "v" / "summary.json").read_text())["meta"]
+    assert meta["variant"] == "fixed:32+rad%norm"
+    assert cli.main(base + ["--out", str(tmp_path / "d")]) == 0  # no --variant: meta has none, as before
+    assert "variant" not in json.loads((tmp_path / "d" / "summary.json").read_text())["meta"]
+    assert cli.main(base + ["--out", str(tmp_path / "x"), "--variant", "dynamic%nrm"]) == cli.EXIT_BAD_INPUT
+    assert cli.main(base + ["--out", str(tmp_path / "y"), "--variant", "dynamic", "--mode", "off"]) == cli.EXIT_BAD_INPUT
+
+
 @pytest.mark.slow  # ~75 s on 2 loaded cores: compiling the vmapped chain dominates
 def test_real_planner_tiny_model(tmp_path):
     from tiny_model import tiny_loaded_model

@@ -55,6 +55,9 @@ def register(parser) -> None:
                         help="guidance start: dynamic, off, or a fixed step s (guidance at t <= s)")
     parser.add_argument("--on", choices=("x0", "xt"), default="x0", help="cost on x0_hat (paper) or on x_t")
     parser.add_argument("--mode", type=_mode, default="sum", help="sum, ensemble, single:<i> or off (no guidance)")
+    parser.add_argument("--variant", default=None, metavar="NAME",
+                        help="a named planner variant instead of --start/--on/--mode, e.g. dynamic+rad, "
+                             "fixed:32+gclip:1, dynamic%%norm (planner.variant_config; --w and --lam still apply)")
     parser.add_argument("--w", type=float, default=0.1, help="guidance scale (default 0.1)")
     parser.add_argument("--lam", type=float, default=0.1, help="softmax temperature (default 0.1)")
     parser.add_argument("--model", default=None, help="model directory (default: the shipped model)")
@@ -101,7 +104,9 @@ def run(args) -> int:
                             time_limit=args.time_limit, k=args.k, start=args.start, on=args.on, mode=args.mode,
                             w=args.w, lam=args.lam,
                             model_dir=args.model, seed=args.seed, use_goal_q=args.goal_q,
-                            save_trajectories=args.save_trajectories)
+                            save_trajectories=args.save_trajectories, variant=args.variant)
+    if args.variant is not None and (args.start, args.on, args.mode) != ("dynamic", "x0", "sum"):
+        raise cli.InputError("--variant names the whole guidance setting: leave out --start/--on/--mode")
     path = cfg.set_path()
     problems = ev.load_problems(path, cfg.n, use_goal_q=cfg.use_goal_q, select=cfg.select)
     if not problems:
@@ -113,11 +118,11 @@ def run(args) -> int:
     from socdiff_jax import planner as planner_lib
 
     try:
-        gcfg = cfg.guidance_config()
+        pcfg = cfg.planner_config()
     except ValueError as exc:
-        raise cli.InputError(f"--start/--on/--mode: {exc}") from exc
+        raise cli.InputError(f"--{'variant' if args.variant else 'start/--on/--mode'}: {exc}") from exc
     try:
-        p = planner_lib.Planner(model_dir=cfg.model_dir, cfg=planner_lib.PlannerConfig(guidance=gcfg))
+        p = planner_lib.Planner(model_dir=cfg.model_dir, cfg=pcfg)
     except FileNotFoundError as exc:
         raise cli.InputError(str(exc)) from exc
     T = int(p.schedule.T)

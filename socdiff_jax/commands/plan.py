@@ -38,6 +38,9 @@ def register(parser) -> None:
     parser.add_argument("--start", type=_start, default="dynamic",
                         help="guidance start: dynamic, off, or a fixed step s (guidance at t <= s)")
     parser.add_argument("--on", choices=("x0", "xt"), default="x0", help="cost on x0_hat (paper) or on x_t")
+    parser.add_argument("--variant", default=None, metavar="NAME",
+                        help="a named planner variant instead of --start/--on, e.g. dynamic+rad, fixed:32+gclip:1, "
+                             "dynamic%%norm (planner.variant_config; --w and --lam still apply)")
     parser.add_argument("--w", type=float, default=0.1, help="guidance scale (default 0.1)")
     parser.add_argument("--lam", type=float, default=0.1, help="softmax temperature (default 0.1)")
     parser.add_argument("--model", default=None, help="model directory (default: the shipped model)")
@@ -122,6 +125,7 @@ class _elapsed_bar:
 
 
 def run(args) -> int:
+    import dataclasses
     import sys
 
     import jax
@@ -132,9 +136,19 @@ def run(args) -> int:
 
     _check_options(args, cli)
     spec = io.load_problem(args.problem)
-    gcfg = guidance.GuidanceConfig(K=args.k, w=args.w, lam=args.lam, start=args.start, on=args.on)
+    if args.variant is None:
+        pcfg = planner.PlannerConfig(guidance=guidance.GuidanceConfig(K=args.k, w=args.w, lam=args.lam,
+                                                                      start=args.start, on=args.on))
+    else:
+        if (args.start, args.on) != ("dynamic", "x0"):
+            raise cli.InputError("--variant names the whole guidance setting: leave out --start/--on")
+        try:
+            pcfg = planner.variant_config(args.variant, K=args.k)
+        except ValueError as exc:
+            raise cli.InputError(f"--variant: {exc}") from exc
+        pcfg = dataclasses.replace(pcfg, guidance=pcfg.guidance.replace(w=args.w, lam=args.lam))
     try:
-        p = planner.Planner(model_dir=args.model, cfg=planner.PlannerConfig(guidance=gcfg))
+        p = planner.Planner(model_dir=args.model, cfg=pcfg)
     except FileNotFoundError as exc:
         raise cli.InputError(str(exc)) from exc
     T = int(p.schedule.T)

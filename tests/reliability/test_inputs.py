@@ -226,6 +226,21 @@ def test_plan_out_is_a_folder_exits_3(tmp_path, problem_dict, tiny_model_dir):
     _assert_bad_input(*run_cli(["plan", f, "--out", tmp_path, "--model", tiny_model_dir]), "--out")
 
 
+def test_plan_bad_variant_exits_3(tmp_path, problem_dict, tiny_model_dir):
+    f = write_json(tmp_path / "p.json", problem_dict)
+    base = ["plan", f, "--out", tmp_path / "o.json", "--model", tiny_model_dir, "--k", 4]
+    _assert_bad_input(*run_cli(base + ["--variant", "dynamic%nrm"]), "--variant", "unknown cost variant")
+    _assert_bad_input(*run_cli(base + ["--variant", "dynamc"]), "--variant")
+    _assert_bad_input(*run_cli(base + ["--variant", "dynamic+rad", "--on", "xt"]), "--variant", "--start/--on")
+    assert not (tmp_path / "o.json").exists()
+
+
+def test_plan_with_a_variant_writes_its_trajectory(tmp_path, problem_dict, tiny_model_dir):
+    (rc, out, err), written = _plan(tmp_path, problem_dict, tiny_model_dir, "--variant", "fixed:3+rad%norm")
+    assert rc in (cli.EXIT_OK, 1), (rc, out, err)  # 1: planned, but no candidate passed the check
+    assert json.loads(written.read_text())["format"] == "socdiff.trajectory/1"
+
+
 def test_too_many_obstacles_for_the_planner_exits_3(tmp_path, problem_dict, tiny_model_dir):
     far = {"center": [-3.0, -3.0, 0.0], "dims": [0.01] * 3, "quaternion_wxyz": [1.0, 0.0, 0.0, 0.0]}
     problem_dict["obstacles"]["cuboids"] += [far] * 41
