@@ -98,8 +98,7 @@ class EvaluateConfig:
         from socdiff_jax import planner
 
         if self.variant is not None:
-            cfg = planner.variant_config(self.variant, K=self.k)
-            return dataclasses.replace(cfg, guidance=cfg.guidance.replace(w=self.w, lam=self.lam))
+            return planner.variant_config(self.variant, K=self.k, w=self.w, lam=self.lam)
         return planner.PlannerConfig(guidance=self.guidance_config())
 
     def set_path(self) -> pathlib.Path:
@@ -383,7 +382,7 @@ def _candidate_limits(candidates) -> dict:
     c = np.asarray(candidates, np.float64)
     if c.ndim != 3:
         return {}
-    inside = np.all(within_limits(c.reshape(-1, c.shape[-1])).reshape(c.shape[:2]), axis=1)
+    inside = within_limits(c).all(axis=1)  # (K,): every waypoint within the limits
     ex = limit_excess(c).max(axis=1)  # (K,) nan where a candidate is not finite
     return {"candidates_within_limits": int(inside.sum()), "candidates": int(c.shape[0]),
             "candidates_median_limit_excess_rad": float(np.nanmedian(ex)) if np.isfinite(ex).any() else None}

@@ -116,14 +116,17 @@ COST_VARIANTS = {
 }
 
 
-def variant_config(name: str, *, K: int = 500, obstacle_bucket: int = 8, kernel: str = "xla") -> PlannerConfig:
+def variant_config(name: str, *, K: int = 500, obstacle_bucket: int = 8, kernel: str = "xla",
+                   **guidance_fields) -> PlannerConfig:
     """The PlannerConfig of a named variant "GUIDANCE[%COSTS]", e.g. "dynamic", "fixed:32+gclip:1",
-    "dynamic%norm": `guidance.variant(GUIDANCE)` and `COST_VARIANTS[COSTS]` (default "paper")."""
+    "dynamic%norm": `guidance.variant(GUIDANCE)` (with `guidance_fields` replaced, e.g. w, lam) and
+    `COST_VARIANTS[COSTS]` (default "paper")."""
     gname, sep, cname = name.partition("%")
     if sep and cname not in COST_VARIANTS:
         raise ValueError(f"unknown cost variant {cname!r} in {name!r} ({', '.join(COST_VARIANTS)})")
     ccfg = COST_VARIANTS[cname or "paper"]().replace(kernel=kernel)
-    return PlannerConfig(guidance=guidance.variant(gname, K=K), costs=ccfg, obstacle_bucket=obstacle_bucket)
+    gcfg = guidance.variant(gname, K=K).replace(**guidance_fields)
+    return PlannerConfig(guidance=gcfg, costs=ccfg, obstacle_bucket=obstacle_bucket)
 
 
 def config_intersection_volume(robot, boxes, q: jax.Array, obstacles: costs_lib.ObstacleBoxes) -> jax.Array:
@@ -353,7 +356,7 @@ class Planner(PlanningHost):
             from socdiff_jax.check import limit_excess, within_limits
 
             trajs = np.asarray(r.trajectories)
-            inside = int(np.sum(np.all(within_limits(trajs.reshape(-1, trajs.shape[-1])).reshape(trajs.shape[:2]), axis=1)))
+            inside = int(np.sum(within_limits(trajs).all(axis=1)))
             if inside < K:
                 far = float(np.nanmax(limit_excess(trajs))) if np.isfinite(trajs).any() else float("nan")
                 msg += (f"; {inside} of {K} candidates stay within the joint limits (the farthest goes {far:.3g} rad "

@@ -125,7 +125,6 @@ class _elapsed_bar:
 
 
 def run(args) -> int:
-    import dataclasses
     import sys
 
     import jax
@@ -143,10 +142,9 @@ def run(args) -> int:
         if (args.start, args.on) != ("dynamic", "x0"):
             raise cli.InputError("--variant names the whole guidance setting: leave out --start/--on")
         try:
-            pcfg = planner.variant_config(args.variant, K=args.k)
+            pcfg = planner.variant_config(args.variant, K=args.k, w=args.w, lam=args.lam)
         except ValueError as exc:
             raise cli.InputError(f"--variant: {exc}") from exc
-        pcfg = dataclasses.replace(pcfg, guidance=pcfg.guidance.replace(w=args.w, lam=args.lam))
     try:
         p = planner.Planner(model_dir=args.model, cfg=pcfg)
     except FileNotFoundError as exc:
