@@ -1,7 +1,7 @@
 """Where an ablation variant wins or loses against the dynamic reference: by scene family, on the same problems.
 
-For each variant folder (ROOT/<variant>/<set>/) this pairs the variant's records with the reference's by
-problem digest and writes, per scene family: problems, solved by the variant, solved by the reference, and
+For each variant folder (ROOT/<variant>/<set>/) this pairs the variant's scored records (no error) with the
+reference's by problem digest (`paired_compare.records`, as paper_tables pairs them) and writes, per scene family: problems, solved by the variant, solved by the reference, and
 the returned candidate's verdicts (collision-free with the scene, self-collision-free, within the joint
 limits) for both, plus the median number of candidates the final check went through. Both criteria of
 success are the records' own (`success_paper`).
@@ -21,14 +21,10 @@ import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-
-from socdiff_jax import evaluate as ev
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import paired_compare  # the same folder: scored records by digest, as paper_tables pairs them
 
 VERDICTS = ("success_paper", "collision_free", "self_collision_free", "within_joint_limits")
-
-
-def _by_digest(folder: pathlib.Path) -> dict[str, dict]:
-    return {r["digest"]: r for r in ev.read_results(folder)}
 
 
 def _rates(recs: list[dict]) -> dict:
@@ -74,10 +70,10 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if not (a.ref / a.set).is_dir():
         raise SystemExit(f"{a.ref / a.set} is not an evaluation folder")
-    ref = _by_digest(a.ref / a.set)
+    ref = paired_compare.records(a.ref / a.set)
     variants = {}
     for vdir in sorted(p for p in a.root.iterdir() if (p / a.set).is_dir()):
-        variants[vdir.name] = breakdown(_by_digest(vdir / a.set), ref)
+        variants[vdir.name] = breakdown(paired_compare.records(vdir / a.set), ref)
     if not variants:
         raise SystemExit(f"no <variant>/{a.set}/ folders under {a.root}")
     r = a.ref.resolve()

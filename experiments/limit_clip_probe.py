@@ -29,9 +29,8 @@ sys.path.insert(0, str(ROOT))
 
 from socdiff_jax import evaluate as ev
 from socdiff_jax import planner as planner_lib
-from socdiff_jax.check import within_limits
+from socdiff_jax.check import limit_excess, within_limits
 from socdiff_jax.provenance import provenance
-from socdiff_jax.robot import panda
 
 
 def picked_indices(eval_dir: pathlib.Path, set_name: str, n: int, n_ok: int, scene: str | None = None) -> list[int]:
@@ -65,13 +64,12 @@ def probe(problem, variant: str, k: int, key) -> dict:
     # radians, thousands of interpolated configurations): mesh-check only those within the limits
     valid = np.array([bool(ok) and checker.check_trajectory(c, resolution_rad=cfg.check_resolution_rad).valid
                       for c, ok in zip(cands, in_lim)])
-    lo, hi = panda.JOINT_LIMITS[:, 0], panda.JOINT_LIMITS[:, 1]
-    excess = np.maximum(cands - hi, 0.0) + np.maximum(lo - cands, 0.0)  # radians outside the limits
+    excess = limit_excess(cands)  # (K, H) radians outside the limits
     finite = np.all(np.isfinite(cands), axis=(1, 2))
     return {"variant": variant, "success": bool(r.success), "start_step": int(r.start_step),
             "within_limits_pct": 100.0 * in_lim.mean(), "mesh_valid_pct": 100.0 * valid.mean(),
             "finite_pct": 100.0 * finite.mean(),
-            "median_max_excess_rad": float(np.median(excess[finite].max(axis=(1, 2)))) if finite.any() else None,
+            "median_max_excess_rad": float(np.median(excess[finite].max(axis=1))) if finite.any() else None,
             "min_cost": float(np.min(r.costs)), "plan_s": wall}
 
 
