@@ -317,38 +317,34 @@ def kernel_section() -> list[str]:
 def tables_section() -> list[str]:
     """Table 1 of experiments/results/tables/tables.md (written by experiments/paper_tables.py)."""
     p = RES / "tables" / "tables.md"
-    if not p.is_file():
+    found = _table_under(p, "## Table 1") if p.is_file() else None
+    if found is None:
         return []
-    lines = p.read_text().splitlines()
-    try:
-        i = next(k for k, line in enumerate(lines) if line.startswith("## Table 1"))
-    except StopIteration:
-        return []
-    j = next((k for k in range(i + 1, len(lines)) if lines[k].startswith("Paper's columns")), len(lines))
-    return (["#" + lines[i] + " (`experiments/paper_tables.py`; Tables 2 and 3 and every source: "
-             "`experiments/results/tables/tables.md`)"] + lines[i + 1:j]
+    heading, rows = found
+    return (["#" + heading + " (`experiments/paper_tables.py`; Tables 2 and 3 and every source: "
+             "`experiments/results/tables/tables.md`)", ""] + rows
             + ["Our cells use subsets (n per cell) of our regenerated sets, not the paper's problems; CHOMP and "
                "the OMPL planners ran on one CPU core.", ""]
             + ([f"The same tables on the v2 sets (1,800 problems each in M-pi-nets' mix): "
                 f"`{(RES / 'tables_v2' / 'tables.md').relative_to(ROOT)}`. Its Table 2 (fixed guidance start "
                 "steps against dynamic, v2 Both, each variant paired with dynamic on the same problems):", ""]
-               + _table_rows(RES / "tables_v2" / "tables.md", "## Table 2")
+               + (_table_under(RES / "tables_v2" / "tables.md", "## Table 2") or ("", []))[1]
                if (RES / "tables_v2" / "tables.md").is_file() else []))
 
 
-def _table_rows(path: pathlib.Path, heading: str) -> list[str]:
-    """The Markdown table under `heading` in a tables.md file, and a blank line."""
+def _table_under(path: pathlib.Path, heading: str) -> tuple[str, list[str]] | None:
+    """(the heading line, the Markdown table under it and a blank line) of a tables.md file; None without it."""
     lines = path.read_text().splitlines()
     i = next((k for k, line in enumerate(lines) if line.startswith(heading)), None)
     if i is None:
-        return []
+        return None
     rows = []
     for line in lines[i + 1:]:
         if line.startswith("|"):
             rows.append(line)
         elif rows:
             break
-    return rows + [""]
+    return lines[i], rows + [""]
 
 
 def figure2_section() -> list[str]:
