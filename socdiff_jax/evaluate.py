@@ -668,6 +668,17 @@ def evaluation_order(problems: Sequence, order_bucket: int = 0, interleave: bool
     return out
 
 
+def parse_worker(value: str) -> tuple[int, int]:
+    """"I/N" -> (I, N), the `worker` of `evaluate`; ValueError unless 0 <= I < N."""
+    try:
+        i, n = (int(x) for x in value.split("/"))
+    except ValueError:
+        i, n = -1, 0
+    if n < 1 or not 0 <= i < n:
+        raise ValueError(f"worker must be I/N with 0 <= I < N, got {value!r}")
+    return i, n
+
+
 def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resume: bool = True,
              progress: bool = True, time_limit: float | None = None, dt: float = metrics_lib.DT,
              save_trajectories: bool = False, meta: dict | None = None, pad_last_chunk: bool = True,

@@ -35,7 +35,7 @@ SET_S = float(os.environ.get("SOCDIFF_SET_S", "inf"))  # time limit of each set 
 # per-set limits in SETS order (comma list, e.g. 200,130,130), overriding SOCDIFF_SET_S where given
 SET_S_LIST = [float(x) for x in os.environ.get("SOCDIFF_SET_S_LIST", "").split(",") if x]
 _W = os.environ.get("SOCDIFF_WORKER", "")
-WORKER = tuple(int(x) for x in _W.split("/")) if _W else None  # e.g. "1/3" -> (1, 3)
+WORKER = ev.parse_worker(_W) if _W else None  # e.g. "1/3" -> (1, 3)
 
 
 def main() -> int:

@@ -74,13 +74,12 @@ def register(parser) -> None:
 
 
 def _worker(value: str) -> tuple[int, int]:
+    from socdiff_jax.evaluate import parse_worker
+
     try:
-        i, n = (int(x) for x in value.split("/"))
-    except ValueError:
-        i, n = -1, 0
-    if n < 1 or not 0 <= i < n:
-        raise argparse.ArgumentTypeError(f"--worker must be I/N with 0 <= I < N, got {value!r}")
-    return i, n
+        return parse_worker(value)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"--{exc}") from exc
 
 
 def run(args) -> int:
