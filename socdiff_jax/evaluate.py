@@ -730,6 +730,11 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
         meta.setdefault("order_bucket", int(order_bucket))  # a resume must chunk the same way
     if interleave:
         meta.setdefault("interleave", True)
+    # The guidance step's space, when it is not the model-space default: a run of one reading then never resumes a
+    # folder of the other (the committed `dynamic` folders, written before the field existed, read as "model").
+    step_space = getattr(getattr(getattr(planner, "cfg", None), "guidance", None), "step_space", "model")
+    if step_space != "model":
+        meta.setdefault("step_space", step_space)
     _run_manifest(out_dir, chunk, meta, resume)
     N = len(problems)
     digests = [problem_digest(s) for s in problems]

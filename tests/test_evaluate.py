@@ -297,6 +297,30 @@ def test_resume_with_other_settings_is_refused(specs, tmp_path):
     assert s["complete"]
 
 
+def test_radian_step_is_kept_in_meta_and_never_resumes_a_model_space_folder(specs, tmp_path):
+    import json
+    import types
+
+    from socdiff_jax import guidance
+
+    def with_step(space):
+        fake = FakePlanner()
+        fake.cfg = types.SimpleNamespace(guidance=guidance.GuidanceConfig(step_space=space))
+        return fake
+
+    ev.evaluate(specs[:2], with_step("model"), jax.random.PRNGKey(0), tmp_path / "m", chunk=2, progress=False,
+                meta={"k": 4})
+    assert "step_space" not in json.loads((tmp_path / "m" / "run.json").read_text())["meta"]  # old folders resume
+    ev.evaluate(specs[:2], FakePlanner(), jax.random.PRNGKey(0), tmp_path / "m", chunk=2, progress=False,
+                meta={"k": 4})  # a planner without cfg reads as the model-space default
+    with pytest.raises(ValueError, match="mix runs"):
+        ev.evaluate(specs[:2], with_step("radians"), jax.random.PRNGKey(0), tmp_path / "m", chunk=2,
+                    progress=False, meta={"k": 4})
+    ev.evaluate(specs[:2], with_step("radians"), jax.random.PRNGKey(0), tmp_path / "r", chunk=2, progress=False,
+                meta={"k": 4})
+    assert json.loads((tmp_path / "r" / "run.json").read_text())["meta"]["step_space"] == "radians"
+
+
 @pytest.mark.parametrize("planner_cls", [FakePlanner, PipelinedFake])  # plain and launch/finish paths
 def test_planner_errors_are_recorded_per_problem(specs, tmp_path, planner_cls):
     with pytest.warns(UserWarning, match="plan_batch failed on chunk 0"):
