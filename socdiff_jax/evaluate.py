@@ -1,7 +1,8 @@
 """Evaluate a planner on a problem set: chunked, resumable, M-pi-nets' metrics and both success criteria.
 
 Layout of an evaluation folder `out_dir`:
-  run.json            what the run is (chunk size, planner settings); a resume must match it;
+  run.json            what the run is (chunk size, planner settings); a resume must match it; and "calls", one
+                      entry per call that planned into the folder: date, machine, card, device, commit;
   results_XXXX.jsonl  one JSON object per problem of chunk XXXX (problems [XXXX*P, (XXXX+1)*P)),
                       written to a temporary file and os.replace'd: a chunk file is whole or absent;
   results_packed.jsonl.gz  finished chunks' records packed into one gzipped file (`pack_results`, for
@@ -563,10 +564,18 @@ def pack_results(out_dir) -> dict:
 _UNCOMPARED_META = ("set_file",)
 
 
+#: The `device_info` fields each call appends to run.json's "calls" (which machine planned into the folder).
+_CALL_FIELDS = ("date", "machine", "card", "device", "commit")
+
+
 def _run_manifest(out_dir: pathlib.Path, chunk: int, meta: dict, resume: bool) -> None:
+    """Check a resume against run.json's chunk and meta, then write run.json with this call added to its "calls"
+    (not compared: a folder may be resumed on another machine). Workers sharing a folder each write it, so with
+    n > 1 only the last writer's entry may survive; their records still say which worker planned them."""
     path = out_dir / "run.json"
     want = {"format": RUN_FORMAT, "chunk": chunk,
             "meta": _jsonable({k: v for k, v in meta.items() if k not in _UNCOMPARED_META})}
+    have = None
     if resume and path.is_file():
         try:
             have = json.loads(path.read_text())
@@ -576,6 +585,8 @@ def _run_manifest(out_dir: pathlib.Path, chunk: int, meta: dict, resume: bool) -
             raise ValueError(
                 f"{path}: this folder holds a run with chunk={have.get('chunk')} and settings {have.get('meta')}; "
                 f"resuming it with chunk={chunk} and {want['meta']} would mix runs: use another --out or no resume")
+    info = device_info()
+    want["calls"] = list((have or {}).get("calls", [])) + [{k: info[k] for k in _CALL_FIELDS}]
     _atomic_write_text(path, json.dumps(want, indent=1) + "\n")
 
 
@@ -931,7 +942,8 @@ def _groups(records, key) -> dict:
 
 
 def device_info() -> dict:
-    """socdiff_jax.provenance (machine, date, commit, versions) + device (platform x count) + card (device_kind)."""
+    """socdiff_jax.provenance (machine, date, commit, versions) + device (platform x count) + card (the accelerator's
+    device_kind; on a CPU provenance's, the processor's name, since JAX's device_kind there is just "cpu")."""
     import jax
 
     from socdiff_jax import provenance
@@ -939,7 +951,8 @@ def device_info() -> dict:
     devs = jax.devices()
     info = provenance.provenance()
     info["device"] = f"{devs[0].platform} x{len(devs)}"
-    info["card"] = devs[0].device_kind
+    if devs[0].platform != "cpu":
+        info["card"] = devs[0].device_kind
     info["cpu"] = provenance.cpu_name()
     return info
 

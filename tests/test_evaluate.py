@@ -297,6 +297,25 @@ def test_resume_with_other_settings_is_refused(specs, tmp_path):
     assert s["complete"]
 
 
+def test_run_json_names_the_machine_of_every_call(specs, tmp_path):
+    import json
+
+    from socdiff_jax import provenance
+
+    def calls():
+        return json.loads((tmp_path / "run.json").read_text())["calls"]
+
+    ev.evaluate(specs[:2], FakePlanner(), jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, meta={"k": 4})
+    (first,) = calls()
+    assert set(first) == {"date", "machine", "card", "device", "commit"}
+    assert first["card"] == provenance.machine() != "cpu"  # on a CPU, the processor's name, not JAX's "cpu"
+    ev.evaluate(specs[:4], FakePlanner(), jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, meta={"k": 4})
+    assert len(calls()) == 2 and calls()[0] == first  # a resume adds its own call and keeps the earlier ones
+    ev.evaluate(specs[:2], FakePlanner(), jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, meta={"k": 4},
+                resume=False)
+    assert len(calls()) == 1  # a fresh run starts a fresh log
+
+
 def test_radian_step_is_kept_in_meta_and_never_resumes_a_model_space_folder(specs, tmp_path):
     import json
     import types
