@@ -15,7 +15,9 @@ problem index and problem digest (sha256 of the problem's JSON) as the current p
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import fcntl
 import gzip
 import hashlib
 import json
@@ -568,10 +570,27 @@ _UNCOMPARED_META = ("set_file",)
 _CALL_FIELDS = ("date", "machine", "card", "device", "commit")
 
 
+@contextlib.contextmanager
+def _folder_lock(out_dir: pathlib.Path):
+    """Hold an exclusive advisory lock (flock) on out_dir/.run.lock: processes sharing a folder (`--worker I/N`)
+    read-modify-write run.json one at a time. The lock file stays; it holds nothing."""
+    with open(out_dir / ".run.lock", "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
 def _run_manifest(out_dir: pathlib.Path, chunk: int, meta: dict, resume: bool) -> None:
     """Check a resume against run.json's chunk and meta, then write run.json with this call added to its "calls"
-    (not compared: a folder may be resumed on another machine). Workers sharing a folder each write it, so with
-    n > 1 only the last writer's entry may survive; their records still say which worker planned them."""
+    (not compared: a folder may be resumed on another machine). Workers sharing a folder hold a lock on it while
+    they read and rewrite run.json, so every worker's entry survives."""
+    with _folder_lock(out_dir):
+        _run_manifest_locked(out_dir, chunk, meta, resume)
+
+
+def _run_manifest_locked(out_dir: pathlib.Path, chunk: int, meta: dict, resume: bool) -> None:
     path = out_dir / "run.json"
     want = {"format": RUN_FORMAT, "chunk": chunk,
             "meta": _jsonable({k: v for k, v in meta.items() if k not in _UNCOMPARED_META})}

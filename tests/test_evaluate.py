@@ -316,6 +316,28 @@ def test_run_json_names_the_machine_of_every_call(specs, tmp_path):
     assert len(calls()) == 1  # a fresh run starts a fresh log
 
 
+def test_workers_sharing_a_folder_each_keep_their_call_entry(tmp_path, monkeypatch):
+    """Concurrent writers of run.json (--worker I/N) read-modify-write it under a lock: no entry is lost.
+    device_info sleeps between the read and the write, so without the lock the writers overwrite each other."""
+    import json
+    import threading
+
+    real = ev.device_info
+
+    def slow_info():
+        time.sleep(0.05)
+        return real()
+
+    monkeypatch.setattr(ev, "device_info", slow_info)
+    n = 6
+    threads = [threading.Thread(target=ev._run_manifest, args=(tmp_path, 2, {"k": 4}, True)) for _ in range(n)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(json.loads((tmp_path / "run.json").read_text())["calls"]) == n
+
+
 def test_radian_step_is_kept_in_meta_and_never_resumes_a_model_space_folder(specs, tmp_path):
     import json
     import types
