@@ -114,6 +114,13 @@ class GuidanceConfig:
       min_detect_steps: the detector may fire only at t <= T - min_detect_steps (static;
         default 1: never at the very first step t = T, where |U~_T - U~_{T+1}| =
         (1-gamma) U_T is an artefact of U~_{T+1} = 0).
+      min_uniformity_rel: the detector may fire only once U~_t >= min_uniformity_rel * K (static;
+        default 0, no gate). U_t ranges from 1 (one-hot weights) to K (uniform). With the shipped
+        costs at lam = 0.1 the weights stay one-hot for the first tens of steps, so without a gate
+        the relative test fires where the EMA's warm-up from U~_{T+1} = 0 flattens at U~ = 1 (about
+        t = 227 at gamma 0.9), a minimum of uniformity, not the peak the paper describes. With a
+        gate the flat point must also be a high one ("peak:X" variants); a chain whose U~ never
+        reaches it stays unguided (unless min_start_step forces a start).
       min_start_step: if the detector has not fired by t = min_start_step, guidance starts
         there (static; 0 = never forced, then guidance may never start).
       soft_tau_rel: sigmoid width of the soft detector, as a fraction of epsilon.
@@ -147,6 +154,7 @@ class GuidanceConfig:
     grad_clip: float = struct.field(pytree_node=False, default=0.0)
     step_space: str = struct.field(pytree_node=False, default="model")
     min_detect_steps: int = struct.field(pytree_node=False, default=1)
+    min_uniformity_rel: float = struct.field(pytree_node=False, default=0.0)
     min_start_step: int = struct.field(pytree_node=False, default=0)
     soft_tau_rel: float = struct.field(pytree_node=False, default=0.1)
     steps_per_iteration: int = struct.field(pytree_node=False, default=1)
@@ -168,6 +176,9 @@ class GuidanceConfig:
             raise ValueError(f"GuidanceConfig.mode must be 'sum', 'single:<i>' or 'ensemble', got {self.mode!r}")
         if self.clip_xt and self.on != "xt":
             raise ValueError("GuidanceConfig.clip_xt clips x_t for the guidance gradient, so it needs on='xt'")
+        if not (isinstance(self.min_uniformity_rel, (int, float)) and 0 <= self.min_uniformity_rel <= 1):
+            raise ValueError(f"GuidanceConfig.min_uniformity_rel must be in [0, 1] (a fraction of K), "
+                             f"got {self.min_uniformity_rel!r}")
         if not (isinstance(self.steps_per_iteration, int) and self.steps_per_iteration >= 1):
             raise ValueError(f"GuidanceConfig.steps_per_iteration must be an int >= 1, got {self.steps_per_iteration!r}")
 
@@ -367,6 +378,8 @@ class _Chain:
         if cfg.start != "dynamic":
             return t <= int(cfg.start)
         ok = (t <= self.T - cfg.min_detect_steps) & (delta < cfg.threshold(u_ema))
+        if cfg.min_uniformity_rel > 0:
+            ok = ok & (u_ema >= cfg.min_uniformity_rel * cfg.K)
         if cfg.min_start_step > 0:
             ok = ok | (t <= cfg.min_start_step)
         return ok
@@ -576,6 +589,8 @@ def sample_chain_soft(
             eps_abs = cfg.threshold(u_ema)
             p = jax.nn.sigmoid((eps_abs - d) / (cfg.soft_tau_rel * eps_abs))
             p = jnp.where(t <= T - cfg.min_detect_steps, p, 0.0)
+            if cfg.min_uniformity_rel > 0:  # a hard gate: U~ below the floor never starts guidance
+                p = jnp.where(u_ema >= cfg.min_uniformity_rel * cfg.K, p, 0.0)
             if cfg.min_start_step > 0:
                 p = jnp.where(t <= cfg.min_start_step, 1.0, p)
         else:
@@ -621,7 +636,8 @@ def replay_start(u_from_T, cfg: GuidanceConfig, T: int) -> int:
     Args:
       u_from_T: U_t for t = T, T-1, ..., in that order (a prefix is enough: the detector only
         reads U up to the step it fires at; an evaluation record's `u_prefix`).
-      cfg: gamma, epsilon_rel, epsilon_scale, K, min_detect_steps and min_start_step are read.
+      cfg: gamma, epsilon_rel, epsilon_scale, K, min_detect_steps, min_uniformity_rel and min_start_step
+        are read.
       T: diffusion steps.
     Returns:
       the firing step t (guidance at t <= it), or 0 if it does not fire within the prefix.
@@ -634,7 +650,8 @@ def replay_start(u_from_T, cfg: GuidanceConfig, T: int) -> int:
     for n, u_t in enumerate(u[:T]):
         t = T - n
         ema = cfg.gamma * ema_prev + (1.0 - cfg.gamma) * u_t
-        if (t <= T - cfg.min_detect_steps and abs(ema - ema_prev) < cfg.threshold(ema)) or t <= cfg.min_start_step:
+        flat = t <= T - cfg.min_detect_steps and abs(ema - ema_prev) < cfg.threshold(ema)
+        if (flat and ema >= cfg.min_uniformity_rel * cfg.K) or t <= cfg.min_start_step:
             return t
         ema_prev = ema
     return 0
@@ -649,7 +666,9 @@ def variant(name: str, K: int = 500) -> GuidanceConfig:
     guide), "single:I" (guide I only). Modifiers, each "+"-joined: "clip" (x0_hat clipped to the
     joint box), "gclip:X" (per-sample gradient norm capped at X), "xtclip" (with x_t guidance, the
     gradient taken at x_t clipped to the joint box, EDMP's convention), "rad" (the step in radians:
-    `step_space="radians"`). E.g. "dynamic+clip", "fixed:64+gclip:1", "xt+xtclip", "dynamic+rad".
+    `step_space="radians"`), "peak:X" (the dynamic detector fires only once U~_t >= X K:
+    `min_uniformity_rel=X`, a flat point that is a peak, not the one-hot warm-up). E.g. "dynamic+clip",
+    "fixed:64+gclip:1", "xt+xtclip", "dynamic+rad", "dynamic+rad+peak:0.05".
     """
     base, *mods = name.split("+")
     if base == "dynamic":
@@ -676,6 +695,8 @@ def variant(name: str, K: int = 500) -> GuidanceConfig:
             cfg = cfg.replace(grad_clip=float(m.split(":", 1)[1]))
         elif m == "rad":
             cfg = cfg.replace(step_space="radians")
+        elif m.startswith("peak:"):
+            cfg = cfg.replace(min_uniformity_rel=float(m.split(":", 1)[1]))
         else:
-            raise ValueError(f"unknown variant modifier {m!r} in {name!r} (clip, xtclip, gclip:X, rad)")
+            raise ValueError(f"unknown variant modifier {m!r} in {name!r} (clip, xtclip, gclip:X, rad, peak:X)")
     return cfg

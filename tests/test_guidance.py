@@ -412,6 +412,54 @@ def test_replay_start_flat_curve_is_the_ema_warmup():
     assert G.replay_start(3.0 * np.ones(256), cfg, 256) == 227  # relative threshold: any constant level
 
 
+def _np_fire_with_floor(us, gamma, eps_rel, floor):
+    """Python reference of the gated relative rule on a U curve indexed t-1: first t < T with
+    |U~_t - U~_{t+1}| < eps_rel U~_t and U~_t >= floor (0 if never)."""
+    ema_prev = 0.0
+    for t in range(T, 0, -1):
+        ema = gamma * ema_prev + (1 - gamma) * us[t - 1]
+        if t < T and abs(ema - ema_prev) < eps_rel * ema and ema >= floor:
+            return t
+        ema_prev = ema
+    return 0
+
+
+def test_uniformity_floor_skips_the_one_hot_warmup():
+    """peak:X (min_uniformity_rel): the ungated rule fires where the EMA's warm-up flattens while the
+    weights are still one-hot (U ~ 1, t >= 10); with a floor it fires on the plateau (t <= 9), as the
+    numpy reference, the host replay and the hard soft-chain do; an unreachable floor never fires."""
+    scale = np.where(np.arange(T + 1) >= 10, 100.0, 0.1).astype(np.float32)  # one-hot, then a spread
+    gamma, eps_rel = 0.5, 0.05
+    _, us = _np_detector(scale, 0.1, gamma, eps_rel, relative=True)
+    assert us[9:].max() < 1.01 and us[:9].min() > 2.0  # one-hot above t = 10, spread on the plateau
+
+    def cfg(rel):
+        return G.GuidanceConfig(K=K, w=0.0, lam=0.1, gamma=gamma, epsilon_rel=eps_rel, start="dynamic",
+                                min_uniformity_rel=rel)
+
+    def run(c):
+        return G.sample_chain(_pinned_eps, _scaled_cost(jnp.asarray(scale)), SCHED, jnp.zeros(D), jnp.zeros(D),
+                              jax.random.PRNGKey(0), c, H=H)
+
+    ungated = int(run(cfg(0.0)).start_step)
+    assert ungated >= 10 and ungated == _np_fire_with_floor(us, gamma, eps_rel, 0.0)  # the warm-up artefact
+    floor = 2.0 / K
+    gated = int(run(cfg(floor)).start_step)
+    want = _np_fire_with_floor(us, gamma, eps_rel, 2.0)
+    assert 1 <= gated <= 9 and gated == want, (gated, want)
+    assert G.replay_start(us[::-1], cfg(floor), T) == gated
+    soft = G.sample_chain_soft(_pinned_eps, _scaled_cost(jnp.asarray(scale)), SCHED, jnp.zeros(D), jnp.zeros(D),
+                               jax.random.PRNGKey(0), cfg(floor), H=H, hard=True)
+    assert round(float(soft.start_step)) == gated
+    relaxed = G.sample_chain_soft(_pinned_eps, _scaled_cost(jnp.asarray(scale)), SCHED, jnp.zeros(D), jnp.zeros(D),
+                                  jax.random.PRNGKey(0), cfg(floor), H=H)
+    assert float(relaxed.guide_mask[9:].max()) == 0.0  # the soft rule is gated too: no mass before the floor
+    assert int(run(cfg(1.0)).start_step) == 0  # U~ never reaches K: guidance never starts
+    assert G.variant("dynamic+rad+peak:0.05").min_uniformity_rel == 0.05
+    with pytest.raises(ValueError, match="min_uniformity_rel"):
+        G.GuidanceConfig(min_uniformity_rel=2.0)
+
+
 @pytest.mark.parametrize("n", [2, 3])
 def test_steps_per_iteration_gives_the_same_chain(n):
     """N steps per while iteration (fewer GPU predicate syncs) is the same chain bit for bit:

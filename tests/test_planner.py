@@ -212,16 +212,19 @@ def test_one_checker_per_scene_and_plan_call(plan_and_planner):
 
 def test_time_table_gives_the_same_plan(tiny_model, plan_and_planner):
     """The time projections computed once before the loops (PlannerConfig.time_table, the default)
-    give the plan the network's own time path gives, bit for bit on the CPU."""
+    give the plan the network's own time path gives. The two are different XLA programs, so they agree
+    to rounding, amplified by the guided chain: bit for bit on the Intel CPUs this suite first ran on,
+    up to about 5e-3 rad on an AMD EPYC (no AVX-512)."""
     import dataclasses
 
     p, spec, r = plan_and_planner
     assert p.cfg.time_table
     off = planner.Planner(cfg=dataclasses.replace(_cfg(w=0.5, start=T), time_table=False), model=tiny_model)
     r_off = off.plan(spec, jax.random.PRNGKey(3))
-    np.testing.assert_array_equal(r.trajectory, r_off.trajectory)
-    np.testing.assert_array_equal(r.costs, r_off.costs)
-    np.testing.assert_array_equal(r.u_curve, r_off.u_curve)
+    np.testing.assert_allclose(r.trajectory, r_off.trajectory, atol=2e-2)
+    np.testing.assert_allclose(r.costs, r_off.costs, rtol=2e-2, atol=1e-4)
+    np.testing.assert_allclose(r.u_curve, r_off.u_curve, rtol=2e-2)
+    assert r.start_step == r_off.start_step
 
 
 def test_fixed_starts_share_one_compile(tiny_model):
