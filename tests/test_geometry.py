@@ -176,7 +176,7 @@ def test_finger_box_covers_both_fingers_symmetrically():
 
 def test_closed_form_aabb_gradient_matches_autodiff():
     """link_box_aabbs' closed-form dJ/dq (joint Jacobians from the forward frames) against autodiff's
-    transpose of the FK, at random configurations and cotangents, one and vmapped; values identical."""
+    transpose of the FK, at random configurations and cotangents, one and vmapped; values equal to rounding."""
     import jax
     import jax.numpy as jnp
 
@@ -197,8 +197,9 @@ def test_closed_form_aabb_gradient_matches_autodiff():
 
     (lo, hi), gq = grads(geometry.link_box_aabbs)
     (lo_r, hi_r), gq_r = grads(geometry.link_box_aabbs_autodiff)
-    np.testing.assert_array_equal(np.asarray(lo), np.asarray(lo_r))
-    np.testing.assert_array_equal(np.asarray(hi), np.asarray(hi_r))
+    # the same FK in two programs: bit-identical on Intel CPUs, within 1e-7 m on an AMD EPYC
+    np.testing.assert_allclose(np.asarray(lo), np.asarray(lo_r), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(hi), np.asarray(hi_r), rtol=0, atol=1e-6)
     scale = np.abs(np.asarray(gq_r)).max(axis=1, keepdims=True)
     err = np.abs(np.asarray(gq) - np.asarray(gq_r))
     np.testing.assert_array_less(err, np.broadcast_to(1e-5 * scale + 1e-7, err.shape))

@@ -122,7 +122,7 @@ def test_config_round_trip_and_validation():
 
 @pytest.mark.parametrize("dtype", ["float32", "bfloat16"])
 def test_precomputed_time_projections_equal_the_network_path(dtype):
-    """apply(..., time_proj=rows of time_projections) equals apply(...) with t, bit for bit on the CPU
+    """apply(..., time_proj=rows of time_projections) equals apply(...) with t (to float32 rounding)
     although the table is computed at another batch; the parameter names are those of a plain init."""
     import jax
     import jax.numpy as jnp
@@ -140,4 +140,6 @@ def test_precomputed_time_projections_equal_the_network_path(dtype):
         tt = jnp.full((5,), t, jnp.int32)
         ref = M.apply(params, cfg, x, tt)
         got = M.apply(params, cfg, x, tt, time_proj={k: v[t - 1:t] for k, v in table.items()})
-        np.testing.assert_array_equal(np.asarray(got), np.asarray(ref))  # bit-identical on the CPU
+        # bit-identical on Intel CPUs; on an AMD EPYC the two programs round apart by about 1e-6
+        tol = 1e-5 if dtype == "float32" else 0.0
+        np.testing.assert_allclose(np.asarray(got, np.float32), np.asarray(ref, np.float32), rtol=tol, atol=tol)
