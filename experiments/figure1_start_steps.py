@@ -41,16 +41,23 @@ def main(argv=None) -> int:
     meta = json.loads((eval_dir / sets[0] / "summary.json").read_text())
     fig, ax = plt.subplots(figsize=(6, 3.4))
     bins = np.arange(0, 258, 4)
+    # start 0 = guidance never started (a gated detector whose U~ never reached its floor): counted, not drawn
     for scene, v in sorted(steps.items()):
-        ax.hist(v, bins=bins, density=True, alpha=0.55, label=f"{scene} (n={len(v)})")
-    ax.set_xlim(150, 257)
+        started = [s for s in v if s > 0]
+        if started:
+            ax.hist(started, bins=bins, density=True, alpha=0.55,
+                    label=f"{scene} (n={len(v)}, never started {len(v) - len(started)})")
+    lo = min((s for v in steps.values() for s in v if s > 0), default=150)
+    ax.set_xlim(min(150, max(0, lo - 4)), 257)
     ax.set_xlabel("guidance start step t (T = 256; guidance runs at t <= start)")
-    ax.set_ylabel("density")
-    ax.set_title(f"dynamic start, sets {'+'.join(sets)}; {meta['card']}", fontsize=8)
+    ax.set_ylabel("density (of problems that started)")
+    variant = meta.get("meta", {}).get("variant") or "dynamic"
+    ax.set_title(f"{variant} start, sets {'+'.join(sets)}; {meta['card']}", fontsize=8)
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(args.out, dpi=120)
-    summary = {k: {"n": len(v), "mean": float(np.mean(v)), "min": int(min(v)), "max": int(max(v))} for k, v in steps.items()}
+    summary = {k: {"n": len(v), "never_started": sum(s == 0 for s in v), "mean": float(np.mean(v)),
+                   "min": int(min(v)), "max": int(max(v))} for k, v in steps.items()}
     print(json.dumps(summary))
     return 0
 
