@@ -191,6 +191,10 @@ class GuidanceConfig:
         """Absolute detector threshold at smoothed uniformity u_ema (U units)."""
         return self.epsilon_rel * (u_ema if self.epsilon_scale == "ema" else self.K)
 
+    def above_floor(self, u_ema):
+        """Is u_ema at or above the detector's uniformity floor min_uniformity_rel * K (array or float)."""
+        return u_ema >= self.min_uniformity_rel * self.K
+
 
 @struct.dataclass
 class DetectorState:
@@ -379,7 +383,7 @@ class _Chain:
             return t <= int(cfg.start)
         ok = (t <= self.T - cfg.min_detect_steps) & (delta < cfg.threshold(u_ema))
         if cfg.min_uniformity_rel > 0:
-            ok = ok & (u_ema >= cfg.min_uniformity_rel * cfg.K)
+            ok = ok & cfg.above_floor(u_ema)
         if cfg.min_start_step > 0:
             ok = ok | (t <= cfg.min_start_step)
         return ok
@@ -590,7 +594,7 @@ def sample_chain_soft(
             p = jax.nn.sigmoid((eps_abs - d) / (cfg.soft_tau_rel * eps_abs))
             p = jnp.where(t <= T - cfg.min_detect_steps, p, 0.0)
             if cfg.min_uniformity_rel > 0:  # a hard gate: U~ below the floor never starts guidance
-                p = jnp.where(u_ema >= cfg.min_uniformity_rel * cfg.K, p, 0.0)
+                p = jnp.where(cfg.above_floor(u_ema), p, 0.0)
             if cfg.min_start_step > 0:
                 p = jnp.where(t <= cfg.min_start_step, 1.0, p)
         else:
@@ -651,7 +655,7 @@ def replay_start(u_from_T, cfg: GuidanceConfig, T: int) -> int:
         t = T - n
         ema = cfg.gamma * ema_prev + (1.0 - cfg.gamma) * u_t
         flat = t <= T - cfg.min_detect_steps and abs(ema - ema_prev) < cfg.threshold(ema)
-        if (flat and ema >= cfg.min_uniformity_rel * cfg.K) or t <= cfg.min_start_step:
+        if (flat and cfg.above_floor(ema)) or t <= cfg.min_start_step:
             return t
         ema_prev = ema
     return 0
