@@ -57,6 +57,8 @@ class EvaluateConfig:
       testsets_dir: folder of the named sets (`<name>.h5`).
       time_limit: seconds; no new chunk starts once the next one would end after it (None: no limit).
       k, start, on, mode, w, lam: guidance settings (mode "off" = no guidance, i.e. start "off").
+      step_space: the guidance step's space, "radians" (default) or "model" (`GuidanceConfig.step_space`;
+        ignored with a variant, whose name says it).
       variant: a named planner variant instead of start / on / mode (`planner.variant_config`, e.g.
         "dynamic+rad", "fixed:32+gclip:1", "dynamic%norm"); w and lam still apply. None: not used.
       model_dir: model directory (None: the planner's default).
@@ -84,6 +86,7 @@ class EvaluateConfig:
     save_trajectories: bool = False
     dt: float = metrics_lib.DT
     variant: str | None = None
+    step_space: str = "radians"
 
     def guidance_config(self):
         """The planner's GuidanceConfig for k / start / on / mode (or the named variant, with w and lam)."""
@@ -94,7 +97,8 @@ class EvaluateConfig:
         start, mode = self.start, self.mode
         if mode == "off":
             start, mode = "off", "sum"
-        return guidance.GuidanceConfig(K=self.k, start=start, on=self.on, mode=mode, w=self.w, lam=self.lam)
+        return guidance.GuidanceConfig(K=self.k, start=start, on=self.on, mode=mode, w=self.w, lam=self.lam,
+                                       step_space=self.step_space)
 
     def planner_config(self):
         """planner.PlannerConfig with this run's guidance settings."""

@@ -27,11 +27,15 @@ One step of the chain at step t (Algorithm 1 order):
 Joint-space normalisation. The model may live in a normalised space x (e.g. [-1, 1] per
 joint) while costs take radians: the sampler calls `cost_fn(unnormalize(x0_hat))` and takes
 the gradient with respect to the model-space x0_hat, so the chain rule of `unnormalize`
-(a per-joint scale (hi - lo) / 2 for the affine map) is part of g. The step size w is thus
-in model-space units, as in a model trained on normalised data (`step_space="model"`, default).
-With `step_space="radians"` the step moves the radian trajectory by w dJ/dq, as the update line
-reads for a model in raw joint angles (EDMP's): g is divided by the square of unnormalize's slope,
-so for a joint of half-range 2.9 rad the step is 8.4x smaller than the model-space one.
+(a per-joint scale (hi - lo) / 2 for the affine map) is part of g. With `step_space="radians"`
+(the default) the step moves the radian trajectory by w dJ/dq, as the update line reads for a
+model in raw joint angles (EDMP's, whose w the paper's settings are for): g is divided by the
+square of unnormalize's slope, so for a joint of half-range 2.9 rad the step is 8.4x smaller than
+the model-space one. `step_space="model"` takes w in model-space units (tau_t -= w dJ/dx), the
+reading of the update line for a model trained on normalised data; it was the default until
+session 14, when at K = 500 on v2 Both it solved 80.0% of 365 problems against 94.8% unguided
+(dresser 42.9 against 89.1%), while the radian step was within noise of the unguided chain
+(94.5 against 96.6% of 238; `experiments/results/ablate_h100_s14_v2_20261222/`).
 
 Loop structure. `sample_chain` runs two loops: `detect_start`, a `lax.while_loop` over a
 `DetectorState` that runs the unguided chain from T down until the detector fires (or
@@ -109,8 +113,8 @@ class GuidanceConfig:
         of a configuration the robot cannot take (session 7, H100: on="xt" solved 13 of 48 Both
         problems, none of 27 tabletop ones, every failure outside the joint limits).
       grad_clip: per-sample max norm of g in model space; 0 disables (static).
-      step_space: "model" (default: tau_t -= w dJ/dx in the model's normalised space) or "radians"
-        (the update moves the trajectory in radians by w dJ/dq; see the module notes) (static).
+      step_space: "radians" (default: the update moves the trajectory in radians by w dJ/dq) or
+        "model" (tau_t -= w dJ/dx in the model's normalised space); see the module notes (static).
       min_detect_steps: the detector may fire only at t <= T - min_detect_steps (static;
         default 1: never at the very first step t = T, where |U~_T - U~_{T+1}| =
         (1-gamma) U_T is an artefact of U~_{T+1} = 0).
@@ -152,7 +156,7 @@ class GuidanceConfig:
     clip_hi: float = struct.field(pytree_node=False, default=1.0)
     clip_xt: bool = struct.field(pytree_node=False, default=False)
     grad_clip: float = struct.field(pytree_node=False, default=0.0)
-    step_space: str = struct.field(pytree_node=False, default="model")
+    step_space: str = struct.field(pytree_node=False, default="radians")
     min_detect_steps: int = struct.field(pytree_node=False, default=1)
     min_uniformity_rel: float = struct.field(pytree_node=False, default=0.0)
     min_start_step: int = struct.field(pytree_node=False, default=0)
@@ -673,6 +677,11 @@ def variant(name: str, K: int = 500) -> GuidanceConfig:
     `step_space="radians"`), "peak:X" (the dynamic detector fires only once U~_t >= X K:
     `min_uniformity_rel=X`, a flat point that is a peak, not the one-hot warm-up). E.g. "dynamic+clip",
     "fixed:64+gclip:1", "xt+xtclip", "dynamic+rad", "dynamic+rad+peak:0.05".
+
+    The names keep the meaning they had when the committed evaluation folders were named by them: the
+    step is in model space (`step_space="model"`) unless "+rad" is given, although GuidanceConfig's
+    default is the radian step since session 14. So "dynamic+rad" is the default planner and "dynamic"
+    the model-space reading of every folder named `dynamic`.
     """
     base, *mods = name.split("+")
     if base == "dynamic":
@@ -690,6 +699,7 @@ def variant(name: str, K: int = 500) -> GuidanceConfig:
     else:
         raise ValueError(f"unknown guidance variant {base!r} in {name!r} (dynamic, off, fixed:S, xt, xt:S, "
                          "ensemble, single:I)")
+    cfg = cfg.replace(step_space="model")  # the names' reading (docstring); "+rad" below for radians
     for m in mods:
         if m == "clip":
             cfg = cfg.replace(clip_x0=True)

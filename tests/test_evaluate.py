@@ -479,6 +479,7 @@ def test_cli_variant_names_the_planner_config(specs, tmp_path, monkeypatch):
         def __init__(self, model_dir=None, cfg=None, **kw):
             super().__init__()
             self.schedule = type("S", (), {"T": 256})()
+            self.cfg = cfg  # evaluate() reads the guidance step's space from planner.cfg
             seen.append(cfg)
 
     monkeypatch.setattr(planner, "Planner", CliFake)
@@ -490,6 +491,16 @@ def test_cli_variant_names_the_planner_config(specs, tmp_path, monkeypatch):
     assert meta["variant"] == "fixed:32+rad%norm"
     assert cli.main(base + ["--out", str(tmp_path / "d")]) == 0  # no --variant: meta has none, as before
     assert "variant" not in json.loads((tmp_path / "d" / "summary.json").read_text())["meta"]
+    # the default step is in radians (session 14) and the folder says so; --step-space model is the old reading,
+    # whose folders carry no step_space (the committed ones resume)
+    assert seen[-1].guidance.step_space == "radians"
+    assert json.loads((tmp_path / "d" / "run.json").read_text())["meta"]["step_space"] == "radians"
+    assert cli.main(base + ["--out", str(tmp_path / "m"), "--step-space", "model"]) == 0
+    assert seen[-1].guidance.step_space == "model"
+    assert "step_space" not in json.loads((tmp_path / "m" / "run.json").read_text())["meta"]
+    assert cli.main(base + ["--out", str(tmp_path / "d"), "--step-space", "model"]) == cli.EXIT_BAD_INPUT  # no resume
+    assert cli.main(base + ["--out", str(tmp_path / "z"), "--variant", "dynamic", "--step-space", "model"]) \
+        == cli.EXIT_BAD_INPUT
     assert cli.main(base + ["--out", str(tmp_path / "x"), "--variant", "dynamic%nrm"]) == cli.EXIT_BAD_INPUT
     assert cli.main(base + ["--out", str(tmp_path / "y"), "--variant", "dynamic", "--mode", "off"]) == cli.EXIT_BAD_INPUT
 

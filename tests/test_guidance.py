@@ -522,15 +522,26 @@ def test_step_space_radians_moves_the_radian_trajectory_by_w_dJ_dq():
         G.GuidanceConfig(step_space="rad")
 
 
+def test_default_step_is_radians_and_variant_names_keep_the_model_space_reading():
+    """Session 14 made the radian step the default; the variant names of the committed folders keep
+    their reading: "dynamic" (and every base without "+rad") is the model-space step."""
+    assert G.GuidanceConfig().step_space == "radians"
+    for name in ("dynamic", "off", "fixed:32", "xt+xtclip", "ensemble", "dynamic+peak:0.05"):
+        assert G.variant(name, K=8).step_space == "model", name
+    assert G.variant("dynamic+rad", K=8) == G.GuidanceConfig(K=8)
+    assert G.variant("dynamic", K=8) == G.GuidanceConfig(K=8, step_space="model")
+
+
 def test_named_variants():
-    V = G.variant
-    assert V("dynamic", K=8) == G.GuidanceConfig(K=8)
+    V, M = G.variant, "model"  # the names' step space (see test_default_step_is_radians_...)
+    assert V("dynamic", K=8) == G.GuidanceConfig(K=8, step_space=M)
     assert V("off", K=8).start == "off"
-    assert V("fixed:64", K=8) == G.GuidanceConfig(K=8, start=64)
-    assert V("xt:128", K=8) == G.GuidanceConfig(K=8, on="xt", start=128)
-    assert V("xt+xtclip", K=8) == G.GuidanceConfig(K=8, on="xt", clip_xt=True)
+    assert V("fixed:64", K=8) == G.GuidanceConfig(K=8, start=64, step_space=M)
+    assert V("xt:128", K=8) == G.GuidanceConfig(K=8, on="xt", start=128, step_space=M)
+    assert V("xt+xtclip", K=8) == G.GuidanceConfig(K=8, on="xt", clip_xt=True, step_space=M)
     assert V("ensemble", K=24).mode == "ensemble" and V("single:3", K=8).mode == "single:3"
-    assert V("fixed:32+clip+gclip:1.5", K=8) == G.GuidanceConfig(K=8, start=32, clip_x0=True, grad_clip=1.5)
+    assert V("fixed:32+clip+gclip:1.5", K=8) == G.GuidanceConfig(K=8, start=32, clip_x0=True, grad_clip=1.5,
+                                                                  step_space=M)
     for bad in ("dynamc", "fixed:x", "dynamic+clipp"):
         with pytest.raises(ValueError, match="variant"):
             V(bad)

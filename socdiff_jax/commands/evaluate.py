@@ -58,6 +58,9 @@ def register(parser) -> None:
     parser.add_argument("--variant", default=None, metavar="NAME",
                         help="a named planner variant instead of --start/--on/--mode, e.g. dynamic+rad, "
                              "fixed:32+gclip:1, dynamic%%norm (planner.variant_config; --w and --lam still apply)")
+    parser.add_argument("--step-space", choices=("radians", "model"), default=None,
+                        help="the guidance step's space: radians (default: the trajectory moves by w dJ/dq) or model "
+                             "(w in the model's normalised units, the default before session 14)")
     parser.add_argument("--w", type=float, default=0.1, help="guidance scale (default 0.1)")
     parser.add_argument("--lam", type=float, default=0.1, help="softmax temperature (default 0.1)")
     parser.add_argument("--model", default=None, help="model directory (default: the shipped model)")
@@ -103,9 +106,10 @@ def run(args) -> int:
                             time_limit=args.time_limit, k=args.k, start=args.start, on=args.on, mode=args.mode,
                             w=args.w, lam=args.lam,
                             model_dir=args.model, seed=args.seed, use_goal_q=args.goal_q,
-                            save_trajectories=args.save_trajectories, variant=args.variant)
-    if args.variant is not None and (args.start, args.on, args.mode) != ("dynamic", "x0", "sum"):
-        raise cli.InputError("--variant names the whole guidance setting: leave out --start/--on/--mode")
+                            save_trajectories=args.save_trajectories, variant=args.variant,
+                            **({} if args.step_space is None else {"step_space": args.step_space}))
+    if args.variant is not None and (args.start, args.on, args.mode, args.step_space) != ("dynamic", "x0", "sum", None):
+        raise cli.InputError("--variant names the whole guidance setting: leave out --start/--on/--mode/--step-space")
     path = cfg.set_path()
     problems = ev.load_problems(path, cfg.n, use_goal_q=cfg.use_goal_q, select=cfg.select)
     if not problems:

@@ -41,6 +41,9 @@ def register(parser) -> None:
     parser.add_argument("--variant", default=None, metavar="NAME",
                         help="a named planner variant instead of --start/--on, e.g. dynamic+rad, fixed:32+gclip:1, "
                              "dynamic%%norm (planner.variant_config; --w and --lam still apply)")
+    parser.add_argument("--step-space", choices=("radians", "model"), default=None,
+                        help="the guidance step's space: radians (default: the trajectory moves by w dJ/dq) or model "
+                             "(w in the model's normalised units, the default before session 14)")
     parser.add_argument("--w", type=float, default=0.1, help="guidance scale (default 0.1)")
     parser.add_argument("--lam", type=float, default=0.1, help="softmax temperature (default 0.1)")
     parser.add_argument("--model", default=None, help="model directory (default: the shipped model)")
@@ -136,11 +139,12 @@ def run(args) -> int:
     _check_options(args, cli)
     spec = io.load_problem(args.problem)
     if args.variant is None:
+        gkw = {} if args.step_space is None else {"step_space": args.step_space}
         pcfg = planner.PlannerConfig(guidance=guidance.GuidanceConfig(K=args.k, w=args.w, lam=args.lam,
-                                                                      start=args.start, on=args.on))
+                                                                      start=args.start, on=args.on, **gkw))
     else:
-        if (args.start, args.on) != ("dynamic", "x0"):
-            raise cli.InputError("--variant names the whole guidance setting: leave out --start/--on")
+        if (args.start, args.on, args.step_space) != ("dynamic", "x0", None):
+            raise cli.InputError("--variant names the whole guidance setting: leave out --start/--on/--step-space")
         try:
             pcfg = planner.variant_config(args.variant, K=args.k, w=args.w, lam=args.lam)
         except ValueError as exc:
@@ -171,6 +175,7 @@ def run(args) -> int:
             args.out, r.trajectory, planner="socdiff_jax", success=bool(r.success), index=r.index,
             cost=float(r.costs[r.index]) if np.isfinite(r.costs[r.index]) else None, start_step=r.start_step,
             num_checked=r.num_checked, seed=args.seed, k=args.k, guidance_start=str(args.start), on=args.on,
+            step_space=pcfg.guidance.step_space, variant=args.variant,
             timings=r.timings, problem=str(args.problem))
     except OSError as exc:
         raise cli.InputError(f"--out: cannot write {args.out} ({exc})") from None

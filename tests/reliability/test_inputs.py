@@ -232,13 +232,24 @@ def test_plan_bad_variant_exits_3(tmp_path, problem_dict, tiny_model_dir):
     _assert_bad_input(*run_cli(base + ["--variant", "dynamic%nrm"]), "--variant", "unknown cost variant")
     _assert_bad_input(*run_cli(base + ["--variant", "dynamc"]), "--variant")
     _assert_bad_input(*run_cli(base + ["--variant", "dynamic+rad", "--on", "xt"]), "--variant", "--start/--on")
+    _assert_bad_input(*run_cli(base + ["--variant", "dynamic", "--step-space", "model"]), "--variant", "--step-space")
     assert not (tmp_path / "o.json").exists()
 
 
 def test_plan_with_a_variant_writes_its_trajectory(tmp_path, problem_dict, tiny_model_dir):
     (rc, out, err), written = _plan(tmp_path, problem_dict, tiny_model_dir, "--variant", "fixed:3+rad%norm")
     assert rc in (cli.EXIT_OK, 1), (rc, out, err)  # 1: planned, but no candidate passed the check
-    assert json.loads(written.read_text())["format"] == "socdiff.trajectory/1"
+    d = json.loads(written.read_text())
+    assert d["format"] == "socdiff.trajectory/1"
+    assert (d["variant"], d["step_space"]) == ("fixed:3+rad%norm", "radians")
+
+
+def test_plan_step_space_is_radians_unless_asked_and_the_file_says_which(tmp_path, problem_dict, tiny_model_dir):
+    (rc, out, err), written = _plan(tmp_path, problem_dict, tiny_model_dir, "--step-space", "model")
+    assert rc in (cli.EXIT_OK, 1), (rc, out, err)
+    assert json.loads(written.read_text())["step_space"] == "model"
+    (rc, out, err), written = _plan(tmp_path, problem_dict, tiny_model_dir)
+    assert json.loads(written.read_text())["step_space"] == "radians"
 
 
 def test_too_many_obstacles_for_the_planner_exits_3(tmp_path, problem_dict, tiny_model_dir):
