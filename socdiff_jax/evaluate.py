@@ -1,7 +1,8 @@
 """Evaluate a planner on a problem set: chunked, resumable, M-pi-nets' metrics and both success criteria.
 
 Layout of an evaluation folder `out_dir`:
-  run.json            what the run is (chunk size, planner settings); a resume must match it; and "calls", one
+  run.json            what the run is (chunk size, meta settings, and "planner": every field of the planner's
+                      config, flattened by `config_record`); a resume must match it; and "calls", one
                       entry per call that planned into the folder: date, machine, card, device, commit;
   results_XXXX.jsonl  one JSON object per problem of chunk XXXX (problems [XXXX*P, (XXXX+1)*P)),
                       written to a temporary file and os.replace'd: a chunk file is whole or absent;
@@ -570,6 +571,57 @@ def pack_results(out_dir) -> dict:
 _UNCOMPARED_META = ("set_file",)
 
 
+#: Planner settings a resume need not match: they change how the work runs, not what it computes (sharding
+#: over devices, the obstacle padding bucket, the time-table shortcut, the cost kernel, the loop unroll; each is
+#: tested to give the same plans), and the guidance K, which the run's meta already carries.
+_UNCOMPARED_PLANNER = ("shard_problems", "obstacle_bucket", "time_table", "costs.kernel",
+                       "guidance.steps_per_iteration")
+
+
+def config_record(cfg: Any, prefix: str = "") -> dict[str, Any]:
+    """A configuration as flat JSON-ready fields: {"guidance.w": 0.1, "costs.guides.0.gid": ..., ...}.
+
+    Dataclasses (flax structs included) and named tuples are walked field by field, other tuples and lists
+    element by element unless all their items are plain values (then one list); arrays become lists; any other
+    object its repr. run.json stores the planner's record under "planner", so that a resume is checked on every
+    setting, not only on those its meta names (`_run_manifest_locked`)."""
+    out: dict[str, Any] = {}
+    plain = (bool, int, float, str, type(None), np.bool_, np.integer, np.floating)
+    if dataclasses.is_dataclass(cfg) and not isinstance(cfg, type):
+        items = [(f.name, getattr(cfg, f.name)) for f in dataclasses.fields(cfg)]
+    elif isinstance(cfg, tuple) and hasattr(cfg, "_fields"):
+        items = list(zip(cfg._fields, cfg))
+    elif isinstance(cfg, (list, tuple)) and not all(isinstance(v, plain) for v in cfg):
+        items = [(str(i), v) for i, v in enumerate(cfg)]
+    else:
+        if isinstance(cfg, (list, tuple, plain)):
+            value = cfg
+        elif hasattr(cfg, "shape") and hasattr(cfg, "dtype"):  # numpy or jax array
+            value = np.asarray(cfg).tolist()
+        else:
+            value = repr(cfg)
+        return {prefix.rstrip("."): _jsonable(value)}
+    for name, v in items:
+        out.update(config_record(v, f"{prefix}{name}."))
+    return out
+
+
+def _planner_record(planner) -> dict[str, Any] | None:
+    """config_record of planner.cfg (JSON round-tripped, so it compares equal to a stored one), or None for a
+    planner without a dataclass cfg (a duck-typed planner: its resume is checked on meta alone)."""
+    cfg = getattr(planner, "cfg", None)
+    if cfg is None or not dataclasses.is_dataclass(cfg):
+        return None
+    rec = {k: v for k, v in config_record(cfg).items() if k not in _UNCOMPARED_PLANNER}
+    return json.loads(json.dumps(rec))
+
+
+def _planner_differences(have: dict, want: dict) -> list[str]:
+    """The fields stored in both records whose values differ ("name: stored -> now"). A field only one side
+    has is not compared: folders written before the record existed, or before a field was added, still resume."""
+    return [f"{k}: {have[k]!r} -> {want[k]!r}" for k in sorted(set(have) & set(want)) if have[k] != want[k]]
+
+
 #: The `device_info` fields each call appends to run.json's "calls" (which machine planned into the folder).
 _CALL_FIELDS = ("date", "machine", "card", "device", "commit")
 
@@ -586,15 +638,17 @@ def _folder_lock(out_dir: pathlib.Path):
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
-def _run_manifest(out_dir: pathlib.Path, chunk: int, meta: dict, resume: bool) -> None:
-    """Check a resume against run.json's chunk and meta, then write run.json with this call added to its "calls"
-    (not compared: a folder may be resumed on another machine). Workers sharing a folder hold a lock on it while
-    they read and rewrite run.json, so every worker's entry survives."""
+def _run_manifest(out_dir: pathlib.Path, chunk: int, meta: dict, resume: bool,
+                  planner_record: dict | None = None) -> None:
+    """Check a resume against run.json's chunk, meta and planner record, then write run.json with this call added
+    to its "calls" (not compared: a folder may be resumed on another machine). Workers sharing a folder hold a lock
+    on it while they read and rewrite run.json, so every worker's entry survives."""
     with _folder_lock(out_dir):
-        _run_manifest_locked(out_dir, chunk, meta, resume)
+        _run_manifest_locked(out_dir, chunk, meta, resume, planner_record)
 
 
-def _run_manifest_locked(out_dir: pathlib.Path, chunk: int, meta: dict, resume: bool) -> None:
+def _run_manifest_locked(out_dir: pathlib.Path, chunk: int, meta: dict, resume: bool,
+                         planner_record: dict | None = None) -> None:
     path = out_dir / "run.json"
     want = {"format": RUN_FORMAT, "chunk": chunk,
             "meta": _jsonable({k: v for k, v in meta.items() if k not in _UNCOMPARED_META})}
@@ -608,6 +662,17 @@ def _run_manifest_locked(out_dir: pathlib.Path, chunk: int, meta: dict, resume: 
             raise ValueError(
                 f"{path}: this folder holds a run with chunk={have.get('chunk')} and settings {have.get('meta')}; "
                 f"resuming it with chunk={chunk} and {want['meta']} would mix runs: use another --out or no resume")
+        stored = (have or {}).get("planner")
+        if isinstance(stored, dict) and planner_record is not None:
+            diff = _planner_differences(stored, planner_record)
+            if diff:
+                raise ValueError(f"{path}: this folder holds a run of another planner setting ({'; '.join(diff)}); "
+                                 "resuming it would mix runs: use another --out or no resume")
+    if planner_record is not None:
+        # keep fields an older call stored that this planner no longer has (a later call still compares them)
+        want["planner"] = {**((have or {}).get("planner") or {}), **planner_record}
+    elif have is not None and isinstance(have.get("planner"), dict):
+        want["planner"] = have["planner"]
     info = device_info()
     want["calls"] = list((have or {}).get("calls", [])) + [{k: info[k] for k in _CALL_FIELDS}]
     _atomic_write_text(path, json.dumps(want, indent=1) + "\n")
@@ -769,7 +834,7 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
     step_space = getattr(getattr(getattr(planner, "cfg", None), "guidance", None), "step_space", "model")
     if step_space != "model":
         meta.setdefault("step_space", step_space)
-    _run_manifest(out_dir, chunk, meta, resume)
+    _run_manifest(out_dir, chunk, meta, resume, _planner_record(planner))
     N = len(problems)
     digests = [problem_digest(s) for s in problems]
     n_chunks = (N + chunk - 1) // chunk

@@ -362,6 +362,80 @@ def test_radian_step_is_kept_in_meta_and_never_resumes_a_model_space_folder(spec
     assert json.loads((tmp_path / "r" / "run.json").read_text())["meta"]["step_space"] == "radians"
 
 
+def test_config_record_flattens_nested_configs_by_hand():
+    import dataclasses
+    from typing import NamedTuple
+
+    class Pair(NamedTuple):
+        a: float
+        b: tuple
+
+    @dataclasses.dataclass(frozen=True)
+    class Inner:
+        x: int = 3
+        arr: np.ndarray = dataclasses.field(default_factory=lambda: np.array([[1.0, 2.0]]))
+
+    @dataclasses.dataclass(frozen=True)
+    class Outer:
+        inner: Inner = dataclasses.field(default_factory=Inner)
+        pairs: tuple = (Pair(0.5, (1, 2)), Pair(1.5, ()))
+        name: str = "n"
+        weights: tuple = (1.0, 2.0)
+        other: object = frozenset()
+
+    assert ev.config_record(Outer()) == {
+        "inner.x": 3, "inner.arr": [[1.0, 2.0]], "pairs.0.a": 0.5, "pairs.0.b": [1, 2], "pairs.1.a": 1.5,
+        "pairs.1.b": [], "name": "n", "weights": [1.0, 2.0], "other": "frozenset()"}
+
+
+def test_resume_is_checked_on_every_planner_setting(specs, tmp_path):
+    """run.json keeps the planner's whole config ("planner"): a resume with another guidance setting than the
+    folder's is refused even where meta does not name it; execution-only fields may differ; a folder written
+    before the record existed resumes and gains it."""
+    import types
+
+    from socdiff_jax import guidance, planner
+
+    def fake(**kw):
+        f = FakePlanner()
+        f.cfg = planner.PlannerConfig(guidance=guidance.GuidanceConfig(K=4, grad_clip=kw.pop("grad_clip", 0.0)),
+                                      **kw)
+        return f
+
+    def run(p, **kw):
+        return ev.evaluate(specs[:2], p, jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, meta={"k": 4},
+                           **kw)
+
+    run(fake())
+    stored = json.loads((tmp_path / "run.json").read_text())["planner"]
+    assert stored["guidance.grad_clip"] == 0.0 and stored["guidance.step_space"] == "radians"
+    assert stored["costs.guides.0.guide_id"] == planner.PlannerConfig().costs.guides[0].guide_id
+    assert "obstacle_bucket" not in stored and "costs.kernel" not in stored
+    with pytest.raises(ValueError, match=r"guidance\.grad_clip: 0\.0 -> 1\.0"):
+        run(fake(grad_clip=1.0))
+    with pytest.raises(ValueError, match=r"max_checks: 0 -> 5"):
+        run(fake(max_checks=5))
+    assert run(fake(obstacle_bucket=48, shard_problems=False, time_table=False))["complete"]  # how, not what
+    assert run(fake(grad_clip=1.0), resume=False)["complete"]
+    # a folder from before the record: its run.json has no "planner"; it resumes and then records one
+    path = tmp_path / "run.json"
+    old = json.loads(path.read_text())
+    del old["planner"]
+    path.write_text(json.dumps(old))
+    assert run(fake(grad_clip=0.5))["complete"]
+    assert json.loads(path.read_text())["planner"]["guidance.grad_clip"] == 0.5
+    with pytest.raises(ValueError, match="mix runs"):
+        run(fake(grad_clip=0.0))
+    # a field the stored record lacks (added to the config later) is not compared
+    old = json.loads(path.read_text())
+    del old["planner"]["guidance.grad_clip"]
+    path.write_text(json.dumps(old))
+    assert run(fake(grad_clip=0.0))["complete"]
+    duck = FakePlanner()  # a cfg that is no dataclass: checked on meta alone (step_space from its guidance)
+    duck.cfg = types.SimpleNamespace(guidance=guidance.GuidanceConfig(grad_clip=7.0))
+    assert run(duck)["complete"]
+
+
 @pytest.mark.parametrize("planner_cls", [FakePlanner, PipelinedFake])  # plain and launch/finish paths
 def test_planner_errors_are_recorded_per_problem(specs, tmp_path, planner_cls):
     with pytest.warns(UserWarning, match="plan_batch failed on chunk 0"):
