@@ -250,11 +250,20 @@ def _steps(runs: dict, prefix: str) -> list[int]:
 def table1_rows(runs: dict) -> list[Row]:
     """Methods of Table 1 that we run: ours, EDMP-style, MPD-style (each S found), unguided, OMPL planners."""
     none3 = (None, None, None)
-    rows = [Row("Ours: dynamic start, guidance on x̂0", "dynamic", "Ours", PAPER_TABLE1["Ours"]),
+    # Two readings of the paper's update line (guidance.py's notes): the step in model space (`dynamic`, the
+    # default until session 14, the reading of every ablation of Tables 2 and 3) and in radians (`dynamic+rad`,
+    # the default since).
+    rows = [Row("Ours: dynamic start, guidance on x̂0 (step in model space)", "dynamic", "Ours", PAPER_TABLE1["Ours"]),
+            Row("Ours, step in radians (the default since session 14)", "dynamic+rad", None, none3),
             Row("EDMP-style ensemble of guides", "ensemble", "EDMP", PAPER_TABLE1["EDMP"])]
+    if any(v == "ensemble+rad" for v, _ in runs):  # the baseline under the default (radian) step, where run
+        rows.append(Row("EDMP-style ensemble of guides, step in radians", "ensemble+rad", None, none3))
     xt_steps = _steps(runs, "xt:")
     rows += [Row(f"MPD-style: guidance on x_t from fixed step {s}", f"xt:{s}", None, none3) for s in xt_steps] or [
         Row("MPD-style: guidance on x_t from a fixed step", "xt:S", None, none3)]
+    xt_rad = sorted({int(v[3:-4]) for v, _ in runs if v.startswith("xt:") and v.endswith("+rad") and v[3:-4].isdigit()})
+    rows += [Row(f"MPD-style: guidance on x_t from fixed step {s}, step in radians", f"xt:{s}+rad", None, none3)
+             for s in xt_rad]
     rows.append(Row("Unguided diffusion", "off", None, none3))
     rows.append(Row("CHOMP on our J (joint space, experiments/chomp_baseline.py)", "chomp", "CHOMP", PAPER_TABLE1["CHOMP"]))
     found = sorted({v for v, _ in runs if v.startswith("ompl:")},

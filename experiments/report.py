@@ -266,6 +266,21 @@ def speed_section() -> list[str]:
             if k.endswith("_error"):
                 out.append(f"| MJX mesh check, {m['K']} x {m['H']}, `{k[:-len('_error')]}` | failed: {v[:120]} | "
                            f"{d['machine'].replace('gpu: ', '')} | `{p.name}` |")
+    for p in sorted(BENCH.glob("throughput_*_2026*.json")):  # benchmarks/eval_throughput.py: n processes on one GPU
+        d = _load(p)
+        for folder, f in d.get("folders", {}).items():
+            g = f.get("by_workers", {})
+            cards = sorted({str(c.get("card")) for c in f.get("calls", [])})
+            for n, r in sorted(g.items(), key=lambda kv: int(kv[0])):
+                if n == "1" or "steady_ratio_to_1" not in r:
+                    continue
+                one = g["1"]
+                out.append(f"| evaluation throughput, {n} processes sharing the GPU against 1, K={f['meta'].get('k')}, "
+                           f"`{f['meta'].get('variant')}` on {f['meta'].get('set')}, bucket {f['meta'].get('obstacle_bucket')}: "
+                           f"problems/s (mean plan s, chain s) | {r['steady_problems_per_s']:.2f} against "
+                           f"{one['steady_problems_per_s']:.2f} ({r['steady_ratio_to_1']:.2f}x; {r['mean_s']['total']:.3f} s, "
+                           f"{r['mean_s']['chain']:.3f} s against {one['mean_s']['total']:.3f} s, {one['mean_s']['chain']:.3f} s) "
+                           f"over {r['records']} and {one['records']} plans | {', '.join(cards)} | `{p.name}` |")
     p = BENCH / "plan_smoke_h100_first_model.json"
     if p.is_file():
         d = _load(p)
@@ -326,8 +341,11 @@ def tables_section() -> list[str]:
             + ["Our cells use subsets (n per cell) of our regenerated sets, not the paper's problems; CHOMP and "
                "the OMPL planners ran on one CPU core.", ""]
             + ([f"The same tables on the v2 sets (1,800 problems each in M-pi-nets' mix): "
-                f"`{(RES / 'tables_v2' / 'tables.md').relative_to(ROOT)}`. Its Table 2 (fixed guidance start "
-                "steps against dynamic, v2 Both, each variant paired with dynamic on the same problems):", ""]
+                f"`{(RES / 'tables_v2' / 'tables.md').relative_to(ROOT)}`. Its Table 1 (a variant's cell adds its "
+                "pairing with `dynamic` on the same problems):", ""]
+               + (_table_under(RES / "tables_v2" / "tables.md", "## Table 1") or ("", []))[1]
+               + ["Its Table 2 (fixed guidance start steps against dynamic, v2 Both, each variant paired with "
+                  "dynamic on the same problems):", ""]
                + (_table_under(RES / "tables_v2" / "tables.md", "## Table 2") or ("", []))[1]
                if (RES / "tables_v2" / "tables.md").is_file() else []))
 

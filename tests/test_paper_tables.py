@@ -49,7 +49,7 @@ def _row(md: str, table: str, method: str) -> list[str]:
 
 
 T1, T2, T3 = "Table 1", "Table 2", "Table 3"
-OURS, EDMP = "Ours: dynamic start, guidance on x̂0", "EDMP-style ensemble of guides"
+OURS, EDMP = "Ours: dynamic start, guidance on x̂0 (step in model space)", "EDMP-style ensemble of guides"
 
 
 @pytest.fixture()
@@ -137,6 +137,7 @@ def test_paper_columns_hold_the_papers_numbers(tree):
     assert _row(md, T1, OURS)[5:] == ["Ours", "94.22", "96.88", "96.66"]
     assert _row(md, T1, EDMP)[5:] == ["EDMP", "75.93", "85.06", "86.13"]
     assert _row(md, T1, "Unguided diffusion")[5:] == ["-", "-", "-", "-"]
+    assert _row(md, T1, "Ours, step in radians (the default since session 14)")[2:] == ["not run"] * 3 + ["-"] * 4
     assert _row(md, T2, "fixed start step 32")[5:] == ["Start Step 32", "-", "90.88", "-"]
     assert _row(md, T2, "fixed start step 256")[5:] == ["Start Step 256", "-", "96.22", "-"]
     assert _row(md, T3, "guidance on x_t (dynamic start)")[6:] == ["89.44", "91.44", "91.94"]
@@ -174,16 +175,16 @@ def test_transcription_matches_paper_latex():
 
 def test_a_variant_is_read_against_dynamic_on_the_same_problems(tmp_path):
     """fixed:64 scored 3 problems, dynamic 5 (the same model); the cell adds both on the 3 shared digests.
-    A variant in no table (dynamic+rad) is listed under 'Other runs' with the same pairing."""
+    A variant in no table (dynamic+clip) is listed under 'Other runs' with the same pairing."""
     T, F = True, False
     root = tmp_path / "ev"
     _write_summary(root / "dynamic" / "both", "both", "dynamic", [(T, T)] * 4 + [(F, F)])
     _write_summary(root / "fixed:64" / "both", "both", "fixed:64", [(F, F), (T, T), (F, F)])
-    _write_summary(root / "dynamic+rad" / "both", "both", "dynamic+rad", [(T, T), (T, T)])
+    _write_summary(root / "dynamic+clip" / "both", "both", "dynamic+clip", [(T, T), (T, T)])
     dyn = {f"d{i}": sp for i, sp in enumerate([T, T, F, T, T])}  # d2 fails under dynamic
     fix = {"d0": F, "d1": T, "d2": F}
-    rad = {"d1": T, "d2": T}
-    for v, recs in (("dynamic", dyn), ("fixed:64", fix), ("dynamic+rad", rad)):
+    clip = {"d1": T, "d2": T}
+    for v, recs in (("dynamic", dyn), ("fixed:64", fix), ("dynamic+clip", clip)):
         (root / v / "both" / "results_0000.jsonl").write_text("".join(
             json.dumps({"format": ev.RESULT_FORMAT, "index": i, "digest": d, "error": None, "success_paper": sp,
                         "success_mpinets": sp}) + "\n"
@@ -198,4 +199,24 @@ def test_a_variant_is_read_against_dynamic_on_the_same_problems(tmp_path):
     pw = [r for r in p if r["variant"] == "fixed:64"][0]["ours"]["both"]["paired_with_dynamic"]
     assert pw["n"] == 3 and pw["only_variant"] == 0 and pw["only_dynamic"] == 1
     other = md.split("## Other runs found (in no table)", 1)[1]
-    assert "`dynamic+rad`/both: 100.0% (n=2); on the same 2: 100.0 vs dynamic 50.0%" in other
+    assert "`dynamic+clip`/both: 100.0% (n=2); on the same 2: 100.0 vs dynamic 50.0%" in other
+
+
+def test_radian_step_baselines_get_their_own_rows_when_run(tree):
+    """ensemble+rad and xt:S+rad (the baselines under the default step) appear as rows only where a run exists."""
+    rc, md, _ = _run(tree)
+    assert rc == 0
+    assert "step in radians" not in _row(md, T1, EDMP)[0]
+    with pytest.raises(AssertionError):
+        _row(md, T1, "EDMP-style ensemble of guides, step in radians")
+    new = tree[1]
+    T, F = True, False
+    _write_summary(new / "ensemble+rad" / "both", "both", "ensemble+rad", [(T, T), (F, F), (T, T)])  # 2/3
+    _write_summary(new / "xt:64+rad" / "both", "both", "xt:64+rad", [(T, T), (F, F), (F, F), (F, F)])  # 1/4
+    rc, md, _ = _run(tree)
+    assert rc == 0
+    assert _row(md, T1, "EDMP-style ensemble of guides, step in radians")[1:5] == [
+        "`ensemble+rad`", "not run", "66.7% (n=3)", "not run"]
+    assert _row(md, T1, "MPD-style: guidance on x_t from fixed step 64, step in radians")[1:5] == [
+        "`xt:64+rad`", "not run", "25.0% (n=4)", "not run"]
+    assert _row(md, T1, EDMP)[2:5] == ["not run"] * 3  # the model-space row stays, unrun
