@@ -1,16 +1,12 @@
 """experiments/ablation_breakdown.py: a variant against the reference on the same problems, by family."""
-import importlib.util
 import json
-import pathlib
 
 import pytest
+import script_module  # tests/script_module.py
 
 from socdiff_jax.evaluate import RESULT_FORMAT, write_chunk
 
-SCRIPT = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "ablation_breakdown.py"
-_spec = importlib.util.spec_from_file_location("ablation_breakdown", SCRIPT)
-ab = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(ab)
+ab = script_module.load("experiments/ablation_breakdown.py")
 
 
 def _rec(i, fam, ok, *, limits=True, self_free=True, checked=1):

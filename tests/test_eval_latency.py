@@ -1,21 +1,15 @@
 """benchmarks/eval_latency.py: latency rows from an evaluation's own records, by chunk range."""
-import importlib.util
 import json
-import pathlib
 
 import numpy as np
 import pytest
+import script_module  # tests/script_module.py
 
 from socdiff_jax.evaluate import RESULT_FORMAT, write_chunk
 
-SCRIPT = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "eval_latency.py"
-
 
 def _load():
-    spec = importlib.util.spec_from_file_location("eval_latency", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return script_module.load("benchmarks/eval_latency.py")
 
 
 def _record(chunk, total, *, compiled=False, scene="tabletop", ok=True, worker=None):

@@ -1,20 +1,14 @@
 """benchmarks/eval_throughput.py: throughput of n processes sharing one GPU against one, from the records."""
-import importlib.util
 import json
-import pathlib
 
 import pytest
+import script_module  # tests/script_module.py
 
 from socdiff_jax.evaluate import RESULT_FORMAT, write_chunk
 
-SCRIPT = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "eval_throughput.py"
-
 
 def _load():
-    spec = importlib.util.spec_from_file_location("eval_throughput", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return script_module.load("benchmarks/eval_throughput.py")
 
 
 def _rec(i, total, worker=None, compiled=False):

@@ -1,14 +1,11 @@
 """experiments/figure1_start_steps.py: start-step histograms per family, never-started problems counted."""
-import importlib.util
 import json
-import pathlib
+
+import script_module  # tests/script_module.py
 
 from socdiff_jax.evaluate import RESULT_FORMAT, write_chunk
 
-SCRIPT = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "figure1_start_steps.py"
-_spec = importlib.util.spec_from_file_location("figure1_start_steps", SCRIPT)
-fig1 = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(fig1)
+fig1 = script_module.load("experiments/figure1_start_steps.py")
 
 
 def test_counts_never_started_and_draws_starts_below_150(tmp_path, capsys):

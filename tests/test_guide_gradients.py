@@ -1,9 +1,8 @@
 """experiments/guide_gradients.py: per-guide costs and gradient norms of one trajectory."""
-import importlib.util
-import pathlib
 
 import jax.numpy as jnp
 import numpy as np
+import script_module  # tests/script_module.py
 
 from socdiff_jax import costs as costs_lib
 from socdiff_jax import diffusion
@@ -11,10 +10,7 @@ from socdiff_jax.check.random_scenes import make_scene
 from socdiff_jax.robot import geometry, panda
 from socdiff_jax.robot.kinematics import load_robot
 
-SCRIPT = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "guide_gradients.py"
-_spec = importlib.util.spec_from_file_location("guide_gradients", SCRIPT)
-gg = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(gg)
+gg = script_module.load("experiments/guide_gradients.py")
 
 IDQ = np.array([1.0, 0, 0, 0])
 

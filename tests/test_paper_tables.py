@@ -4,25 +4,21 @@ input, and the paper's columns checked against the paper's LaTeX rows (so a wron
 The fake summaries are made by socdiff_jax.evaluate.summarize from hand-built per-problem records, so they
 have the real file format; the expected percentages are counted by hand from those records.
 """
-import importlib.util
 import gzip
 import json
 import os
 import pathlib
 import re
-import sys
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 import pytest
+import script_module  # tests/script_module.py
 
 from socdiff_jax import evaluate as ev
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("paper_tables", REPO / "experiments" / "paper_tables.py")
-pt = importlib.util.module_from_spec(_spec)
-sys.modules["paper_tables"] = pt  # dataclasses look their module up there
-_spec.loader.exec_module(pt)
+pt = script_module.load("experiments/paper_tables.py")
 
 
 def _write_summary(folder: pathlib.Path, set_name: str, variant, outcomes, total=None, scene="tabletop"):

@@ -1,19 +1,15 @@
 """The self-collision pair sets of the MuJoCo model (mujoco_model.SELF_PAIRS) against a sampled reference."""
-import importlib.util
-import pathlib
 
 import mujoco
 import numpy as np
 import pytest
+import script_module  # tests/script_module.py
 
 from socdiff_jax.check import mujoco_model
 from socdiff_jax.check.random_scenes import make_scene
 from socdiff_jax.robot import panda
 
-_SPEC = importlib.util.spec_from_file_location(
-    "self_collision_pairs", pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "self_collision_pairs.py")
-scp = importlib.util.module_from_spec(_SPEC)
-_SPEC.loader.exec_module(scp)
+scp = script_module.load("benchmarks/self_collision_pairs.py")
 
 
 def _pairs(self_pairs: str, scene=None) -> set[tuple[str, str]]:
