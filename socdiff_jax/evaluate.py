@@ -1105,7 +1105,9 @@ def summary_markdown(summary: dict) -> str:
         + ("" if summary.get("complete", True) else " (INCOMPLETE: rerun to resume)"),
         f"- device: {summary['device']}, card: {summary['card']}; {summary['cpu']}",
         f"- date: {summary['date']}; commit: {summary['commit']}",
-        f"- settings: {json.dumps(m, sort_keys=True)}",
+        f"- settings: {json.dumps(m, sort_keys=True)}"
+        + (f" (the variant {m['variant']!r} sets the guidance: start / on / mode here are the command's unused"
+           " defaults; run.json's \"planner\" holds every field the planner ran with)" if m.get("variant") else ""),
         ("- success paper = no env / self collision (mesh check); success M-pi-nets = that and joint limits,"
          " < 1 cm, < 15 deg, in target volume, outside negative volumes. Plan times exclude chunks that compiled"
          f" ({summary['overall']['plan_time_s']['excluded_compiling']} problems). Plan time = the planner's"

@@ -177,6 +177,16 @@ def test_aggregation_equals_hand_counts(reference_run, specs):
     assert sorted(p.name for p in out.glob("results_*.jsonl")) == ["results_0000.jsonl", "results_0001.jsonl"]
 
 
+def test_summary_says_a_variant_overrides_the_command_guidance_settings(specs, tmp_path):
+    mds = {}
+    for name, meta in (("plain", {"set": "fake", "mode": "sum"}),
+                       ("named", {"set": "fake", "mode": "sum", "variant": "ensemble+rad"})):
+        ev.evaluate(specs, FakePlanner(), jax.random.PRNGKey(0), tmp_path / name, chunk=2, progress=False, meta=meta)
+        mds[name] = (tmp_path / name / "summary.md").read_text()
+    assert "unused" not in mds["plain"]
+    assert "the variant 'ensemble+rad' sets the guidance" in mds["named"] and 'run.json\'s "planner"' in mds["named"]
+
+
 def test_short_last_chunk_is_padded_to_P(specs, tmp_path):
     planner = FakePlanner()
     s = ev.evaluate(specs, planner, jax.random.PRNGKey(0), tmp_path, chunk=3, progress=False)
