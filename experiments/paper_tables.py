@@ -243,8 +243,10 @@ def merge(groups: list[list[Run]]) -> tuple[dict, list[dict]]:
 # ----------------------------------------------------------------------------- tables
 
 
-def _steps(runs: dict, prefix: str) -> list[int]:
-    return sorted({int(v.split(":")[1]) for v, _ in runs if v.startswith(prefix) and v.split(":")[1].isdigit()})
+def _steps(runs: dict, prefix: str, suffix: str = "") -> list[int]:
+    """The steps S of the variants named prefix + S + suffix among the runs ("xt:" and "+rad": xt:64+rad -> 64)."""
+    middles = {v[len(prefix):len(v) - len(suffix)] for v, _ in runs if v.startswith(prefix) and v.endswith(suffix)}
+    return sorted(int(m) for m in middles if m.isdigit())
 
 
 def table1_rows(runs: dict) -> list[Row]:
@@ -261,9 +263,8 @@ def table1_rows(runs: dict) -> list[Row]:
     xt_steps = _steps(runs, "xt:")
     rows += [Row(f"MPD-style: guidance on x_t from fixed step {s}", f"xt:{s}", None, none3) for s in xt_steps] or [
         Row("MPD-style: guidance on x_t from a fixed step", "xt:S", None, none3)]
-    xt_rad = sorted({int(v[3:-4]) for v, _ in runs if v.startswith("xt:") and v.endswith("+rad") and v[3:-4].isdigit()})
     rows += [Row(f"MPD-style: guidance on x_t from fixed step {s}, step in radians", f"xt:{s}+rad", None, none3)
-             for s in xt_rad]
+             for s in _steps(runs, "xt:", "+rad")]
     rows.append(Row("Unguided diffusion", "off", None, none3))
     rows.append(Row("CHOMP on our J (joint space, experiments/chomp_baseline.py)", "chomp", "CHOMP", PAPER_TABLE1["CHOMP"]))
     found = sorted({v for v, _ in runs if v.startswith("ompl:")},

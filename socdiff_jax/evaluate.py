@@ -573,7 +573,7 @@ _UNCOMPARED_META = ("set_file",)
 
 #: Planner settings a resume need not match: they change how the work runs, not what it computes (sharding
 #: over devices, the obstacle padding bucket, the time-table shortcut, the cost kernel, the loop unroll; each is
-#: tested to give the same plans), and the guidance K, which the run's meta already carries.
+#: tested to give the same plans). Everything else is compared, guidance.K included (meta's "k" as well).
 _UNCOMPARED_PLANNER = ("shard_problems", "obstacle_bucket", "time_table", "costs.kernel",
                        "guidance.steps_per_iteration")
 

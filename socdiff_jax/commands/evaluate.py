@@ -58,9 +58,9 @@ def register(parser) -> None:
     parser.add_argument("--variant", default=None, metavar="NAME",
                         help="a named planner variant instead of --start/--on/--mode, e.g. dynamic+rad, "
                              "fixed:32+gclip:1, dynamic%%norm (planner.variant_config; --w and --lam still apply)")
-    parser.add_argument("--step-space", choices=("radians", "model"), default=None,
-                        help="the guidance step's space: radians (default: the trajectory moves by w dJ/dq) or model "
-                             "(w in the model's normalised units, the default before session 14)")
+    from socdiff_jax.commands.plan import add_step_space_argument
+
+    add_step_space_argument(parser)
     parser.add_argument("--w", type=float, default=0.1, help="guidance scale (default 0.1)")
     parser.add_argument("--lam", type=float, default=0.1, help="softmax temperature (default 0.1)")
     parser.add_argument("--model", default=None, help="model directory (default: the shipped model)")

@@ -15,6 +15,13 @@ from __future__ import annotations
 import sys
 
 
+def add_step_space_argument(parser) -> None:
+    """--step-space, shared by `socdiff plan` and `socdiff evaluate` (None: GuidanceConfig's default)."""
+    parser.add_argument("--step-space", choices=("radians", "model"), default=None,
+                        help="the guidance step's space: radians (default: the trajectory moves by w dJ/dq) or model "
+                             "(w in the model's normalised units, the default before session 14)")
+
+
 def _start(value: str):
     if value in ("dynamic", "off"):
         return value
@@ -41,9 +48,7 @@ def register(parser) -> None:
     parser.add_argument("--variant", default=None, metavar="NAME",
                         help="a named planner variant instead of --start/--on, e.g. dynamic+rad, fixed:32+gclip:1, "
                              "dynamic%%norm (planner.variant_config; --w and --lam still apply)")
-    parser.add_argument("--step-space", choices=("radians", "model"), default=None,
-                        help="the guidance step's space: radians (default: the trajectory moves by w dJ/dq) or model "
-                             "(w in the model's normalised units, the default before session 14)")
+    add_step_space_argument(parser)
     parser.add_argument("--w", type=float, default=0.1, help="guidance scale (default 0.1)")
     parser.add_argument("--lam", type=float, default=0.1, help="softmax temperature (default 0.1)")
     parser.add_argument("--model", default=None, help="model directory (default: the shipped model)")
