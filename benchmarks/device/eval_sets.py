@@ -7,7 +7,8 @@ each optionally with +clip (clip x0_hat to the joint box), +gclip:X (per-sample 
 +xtclip (the cost's gradient taken at x_t clipped to the joint box, EDMP's convention);
 a suffix %COSTS (planner.COST_VARIANTS: paper (default), norm = EDMP's per-guide gradient normalisation with J
 unchanged, edmp = its scales too; e.g. dynamic%norm) picks how the guides' gradients combine, and
-a suffix @DTYPE (e.g. dynamic@float32) runs the U-Net in that compute dtype instead of the model's.
+a suffix @DTYPE (e.g. dynamic@float32) runs the U-Net in that compute dtype instead of the model's, and
+suffixes ~FIELD=VALUE (e.g. dynamic+rad~w=0.008333) replace GuidanceConfig fields (floats), as `socdiff evaluate --w`.
 N problems are spread evenly over each set (its scene mix kept). Env: SOCDIFF_EVAL_K, SOCDIFF_BUCKET,
 SOCDIFF_SETS (comma list, default both,global,hybrid), SOCDIFF_KERNEL (CostConfig.kernel), SOCDIFF_ORDER_BUCKET, SOCDIFF_INTERLEAVE (1: evaluate(interleave=True)), SOCDIFF_SET_S (seconds per set),
 SOCDIFF_WORKER ("i/n": this process is worker i of n sharing the folders, evaluate(worker=(i, n))).
@@ -38,13 +39,26 @@ _W = os.environ.get("SOCDIFF_WORKER", "")
 WORKER = ev.parse_worker(_W) if _W else None  # e.g. "1/3" -> (1, 3)
 
 
+def split_fields(variant: str) -> tuple[str, dict]:
+    """"dynamic+rad~w=0.008333" -> ("dynamic+rad", {"w": 0.008333}): the guidance fields a variant replaces."""
+    base, *items = variant.split("~")
+    fields = {}
+    for item in items:
+        key, eq, value = item.partition("=")
+        if not eq or not key:
+            raise ValueError(f"{variant!r}: expected ~FIELD=VALUE, got ~{item}")
+        fields[key] = float(value)
+    return base, fields
+
+
 def main() -> int:
     model_dir, ts_dir, out_dir = sys.argv[1], pathlib.Path(sys.argv[2]), pathlib.Path(sys.argv[3])
     n, chunk, limit = int(sys.argv[4]), int(sys.argv[5]), float(sys.argv[6])
     variants = sys.argv[7:] or ["dynamic"]
     t0 = time.perf_counter()
     for variant in variants:
-        base, _, unet_dtype = variant.partition("@")  # e.g. dynamic@float32: the U-Net computes in fp32
+        named, fields = split_fields(variant)
+        base, _, unet_dtype = named.partition("@")  # e.g. dynamic@float32: the U-Net computes in fp32
         model = None
         if unet_dtype:
             import dataclasses
@@ -54,7 +68,8 @@ def main() -> int:
             m = checkpoint.load_model(model_dir)
             model = dataclasses.replace(m, model_cfg=dataclasses.replace(m.model_cfg, dtype=unet_dtype))
         p = planner_lib.Planner(model_dir=model_dir, model=model,
-                                cfg=planner_lib.variant_config(base, K=K, obstacle_bucket=BUCKET, kernel=KERNEL))
+                                cfg=planner_lib.variant_config(base, K=K, obstacle_bucket=BUCKET, kernel=KERNEL,
+                                                               **fields))
         for si, name in enumerate(SETS):
             path = ts_dir / f"{name}.h5"
             if not path.is_file():
