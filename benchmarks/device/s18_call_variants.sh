@@ -17,6 +17,9 @@ NV=${#VS[@]}
 export TS_VERSION=${TS_VERSION:-v2}
 DATAGEN_CORES=${DATAGEN_CORES:-$(( 4 * NV ))-15}; DATAGEN_WORKERS=${DATAGEN_WORKERS:-$(( 16 - 4 * NV ))}
 export DATAGEN_CORES DATAGEN_WORKERS
+# A generator a previous call started keeps its cores (session 18: 8 workers on 8-15 from a two-variant call, so a
+# later three-variant call's third process shared cores 8-11 with it): say so in logs/parallel.txt.
+GEN_BEFORE=$(pgrep -f "data generate" > /dev/null && echo "already running from an earlier call: $(tr '\0' ' ' < /proc/$(pgrep -f -o "data generate")/cmdline | grep -o 'taskset -c [0-9-]*')")
 source benchmarks/device/common.sh
 source benchmarks/device/start_datagen.sh
 M=/tmp/ship_pool; [ -d $M ] || { mkdir -p $M; cp "$MODEL/config.json" "$MODEL/params.npz" $M/; }
@@ -26,7 +29,7 @@ if [ -n "${SEED_FROM:-}" ]; then
   done
 fi
 BUDGET=${BUDGET:-560}; LEFT=$(( BUDGET - 45 - $(elapsed) )); echo "model $M, $NV processes, $LEFT s each"
-echo "$NV variants in parallel on one GPU: ${VS[*]} (datagen: ${NO_DATAGEN:+off}${NO_DATAGEN:-$DATAGEN_WORKERS workers on $DATAGEN_CORES})" > $W/logs/parallel.txt
+echo "$NV variants in parallel on one GPU: ${VS[*]} (datagen: ${GEN_BEFORE:-${NO_DATAGEN:+off}${NO_DATAGEN:-$DATAGEN_WORKERS workers on $DATAGEN_CORES}})" > $W/logs/parallel.txt
 EPIDS=""
 for i in $(seq 0 $(( NV - 1 ))); do
   SOCDIFF_SETS=both SOCDIFF_SET_S=${SET_S:-$LEFT} SOCDIFF_KERNEL=pallas SOCDIFF_BUCKET=${OBSTACLE_BUCKET:-48} \
