@@ -159,10 +159,26 @@ def _field(d: dict, path: pathlib.Path, *keys):
     return cur
 
 
+PAPER_W = 0.1  # guidance.PAPER_W: the scale a variant name means unless it says "+w:X" (no jax import here)
+
+
+def canonical_variant(name: str) -> str:
+    """A variant's table key: benchmarks/device/eval_sets.py's field suffix "~w=X" read as the variant
+    modifier "+w:X" (guidance.variant), so "dynamic+rad~w=0.008333" is "dynamic+rad+w:0.008333"."""
+    base, *items = name.split("~")
+    return base + "".join(f"+{k}:{v}" for k, _, v in (i.partition("=") for i in items))
+
+
 def read_summary(path: pathlib.Path, variant: str, set_name: str, root: pathlib.Path, layout: str) -> Run:
     """One evaluate() summary.json as a Run; InputError when its meta names another variant or set."""
     d = _read_json(path)
     meta = d.get("meta") or {}
+    variant = canonical_variant(variant)
+    if "variant" in meta:  # a CLI run of "--variant V --w X" is the variant V+w:X (guidance.variant keeps w = 0.1)
+        mv = canonical_variant(meta["variant"])
+        if meta.get("w") is not None and float(meta["w"]) != PAPER_W and "+w:" not in mv:
+            mv += f"+w:{float(meta['w'])}"
+        meta = {**meta, "variant": mv}
     if "set" in meta and meta["set"] != set_name:
         raise InputError(f"{path}: field meta.set is {meta['set']!r} but the folder says {set_name!r}")
     if "variant" in meta and meta["variant"] != variant:
@@ -256,7 +272,9 @@ def table1_rows(runs: dict) -> list[Row]:
     # default until session 14, the reading of every ablation of Tables 2 and 3) and in radians (`dynamic+rad`,
     # the default since).
     rows = [Row("Ours: dynamic start, guidance on x̂0 (step in model space)", "dynamic", "Ours", PAPER_TABLE1["Ours"]),
-            Row("Ours, step in radians (the default since session 14)", "dynamic+rad", None, none3),
+            Row("Ours, step in radians, w = 0.1 (the default of sessions 14-17)", "dynamic+rad", None, none3),
+            Row("Ours, step in radians, w = 0.1 / 12 (the default since session 18)", "dynamic+rad+w:0.008333", None,
+                none3),
             Row("EDMP-style ensemble of guides", "ensemble", "EDMP", PAPER_TABLE1["EDMP"])]
     if any(v == "ensemble+rad" for v, _ in runs):  # the baseline under the default (radian) step, where run
         rows.append(Row("EDMP-style ensemble of guides, step in radians", "ensemble+rad", None, none3))

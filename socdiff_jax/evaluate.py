@@ -57,7 +57,8 @@ class EvaluateConfig:
       chunk: P, problems per chunk (one plan_batch call and one results file each).
       testsets_dir: folder of the named sets (`<name>.h5`).
       time_limit: seconds; no new chunk starts once the next one would end after it (None: no limit).
-      k, start, on, mode, w, lam: guidance settings (mode "off" = no guidance, i.e. start "off").
+      k, start, on, mode, w, lam: guidance settings (mode "off" = no guidance, i.e. start "off"); w None:
+        `guidance.DEFAULT_W`, or with a variant its own scale (the paper's 0.1 unless "+w:X").
       step_space: the guidance step's space, "radians" (default) or "model" (`GuidanceConfig.step_space`;
         ignored with a variant, whose name says it).
       variant: a named planner variant instead of start / on / mode (`planner.variant_config`, e.g.
@@ -79,7 +80,7 @@ class EvaluateConfig:
     start: Any = "dynamic"
     on: str = "x0"
     mode: str = "sum"
-    w: float = 0.1
+    w: float | None = None
     lam: float = 0.1
     model_dir: str | None = None
     seed: int = 0
@@ -98,24 +99,31 @@ class EvaluateConfig:
         start, mode = self.start, self.mode
         if mode == "off":
             start, mode = "off", "sum"
-        return guidance.GuidanceConfig(K=self.k, start=start, on=self.on, mode=mode, w=self.w, lam=self.lam,
-                                       step_space=self.step_space)
+        return guidance.GuidanceConfig(K=self.k, start=start, on=self.on, mode=mode, lam=self.lam,
+                                       step_space=self.step_space, **self._w())
 
     def planner_config(self):
         """planner.PlannerConfig with this run's guidance settings."""
         from socdiff_jax import planner
 
         if self.variant is not None:
-            return planner.variant_config(self.variant, K=self.k, w=self.w, lam=self.lam)
+            return planner.variant_config(self.variant, K=self.k, lam=self.lam, **self._w())
         return planner.PlannerConfig(guidance=self.guidance_config())
 
     def set_path(self) -> pathlib.Path:
         """The problem-set file this run reads."""
         return resolve_set(self.set, self.testsets_dir)
 
+    def _w(self) -> dict:
+        """{"w": w} when set, else {}: GuidanceConfig's default (guidance.DEFAULT_W) or the variant's own."""
+        return {} if self.w is None else {"w": self.w}
+
     def planner_meta(self) -> dict:
-        """The settings a resumed run must share (not n, time_limit, paths of outputs)."""
-        return {"k": self.k, "start": self.start, "on": self.on, "mode": self.mode, "w": self.w, "lam": self.lam,
+        """The settings a resumed run must share (not n, time_limit, paths of outputs); w is the scale the
+        planner uses (the default's or the variant's when w is None), so a folder of an explicit --w resumes
+        without it when the two agree."""
+        return {"k": self.k, "start": self.start, "on": self.on, "mode": self.mode, "w": self.guidance_config().w,
+                "lam": self.lam,
                 "model_dir": self.model_dir,
                 "seed": self.seed, "use_goal_q": self.use_goal_q, "dt": self.dt,
                 **({"variant": self.variant} if self.variant is not None else {})}

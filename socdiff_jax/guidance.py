@@ -65,6 +65,15 @@ from socdiff_jax import diffusion
 #: Number of guides in the sum of costs (5 IV + 7 SV), used by mode="ensemble".
 NUM_GUIDES = 12
 
+#: The paper's guidance scale ("an empirically determined guidance scale omega = 0.1"), set for its costs.
+PAPER_W = 0.1
+#: Our default guidance scale: the paper's w over the twelve guides, 0.1 / 12 rounded to the value measured. On v2
+#: Both at K = 500 (H100, `experiments/results/ablate_h100_s18_v2_20261222/`) the sum of our twelve guides at
+#: w = 0.1 solved 93.4% of 366 against 97.0% at this w (13 / 0 discordant, p = 0.00024) and was no better than the
+#: unguided chain (9 / 14); at this w it beats unguided sampling (97.1 against 94.7% of 489, 18 / 6) and is level
+#: with EDMP's ensemble, whose candidates each follow one guide (2 / 2). K = 32 on the CPU agreed (11 / 1).
+DEFAULT_W = 0.008333
+
 EpsFn = Callable[[jax.Array, jax.Array], jax.Array]  # (K,H,D), (K,) int32 step t -> (K,H,D)
 CostFn = Callable[[jax.Array, jax.Array], jax.Array]  # (H,D) radians, () step -> ()
 GuideCostFn = Callable[[jax.Array, jax.Array, jax.Array], jax.Array]  # + () int32 guide -> ()
@@ -75,7 +84,8 @@ class GuidanceConfig:
     """Parameters of the guided chain (Algorithm 1).
 
     Attributes:
-      w: guidance scale (paper: 0.1); a pytree leaf, so it can be traced and differentiated.
+      w: guidance scale; a pytree leaf, so it can be traced and differentiated. Default `DEFAULT_W`
+        (0.1 / 12, measured on our costs in session 18); the paper's value is `PAPER_W` (0.1).
       lam: softmax temperature of Eq. 5 (paper: 0.1); a leaf.
       gamma: EMA coefficient of U~ (paper: not given; default 0.9, a ~10-step window on T=256).
       epsilon_rel: detector threshold, relative: epsilon = epsilon_rel * U~_t (epsilon_scale
@@ -138,7 +148,7 @@ class GuidanceConfig:
         the start step (CPU, K = 4: U_t equal to the start, then 0.4% apart two steps later).
     """
 
-    w: float = 0.1
+    w: float = DEFAULT_W
     lam: float = 0.1
     gamma: float = 0.9
     epsilon_rel: float = 5e-3
@@ -675,13 +685,16 @@ def variant(name: str, K: int = 500) -> GuidanceConfig:
     joint box), "gclip:X" (per-sample gradient norm capped at X), "xtclip" (with x_t guidance, the
     gradient taken at x_t clipped to the joint box, EDMP's convention), "rad" (the step in radians:
     `step_space="radians"`), "peak:X" (the dynamic detector fires only once U~_t >= X K:
-    `min_uniformity_rel=X`, a flat point that is a peak, not the one-hot warm-up). E.g. "dynamic+clip",
-    "fixed:64+gclip:1", "xt+xtclip", "dynamic+rad", "dynamic+rad+peak:0.05".
+    `min_uniformity_rel=X`, a flat point that is a peak, not the one-hot warm-up), "w:X" (guidance scale
+    X). E.g. "dynamic+clip", "fixed:64+gclip:1", "xt+xtclip", "dynamic+rad", "dynamic+rad+peak:0.05",
+    "dynamic+rad+w:0.008333".
 
     The names keep the meaning they had when the committed evaluation folders were named by them: the
     step is in model space (`step_space="model"`) unless "+rad" is given, although GuidanceConfig's
-    default is the radian step since session 14. So "dynamic+rad" is the default planner and "dynamic"
-    the model-space reading of every folder named `dynamic`.
+    default is the radian step since session 14, and the scale is the paper's w = 0.1 (`PAPER_W`) unless
+    "+w:X" is given, although GuidanceConfig's default is `DEFAULT_W` since session 18. So
+    "dynamic+rad+w:0.008333" is the default planner, "dynamic+rad" the default of sessions 14-17 and
+    "dynamic" the model-space reading of every folder named `dynamic`.
     """
     base, *mods = name.split("+")
     if base == "dynamic":
@@ -699,7 +712,7 @@ def variant(name: str, K: int = 500) -> GuidanceConfig:
     else:
         raise ValueError(f"unknown guidance variant {base!r} in {name!r} (dynamic, off, fixed:S, xt, xt:S, "
                          "ensemble, single:I)")
-    cfg = cfg.replace(step_space="model")  # the names' reading (docstring); "+rad" below for radians
+    cfg = cfg.replace(step_space="model", w=PAPER_W)  # the names' reading (docstring); "+rad", "+w:X" below
     for m in mods:
         if m == "clip":
             cfg = cfg.replace(clip_x0=True)
@@ -711,6 +724,14 @@ def variant(name: str, K: int = 500) -> GuidanceConfig:
             cfg = cfg.replace(step_space="radians")
         elif m.startswith("peak:"):
             cfg = cfg.replace(min_uniformity_rel=float(m.split(":", 1)[1]))
+        elif m.startswith("w:"):
+            try:
+                w = float(m.split(":", 1)[1])
+            except ValueError:
+                raise ValueError(f"variant modifier {m!r} in {name!r}: w:X needs a number X") from None
+            if not math.isfinite(w):
+                raise ValueError(f"variant modifier {m!r} in {name!r}: the guidance scale must be finite")
+            cfg = cfg.replace(w=w)
         else:
-            raise ValueError(f"unknown variant modifier {m!r} in {name!r} (clip, xtclip, gclip:X, rad, peak:X)")
+            raise ValueError(f"unknown variant modifier {m!r} in {name!r} (clip, xtclip, gclip:X, rad, peak:X, w:X)")
     return cfg

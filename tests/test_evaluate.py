@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from socdiff_jax import evaluate as ev
-from socdiff_jax import metrics
+from socdiff_jax import guidance, metrics
 from socdiff_jax.check import MeshChecker
 from socdiff_jax.planner import PlanResult
 from socdiff_jax.robot import panda
@@ -579,6 +579,15 @@ def test_cli_variant_names_the_planner_config(specs, tmp_path, monkeypatch):
     # whose folders carry no step_space (the committed ones resume)
     assert seen[-1].guidance.step_space == "radians"
     assert json.loads((tmp_path / "d" / "run.json").read_text())["meta"]["step_space"] == "radians"
+    # the default scale is guidance.DEFAULT_W (session 18) and the folder records it; a variant keeps the paper's
+    # w = 0.1, so a folder an older CLI wrote with "--variant dynamic+rad" (meta w 0.1) still resumes
+    assert seen[-1].guidance.w == guidance.DEFAULT_W
+    assert json.loads((tmp_path / "d" / "run.json").read_text())["meta"]["w"] == guidance.DEFAULT_W
+    assert cli.main(base + ["--out", str(tmp_path / "r"), "--variant", "dynamic+rad"]) == 0
+    assert seen[-1].guidance.w == 0.1 and json.loads((tmp_path / "r" / "run.json").read_text())["meta"]["w"] == 0.1
+    assert cli.main(base + ["--out", str(tmp_path / "r"), "--variant", "dynamic+rad", "--w", "0.1"]) == 0  # resumes
+    assert cli.main(base + ["--out", str(tmp_path / "r"), "--variant", "dynamic+rad", "--w", "0.05"]) \
+        == cli.EXIT_BAD_INPUT  # another scale: no resume
     assert cli.main(base + ["--out", str(tmp_path / "m"), "--step-space", "model"]) == 0
     assert seen[-1].guidance.step_space == "model"
     assert "step_space" not in json.loads((tmp_path / "m" / "run.json").read_text())["meta"]

@@ -517,7 +517,7 @@ def test_step_space_radians_moves_the_radian_trajectory_by_w_dJ_dq():
     q = np.asarray(unnorm(x))
     np.testing.assert_allclose(out["model"], q * np.asarray(a_) * interior[None], rtol=1e-5)  # dJ/dx = a q
     np.testing.assert_allclose(out["radians"] * np.asarray(a_), q * interior[None], rtol=1e-5, atol=1e-7)
-    assert G.variant("dynamic+rad", K=8) == G.GuidanceConfig(K=8, step_space="radians")
+    assert G.variant("dynamic+rad", K=8) == G.GuidanceConfig(K=8, step_space="radians", w=G.PAPER_W)
     with pytest.raises(ValueError, match="step_space"):
         G.GuidanceConfig(step_space="rad")
 
@@ -528,20 +528,33 @@ def test_default_step_is_radians_and_variant_names_keep_the_model_space_reading(
     assert G.GuidanceConfig().step_space == "radians"
     for name in ("dynamic", "off", "fixed:32", "xt+xtclip", "ensemble", "dynamic+peak:0.05"):
         assert G.variant(name, K=8).step_space == "model", name
-    assert G.variant("dynamic+rad", K=8) == G.GuidanceConfig(K=8)
-    assert G.variant("dynamic", K=8) == G.GuidanceConfig(K=8, step_space="model")
+    assert G.variant("dynamic+rad", K=8) == G.GuidanceConfig(K=8, w=G.PAPER_W)
+    assert G.variant("dynamic", K=8) == G.GuidanceConfig(K=8, step_space="model", w=G.PAPER_W)
+
+
+def test_default_scale_is_the_paper_w_over_the_guides_and_variant_names_keep_the_paper_w():
+    """Session 18 made w = 0.1 / 12 the default (K = 500 on v2 Both: 97.0 against 93.4% at w = 0.1, 13 / 0);
+    the variant names of the committed folders keep the paper's w = 0.1 unless "+w:X" is given."""
+    assert G.GuidanceConfig().w == G.DEFAULT_W == round(G.PAPER_W / G.NUM_GUIDES, 6) and G.PAPER_W == 0.1
+    for name in ("dynamic", "dynamic+rad", "off", "fixed:32", "ensemble+rad", "xt:64+rad"):
+        assert G.variant(name, K=8).w == G.PAPER_W, name
+    assert G.variant("dynamic+rad+w:0.008333", K=8) == G.GuidanceConfig(K=8)  # the default planner, by name
+    assert G.variant("fixed:64+w:0.02+rad", K=8).w == 0.02
+    for bad in ("dynamic+w:abc", "dynamic+w:nan", "dynamic+w:"):
+        with pytest.raises(ValueError, match="w:"):
+            G.variant(bad, K=8)
 
 
 def test_named_variants():
-    V, M = G.variant, "model"  # the names' step space (see test_default_step_is_radians_...)
-    assert V("dynamic", K=8) == G.GuidanceConfig(K=8, step_space=M)
+    V, M, W = G.variant, "model", G.PAPER_W  # the names' step space and scale (see the two tests above)
+    assert V("dynamic", K=8) == G.GuidanceConfig(K=8, step_space=M, w=W)
     assert V("off", K=8).start == "off"
-    assert V("fixed:64", K=8) == G.GuidanceConfig(K=8, start=64, step_space=M)
-    assert V("xt:128", K=8) == G.GuidanceConfig(K=8, on="xt", start=128, step_space=M)
-    assert V("xt+xtclip", K=8) == G.GuidanceConfig(K=8, on="xt", clip_xt=True, step_space=M)
+    assert V("fixed:64", K=8) == G.GuidanceConfig(K=8, start=64, step_space=M, w=W)
+    assert V("xt:128", K=8) == G.GuidanceConfig(K=8, on="xt", start=128, step_space=M, w=W)
+    assert V("xt+xtclip", K=8) == G.GuidanceConfig(K=8, on="xt", clip_xt=True, step_space=M, w=W)
     assert V("ensemble", K=24).mode == "ensemble" and V("single:3", K=8).mode == "single:3"
     assert V("fixed:32+clip+gclip:1.5", K=8) == G.GuidanceConfig(K=8, start=32, clip_x0=True, grad_clip=1.5,
-                                                                  step_space=M)
+                                                                  step_space=M, w=W)
     for bad in ("dynamc", "fixed:x", "dynamic+clipp"):
         with pytest.raises(ValueError, match="variant"):
             V(bad)
@@ -577,7 +590,7 @@ def test_with_traced_start_leaves_other_starts_alone():
     c = G.with_traced_start(G.GuidanceConfig(K=4, start=0, on="xt"))
     assert (c.start, c.fixed_start, c.on) == ("fixed", 0.0, "xt")
     # every leaf is a float, so jax.grad over a whole config works
-    g = jax.grad(lambda cfg: cfg.w * cfg.fixed_start + cfg.lam)(G.with_traced_start(G.GuidanceConfig(K=4, start=7)))
+    g = jax.grad(lambda cfg: cfg.w * cfg.fixed_start + cfg.lam)(G.with_traced_start(G.GuidanceConfig(K=4, start=7, w=0.1)))
     assert (g.w, g.fixed_start, g.lam) == (7.0, 0.1, 1.0)
     with pytest.raises(ValueError, match="fixed_start"):
         G.GuidanceConfig(start="fixed", fixed_start=-1)

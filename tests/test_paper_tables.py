@@ -133,7 +133,9 @@ def test_paper_columns_hold_the_papers_numbers(tree):
     assert _row(md, T1, OURS)[5:] == ["Ours", "94.22", "96.88", "96.66"]
     assert _row(md, T1, EDMP)[5:] == ["EDMP", "75.93", "85.06", "86.13"]
     assert _row(md, T1, "Unguided diffusion")[5:] == ["-", "-", "-", "-"]
-    assert _row(md, T1, "Ours, step in radians (the default since session 14)")[2:] == ["not run"] * 3 + ["-"] * 4
+    assert _row(md, T1, "Ours, step in radians, w = 0.1 (the default of sessions 14-17)")[2:] == ["not run"] * 3 + ["-"] * 4
+    assert _row(md, T1, "Ours, step in radians, w = 0.1 / 12 (the default since session 18)")[2:] == \
+        ["not run"] * 3 + ["-"] * 4
     assert _row(md, T2, "fixed start step 32")[5:] == ["Start Step 32", "-", "90.88", "-"]
     assert _row(md, T2, "fixed start step 256")[5:] == ["Start Step 256", "-", "96.22", "-"]
     assert _row(md, T3, "guidance on x_t (dynamic start)")[6:] == ["89.44", "91.44", "91.94"]
@@ -216,3 +218,33 @@ def test_radian_step_baselines_get_their_own_rows_when_run(tree):
     assert _row(md, T1, "MPD-style: guidance on x_t from fixed step 64, step in radians")[1:5] == [
         "`xt:64+rad`", "not run", "25.0% (n=4)", "not run"]
     assert _row(md, T1, EDMP)[2:5] == ["not run"] * 3  # the model-space row stays, unrun
+
+
+def test_a_device_folder_of_a_guidance_field_is_the_row_of_its_variant_name(tree, tmp_path):
+    """eval_sets.py names a folder "dynamic+rad~w=0.008333" (meta.variant the same); the table reads it as
+    guidance.variant's "dynamic+rad+w:0.008333", the default planner's row, not as an unknown variant."""
+    root = tmp_path / "s18"
+    _write_summary(root / "dynamic+rad~w=0.008333" / "both", "both", "dynamic+rad~w=0.008333", [(True, True)] * 3)
+    _write_summary(root / "dynamic+rad" / "both", "both", "dynamic+rad", [(True, True), (False, False)])
+    out = tmp_path / "o"
+    assert pt.main(["--eval", str(tree[0]), "--eval", str(root), "--no-ompl", "--out", str(out)]) == 0
+    md = (out / "tables.md").read_text()
+    assert _row(md, T1, "Ours, step in radians, w = 0.1 / 12 (the default since session 18)")[3] == "100.0% (n=3)"
+    assert _row(md, T1, "Ours, step in radians, w = 0.1 (the default of sessions 14-17)")[3] == "50.0% (n=2)"
+    assert pt.canonical_variant("xt:64+rad~w=0.02") == "xt:64+rad+w:0.02"
+    from socdiff_jax import guidance
+
+    assert pt.PAPER_W == guidance.PAPER_W
+    # a CLI folder of "--variant dynamic+rad --w 0.008333" names the same row once its folder says the scale
+    cli_root = tmp_path / "cli"
+    _write_summary(cli_root / "dynamic+rad+w:0.008333" / "both", "both", "dynamic+rad", [(True, True)] * 2)
+    s = json.loads((cli_root / "dynamic+rad+w:0.008333" / "both" / "summary.json").read_text())
+    s["meta"]["w"] = 0.008333
+    (cli_root / "dynamic+rad+w:0.008333" / "both" / "summary.json").write_text(json.dumps(s))
+    assert pt.main(["--eval", str(cli_root), "--no-ompl", "--out", str(out)]) == 0
+    md = (out / "tables.md").read_text()
+    assert _row(md, T1, "Ours, step in radians, w = 0.1 / 12 (the default since session 18)")[3] == "100.0% (n=2)"
+    s["meta"]["w"] = 0.1  # the folder's name and its meta disagree: refused
+    (cli_root / "dynamic+rad+w:0.008333" / "both" / "summary.json").write_text(json.dumps(s))
+    assert pt.main(["--eval", str(cli_root), "--no-ompl", "--out", str(out)]) == 3
+    assert pt.canonical_variant("dynamic+rad") == "dynamic+rad"

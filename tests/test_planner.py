@@ -248,7 +248,10 @@ def test_variant_config_names_guidance_and_costs():
     c = P.variant_config("fixed:32+gclip:1", K=8, obstacle_bucket=16, kernel="pallas")
     assert c.guidance == G.variant("fixed:32+gclip:1", K=8) and c.obstacle_bucket == 16
     assert c.costs == costs_lib.CostConfig(kernel="pallas")  # the paper's J unless named
-    assert P.variant_config("dynamic", K=8) == P.PlannerConfig(guidance=G.GuidanceConfig(K=8, step_space="model"))
+    assert P.variant_config("dynamic", K=8) == P.PlannerConfig(guidance=G.GuidanceConfig(K=8, step_space="model",
+                                                                                          w=G.PAPER_W))
+    assert P.variant_config("dynamic+rad+w:0.008333", K=8) == P.PlannerConfig(guidance=G.GuidanceConfig(K=8))  # by name
+    assert P.variant_config("dynamic+rad", K=8, w=0.02).guidance.w == 0.02  # a field given replaces the name's
     n = P.variant_config("dynamic%norm", K=8).costs
     assert n.apply_normalization and not n.apply_scales
     assert P.variant_config("dynamic%edmp", K=8).costs == costs_lib.CostConfig.edmp()

@@ -24,12 +24,30 @@ if [ -f ".devcarry/jcc/$CARD_TAG.tgz" ] && [ ! -d "$JAX_COMPILATION_CACHE_DIR" ]
   mkdir -p "$JAX_COMPILATION_CACHE_DIR" && tar xzf ".devcarry/jcc/$CARD_TAG.tgz" -C "$JAX_COMPILATION_CACHE_DIR" \
     && echo "compilation cache: $(ls "$JAX_COMPILATION_CACHE_DIR" | wc -l) entries from .devcarry/jcc/$CARD_TAG.tgz"
 fi
+# Entries newer than this marker were compiled on this machine (the archive's keep their old mtimes): pack_cache
+# keeps those first when the whole cache is over its limit.
+[ -e /tmp/jcc_seeded ] || touch /tmp/jcc_seeded
 # Return the compilation cache as $OUT/jcc_<card>.tgz when it is under JCC_MAX_MB (default 10, so that the tree (33 MiB), .whl_lite (14) and .devcarry stay under the 64 MiB carry; a returned file may
 # have 16 MiB): copy it to .devcarry/jcc/<card>.tgz here for the next session's calls.
+# Over the limit, it returns a pruned cache instead of none (session 18: 12-14 MiB, not returned): the entries this
+# machine compiled (newer than /tmp/jcc_seeded: the current code's programs), newest first, as many as fit JCC_MAX_MB
+# before compression (programs compress little), plus the autotune folder; the archived entries only if room is left.
 pack_cache() {
   [ -d "$JAX_COMPILATION_CACHE_DIR" ] || return 0
   tar czf /tmp/jcc.tgz -C "$JAX_COMPILATION_CACHE_DIR" . && local mb=$(( $(stat -c %s /tmp/jcc.tgz) / 1048576 ))
-  if [ "$mb" -lt "${JCC_MAX_MB:-10}" ]; then cp /tmp/jcc.tgz "$OUT/jcc_$CARD_TAG.tgz"; echo "compilation cache returned ($mb MiB)";
-  else echo "compilation cache $mb MiB: not returned"; fi
+  if [ "$mb" -lt "${JCC_MAX_MB:-10}" ]; then cp /tmp/jcc.tgz "$OUT/jcc_$CARD_TAG.tgz"; echo "compilation cache returned ($mb MiB)"; return 0; fi
+  local limit=$(( ${JCC_MAX_MB:-10} * 1048576 - 262144 )) used=0 n=0 f sz
+  (cd "$JAX_COMPILATION_CACHE_DIR" && { find . -maxdepth 1 -type f -newer /tmp/jcc_seeded -printf '%T@ %s %P\n' | sort -rn;
+     find . -maxdepth 1 -type f ! -newer /tmp/jcc_seeded -printf '%T@ %s %P\n' | sort -rn; }) > /tmp/jcc_order.txt
+  : > /tmp/jcc_keep.txt
+  while read -r _ sz f; do
+    [ $(( used + sz )) -le "$limit" ] || continue
+    used=$(( used + sz )); n=$(( n + 1 )); echo "$f" >> /tmp/jcc_keep.txt
+  done < /tmp/jcc_order.txt
+  (cd "$JAX_COMPILATION_CACHE_DIR" && ls -d xla_gpu_per_fusion_autotune_cache_dir 2>/dev/null >> /tmp/jcc_keep.txt)
+  tar czf /tmp/jcc.tgz -C "$JAX_COMPILATION_CACHE_DIR" -T /tmp/jcc_keep.txt && mb=$(( $(stat -c %s /tmp/jcc.tgz) / 1048576 ))
+  if [ "$mb" -lt "${JCC_MAX_MB:-10}" ]; then cp /tmp/jcc.tgz "$OUT/jcc_$CARD_TAG.tgz"
+    echo "compilation cache pruned to $n of $(wc -l < /tmp/jcc_order.txt) entries ($mb MiB) and returned"
+  else echo "compilation cache $mb MiB even pruned: not returned"; fi
 }
 python3 -c "import jax, mujoco, ompl, numba; print('jax', jax.__version__, jax.devices(), 'mujoco', mujoco.__version__, 'numba', numba.__version__)" 2>&1 | tail -1

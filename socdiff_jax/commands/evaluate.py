@@ -61,7 +61,9 @@ def register(parser) -> None:
     from socdiff_jax.commands.plan import add_step_space_argument
 
     add_step_space_argument(parser)
-    parser.add_argument("--w", type=float, default=0.1, help="guidance scale (default 0.1)")
+    parser.add_argument("--w", type=float, default=None,
+                        help="guidance scale (default 0.008333 = the paper's 0.1 / 12 guides, guidance.DEFAULT_W; "
+                             "a --variant keeps its own: 0.1 unless +w:X)")
     parser.add_argument("--lam", type=float, default=0.1, help="softmax temperature (default 0.1)")
     parser.add_argument("--model", default=None, help="model directory (default: the shipped model)")
     parser.add_argument("--seed", type=int, default=0, help="PRNG seed of the run")

@@ -49,7 +49,9 @@ def register(parser) -> None:
                         help="a named planner variant instead of --start/--on, e.g. dynamic+rad, fixed:32+gclip:1, "
                              "dynamic%%norm (planner.variant_config; --w and --lam still apply)")
     add_step_space_argument(parser)
-    parser.add_argument("--w", type=float, default=0.1, help="guidance scale (default 0.1)")
+    parser.add_argument("--w", type=float, default=None,
+                        help="guidance scale (default 0.008333 = the paper's 0.1 / 12 guides, guidance.DEFAULT_W; "
+                             "a --variant keeps its own: 0.1 unless +w:X)")
     parser.add_argument("--lam", type=float, default=0.1, help="softmax temperature (default 0.1)")
     parser.add_argument("--model", default=None, help="model directory (default: the shipped model)")
     parser.add_argument("--seed", type=int, default=0, help="PRNG seed (same seed, same plan)")
@@ -59,6 +61,11 @@ def register(parser) -> None:
     parser.set_defaults(func=run)
 
 
+def _w(args) -> dict:
+    """{"w": --w} when given, else {} (GuidanceConfig's default, or the variant's own scale)."""
+    return {} if args.w is None else {"w": args.w}
+
+
 def _check_options(args, cli) -> None:
     """InputError naming the option when a value cannot give a meaningful plan."""
     import math
@@ -66,7 +73,7 @@ def _check_options(args, cli) -> None:
 
     if args.k < 1:
         raise cli.InputError(f"--k: {args.k} must be >= 1")
-    if not math.isfinite(args.w):
+    if args.w is not None and not math.isfinite(args.w):
         raise cli.InputError(f"--w: {args.w} must be finite")
     if not (math.isfinite(args.lam) and args.lam > 0):
         raise cli.InputError(f"--lam: {args.lam} must be finite and > 0 (it divides the costs)")
@@ -145,13 +152,13 @@ def run(args) -> int:
     spec = io.load_problem(args.problem)
     if args.variant is None:
         gkw = {} if args.step_space is None else {"step_space": args.step_space}
-        pcfg = planner.PlannerConfig(guidance=guidance.GuidanceConfig(K=args.k, w=args.w, lam=args.lam,
-                                                                      start=args.start, on=args.on, **gkw))
+        pcfg = planner.PlannerConfig(guidance=guidance.GuidanceConfig(K=args.k, lam=args.lam, start=args.start,
+                                                                      on=args.on, **gkw, **_w(args)))
     else:
         if (args.start, args.on, args.step_space) != ("dynamic", "x0", None):
             raise cli.InputError("--variant names the whole guidance setting: leave out --start/--on/--step-space")
         try:
-            pcfg = planner.variant_config(args.variant, K=args.k, w=args.w, lam=args.lam)
+            pcfg = planner.variant_config(args.variant, K=args.k, lam=args.lam, **_w(args))
         except ValueError as exc:
             raise cli.InputError(f"--variant: {exc}") from exc
     try:
@@ -180,7 +187,7 @@ def run(args) -> int:
             args.out, r.trajectory, planner="socdiff_jax", success=bool(r.success), index=r.index,
             cost=float(r.costs[r.index]) if np.isfinite(r.costs[r.index]) else None, start_step=r.start_step,
             num_checked=r.num_checked, seed=args.seed, k=args.k, guidance_start=str(args.start), on=args.on,
-            step_space=pcfg.guidance.step_space, variant=args.variant,
+            step_space=pcfg.guidance.step_space, w=float(pcfg.guidance.w), variant=args.variant,
             timings=r.timings, problem=str(args.problem))
     except OSError as exc:
         raise cli.InputError(f"--out: cannot write {args.out} ({exc})") from None
