@@ -51,3 +51,14 @@ pack_cache() {
   else echo "compilation cache $mb MiB even pruned: not returned"; fi
 }
 python3 -c "import jax, mujoco, ompl, numba; print('jax', jax.__version__, jax.devices(), 'mujoco', mujoco.__version__, 'numba', numba.__version__)" 2>&1 | tail -1
+# The end of a call that started evaluation processes in the background (their PIDs in EPIDS): wait for those only
+# (a plain wait would wait for the background generator too), pack what they wrote, harvest the generator's shards
+# (harvest_data.sh, as HARVEST_NAME=$2), return the compilation cache and pack again.
+# Usage: finish_call LABEL HARVEST_NAME
+finish_call() {
+  local pid
+  for pid in $EPIDS; do wait "$pid"; done
+  echo "$1 done at $(elapsed) s"; pack > /dev/null
+  HARVEST_NAME=$2; source benchmarks/device/harvest_data.sh
+  pack_cache; pack; echo "total $(elapsed) s"
+}

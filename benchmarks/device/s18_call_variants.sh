@@ -38,7 +38,4 @@ for i in $(seq 0 $(( NV - 1 ))); do
     $W/ablate 1800 1 $LEFT "${VS[$i]}" 2>&1 | grep '^{\|limit\|Error\|Traceback' | cut -c1-600 &
   EPIDS="$EPIDS $!"
 done
-for pid in $EPIDS; do wait $pid; done  # these only: a plain wait would wait for the background generator too
-echo "variants done at $(elapsed) s"; pack > /dev/null
-HARVEST_NAME=trajectories_s18.npz; source benchmarks/device/harvest_data.sh
-pack_cache; pack; echo "total $(elapsed) s"
+finish_call variants trajectories_s18.npz

@@ -41,7 +41,4 @@ NW=${WORKERS:-1}; EPIDS=""
     $W/eval_full 1800 ${P:-1} $LEFT $EV 2>&1 | grep '^{\|limit\|Error\|taskset' | cut -c1-700 &
   EPIDS="$EPIDS $!"
 done
-for pid in $EPIDS; do wait $pid; done  # these only: a plain wait would wait for the background generator too
-echo "eval done at $(elapsed) s"; pack > /dev/null
-HARVEST_NAME=trajectories_s5_f16.npz; source benchmarks/device/harvest_data.sh
-pack_cache; pack; echo "total $(elapsed) s"
+finish_call eval trajectories_s5_f16.npz
