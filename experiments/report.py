@@ -347,7 +347,34 @@ def tables_section() -> list[str]:
                + ["Its Table 2 (fixed guidance start steps against dynamic, v2 Both, each variant paired with "
                   "dynamic on the same problems):", ""]
                + (_table_under(RES / "tables_v2" / "tables.md", "## Table 2") or ("", []))[1]
-               if (RES / "tables_v2" / "tables.md").is_file() else []))
+               if (RES / "tables_v2" / "tables.md").is_file() else [])
+            + cpu_tables_section())
+
+
+def cpu_tables_section() -> list[str]:
+    """Table 1 at CPU scale (K = 32, experiments/results/tables_cpu_k32/tables.md): the rows with a result only."""
+    p = RES / "tables_cpu_k32" / "tables.md"
+    found = _table_under(p, "## Table 1") if p.is_file() else None
+    if found is None:
+        return []
+    head, *rows = [r for r in found[1] if r]
+    ran = [r for r in rows[1:] if any(c.strip() != "not run" for c in r.strip("|").split("|")[2:5])]
+    intro = (f"At CPU scale (K = 32, a 2-core AMD EPYC, sessions 12-17, while the device had no time; with the w = 0.1 "
+             f"/ 12 probes): `{p.relative_to(ROOT)}`, Table 1's rows that ran (v2 Both, a variant's cell adds its "
+             "pairing with `dynamic` on the same problems; each folder's PROVENANCE.md has the rest of its pairings):")
+    return [intro, "", head, rows[0], *ran, ""]
+
+
+def w_sweep_section() -> list[str]:
+    """Success against the guidance scale w (experiments/w_sweep_figure.py), with its tables."""
+    d = RES / "w_sweep"
+    if not ((d / "w_sweep.md").is_file() and (d / "w_sweep.png").is_file()):
+        return []
+    r = _load(d / "w_sweep.json")
+    body = ["#" + line if line.startswith("## ") else line for line in (d / "w_sweep.md").read_text().splitlines()[1:]]
+    title = (f"### Success against the guidance scale w ({r['set']}; `experiments/w_sweep_figure.py`, commit "
+             f"{r.get('commit', 'unknown')})")
+    return [title, "", f"![w sweep]({(d / 'w_sweep.png').relative_to(ROOT)})", *body, ""]
 
 
 def _table_under(path: pathlib.Path, heading: str) -> tuple[str, list[str]] | None:
@@ -511,7 +538,7 @@ def main() -> int:
              "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
              "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
              "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
-    lines += eval_section() + paired_section() + tables_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
+    lines += eval_section() + paired_section() + tables_section() + w_sweep_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
     text = "\n".join(lines).rstrip() + "\n"
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"
