@@ -97,6 +97,7 @@ def run(args) -> int:
 
     from socdiff_jax import cli
     from socdiff_jax import evaluate as ev
+    from socdiff_jax.commands.plan import given
 
     if args.chunk < 1:
         raise cli.InputError(f"--chunk: {args.chunk} must be >= 1")
@@ -109,7 +110,7 @@ def run(args) -> int:
                             w=args.w, lam=args.lam,
                             model_dir=args.model, seed=args.seed, use_goal_q=args.goal_q,
                             save_trajectories=args.save_trajectories, variant=args.variant,
-                            **({} if args.step_space is None else {"step_space": args.step_space}))
+                            **given(step_space=args.step_space))
     if args.variant is not None and (args.start, args.on, args.mode, args.step_space) != ("dynamic", "x0", "sum", None):
         raise cli.InputError("--variant names the whole guidance setting: leave out --start/--on/--mode/--step-space")
     path = cfg.set_path()

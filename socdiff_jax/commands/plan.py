@@ -61,9 +61,10 @@ def register(parser) -> None:
     parser.set_defaults(func=run)
 
 
-def _w(args) -> dict:
-    """{"w": --w} when given, else {} (GuidanceConfig's default, or the variant's own scale)."""
-    return {} if args.w is None else {"w": args.w}
+def given(**fields) -> dict:
+    """The options given (not None), as keyword arguments: an option left out keeps the config's default (for
+    --w and --step-space GuidanceConfig's, or a variant's own). Shared by `socdiff plan` and `socdiff evaluate`."""
+    return {k: v for k, v in fields.items() if v is not None}
 
 
 def _check_options(args, cli) -> None:
@@ -151,14 +152,13 @@ def run(args) -> int:
     _check_options(args, cli)
     spec = io.load_problem(args.problem)
     if args.variant is None:
-        gkw = {} if args.step_space is None else {"step_space": args.step_space}
-        pcfg = planner.PlannerConfig(guidance=guidance.GuidanceConfig(K=args.k, lam=args.lam, start=args.start,
-                                                                      on=args.on, **gkw, **_w(args)))
+        pcfg = planner.PlannerConfig(guidance=guidance.GuidanceConfig(
+            K=args.k, lam=args.lam, start=args.start, on=args.on, **given(step_space=args.step_space, w=args.w)))
     else:
         if (args.start, args.on, args.step_space) != ("dynamic", "x0", None):
             raise cli.InputError("--variant names the whole guidance setting: leave out --start/--on/--step-space")
         try:
-            pcfg = planner.variant_config(args.variant, K=args.k, lam=args.lam, **_w(args))
+            pcfg = planner.variant_config(args.variant, K=args.k, lam=args.lam, **given(w=args.w))
         except ValueError as exc:
             raise cli.InputError(f"--variant: {exc}") from exc
     try:
