@@ -12,14 +12,15 @@ source benchmarks/device/start_datagen.sh
 BUDGET=${BUDGET:-540}
 [ -n "${AGREE:-}" ] && source benchmarks/device/agree_kernel.sh
 # On a fresh machine, RESUME_FROM=experiments/results/eval_h200_s5_20261213 (committed, so it travels with the
-# tree) seeds the folders: evaluate() resumes them (same chunking and settings; run.json says which).
+# tree) seeds the folders: evaluate() resumes them (same chunking and settings; run.json says which). Several
+# folders, space-separated, seed each set from the first that holds it (e.g. Both from one session, Hybrid from another).
 # EVAL_VARIANT (default dynamic): the planner variant (eval_sets.py's names, e.g. dynamic+rad); OBSTACLE_BUCKET
 # (default 16) must match the folders resumed (an ablation folder started at 48 resumes only at 48).
 EV=${EVAL_VARIANT:-dynamic}
 if [ -n "${RESUME_FROM:-}" ]; then
-  for s in global hybrid both; do
-    [ -d "$W/eval_full/$EV/$s" ] || [ ! -d "$ROOT/$RESUME_FROM/$s" ] || { mkdir -p $W/eval_full/$EV; cp -r "$ROOT/$RESUME_FROM/$s" $W/eval_full/$EV/$s; }
-  done
+  for R in $RESUME_FROM; do for s in global hybrid both; do
+    [ -d "$W/eval_full/$EV/$s" ] || [ ! -d "$ROOT/$R/$s" ] || { mkdir -p $W/eval_full/$EV; cp -r "$ROOT/$R/$s" $W/eval_full/$EV/$s; echo "seeded $EV/$s from $R"; }
+  done; done
 fi
 # EVAL_MODEL: the model directory the resumed folders' run.json names (a resume must match it), e.g. /tmp/ship_pool
 # for eval_h100_s7_pool_20261214; a missing one is a copy of the shipped model (which that one is since session 7).
