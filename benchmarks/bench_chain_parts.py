@@ -16,6 +16,9 @@ Each row is the seconds per step of one piece of the chain, measured in one proc
   unet_fori_bf16  unet_fori with bfloat16 parameters and activations.
   cost_value_<k>  J of the K samples (costs value only: the detector's steps), fori_loop.
   cost_vg_<k>     J and dJ/dq (the guided steps), fori_loop, for each cost kernel (and its kernel count).
+                  `pallas_padded` is the Pallas kernel as it was before session 19 (looping over the guide rows
+                  padded to a power of two: 16 passes for the 12 guides), for an A/B in one process;
+                  `pallas_s16` sums the obstacle columns in slices of 16 (CostConfig.kernel_slice = 16).
 --mm dot swaps the FK's and AABBs' multiply-adds (transforms.small_mm) back to full-precision dots;
 --aabb-grad autodiff swaps the robot AABBs' closed-form gradient back to autodiff's transpose of the FK.
 The compiled U-Net forward's kernel count (fusions, custom calls, convolutions in the optimised HLO)
@@ -34,13 +37,14 @@ import sys
 import jax
 import jax.numpy as jnp
 import numpy as np
+from timing import time_calls
 
 from socdiff_jax import costs as costs_lib
+from socdiff_jax import costs_kernel
 from socdiff_jax import evaluate as ev
 from socdiff_jax import model as model_lib
 from socdiff_jax import planner as planner_lib
 from socdiff_jax.provenance import provenance
-from timing import time_calls
 
 
 def _time(fn, repeats: int) -> float:
@@ -144,7 +148,15 @@ def cost_rows(p: planner_lib.Planner, spec, K: int, H: int, steps: int, repeats:
     out = {"obstacle_slots": int(ob.mask.shape[0]), "obstacles": int(np.sum(np.asarray(ob.mask)))}
     robot, boxes = p.robot, p.boxes
     for kern in kernels:
-        ccfg = dataclasses.replace(p.cfg.costs, kernel=kern)
+        # pallas_padded: the kernel looping over its padded guide rows too (before session 19), an A/B row
+        costs_kernel.LOOP_PADDED_GUIDES = kern == "pallas_padded"
+        base, _, width = kern.partition("_s")  # pallas_s16: the kernel summing slices of 16 obstacle columns
+        if base == "pallas_padded" or (width and base == "pallas"):
+            # on a CPU (a smoke run) the same program in Pallas's interpreter
+            ccfg = dataclasses.replace(p.cfg.costs, kernel="pallas" if costs_kernel.available() else "interpret",
+                                       kernel_slice=int(width or 0))
+        else:
+            ccfg = dataclasses.replace(p.cfg.costs, kernel=base, kernel_slice=int(width or 0))
 
         def val(x):
             return jax.vmap(lambda q: costs_lib.sum_of_costs(q, ob, 100, ccfg, robot, boxes))(x)
@@ -154,9 +166,14 @@ def cost_rows(p: planner_lib.Planner, spec, K: int, H: int, steps: int, repeats:
 
         fv = jax.jit(lambda x: jax.lax.fori_loop(0, steps, lambda i, x: x + 1e-6 * val(x)[:, None, None], x))
         fg = jax.jit(lambda x: jax.lax.fori_loop(0, steps, lambda i, x: x - 1e-3 * vg(x)[1], x))
-        out[f"cost_vg_kernels_{kern}"] = kernel_count(jax.jit(vg).lower(x0).compile())
-        out[f"cost_value_{kern}"] = _time(lambda: fv(x0).block_until_ready(), repeats) / steps
-        out[f"cost_vg_{kern}"] = _time(lambda: fg(x0).block_until_ready(), repeats) / steps
+        try:
+            out[f"cost_vg_kernels_{kern}"] = kernel_count(jax.jit(vg).lower(x0).compile())
+            out[f"cost_value_{kern}"] = _time(lambda: fv(x0).block_until_ready(), repeats) / steps
+            out[f"cost_vg_{kern}"] = _time(lambda: fg(x0).block_until_ready(), repeats) / steps
+        except Exception as exc:  # noqa: BLE001 (a kernel form that does not lower here: say so, time the others)
+            out[f"cost_error_{kern}"] = f"{type(exc).__name__}: {str(exc)[:400]}"
+        finally:
+            costs_kernel.LOOP_PADDED_GUIDES = False
     return out
 
 

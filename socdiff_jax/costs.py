@@ -170,6 +170,10 @@ class CostConfig:
         runs' U_t curves of one problem differ at a few unguided steps, which float order alone
         does not explain (on the CPU the interpreted kernel matches XLA exactly), so xla stays
         the default until the GPU kernel is checked on the planner's own inputs.
+      kernel_slice: how the kernel sums a guide's obstacle columns (`costs_kernel.weighted_overlap_sum`'s
+        width). 0: one block padded to a power of two, so the last bits depend on the obstacle bucket and
+        bucket 48 costs 64 columns. 16: slices of 16 columns in order, the same bits at every bucket and
+        48 columns at 48. Ignored by the xla path.
     """
 
     guides: tuple = struct.field(pytree_node=False, default_factory=edmp_guides)
@@ -180,6 +184,7 @@ class CostConfig:
     T: int = struct.field(pytree_node=False, default=256)
     edmp_T: int = struct.field(pytree_node=False, default=255)
     kernel: str = struct.field(pytree_node=False, default="xla")
+    kernel_slice: int = struct.field(pytree_node=False, default=0)
 
     def use_kernel(self) -> str | None:
         """None for XLA's path, else "pallas" or "interpret" (how J and its gradient are computed)."""
@@ -465,7 +470,8 @@ def _weighted_total(lo, hi, obstacles: ObstacleBoxes, t, cfg: CostConfig, indice
     for (kind, endpoints), pos in _guide_groups(cfg, indices).items():
         o_lo, o_hi = costs_kernel.dead_obstacles(_pick(obs.lo, pos), _pick(obs.hi, pos), obs.mask)
         r_lo, r_hi = _robot_set(lo, hi, kind, endpoints)
-        total = total + costs_kernel.weighted_overlap_sum(r_lo, r_hi, o_lo, o_hi, _pick(coef, pos), kernel == "interpret")
+        total = total + costs_kernel.weighted_overlap_sum(r_lo, r_hi, o_lo, o_hi, _pick(coef, pos), kernel == "interpret",
+                                                          cfg.kernel_slice)
     return total
 
 

@@ -25,6 +25,11 @@ import jax.numpy as jnp
 #: Coordinates of a dead (padding) box: it overlaps nothing, so it adds exactly 0.
 _DEAD_LO, _DEAD_HI = 1.0e6, -1.0e6
 
+#: Loop over the padded guide rows as well: the kernel before session 19, the same bits at 16 guide passes for
+#: the 12 guides instead of 12. Read when a call is traced; only the "before" row of benchmarks/bench_chain_parts.py
+#: (`--kernels pallas_padded`) sets it.
+LOOP_PADDED_GUIDES = False
+
 
 def _pow2(n: int) -> int:
     return 1 << max(0, int(n - 1).bit_length())
@@ -35,33 +40,34 @@ def _block_rows(b_pad: int) -> int:
     return max(16, min(256, 2048 // b_pad))
 
 
-def _kernel(*refs, num_guides: int, with_grad: bool):
+def _kernel(*refs, num_guides: int, num_slices: int, with_grad: bool):
     r = [refs[k][...] for k in range(6)]  # rl x, y, z, rh x, y, z: (BM,)
-    o = refs[6:12]  # ol x, y, z, oh x, y, z: (G, Bp) refs
-    coef_ref = refs[12]  # (G, Bp): the guide's weight in every column
-    outs = refs[13:]
+    o = refs[6:6 + 6 * num_slices]  # slice j: ol x, y, z, oh x, y, z at 6 j ..: (G, W) refs
+    coef_refs = refs[6 + 6 * num_slices:6 + 7 * num_slices]  # (G, W): the guide's weight in every column
+    outs = refs[6 + 7 * num_slices:]
     rl, rh = r[:3], r[3:]
     acc_v = jnp.zeros_like(rl[0])
     acc_gl = [jnp.zeros_like(rl[0]) for _ in range(3)]
     acc_gh = [jnp.zeros_like(rl[0]) for _ in range(3)]
     for g in range(num_guides):
-        ol = [o[k][g, :] for k in range(3)]  # (Bp,)
-        oh = [o[3 + k][g, :] for k in range(3)]
-        c = coef_ref[g, :][None, :]  # (1, Bp)
-        d = [jnp.minimum(rh[k][:, None], oh[k][None, :]) - jnp.maximum(rl[k][:, None], ol[k][None, :])
-             for k in range(3)]  # (BM, Bp)
-        live = (d[0] > 0) & (d[1] > 0) & (d[2] > 0)
-        acc_v = acc_v + jnp.sum(jnp.where(live, d[0] * d[1] * d[2] * c, 0.0), axis=1)
-        if not with_grad:
-            continue
-        for k in range(3):
-            w = jnp.where(live, d[(k + 1) % 3] * d[(k + 2) % 3] * c, 0.0)  # dV / d(overlap length k)
-            rhk, ohk = rh[k][:, None], oh[k][None, :]
-            rlk, olk = rl[k][:, None], ol[k][None, :]
-            sel_hi = jnp.where(rhk < ohk, 1.0, jnp.where(rhk == ohk, 0.5, 0.0))  # d min(rh, oh) / d rh
-            sel_lo = jnp.where(rlk > olk, 1.0, jnp.where(rlk == olk, 0.5, 0.0))  # d max(rl, ol) / d rl
-            acc_gh[k] = acc_gh[k] + jnp.sum(w * sel_hi, axis=1)
-            acc_gl[k] = acc_gl[k] - jnp.sum(w * sel_lo, axis=1)
+        for j in range(num_slices):  # the obstacle columns, one slice after another
+            ol = [o[6 * j + k][g, :] for k in range(3)]  # (W,)
+            oh = [o[6 * j + 3 + k][g, :] for k in range(3)]
+            c = coef_refs[j][g, :][None, :]  # (1, W)
+            d = [jnp.minimum(rh[k][:, None], oh[k][None, :]) - jnp.maximum(rl[k][:, None], ol[k][None, :])
+                 for k in range(3)]  # (BM, W)
+            live = (d[0] > 0) & (d[1] > 0) & (d[2] > 0)
+            acc_v = acc_v + jnp.sum(jnp.where(live, d[0] * d[1] * d[2] * c, 0.0), axis=1)
+            if not with_grad:
+                continue
+            for k in range(3):
+                w = jnp.where(live, d[(k + 1) % 3] * d[(k + 2) % 3] * c, 0.0)  # dV / d(overlap length k)
+                rhk, ohk = rh[k][:, None], oh[k][None, :]
+                rlk, olk = rl[k][:, None], ol[k][None, :]
+                sel_hi = jnp.where(rhk < ohk, 1.0, jnp.where(rhk == ohk, 0.5, 0.0))  # d min(rh, oh) / d rh
+                sel_lo = jnp.where(rlk > olk, 1.0, jnp.where(rlk == olk, 0.5, 0.0))  # d max(rl, ol) / d rl
+                acc_gh[k] = acc_gh[k] + jnp.sum(w * sel_hi, axis=1)
+                acc_gl[k] = acc_gl[k] - jnp.sum(w * sel_lo, axis=1)
     outs[0][...] = acc_v
     if with_grad:
         for k in range(3):
@@ -69,25 +75,36 @@ def _kernel(*refs, num_guides: int, with_grad: bool):
             outs[4 + k][...] = acc_gh[k]
 
 
-def _pack_obstacles(o_lo: jax.Array, o_hi: jax.Array, coef: jax.Array):
-    """(G, B, 3) x2, (G,) -> six (G', Bp) coordinate planes and (G', Bp) weights, padded dead."""
+def _pack_obstacles(o_lo: jax.Array, o_hi: jax.Array, coef: jax.Array, width: int):
+    """(G, B, 3) x2, (G,) -> per slice of columns six (G', W) coordinate planes, and per slice (G', W) weights,
+    padded dead. width 0: one slice of W = a power of two >= B; else slices of `width` columns (a power of two)."""
     G, B = o_lo.shape[:2]
-    Gp, Bp = _pow2(G), max(8, _pow2(B))
-    planes = []
+    Gp = _pow2(G)
+    if width:
+        W, ns = width, max(1, -(-B // width))
+    else:
+        W, ns = max(8, _pow2(B)), 1
+    Bs = W * ns
+    planes = [[] for _ in range(ns)]
     for arr, dead in ((o_lo, _DEAD_LO), (o_hi, _DEAD_HI)):
         for k in range(3):
-            planes.append(jnp.pad(arr[..., k], ((0, Gp - G), (0, Bp - B)), constant_values=dead))
-    c = jnp.pad(jnp.broadcast_to(coef[:, None].astype(o_lo.dtype), (G, B)), ((0, Gp - G), (0, Bp - B)))
-    return planes, c, Gp, Bp
+            full = jnp.pad(arr[..., k], ((0, Gp - G), (0, Bs - B)), constant_values=dead)
+            for j in range(ns):
+                planes[j].append(full[:, j * W:(j + 1) * W])
+    c = jnp.pad(jnp.broadcast_to(coef[:, None].astype(o_lo.dtype), (G, B)), ((0, Gp - G), (0, Bs - B)))
+    coefs = [c[:, j * W:(j + 1) * W] for j in range(ns)]
+    return [p for sl in planes for p in sl], coefs, Gp, W, ns
 
 
-def _call(r_lo, r_hi, o_lo, o_hi, coef, *, with_grad: bool, interpret: bool):
+def _call(r_lo, r_hi, o_lo, o_hi, coef, *, with_grad: bool, interpret: bool, width: int = 0):
     """Run the kernel on one set of rows: (N, 3) x2 boxes -> value (N,) [and grads (N, 3) x2]."""
     from jax.experimental import pallas as pl
 
-    N = r_lo.shape[0]
-    planes, c, Gp, Bp = _pack_obstacles(o_lo, o_hi, coef)
-    BM = _block_rows(Bp)
+    if width and (width & (width - 1)):
+        raise ValueError(f"costs_kernel: the slice width must be a power of two, got {width}")
+    N, G = r_lo.shape[0], o_lo.shape[0]
+    planes, coefs, Gp, W, ns = _pack_obstacles(o_lo, o_hi, coef, width)
+    BM = _block_rows(W)
     Np = -(-N // BM) * BM
     rows = []
     for arr, dead in ((r_lo, _DEAD_LO), (r_hi, _DEAD_HI)):
@@ -96,30 +113,32 @@ def _call(r_lo, r_hi, o_lo, o_hi, coef, *, with_grad: bool, interpret: bool):
     dtype = r_lo.dtype
     n_out = 7 if with_grad else 1
     row_spec = pl.BlockSpec((BM,), lambda i: (i,))
-    full_spec = pl.BlockSpec((Gp, Bp), lambda i: (0, 0))
+    full_spec = pl.BlockSpec((Gp, W), lambda i: (0, 0))
     params = None
     if not interpret:
         from jax.experimental.pallas import triton as pltriton
 
         params = pltriton.CompilerParams(num_warps=4, num_stages=1)
     outs = pl.pallas_call(
-        functools.partial(_kernel, num_guides=Gp, with_grad=with_grad),
+        # The planes are padded to Gp rows (Triton's blocks are powers of two), but the loop visits only the
+        # G real guides: a padded row would add exactly 0, so skipping it changes no bit (5 and 7 guides: 8 rows).
+        functools.partial(_kernel, num_guides=Gp if LOOP_PADDED_GUIDES else G, num_slices=ns, with_grad=with_grad),
         out_shape=[jax.ShapeDtypeStruct((Np,), dtype)] * n_out,
         grid=(Np // BM,),
-        in_specs=[row_spec] * 6 + [full_spec] * 7,
+        in_specs=[row_spec] * 6 + [full_spec] * (7 * ns),
         out_specs=[row_spec] * n_out,
         interpret=interpret,
         compiler_params=params,
         name="socdiff_overlap_sum",
-    )(*rows, *planes, c)
+    )(*rows, *planes, *coefs)
     outs = [x[:N] for x in outs]
     if not with_grad:
         return outs[0]
     return outs[0], jnp.stack(outs[1:4], -1), jnp.stack(outs[4:7], -1)
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(5,))
-def weighted_overlap_sum(r_lo, r_hi, o_lo, o_hi, coef, interpret: bool = False):
+@functools.partial(jax.custom_vjp, nondiff_argnums=(5, 6))
+def weighted_overlap_sum(r_lo, r_hi, o_lo, o_hi, coef, interpret: bool = False, width: int = 0):
     """sum_g coef_g sum_{n, b} V(box_n, obstacle_gb): the fused kernel's value -> ().
 
     Args:
@@ -128,18 +147,22 @@ def weighted_overlap_sum(r_lo, r_hi, o_lo, o_hi, coef, interpret: bool = False):
         masked obstacles are passed dead (`dead_obstacles`).
       coef: (G,) weights of the guides.
       interpret: run in Pallas's interpreter (CPU tests).
+      width: 0 sums the B obstacle columns in one block padded to a power of two, whose float
+        summation order depends on B (so on the obstacle bucket). A power of two (16) sums them in
+        slices of `width` columns, one after another. A slice of dead boxes then adds exactly 0, so a
+        scene gives the same bits at every bucket, and bucket 48 costs 48 columns of work, not 64.
     """
     return jnp.sum(_call(r_lo, r_hi, o_lo, o_hi, coef,
-                         with_grad=False, interpret=interpret))
+                         with_grad=False, interpret=interpret, width=width))
 
 
-def _fwd(r_lo, r_hi, o_lo, o_hi, coef, interpret):
+def _fwd(r_lo, r_hi, o_lo, o_hi, coef, interpret, width):
     v, g_lo, g_hi = _call(r_lo, r_hi, o_lo, o_hi, coef,
-                          with_grad=True, interpret=interpret)
+                          with_grad=True, interpret=interpret, width=width)
     return jnp.sum(v), (g_lo, g_hi, o_lo, o_hi, coef)
 
 
-def _bwd(interpret, res, ct):
+def _bwd(interpret, width, res, ct):
     g_lo, g_hi, o_lo, o_hi, coef = res
     # Only the robot boxes get a gradient (the planner differentiates w.r.t. the trajectory);
     # obstacles and weights get zeros, which XLA drops.

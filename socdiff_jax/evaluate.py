@@ -580,9 +580,10 @@ _UNCOMPARED_META = ("set_file",)
 
 
 #: Planner settings a resume need not match: they change how the work runs, not what it computes (sharding
-#: over devices, the obstacle padding bucket, the time-table shortcut, the cost kernel, the loop unroll; each is
-#: tested to give the same plans). Everything else is compared, guidance.K included (meta's "k" as well).
-_UNCOMPARED_PLANNER = ("shard_problems", "obstacle_bucket", "time_table", "costs.kernel",
+#: over devices, the obstacle padding bucket, the time-table shortcut, the cost kernel and how it sums, the loop
+#: unroll; each is tested to give the same plans up to float summation order). Everything else is compared,
+#: guidance.K included (meta's "k" as well).
+_UNCOMPARED_PLANNER = ("shard_problems", "obstacle_bucket", "time_table", "costs.kernel", "costs.kernel_slice",
                        "guidance.steps_per_iteration")
 
 

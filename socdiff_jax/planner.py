@@ -117,14 +117,14 @@ COST_VARIANTS = {
 
 
 def variant_config(name: str, *, K: int = 500, obstacle_bucket: int = 8, kernel: str = "xla",
-                   **guidance_fields) -> PlannerConfig:
+                   kernel_slice: int = 0, **guidance_fields) -> PlannerConfig:
     """The PlannerConfig of a named variant "GUIDANCE[%COSTS]", e.g. "dynamic", "fixed:32+gclip:1",
     "dynamic%norm": `guidance.variant(GUIDANCE)` (with `guidance_fields` replaced, e.g. w, lam) and
-    `COST_VARIANTS[COSTS]` (default "paper")."""
+    `COST_VARIANTS[COSTS]` (default "paper"), computed by `kernel` (CostConfig.kernel, .kernel_slice)."""
     gname, sep, cname = name.partition("%")
     if sep and cname not in COST_VARIANTS:
         raise ValueError(f"unknown cost variant {cname!r} in {name!r} ({', '.join(COST_VARIANTS)})")
-    ccfg = COST_VARIANTS[cname or "paper"]().replace(kernel=kernel)
+    ccfg = COST_VARIANTS[cname or "paper"]().replace(kernel=kernel, kernel_slice=kernel_slice)
     gcfg = guidance.variant(gname, K=K).replace(**guidance_fields)
     return PlannerConfig(guidance=gcfg, costs=ccfg, obstacle_bucket=obstacle_bucket)
 

@@ -47,6 +47,81 @@ def test_kernel_value_and_gradient_match_reference_with_ties(N, G, B):
     np.testing.assert_allclose(_fused(r_lo, r_hi, o_lo, o_hi, mask, coef), want, rtol=1e-5)
 
 
+@pytest.mark.parametrize("G", [5, 7])
+def test_kernel_skips_padded_guides_bit_for_bit(G):
+    """The kernel pads G guides to a power of two of rows but loops over the G real ones: the same J and
+    gradient, to the bit, as G explicit guides plus dead ones (weight 0) up to 8, which the loop does visit."""
+    rng = np.random.default_rng(G)
+    r_lo, r_hi = _grid_boxes(rng, 40)
+    o = [_grid_boxes(rng, 12) for _ in range(G)]
+    o_lo, o_hi = jnp.stack([a for a, _ in o]), jnp.stack([b for _, b in o])
+    mask = jnp.asarray(rng.random(12) < 0.8)
+    coef = jnp.asarray(rng.uniform(0.5, 2.0, G), jnp.float32)
+    d_lo, d_hi = costs_kernel.dead_obstacles(o_lo, o_hi, mask)
+    pad = ((0, 8 - G), (0, 0), (0, 0))
+    p_lo = jnp.pad(d_lo, pad, constant_values=costs_kernel._DEAD_LO)
+    p_hi = jnp.pad(d_hi, pad, constant_values=costs_kernel._DEAD_HI)
+    p_coef = jnp.pad(coef, (0, 8 - G))
+
+    def vg(lo, hi, c):
+        return jax.value_and_grad(lambda a, b: costs_kernel.weighted_overlap_sum(a, b, lo, hi, c, True),
+                                  argnums=(0, 1))(r_lo, r_hi)
+
+    (v, (gl, gh)), (pv, (pgl, pgh)) = vg(d_lo, d_hi, coef), vg(p_lo, p_hi, p_coef)
+    assert float(v) > 0
+    for a, b in ((v, pv), (gl, pgl), (gh, pgh)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def _sliced(r_lo, r_hi, o_lo, o_hi, mask, coef, width=16):
+    d_lo, d_hi = costs_kernel.dead_obstacles(o_lo, o_hi, mask)
+    return costs_kernel.weighted_overlap_sum(r_lo, r_hi, d_lo, d_hi, coef, True, width)
+
+
+@pytest.mark.parametrize("N,G,B", [(37, 5, 11), (70, 7, 40)])
+def test_sliced_kernel_matches_reference(N, G, B):
+    """kernel_slice = 16: the obstacle columns summed 16 at a time (B = 40: three slices, the last part dead)."""
+    rng = np.random.default_rng(N + 1)
+    r_lo, r_hi = _grid_boxes(rng, N)
+    o = [_grid_boxes(rng, B) for _ in range(G)]
+    o_lo, o_hi = jnp.stack([a for a, _ in o]), jnp.stack([b for _, b in o])
+    mask = jnp.asarray(rng.random(B) < 0.8).at[0].set(True)
+    coef = jnp.asarray(rng.uniform(0.5, 2.0, G), jnp.float32)
+    want, (gl, gh) = jax.value_and_grad(_reference, argnums=(0, 1))(r_lo, r_hi, o_lo, o_hi, mask, coef)
+    got, (kl, kh) = jax.value_and_grad(_sliced, argnums=(0, 1))(r_lo, r_hi, o_lo, o_hi, mask, coef)
+    assert float(want) > 0
+    np.testing.assert_allclose(got, want, rtol=1e-5)
+    np.testing.assert_allclose(kl, gl, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(kh, gh, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(_sliced(r_lo, r_hi, o_lo, o_hi, mask, coef), want, rtol=1e-5)
+
+
+def test_sliced_kernel_gives_the_same_bits_at_every_bucket():
+    """The same 13 real boxes padded (dead) to 16, 32 and 48 columns, as the obstacle buckets do: with slices of
+    16 the value and gradient agree to the bit, and at 16 they are the one-block kernel's own bits."""
+    rng = np.random.default_rng(5)
+    r_lo, r_hi = _grid_boxes(rng, 60)
+    o = [_grid_boxes(rng, 13) for _ in range(5)]
+    o_lo, o_hi = jnp.stack([a for a, _ in o]), jnp.stack([b for _, b in o])
+    coef = jnp.asarray(rng.uniform(0.5, 2.0, 5), jnp.float32)
+
+    def at(size, width):
+        pad = ((0, 0), (0, size - 13), (0, 0))
+        lo, hi = jnp.pad(o_lo, pad), jnp.pad(o_hi, pad)
+        mask = jnp.arange(size) < 13
+        f = _sliced if width else _fused
+        return jax.value_and_grad(lambda a, b: f(a, b, lo, hi, mask, coef, *([width] if width else [])),
+                                  argnums=(0, 1))(r_lo, r_hi)
+
+    ref = at(16, 16)
+    assert float(ref[0]) > 0
+    for other in (at(32, 16), at(48, 16), at(16, 0)):
+        for a, b in zip(jax.tree_util.tree_leaves(ref), jax.tree_util.tree_leaves(other)):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    with pytest.raises(ValueError, match="power of two"):
+        at(48, 12)
+
+
 def test_masked_and_touching_obstacles_add_exactly_zero():
     r_lo, r_hi = jnp.zeros((3, 3)), jnp.ones((3, 3))
     o_lo = jnp.asarray([[[1.0, 0, 0], [0.2, 0.2, 0.2]]])  # the first touches a face, the second is masked

@@ -10,7 +10,7 @@ unchanged, edmp = its scales too; e.g. dynamic%norm) picks how the guides' gradi
 a suffix @DTYPE (e.g. dynamic@float32) runs the U-Net in that compute dtype instead of the model's, and
 suffixes ~FIELD=VALUE (e.g. dynamic+rad~w=0.008333) replace GuidanceConfig fields (floats), as `socdiff evaluate --w`.
 N problems are spread evenly over each set (its scene mix kept). Env: SOCDIFF_EVAL_K, SOCDIFF_BUCKET,
-SOCDIFF_SETS (comma list, default both,global,hybrid), SOCDIFF_KERNEL (CostConfig.kernel), SOCDIFF_ORDER_BUCKET, SOCDIFF_INTERLEAVE (1: evaluate(interleave=True)), SOCDIFF_SET_S (seconds per set),
+SOCDIFF_SETS (comma list, default both,global,hybrid), SOCDIFF_KERNEL (CostConfig.kernel), SOCDIFF_KERNEL_SLICE (CostConfig.kernel_slice), SOCDIFF_ORDER_BUCKET, SOCDIFF_INTERLEAVE (1: evaluate(interleave=True)), SOCDIFF_SET_S (seconds per set),
 SOCDIFF_WORKER ("i/n": this process is worker i of n sharing the folders, evaluate(worker=(i, n))).
 Each variant runs on every set (global, both, hybrid) that exists in TESTSETS_DIR, as far as the
 time limit allows; summaries go to OUT_DIR/<variant>/<set>/summary.{json,md}.
@@ -28,6 +28,7 @@ from socdiff_jax import planner as planner_lib
 
 K = int(os.environ.get("SOCDIFF_EVAL_K", "500"))  # smaller only for CPU dry runs
 BUCKET = int(os.environ.get("SOCDIFF_BUCKET", "16"))  # obstacle bucket (PlannerConfig.obstacle_bucket)
+KERNEL_SLICE = int(os.environ.get("SOCDIFF_KERNEL_SLICE", "0"))  # CostConfig.kernel_slice (16: same bits at any bucket)
 SETS = os.environ.get("SOCDIFF_SETS", "both,global,hybrid").split(",")
 ORDER_BUCKET = int(os.environ.get("SOCDIFF_ORDER_BUCKET", "0"))  # evaluate(order_bucket=...)
 KERNEL = os.environ.get("SOCDIFF_KERNEL", "xla")  # costs.CostConfig.kernel
@@ -69,7 +70,7 @@ def main() -> int:
             model = dataclasses.replace(m, model_cfg=dataclasses.replace(m.model_cfg, dtype=unet_dtype))
         p = planner_lib.Planner(model_dir=model_dir, model=model,
                                 cfg=planner_lib.variant_config(base, K=K, obstacle_bucket=BUCKET, kernel=KERNEL,
-                                                               **fields))
+                                                               kernel_slice=KERNEL_SLICE, **fields))
         for si, name in enumerate(SETS):
             path = ts_dir / f"{name}.h5"
             if not path.is_file():
@@ -81,7 +82,7 @@ def main() -> int:
             problems = ev.load_problems(path, n, select="spread")
             meta = {"set": name, "set_file": str(path), "variant": variant, "model_dir": model_dir, "k": K,
                     "select": "spread", "obstacle_bucket": BUCKET, "cost_kernel": KERNEL,
-                    "order_bucket": ORDER_BUCKET}
+                    "order_bucket": ORDER_BUCKET, **({"kernel_slice": KERNEL_SLICE} if KERNEL_SLICE else {})}
             s = ev.evaluate(problems, p, jax.random.PRNGKey(0), out_dir / variant / name, chunk=chunk,
                             progress=False, time_limit=left, meta=meta, order_bucket=ORDER_BUCKET,
                             interleave=INTERLEAVE, worker=WORKER)

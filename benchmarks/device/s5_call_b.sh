@@ -16,6 +16,8 @@ BUDGET=${BUDGET:-540}
 # folders, space-separated, seed each set from the first that holds it (e.g. Both from one session, Hybrid from another).
 # EVAL_VARIANT (default dynamic): the planner variant (eval_sets.py's names, e.g. dynamic+rad); OBSTACLE_BUCKET
 # (default 16) must match the folders resumed (an ablation folder started at 48 resumes only at 48).
+# KERNEL_SLICE (default 0): CostConfig.kernel_slice; 16 sums the kernel's obstacle columns in slices of 16, the same
+# bits at every bucket (a folder started with it records kernel_slice in its meta and resumes only with it).
 EV=${EVAL_VARIANT:-dynamic}
 if [ -n "${RESUME_FROM:-}" ]; then
   for R in $RESUME_FROM; do for s in global hybrid both; do
@@ -37,7 +39,7 @@ NW=${WORKERS:-1}; EPIDS=""
 [ $LEFT -gt 60 ] && for i in $(seq 0 $(( NW - 1 ))); do
   WENV=""; [ "$NW" -gt 1 ] && WENV="SOCDIFF_WORKER=$i/$NW XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.8 / $NW, 3))")"
   env $WENV SOCDIFF_SETS=${SETS:-global,hybrid,both} SOCDIFF_SET_S=${SET_S:-inf} SOCDIFF_SET_S_LIST=${SET_S_LIST:-} \
-    SOCDIFF_KERNEL=$KER SOCDIFF_BUCKET=${OBSTACLE_BUCKET:-16} SOCDIFF_ORDER_BUCKET=16 SOCDIFF_INTERLEAVE=1 \
+    SOCDIFF_KERNEL=$KER SOCDIFF_KERNEL_SLICE=${KERNEL_SLICE:-0} SOCDIFF_BUCKET=${OBSTACLE_BUCKET:-16} SOCDIFF_ORDER_BUCKET=16 SOCDIFF_INTERLEAVE=1 \
     taskset -c $(( 4 * i ))-$(( 4 * i + 3 )) timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $M $TS \
     $W/eval_full 1800 ${P:-1} $LEFT $EV 2>&1 | grep '^{\|limit\|Error\|taskset' | cut -c1-700 &
   EPIDS="$EPIDS $!"
