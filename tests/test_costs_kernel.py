@@ -17,9 +17,10 @@ def _reference(r_lo, r_hi, o_lo, o_hi, mask, coef):
     return jnp.sum(coef * per_guide)
 
 
-def _fused(r_lo, r_hi, o_lo, o_hi, mask, coef):
+def _fused(r_lo, r_hi, o_lo, o_hi, mask, coef, width=0):
+    """The kernel in Pallas's interpreter; width 16: the obstacle columns summed in slices of 16 (kernel_slice)."""
     d_lo, d_hi = costs_kernel.dead_obstacles(o_lo, o_hi, mask)
-    return costs_kernel.weighted_overlap_sum(r_lo, r_hi, d_lo, d_hi, coef, True)
+    return costs_kernel.weighted_overlap_sum(r_lo, r_hi, d_lo, d_hi, coef, True, width)
 
 
 def _grid_boxes(rng, n, scale=0.25):
@@ -28,8 +29,10 @@ def _grid_boxes(rng, n, scale=0.25):
     return jnp.asarray(lo, jnp.float32), jnp.asarray(lo + rng.integers(1, 4, (n, 3)) * scale, jnp.float32)
 
 
-@pytest.mark.parametrize("N,G,B", [(5, 1, 1), (37, 5, 11), (70, 7, 20)])
-def test_kernel_value_and_gradient_match_reference_with_ties(N, G, B):
+@pytest.mark.parametrize("width", [0, 16])
+@pytest.mark.parametrize("N,G,B", [(5, 1, 1), (37, 5, 11), (70, 7, 40)])
+def test_kernel_value_and_gradient_match_reference_with_ties(N, G, B, width):
+    """B = 40 with width 16: three slices, the last one partly dead."""
     rng = np.random.default_rng(N)
     r_lo, r_hi = _grid_boxes(rng, N)
     o = [_grid_boxes(rng, B) for _ in range(G)]
@@ -37,14 +40,14 @@ def test_kernel_value_and_gradient_match_reference_with_ties(N, G, B):
     mask = jnp.asarray(rng.random(B) < 0.8).at[0].set(True)
     coef = jnp.asarray(rng.uniform(0.5, 2.0, G), jnp.float32)
     want, (gl, gh) = jax.value_and_grad(_reference, argnums=(0, 1))(r_lo, r_hi, o_lo, o_hi, mask, coef)
-    got, (kl, kh) = jax.value_and_grad(_fused, argnums=(0, 1))(r_lo, r_hi, o_lo, o_hi, mask, coef)
+    got, (kl, kh) = jax.value_and_grad(_fused, argnums=(0, 1))(r_lo, r_hi, o_lo, o_hi, mask, coef, width)
     assert float(want) > 0  # the boxes do overlap, so the comparison can fail
     np.testing.assert_allclose(got, want, rtol=1e-5)
     np.testing.assert_allclose(kl, gl, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(kh, gh, rtol=1e-5, atol=1e-6)
     assert np.any(np.asarray(r_hi)[:, None, :] == np.asarray(o_hi).reshape(-1, 3)[None])  # ties present
     # the value alone (no differentiation) takes the value-only kernel
-    np.testing.assert_allclose(_fused(r_lo, r_hi, o_lo, o_hi, mask, coef), want, rtol=1e-5)
+    np.testing.assert_allclose(_fused(r_lo, r_hi, o_lo, o_hi, mask, coef, width), want, rtol=1e-5)
 
 
 @pytest.mark.parametrize("G", [5, 7])
@@ -73,29 +76,6 @@ def test_kernel_skips_padded_guides_bit_for_bit(G):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
-def _sliced(r_lo, r_hi, o_lo, o_hi, mask, coef, width=16):
-    d_lo, d_hi = costs_kernel.dead_obstacles(o_lo, o_hi, mask)
-    return costs_kernel.weighted_overlap_sum(r_lo, r_hi, d_lo, d_hi, coef, True, width)
-
-
-@pytest.mark.parametrize("N,G,B", [(37, 5, 11), (70, 7, 40)])
-def test_sliced_kernel_matches_reference(N, G, B):
-    """kernel_slice = 16: the obstacle columns summed 16 at a time (B = 40: three slices, the last part dead)."""
-    rng = np.random.default_rng(N + 1)
-    r_lo, r_hi = _grid_boxes(rng, N)
-    o = [_grid_boxes(rng, B) for _ in range(G)]
-    o_lo, o_hi = jnp.stack([a for a, _ in o]), jnp.stack([b for _, b in o])
-    mask = jnp.asarray(rng.random(B) < 0.8).at[0].set(True)
-    coef = jnp.asarray(rng.uniform(0.5, 2.0, G), jnp.float32)
-    want, (gl, gh) = jax.value_and_grad(_reference, argnums=(0, 1))(r_lo, r_hi, o_lo, o_hi, mask, coef)
-    got, (kl, kh) = jax.value_and_grad(_sliced, argnums=(0, 1))(r_lo, r_hi, o_lo, o_hi, mask, coef)
-    assert float(want) > 0
-    np.testing.assert_allclose(got, want, rtol=1e-5)
-    np.testing.assert_allclose(kl, gl, rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(kh, gh, rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(_sliced(r_lo, r_hi, o_lo, o_hi, mask, coef), want, rtol=1e-5)
-
-
 def test_sliced_kernel_gives_the_same_bits_at_every_bucket():
     """The same 13 real boxes padded (dead) to 16, 32 and 48 columns, as the obstacle buckets do: with slices of
     16 the value and gradient agree to the bit, and at 16 they are the one-block kernel's own bits."""
@@ -109,9 +89,7 @@ def test_sliced_kernel_gives_the_same_bits_at_every_bucket():
         pad = ((0, 0), (0, size - 13), (0, 0))
         lo, hi = jnp.pad(o_lo, pad), jnp.pad(o_hi, pad)
         mask = jnp.arange(size) < 13
-        f = _sliced if width else _fused
-        return jax.value_and_grad(lambda a, b: f(a, b, lo, hi, mask, coef, *([width] if width else [])),
-                                  argnums=(0, 1))(r_lo, r_hi)
+        return jax.value_and_grad(lambda a, b: _fused(a, b, lo, hi, mask, coef, width), argnums=(0, 1))(r_lo, r_hi)
 
     ref = at(16, 16)
     assert float(ref[0]) > 0

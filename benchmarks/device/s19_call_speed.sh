@@ -7,8 +7,8 @@
 #    CostConfig.kernel_slice = 16, 48 columns at 48). One process a bucket, one after another, the same problem.
 # 2. Whole plans of the default planner at buckets 16 and 48 on the same problems (bucket_agreement.py, scenes of
 #    at most 16 boxes, so one program a bucket): are the candidates the same bits, and what does the bucket cost?
-#    Once with the kernel as it is (KERNEL_SLICES "0") and once with slices of 16 ("16"), which should give the same
-#    bits at both buckets (they did on the CPU in Pallas's interpreter).
+#    With slices of 16 (KERNEL_SLICES, default "16"), which should give the same bits at both buckets (they did on
+#    the CPU in Pallas's interpreter); "0 16" adds the kernel as it is (about 170 s more: two compiles).
 # Carry: .whl_lite .devcarry/src .devcarry/franka_panda .devcarry/COMMIT (.devcarry/jcc if a call follows)
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
 source benchmarks/device/common.sh
@@ -20,9 +20,9 @@ for b in ${BUCKETS:-16 32 48}; do
     --out $W/bench/parts_s19_b$b.json --tag s19_b$b 2>&1 | grep '^{\|Error' | cut -c1-900
   echo "parts bucket $b done at $(elapsed) s"; pack > /dev/null
 done
-for s in ${KERNEL_SLICES:-0 16}; do
+for s in ${KERNEL_SLICES:-16}; do
   taskset -c 0-3 timeout ${AGREE_S:-200} python3 benchmarks/bucket_agreement.py --set $TS/global.h5 --model $MODEL \
-    --n ${AGREE_N:-6} --buckets 16,48 --kernel pallas --kernel-slice $s \
+    --n ${AGREE_N:-4} --buckets 16,48 --kernel pallas --kernel-slice $s \
     --out $W/bench/bucket_agreement_s19_slice$s.json 2>&1 | grep '^{"identical\|Error\|^->' | cut -c1-600
   echo "bucket agreement (slice $s) done at $(elapsed) s"; pack > /dev/null
 done
