@@ -141,7 +141,8 @@ def add_common_args(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--bucket", type=int, default=16)
 
 
-def cost_rows(p: planner_lib.Planner, spec, K: int, H: int, steps: int, repeats: int, kernels) -> dict:
+def cost_rows(p: planner_lib.Planner, spec, K: int, H: int, steps: int, repeats: int, kernels, on_row=None) -> dict:
+    """The costs' rows for each kernel form; on_row(rows so far) after each (a time limit keeps what ran)."""
     import dataclasses
 
     ob, x0 = cost_inputs(p, spec, K, H)
@@ -174,6 +175,8 @@ def cost_rows(p: planner_lib.Planner, spec, K: int, H: int, steps: int, repeats:
             out[f"cost_error_{kern}"] = f"{type(exc).__name__}: {str(exc)[:400]}"
         finally:
             costs_kernel.LOOP_PADDED_GUIDES = False
+        if on_row is not None:
+            on_row(out)
     return out
 
 
@@ -219,7 +222,11 @@ def main(argv=None) -> int:
         save()
     if "costs" in sections:
         spec = ev.load_problems(a.set, 1, select="spread")[0]
-        res["costs"] = cost_rows(p, spec, a.k, a.horizon, a.steps, a.repeats, a.kernels.split(","))
+        def keep(rows):
+            res["costs"] = dict(rows)
+            save()
+
+        res["costs"] = cost_rows(p, spec, a.k, a.horizon, a.steps, a.repeats, a.kernels.split(","), on_row=keep)
         print(json.dumps({"section": "costs", **res["costs"]}), flush=True)
         save()
     return 0
