@@ -17,6 +17,7 @@ import argparse
 import json
 import math
 import pathlib
+import shlex
 import sys
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -151,7 +152,9 @@ def main(argv=None) -> int:
     a.out.mkdir(parents=True, exist_ok=True)
     plot(result, a.out / "w_sweep.png", a.title)
     (a.out / "w_sweep.md").write_text(markdown(result, a.set))
-    doc = {"set": a.set, "criterion": CRITERION, **provenance(), "by_k": {str(k): v for k, v in result.items()}}
+    command = shlex.join(["python", "experiments/w_sweep_figure.py", *(sys.argv[1:] if argv is None else argv)])
+    doc = {"set": a.set, "criterion": CRITERION, **provenance(), "command": command,
+           "by_k": {str(k): v for k, v in result.items()}}
     (a.out / "w_sweep.json").write_text(json.dumps(doc, indent=1))
     print(f"wrote {a.out / 'w_sweep.png'}, {a.out / 'w_sweep.md'}, {a.out / 'w_sweep.json'}")
     return 0

@@ -28,7 +28,9 @@ def test_points_are_paired_on_the_common_problems(tmp_path):
     out = tmp_path / "out"
     assert ws.main(["--point", "8", "0.1", str(hi), "--point", "8", "0.01", str(lo), "--ref", "8", "unguided", str(off),
                     "--out", str(out)]) == 0
-    doc = json.loads((out / "w_sweep.json").read_text())["by_k"]["8"]
+    whole = json.loads((out / "w_sweep.json").read_text())
+    assert whole["command"].startswith("python experiments/w_sweep_figure.py --point 8 0.1 ")  # to redraw it
+    doc = whole["by_k"]["8"]
     assert doc["n"] == 4
     low, high = doc["points"]  # sorted by w
     assert (low["w"], low["pct"], high["w"], high["pct"]) == (0.01, 100.0, 0.1, 50.0)
