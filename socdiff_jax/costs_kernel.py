@@ -43,17 +43,17 @@ def _block_rows(b_pad: int) -> int:
 def _kernel(*refs, num_guides: int, num_slices: int, with_grad: bool):
     r = [refs[k][...] for k in range(6)]  # rl x, y, z, rh x, y, z: (BM,)
     o = refs[6:6 + 6 * num_slices]  # slice j: ol x, y, z, oh x, y, z at 6 j ..: (G, W) refs
-    coef_refs = refs[6 + 6 * num_slices:6 + 7 * num_slices]  # (G, W): the guide's weight in every column
-    outs = refs[6 + 7 * num_slices:]
+    coef_ref = refs[6 + 6 * num_slices]  # (G, W): the guide's weight in every column, the same for every slice
+    outs = refs[7 + 6 * num_slices:]
     rl, rh = r[:3], r[3:]
     acc_v = jnp.zeros_like(rl[0])
     acc_gl = [jnp.zeros_like(rl[0]) for _ in range(3)]
     acc_gh = [jnp.zeros_like(rl[0]) for _ in range(3)]
     for g in range(num_guides):
+        c = coef_ref[g, :][None, :]  # (1, W)
         for j in range(num_slices):  # the obstacle columns, one slice after another
             ol = [o[6 * j + k][g, :] for k in range(3)]  # (W,)
             oh = [o[6 * j + 3 + k][g, :] for k in range(3)]
-            c = coef_refs[j][g, :][None, :]  # (1, W)
             d = [jnp.minimum(rh[k][:, None], oh[k][None, :]) - jnp.maximum(rl[k][:, None], ol[k][None, :])
                  for k in range(3)]  # (BM, W)
             live = (d[0] > 0) & (d[1] > 0) & (d[2] > 0)
@@ -76,8 +76,9 @@ def _kernel(*refs, num_guides: int, num_slices: int, with_grad: bool):
 
 
 def _pack_obstacles(o_lo: jax.Array, o_hi: jax.Array, coef: jax.Array, width: int):
-    """(G, B, 3) x2, (G,) -> per slice of columns six (G', W) coordinate planes, and per slice (G', W) weights,
-    padded dead. width 0: one slice of W = a power of two >= B; else slices of `width` columns (a power of two)."""
+    """(G, B, 3) x2, (G,) -> per slice of columns six (G', W) coordinate planes, padded dead, and one (G', W)
+    plane of the weights (a dead box's column needs none: it is never live). width 0: one slice of W = a power of
+    two >= B; else slices of `width` columns (a power of two)."""
     G, B = o_lo.shape[:2]
     Gp = _pow2(G)
     if width:
@@ -91,9 +92,8 @@ def _pack_obstacles(o_lo: jax.Array, o_hi: jax.Array, coef: jax.Array, width: in
             full = jnp.pad(arr[..., k], ((0, Gp - G), (0, Bs - B)), constant_values=dead)
             for j in range(ns):
                 planes[j].append(full[:, j * W:(j + 1) * W])
-    c = jnp.pad(jnp.broadcast_to(coef[:, None].astype(o_lo.dtype), (G, B)), ((0, Gp - G), (0, Bs - B)))
-    coefs = [c[:, j * W:(j + 1) * W] for j in range(ns)]
-    return [p for sl in planes for p in sl], coefs, Gp, W, ns
+    c = jnp.pad(jnp.broadcast_to(coef[:, None].astype(o_lo.dtype), (G, W)), ((0, Gp - G), (0, 0)))
+    return [p for sl in planes for p in sl], c, Gp, W, ns
 
 
 def _call(r_lo, r_hi, o_lo, o_hi, coef, *, with_grad: bool, interpret: bool, width: int = 0):
@@ -103,7 +103,7 @@ def _call(r_lo, r_hi, o_lo, o_hi, coef, *, with_grad: bool, interpret: bool, wid
     if width and (width & (width - 1)):
         raise ValueError(f"costs_kernel: the slice width must be a power of two, got {width}")
     N, G = r_lo.shape[0], o_lo.shape[0]
-    planes, coefs, Gp, W, ns = _pack_obstacles(o_lo, o_hi, coef, width)
+    planes, c, Gp, W, ns = _pack_obstacles(o_lo, o_hi, coef, width)
     BM = _block_rows(W)
     Np = -(-N // BM) * BM
     rows = []
@@ -125,12 +125,12 @@ def _call(r_lo, r_hi, o_lo, o_hi, coef, *, with_grad: bool, interpret: bool, wid
         functools.partial(_kernel, num_guides=Gp if LOOP_PADDED_GUIDES else G, num_slices=ns, with_grad=with_grad),
         out_shape=[jax.ShapeDtypeStruct((Np,), dtype)] * n_out,
         grid=(Np // BM,),
-        in_specs=[row_spec] * 6 + [full_spec] * (7 * ns),
+        in_specs=[row_spec] * 6 + [full_spec] * (6 * ns + 1),
         out_specs=[row_spec] * n_out,
         interpret=interpret,
         compiler_params=params,
         name="socdiff_overlap_sum",
-    )(*rows, *planes, *coefs)
+    )(*rows, *planes, c)
     outs = [x[:N] for x in outs]
     if not with_grad:
         return outs[0]
