@@ -3,6 +3,8 @@
 Reads the per-problem records of an evaluation (results_*.jsonl of one or more sets) and writes a
 histogram per scene type. Usage:
   python experiments/figure1_start_steps.py experiments/results/eval_h100_20261213 --set both --out PNG
+  python experiments/figure1_start_steps.py DIR_A DIR_B --set hybrid --set global --set both --out PNG --json JSON
+(one panel a set, each set from the first folder that holds it).
 """
 from __future__ import annotations
 
@@ -29,36 +31,75 @@ def start_steps(eval_dir: pathlib.Path, sets) -> dict:
     return out
 
 
+def _summary(v: list) -> dict:
+    return {"n": len(v), "never_started": sum(s == 0 for s in v), "mean": float(np.mean(v)),
+            "min": int(min(v)), "max": int(max(v))}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("eval_dir")
-    ap.add_argument("--set", action="append", default=None, help="set name(s) (default: both)")
+    ap.add_argument("eval_dir", nargs="+",
+                    help="evaluation folder(s) holding <set>/results_*.jsonl; each set is read from the first "
+                         "folder that holds it (e.g. one variant's Hybrid and Global from one session, Both from another)")
+    ap.add_argument("--set", action="append", default=None, help="set name(s) (default: both); one panel a set")
     ap.add_argument("--out", required=True)
+    ap.add_argument("--json", default=None, help="also write the per-set and pooled summaries, the folders read and "
+                                                  "the command here")
     args = ap.parse_args(argv)
-    eval_dir = pathlib.Path(args.eval_dir)
+    dirs = [pathlib.Path(d) for d in args.eval_dir]
     sets = args.set or ["both"]
-    steps = start_steps(eval_dir, sets)
-    meta = json.loads((eval_dir / sets[0] / "summary.json").read_text())
-    fig, ax = plt.subplots(figsize=(6, 3.4))
+    source = {}
+    for s in sets:
+        held = [d for d in dirs if (d / s / "summary.json").is_file()]
+        if not held:
+            raise SystemExit(f"no folder of {[str(d) for d in dirs]} holds {s}/summary.json")
+        source[s] = held[0]
+    per_set = {s: start_steps(source[s], [s]) for s in sets}
+    metas = {s: json.loads((source[s] / s / "summary.json").read_text()) for s in sets}
+    fig, axes = plt.subplots(1, len(sets), figsize=(6 if len(sets) == 1 else 4.2 * len(sets), 3.4),
+                             sharey=True, squeeze=False)
     bins = np.arange(0, 258, 4)
-    # start 0 = guidance never started (a gated detector whose U~ never reached its floor): counted, not drawn
-    for scene, v in sorted(steps.items()):
-        started = [s for s in v if s > 0]
-        if started:
-            ax.hist(started, bins=bins, density=True, alpha=0.55,
-                    label=f"{scene} (n={len(v)}, never started {len(v) - len(started)})")
-    lo = min((s for v in steps.values() for s in v if s > 0), default=150)
-    ax.set_xlim(min(150, max(0, lo - 4)), 257)
-    ax.set_xlabel("guidance start step t (T = 256; guidance runs at t <= start)")
-    ax.set_ylabel("density (of problems that started)")
-    variant = meta.get("meta", {}).get("variant") or "dynamic"
-    ax.set_title(f"{variant} start, sets {'+'.join(sets)}; {meta['card']}", fontsize=8)
-    ax.legend(fontsize=7)
+    lo = min((x for st in per_set.values() for v in st.values() for x in v if x > 0), default=150)
+    for ax, s in zip(axes[0], sets):
+        # start 0 = guidance never started (a gated detector whose U~ never reached its floor): counted, not drawn
+        for scene, v in sorted(per_set[s].items()):
+            started = [x for x in v if x > 0]
+            if started:
+                ax.hist(started, bins=bins, density=True, alpha=0.55,
+                        label=f"{scene} (n={len(v)}, never started {len(v) - len(started)})")
+        ax.set_xlim(min(150, max(0, lo - 4)), 257)
+        meta = metas[s]
+        variant = meta.get("meta", {}).get("variant") or "dynamic"
+        title = f"{variant} start, set {s}; {meta['card']}" if len(sets) > 1 else \
+            f"{variant} start, sets {'+'.join(sets)}; {meta['card']}"
+        ax.set_title(title, fontsize=8)
+        ax.legend(fontsize=7)
+    axes[0][0].set_ylabel("density (of problems that started)")
+    xlabel = "guidance start step t (T = 256; guidance runs at t <= start)"
+    if len(sets) == 1:
+        axes[0][0].set_xlabel(xlabel)
+    else:
+        fig.supxlabel(xlabel, fontsize=9)
     fig.tight_layout()
     fig.savefig(args.out, dpi=120)
-    summary = {k: {"n": len(v), "never_started": sum(s == 0 for s in v), "mean": float(np.mean(v)),
-                   "min": int(min(v)), "max": int(max(v))} for k, v in steps.items()}
+    pooled: dict = {}
+    for st in per_set.values():
+        for scene, v in st.items():
+            pooled.setdefault(scene, []).extend(v)
+    summary = {k: _summary(v) for k, v in pooled.items()}
     print(json.dumps(summary))
+    if args.json:
+        import sys
+
+        doc = {"sets": {s: {"folder": str(source[s]), "card": metas[s].get("card"),
+                            "variant": metas[s].get("meta", {}).get("variant"),
+                            "by_scene_type": {k: {**_summary(v), "std": float(np.std(v))} for k, v in st.items()},
+                            "all": _summary([x for v in st.values() for x in v])
+                            | {"std": float(np.std([x for v in st.values() for x in v]))}}
+                        for s, st in per_set.items()},
+               "pooled_by_scene_type": summary, "figure": str(args.out),
+               "command": "python experiments/figure1_start_steps.py " + " ".join(sys.argv[1:] if argv is None else argv)}
+        pathlib.Path(args.json).write_text(json.dumps(doc, indent=1) + "\n")
     return 0
 
 

@@ -392,6 +392,23 @@ def _table_under(path: pathlib.Path, heading: str) -> tuple[str, list[str]] | No
     return lines[i], rows + [""]
 
 
+def figure1_section() -> list[str]:
+    """The paper's Figure 1 for one variant over several sets (experiments/figure1_start_steps.py --json)."""
+    out = []
+    for d in sorted(RES.glob("figure1_*")):
+        if not (d / "figure1.json").is_file() or not (d / "figure1_start_steps.png").is_file():
+            continue
+        r = _load(d / "figure1.json")
+        rows = [f"| {s} | {v['variant']} | {v['all']['n']} | {v['all']['mean']:.1f} | {v['all']['std']:.1f} | "
+                f"{v['all']['min']}-{v['all']['max']} | {v['all']['never_started']} | `{v['folder']}` |"
+                for s, v in r["sets"].items()]
+        out += [f"### Chosen guidance start steps by set (the paper's Figure 1, our data: {d.name})", "",
+                f"Card {', '.join(sorted({v['card'] for v in r['sets'].values()}))}; drawn by `{r['command']}`.", "",
+                "| set | variant | n | mean start | std | range | never started | records |", "|---|---|---|---|---|---|---|---|",
+                *rows, "", f"![start steps]({(d / 'figure1_start_steps.png').relative_to(ROOT)})", ""]
+    return out
+
+
 def figure2_section() -> list[str]:
     """The paper's Figure 2 with our data (experiments/figure2_uncertainty.py), newest run first."""
     out = []
@@ -538,7 +555,7 @@ def main() -> int:
              "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
              "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
              "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
-    lines += eval_section() + paired_section() + tables_section() + w_sweep_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
+    lines += eval_section() + paired_section() + tables_section() + w_sweep_section() + figure1_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
     text = "\n".join(lines).rstrip() + "\n"
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"

@@ -1,0 +1,60 @@
+#!/usr/bin/env bash
+# Device call "speed, then evaluate" (#10 then #9, session 20): s19_call_speed.sh's two questions, trimmed to what
+# decides how the sets are planned, then the default planner over the three v2 sets for the rest of the call, in the
+# mode NEXT.md's rule picks from the answers (so one machine start serves both; device starts were scarce):
+# 1. bench_chain_parts.py at obstacle bucket 48 (BUCKETS, default "48"): the guided step's costs for the kernel
+#    forms pallas, pallas_padded, pallas_s16 and xla (parts_s19_b48.json);
+# 2. bucket_agreement.py: whole plans of the default at buckets 16 and 48 with slices of 16
+#    (bucket_agreement_s19_slice16.json: `identical`, `chain_ratio_to_reference`);
+# 3. the rule: if that file says identical and its chain at 48 costs >= RATIO (default 1.3) times 16, plan with each
+#    scene's own bucket and sliced columns (OBSTACLE_BUCKET=16 KERNEL_SLICE=16) into new folders; otherwise continue
+#    the committed bucket-48 folders (RESUME_FROM). $W/logs/decision.txt says which and why.
+# 4. s5_call_b.sh with the rest of CALL_BUDGET (default 590 s), three processes (WORKERS), sets hybrid, global, both.
+# FORCE_MODE=slice|b48 skips the rule (and, with SKIP_SPEED=1, the speed parts: a later warm call evaluates only).
+# Carry: .whl_lite .devcarry/src .devcarry/franka_panda .devcarry/COMMIT .devcarry/jcc
+[ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
+source benchmarks/device/common.sh
+NO_DATAGEN=1; TS_VERSION=${TS_VERSION:-v2}
+source benchmarks/device/start_datagen.sh
+if [ -z "${SKIP_SPEED:-}" ]; then
+  for b in ${BUCKETS-48}; do
+    taskset -c 0-3 timeout ${PART_S:-170} python3 benchmarks/bench_chain_parts.py --set $TS/global.h5 --model $MODEL \
+      --sections costs --kernels pallas,pallas_padded,pallas_s16,xla --bucket $b --repeats 3 \
+      --out $W/bench/parts_s19_b$b.json --tag s19_b$b 2>&1 | grep '^{\|Error' | cut -c1-900
+    echo "parts bucket $b done at $(elapsed) s"; pack > /dev/null
+  done
+  taskset -c 0-3 timeout ${AGREE_S:-200} python3 benchmarks/bucket_agreement.py --set $TS/global.h5 --model $MODEL \
+    --n ${AGREE_N:-4} --buckets 16,48 --kernel pallas --kernel-slice 16 \
+    --out $W/bench/bucket_agreement_s19_slice16.json 2>&1 | grep '^{"identical\|Error\|^->' | cut -c1-600
+  echo "bucket agreement (slice 16) done at $(elapsed) s"; pack > /dev/null
+fi
+decide() {  # the rule, from the agreement file: "slice (why)" or "b48 (why)"
+  python3 - "$W/bench/bucket_agreement_s19_slice16.json" "${RATIO:-1.3}" <<'EOF'
+import json, sys
+try:
+    d = json.load(open(sys.argv[1]))
+except (OSError, ValueError) as exc:
+    print(f"b48 (no agreement result: {type(exc).__name__})"); raise SystemExit
+r = d.get("chain_ratio_to_reference", {}).get("48")
+ok = bool(d.get("identical")) and r is not None and r >= float(sys.argv[2])
+print(("slice" if ok else "b48") + f" (identical {d.get('identical')}, chain ratio 48/16 {r}, rule >= {sys.argv[2]})")
+EOF
+}
+if [ -n "${FORCE_MODE:-}" ]; then MODE="$FORCE_MODE (forced)"; else MODE=$(decide); fi
+echo "mode: $MODE" | tee $W/logs/decision.txt
+cd "$ROOT"
+LEFT=$(( ${CALL_BUDGET:-590} - $(elapsed) ))
+EV="dynamic+rad~w=0.008333"
+# each set an equal share of what s5_call_b.sh will have for evaluation (its LEFT: BUDGET - 45 - its start-up)
+NSETS=$(echo ${SETS:-hybrid,global,both} | tr ',' '\n' | wc -l); SH=$(( (LEFT - 55) / NSETS ))
+SET_S_LIST=${SET_S_LIST:-$(printf "$SH%.0s," $(seq $NSETS) | sed 's/,$//')}; echo "eval with $LEFT s, set limits $SET_S_LIST"
+if [ "${MODE%% *}" = slice ]; then
+  env SKIP_INSTALL=1 NO_DATAGEN=1 TS_VERSION=v2 EVAL_MODEL=/tmp/ship_pool EVAL_VARIANT="$EV" OBSTACLE_BUCKET=16 \
+    KERNEL_SLICE=16 SETS=${SETS:-hybrid,global,both} SET_S_LIST=${SET_S_LIST:-} WORKERS=${WORKERS:-3} BUDGET=$LEFT \
+    bash benchmarks/device/s5_call_b.sh
+else
+  env SKIP_INSTALL=1 NO_DATAGEN=1 TS_VERSION=v2 EVAL_MODEL=/tmp/ship_pool EVAL_VARIANT="$EV" OBSTACLE_BUCKET=48 \
+    RESUME_FROM="experiments/results/eval_h100_s19_v2_20261222/$EV experiments/results/ablate_h100_s18_v2_20261222/$EV" \
+    SETS=${SETS:-hybrid,global,both} SET_S_LIST=${SET_S_LIST:-} WORKERS=${WORKERS:-3} BUDGET=$LEFT \
+    bash benchmarks/device/s5_call_b.sh
+fi
