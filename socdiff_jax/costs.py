@@ -171,9 +171,12 @@ class CostConfig:
         does not explain (on the CPU the interpreted kernel matches XLA exactly), so xla stays
         the default until the GPU kernel is checked on the planner's own inputs.
       kernel_slice: how the kernel sums a guide's obstacle columns (`costs_kernel.weighted_overlap_sum`'s
-        width). 0: one block padded to a power of two, so the last bits depend on the obstacle bucket and
-        bucket 48 costs 64 columns. 16: slices of 16 columns in order, the same bits at every bucket and
-        48 columns at 48. Ignored by the xla path.
+        width). 16 (the default since session 20): slices of 16 columns in order, the same bits at every
+        bucket and 48 columns at 48. 0: one block padded to a power of two, so the last bits depend on the
+        obstacle bucket and bucket 48 costs 64 columns (the evaluations of sessions 11-19). On an H200
+        (K = 500, `benchmarks/results/bucket_agreement_h200_s20_slice16_20261223.json`) plans at buckets 16
+        and 48 were the same bits with 16, and the guided step's value and gradient at bucket 48 took 2.38
+        against 2.75 ms (`parts_h200_s20_b48_kernels_20261223.json`). Ignored by the xla path.
     """
 
     guides: tuple = struct.field(pytree_node=False, default_factory=edmp_guides)
@@ -184,7 +187,7 @@ class CostConfig:
     T: int = struct.field(pytree_node=False, default=256)
     edmp_T: int = struct.field(pytree_node=False, default=255)
     kernel: str = struct.field(pytree_node=False, default="xla")
-    kernel_slice: int = struct.field(pytree_node=False, default=0)
+    kernel_slice: int = struct.field(pytree_node=False, default=16)
 
     def use_kernel(self) -> str | None:
         """None for XLA's path, else "pallas" or "interpret" (how J and its gradient are computed)."""

@@ -117,7 +117,7 @@ COST_VARIANTS = {
 
 
 def variant_config(name: str, *, K: int = 500, obstacle_bucket: int = 8, kernel: str = "xla",
-                   kernel_slice: int = 0, **guidance_fields) -> PlannerConfig:
+                   kernel_slice: int = 16, **guidance_fields) -> PlannerConfig:
     """The PlannerConfig of a named variant "GUIDANCE[%COSTS]", e.g. "dynamic", "fixed:32+gclip:1",
     "dynamic%norm": `guidance.variant(GUIDANCE)` (with `guidance_fields` replaced, e.g. w, lam) and
     `COST_VARIANTS[COSTS]` (default "paper"), computed by `kernel` (CostConfig.kernel, .kernel_slice)."""

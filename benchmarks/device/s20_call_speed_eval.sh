@@ -10,7 +10,9 @@
 #    scene's own bucket and sliced columns (OBSTACLE_BUCKET=16 KERNEL_SLICE=16) into new folders; otherwise continue
 #    the committed bucket-48 folders (RESUME_FROM). $W/logs/decision.txt says which and why.
 # 4. s5_call_b.sh with the rest of CALL_BUDGET (default 590 s), three processes (WORKERS), sets hybrid, global, both.
-# FORCE_MODE=slice|b48 skips the rule (and, with SKIP_SPEED=1, the speed parts: a later warm call evaluates only).
+# FORCE_MODE=slice|b48 skips the rule (and, with SKIP_SPEED=1, the speed parts: a later call evaluates only). The slice
+# mode continues the committed folders of session 20 (SLICE_FROM, default experiments/results/eval_h200_s20_v2_20261223/<variant>;
+# a warm machine's own folders come first), the b48 mode those of sessions 18-19.
 # Carry: .whl_lite .devcarry/src .devcarry/franka_panda .devcarry/COMMIT .devcarry/jcc
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
 source benchmarks/device/common.sh
@@ -50,7 +52,7 @@ NSETS=$(echo ${SETS:-hybrid,global,both} | tr ',' '\n' | wc -l); SH=$(( (LEFT - 
 SET_S_LIST=${SET_S_LIST:-$(printf "$SH%.0s," $(seq $NSETS) | sed 's/,$//')}; echo "eval with $LEFT s, set limits $SET_S_LIST"
 if [ "${MODE%% *}" = slice ]; then
   env SKIP_INSTALL=1 NO_DATAGEN=1 TS_VERSION=v2 EVAL_MODEL=/tmp/ship_pool EVAL_VARIANT="$EV" OBSTACLE_BUCKET=16 \
-    KERNEL_SLICE=16 SETS=${SETS:-hybrid,global,both} SET_S_LIST=${SET_S_LIST:-} WORKERS=${WORKERS:-3} BUDGET=$LEFT \
+    KERNEL_SLICE=16 RESUME_FROM="${SLICE_FROM:-experiments/results/eval_h200_s20_v2_20261223/$EV}" SETS=${SETS:-hybrid,global,both} SET_S_LIST=${SET_S_LIST:-} WORKERS=${WORKERS:-3} BUDGET=$LEFT \
     bash benchmarks/device/s5_call_b.sh
 else
   env SKIP_INSTALL=1 NO_DATAGEN=1 TS_VERSION=v2 EVAL_MODEL=/tmp/ship_pool EVAL_VARIANT="$EV" OBSTACLE_BUCKET=48 \
