@@ -405,7 +405,11 @@ def figure1_section() -> list[str]:
         out += [f"### Chosen guidance start steps by set (the paper's Figure 1, our data: {d.name})", "",
                 f"Card {', '.join(sorted({v['card'] for v in r['sets'].values()}))}; drawn by `{r['command']}`.", "",
                 "| set | variant | n | mean start | std | range | never started | records |", "|---|---|---|---|---|---|---|---|",
-                *rows, "", f"![start steps]({(d / 'figure1_start_steps.png').relative_to(ROOT)})", ""]
+                *rows, "", "By scene type, all sets pooled (mean, range): " + "; ".join(
+                    f"{k} {v['mean']:.1f} ({v['min']}-{v['max']}, n = {v['n']})"
+                    for k, v in sorted(r["pooled_by_scene_type"].items()))
+                + ". The paper says its start step \"varies significantly across scene types\" (its Figure 1, on Both).",
+                "", f"![start steps]({(d / 'figure1_start_steps.png').relative_to(ROOT)})", ""]
     return out
 
 
