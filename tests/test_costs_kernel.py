@@ -188,3 +188,32 @@ def test_planner_batch_with_the_kernel_matches_xla():
         assert a.start_step == b.start_step and a.index == b.index
         np.testing.assert_allclose(b.candidates, a.candidates, atol=1e-5)
         np.testing.assert_allclose(b.costs, a.costs, rtol=1e-4, atol=1e-7)
+
+
+def test_planner_bits_do_not_depend_on_the_obstacle_bucket_by_default():
+    """With the default kernel_slice (16) a whole plan through the interpreted kernel gives the same candidates, to
+    the bit, whether its 14-box scene is padded to 16 or to 48 obstacle slots (what the H200 showed in session 20,
+    benchmarks/results/bucket_agreement_h200_s20_slice16_20261223.json). With kernel_slice = 0 these candidates
+    differ by up to 6.6e-6 rad (measured when the test was written): the one block's summation order follows the
+    padding."""
+    import dataclasses
+
+    from reliability.conftest import planner_config, simple_spec, tiny_model  # tests/ is on sys.path
+
+    from socdiff_jax import planner
+
+    assert costs.CostConfig().kernel_slice == 16
+    rng = np.random.default_rng(0)
+    n = 14  # more live boxes than one slice holds, so the bucket could change the summation
+    spec = dataclasses.replace(simple_spec(), cuboid_centers=rng.uniform([0.25, -0.5, 0.1], [0.7, 0.5, 0.8], (n, 3)),
+                               cuboid_dims=rng.uniform(0.08, 0.25, (n, 3)), cuboid_quats=np.tile([1.0, 0, 0, 0], (n, 1)))
+    cfg = planner_config(w=0.5, start="dynamic", min_start_step=4)
+    out = {}
+    for bucket in (16, 48):
+        p = planner.Planner(cfg=dataclasses.replace(cfg, costs=costs.CostConfig(kernel="interpret"),
+                                                    obstacle_bucket=bucket), model=tiny_model())
+        out[bucket] = p.plan(spec, jax.random.PRNGKey(2))
+    a, b = out[16], out[48]
+    assert a.start_step == b.start_step and a.index == b.index
+    np.testing.assert_array_equal(np.asarray(a.candidates), np.asarray(b.candidates))
+    assert float(np.max(np.asarray(a.costs))) > 0  # the scene's boxes are in reach, so the costs do work
