@@ -281,6 +281,15 @@ def speed_section() -> list[str]:
                            f"{one['steady_problems_per_s']:.2f} ({r['steady_ratio_to_1']:.2f}x; {r['mean_s']['total']:.3f} s, "
                            f"{r['mean_s']['chain']:.3f} s against {one['mean_s']['total']:.3f} s, {one['mean_s']['chain']:.3f} s) "
                            f"over {r['records']} and {one['records']} plans | {', '.join(cards)} | `{p.name}` |")
+    for p in sorted(BENCH.glob("bucket_agreement_*_2026*.json")):  # benchmarks/bucket_agreement.py: plans at two buckets
+        d = _load(p)
+        b = [str(x) for x in d["buckets"]]
+        ch = d["median_chain_s"]
+        out.append(f"| one plan at obstacle buckets {' / '.join(b)}, K={d['k']}, w = {d['w']}, kernel {d['kernel']} "
+                   f"(slices of {d['kernel_slice'] or 'one block'}), the same {d['n']} problems: median chain | "
+                   f"{' / '.join(f'{ch[x]:.3f}' for x in b)} s ({d['chain_ratio_to_reference'][b[-1]]:.2f}x); candidates "
+                   f"{'bit-identical' if d['identical'] else 'differ'}, verdicts agree on {d['verdicts_agree']} of {d['n']} "
+                   f"| {d['card']} | `{p.name}` |")
     p = BENCH / "plan_smoke_h100_first_model.json"
     if p.is_file():
         d = _load(p)
