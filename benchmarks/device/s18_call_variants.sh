@@ -9,7 +9,8 @@
 # so record it here in logs/parallel.txt).
 # The expert data generator (#6) runs on the cores left (DATAGEN_CORES, default 4n..15) unless NO_DATAGEN is set.
 # Carry: .whl_lite .devcarry/src .devcarry/franka_panda .devcarry/COMMIT [.devcarry/jcc]
-# Env: VARIANTS, SET_S (default: the budget), BUDGET (default 560), OBSTACLE_BUCKET (default 48), TS_VERSION (default v2).
+# Env: VARIANTS, SET_S (default: the budget), BUDGET (default 560), OBSTACLE_BUCKET (default 48), KERNEL_SLICE (default 0;
+# 16 with OBSTACLE_BUCKET=16 plans each scene at its own bucket with the same bits, as session 20's folders), TS_VERSION (default v2).
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
 read -r -a VS <<< "${VARIANTS:?VARIANTS is required}"
 NV=${#VS[@]}
@@ -32,7 +33,7 @@ BUDGET=${BUDGET:-560}; LEFT=$(( BUDGET - 45 - $(elapsed) )); echo "model $M, $NV
 echo "$NV variants in parallel on one GPU: ${VS[*]} (datagen: ${GEN_BEFORE:-${NO_DATAGEN:+off}${NO_DATAGEN:-$DATAGEN_WORKERS workers on $DATAGEN_CORES}})" > $W/logs/parallel.txt
 EPIDS=""
 for i in $(seq 0 $(( NV - 1 ))); do
-  SOCDIFF_SETS=both SOCDIFF_SET_S=${SET_S:-$LEFT} SOCDIFF_KERNEL=pallas SOCDIFF_BUCKET=${OBSTACLE_BUCKET:-48} \
+  SOCDIFF_SETS=both SOCDIFF_SET_S=${SET_S:-$LEFT} SOCDIFF_KERNEL=pallas SOCDIFF_KERNEL_SLICE=${KERNEL_SLICE:-0} SOCDIFF_BUCKET=${OBSTACLE_BUCKET:-48} \
     SOCDIFF_ORDER_BUCKET=16 SOCDIFF_INTERLEAVE=1 XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.8 / $NV, 3))") \
     taskset -c $(( 4 * i ))-$(( 4 * i + 3 )) timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $M $TS \
     $W/ablate 1800 1 $LEFT "${VS[$i]}" 2>&1 | grep '^{\|limit\|Error\|Traceback' | cut -c1-600 &
