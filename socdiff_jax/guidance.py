@@ -281,10 +281,14 @@ def _interior_mask(H: int, dtype):
 class _Chain:
     """Closure of the per-step functions shared by the hard and soft chains (not a pytree)."""
 
-    def __init__(self, eps_fn, cost_fn, schedule, cfg, guide_cost_fn, unnormalize, T, value_and_grad_fn=None):
+    def __init__(self, eps_fn, cost_fn, schedule, cfg, guide_cost_fn, unnormalize, T, value_and_grad_fn=None,
+                 guide_cost_total=False):
         self.eps_fn, self.cost_fn, self.cfg = eps_fn, cost_fn, cfg
         self.value_and_grad_fn = value_and_grad_fn
-        self.guide_cost_fn = guide_cost_fn
+        self.guide_total = bool(guide_cost_total) and guide_cost_fn is not None
+        # guide_cost_fn as a scalar of its own: with guide_cost_total it returns (guide cost, J)
+        self.guide_cost_fn = guide_cost_fn if not self.guide_total else (lambda q, t, i: guide_cost_fn(q, t, i)[0])
+        self._guide_pair_fn = guide_cost_fn
         self.unnorm = unnormalize if unnormalize is not None else (lambda q: q)
         self.schedule = schedule
         self.T = T
@@ -319,7 +323,13 @@ class _Chain:
         return jax.vmap(lambda xi: self.cost_fn(self.unnorm(xi), t))(x)
 
     def _guide_value_grad(self, x, t):
-        """(K,) guide cost and (K,H,D) its gradient w.r.t. model-space x."""
+        """(K,) guide cost and (K,H,D) its gradient w.r.t. model-space x (see _guide_value_grad_total)."""
+        val, g, _ = self._guide_value_grad_total(x, t)
+        return val, g
+
+    def _guide_value_grad_total(self, x, t):
+        """(K,) guide cost, (K,H,D) its gradient w.r.t. model-space x, and (K,) J of the same samples where the
+        guide function gave it on the way (guide_cost_total), else None."""
         if self.guide_index is None and self.value_and_grad_fn is not None:
             # a supplied (J, g in radians): pull g back through unnormalize (chain rule)
             def one(xi):
@@ -327,13 +337,17 @@ class _Chain:
                 J, gq = self.value_and_grad_fn(q, t)
                 return J, vjp(gq.astype(q.dtype))[0]
 
-            return jax.vmap(one)(x)
+            return (*jax.vmap(one)(x), None)
+        if self.guide_total:
+            f2 = lambda xi, gi: self._guide_pair_fn(self.unnorm(xi), t, gi)
+            (val, J), g = jax.vmap(jax.value_and_grad(f2, has_aux=True))(x, self.guide_index)
+            return val, g, J
         if self.guide_index is None:
             f = lambda xi, gi: self.cost_fn(self.unnorm(xi), t)
         else:
             f = lambda xi, gi: self.guide_cost_fn(self.unnorm(xi), t, gi)
         gi = self.guide_index if self.guide_index is not None else jnp.zeros((x.shape[0],), jnp.int32)
-        return jax.vmap(jax.value_and_grad(f))(x, gi)
+        return (*jax.vmap(jax.value_and_grad(f))(x, gi), None)
 
     def guidance(self, x, eps, t):
         """(K,H,D) guidance direction g at step t and (K,) summed cost J(x0_hat)."""
@@ -356,8 +370,11 @@ class _Chain:
                 g = jax.grad(total)(x)
                 J = self.costs(x0, t)
             else:
-                val, g = self._guide_value_grad(x0, t)
-                J = val if self.guide_index is None else self.costs(x0, t)
+                val, g, J_guide = self._guide_value_grad_total(x0, t)
+                if self.guide_index is None:
+                    J = val
+                else:  # the summed J for U_t: from the guide function's own pass if it gave one, else cost_fn again
+                    J = J_guide if J_guide is not None else self.costs(x0, t)
             if cfg.step_space == "radians":
                 # dq/dx per entry of an affine unnormalize (1 for raw radians): dq = (dq/dx)^2 dJ/dx = dJ/dq
                 slope = jax.jvp(self.unnorm, (x0[0],), (jnp.ones_like(x0[0]),))[1]
@@ -520,6 +537,7 @@ def sample_chain(
     guide_cost_fn: GuideCostFn | None = None,
     unnormalize: Callable[[jax.Array], jax.Array] | None = None,
     value_and_grad_fn: Callable | None = None,
+    guide_cost_total: bool = False,
 ) -> ChainResult:
     """Algorithm 1 for one problem: K samples of (H, D), start/goal (D,) in model space.
 
@@ -536,13 +554,16 @@ def sample_chain(
       value_and_grad_fn: optional (H,D) radians, t -> (J, dJ/dq (H,D)) used for mode="sum"
         guidance instead of jax.grad of cost_fn (e.g. costs.value_and_guidance_gradient,
         whose gradient may be EDMP-normalised); pulled back through unnormalize.
+      guide_cost_total: guide_cost_fn returns (guide cost, J): J of the same trajectory, cost_fn's value (in
+        any float order), taken as an aux output. A guided step of mode single/ensemble then reads U_t's J
+        from that one pass instead of evaluating cost_fn a second time. The guidance gradient is the same.
     Returns:
       ChainResult.
     """
     D = start.shape[-1]
     assert start.shape == (D,) and goal.shape == (D,), (start.shape, goal.shape)
     T = int(jnp.shape(schedule.betas)[0])
-    chain = _Chain(eps_fn, cost_fn, schedule, cfg, guide_cost_fn, unnormalize, T, value_and_grad_fn)
+    chain = _Chain(eps_fn, cost_fn, schedule, cfg, guide_cost_fn, unnormalize, T, value_and_grad_fn, guide_cost_total)
     key_init, key_noise = jax.random.split(key)
     x_T = _initial_x(key_init, cfg.K, H, D, start, goal, start.dtype)
     s = detect_start(chain, x_T, start, goal, key_noise, cfg)

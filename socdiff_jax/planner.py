@@ -335,16 +335,23 @@ class Planner(PlanningHost):
         def value_and_grad_fn(q, t):
             return costs_lib.value_and_guidance_gradient(q, obstacles, t, ccfg, robot, boxes)
 
+        active = ccfg.active()
+
         def guide_cost_fn(q, t, i):
             # every guide's raw volume shares one FK; the traced index picks one (a one-hot dot,
-            # not an index: an index's transpose is a scatter-add, not bit-reproducible on GPUs)
+            # not an index: an index's transpose is a scatter-add, not bit-reproducible on GPUs).
+            # The same volumes give J (cost_fn's sum, XLA's float order) as an aux output, so a guided
+            # step's U_t needs no second pass of the costs (no gradient flows through it).
             vals = costs_lib.all_costs(q, obstacles, t, ccfg, robot, boxes)
-            return transforms.mm(jax.nn.one_hot(i, vals.shape[0], dtype=vals.dtype), vals)
+            picked = transforms.mm(jax.nn.one_hot(i, vals.shape[0], dtype=vals.dtype), vals)
+            coef = costs_lib.guide_coefficients(t, ccfg, active).astype(vals.dtype)
+            total = jnp.sum(coef * vals[jnp.asarray(active)]) if active else jnp.zeros((), vals.dtype)
+            return picked, jax.lax.stop_gradient(total)
 
         return guidance.sample_chain(
             eps_fn, cost_fn, self.schedule, m.to_model_space(start_q), m.to_model_space(goal_q), key, gcfg,
             H=self.cfg.horizon, guide_cost_fn=None if gcfg.mode == "sum" else guide_cost_fn,
-            unnormalize=m.from_model_space, value_and_grad_fn=value_and_grad_fn)
+            unnormalize=m.from_model_space, value_and_grad_fn=value_and_grad_fn, guide_cost_total=True)
 
     def _result(self, r, idx, ok, n, goal_q, from_ik, ik_ok, timings) -> PlanResult:
         K = r.cost.shape[0]

@@ -594,3 +594,37 @@ def test_with_traced_start_leaves_other_starts_alone():
     assert (g.w, g.fixed_start, g.lam) == (7.0, 0.1, 1.0)
     with pytest.raises(ValueError, match="fixed_start"):
         G.GuidanceConfig(start="fixed", fixed_start=-1)
+
+
+def test_ensemble_reads_j_from_the_guide_pass_with_the_same_gradient():
+    """guide_cost_total: the guide function also returns J (aux), so a guided step needs no second cost_fn pass.
+    The trajectories are the same bits as with the second pass; U_t on guided steps is cost_fn's to float order."""
+    Ke = 24
+    ang = 2 * np.pi * np.arange(12) / 12
+    dirs = jnp.asarray(np.stack([np.cos(ang), np.sin(ang)], -1), jnp.float32)
+
+    def guide(q, t, i):
+        return -jnp.sum(q * dirs[i])
+
+    def guide_and_total(q, t, i):
+        return guide(q, t, i), bump_cost(q, t)
+
+    cfg = G.GuidanceConfig(K=Ke, w=0.1, start=16, mode="ensemble")
+    key = jax.random.PRNGKey(2)
+    old = jax.jit(lambda: G.sample_chain(gaussian_eps, bump_cost, SCHED, MU[0], MU[-1], key, cfg, H=H,
+                                         guide_cost_fn=guide))()
+    new = jax.jit(lambda: G.sample_chain(gaussian_eps, bump_cost, SCHED, MU[0], MU[-1], key, cfg, H=H,
+                                         guide_cost_fn=guide_and_total, guide_cost_total=True))()
+    np.testing.assert_array_equal(np.asarray(new.trajectories), np.asarray(old.trajectories))
+    np.testing.assert_allclose(np.asarray(new.u_curve), np.asarray(old.u_curve), rtol=1e-5)
+    assert int(new.start_step) == int(old.start_step) == 16
+
+    # a J that differs from cost_fn's shows up in U_t on the guided steps only: the flag is what is read
+    def guide_and_zero(q, t, i):
+        return guide(q, t, i), jnp.zeros(())
+
+    zero = jax.jit(lambda: G.sample_chain(gaussian_eps, bump_cost, SCHED, MU[0], MU[-1], key, cfg, H=H,
+                                          guide_cost_fn=guide_and_zero, guide_cost_total=True))()
+    np.testing.assert_array_equal(np.asarray(zero.trajectories), np.asarray(old.trajectories))
+    np.testing.assert_allclose(np.asarray(zero.u_curve)[:16], Ke, rtol=1e-6)  # all J equal: U = K
+    np.testing.assert_array_equal(np.asarray(zero.u_curve)[16:], np.asarray(old.u_curve)[16:])

@@ -284,3 +284,26 @@ def test_failed_plan_says_how_far_candidates_leave_the_limits():
     f = ev._plan_fields(res)
     assert f["candidates_within_limits"] == 1 and f["candidates"] == 3
     assert f["candidates_median_limit_excess_rad"] == pytest.approx(0.5)
+
+
+def test_ensemble_plan_takes_u_t_from_the_guide_pass(tiny_model, monkeypatch):
+    """The planner's ensemble passes guide_cost_total: its candidates are the bits of the chain that evaluates J a
+    second time, and its U_t on guided steps matches that chain's (the guide pass's J is cost_fn's sum)."""
+    spec = dataclasses.replace(_spec(), cuboid_centers=np.array([[0.45, 0.0, 0.5], [0.3, 0.25, 0.3]]),
+                               cuboid_dims=np.array([[0.3, 0.3, 0.3], [0.2, 0.2, 0.2]]),
+                               cuboid_quats=np.array([[1.0, 0.0, 0.0, 0.0]] * 2))
+    cfg = _cfg(w=0.5, start=T, mode="ensemble")
+    cfg = dataclasses.replace(cfg, guidance=cfg.guidance.replace(K=12))  # every guide has a candidate
+    new = planner.Planner(cfg=cfg, model=tiny_model).plan(spec, jax.random.PRNGKey(5))
+    chain = guidance.sample_chain
+
+    def second_pass(*a, guide_cost_fn, guide_cost_total, **kw):  # as before: the guide cost alone, cost_fn again
+        assert guide_cost_total
+        return chain(*a, guide_cost_fn=lambda q, t, i: guide_cost_fn(q, t, i)[0], guide_cost_total=False, **kw)
+
+    monkeypatch.setattr(guidance, "sample_chain", second_pass)
+    old = planner.Planner(cfg=cfg, model=tiny_model).plan(spec, jax.random.PRNGKey(5))
+    np.testing.assert_array_equal(new.candidates, old.candidates)
+    assert new.start_step == old.start_step == T and new.index == old.index
+    np.testing.assert_allclose(new.u_curve, old.u_curve, rtol=1e-5)
+    assert float(np.min(old.u_curve)) < 0.99 * 12  # the candidates' J differ, so U_t tells a wrong J apart
