@@ -9,26 +9,8 @@ from socdiff_jax.evaluate import RESULT_FORMAT, write_chunk
 fig1 = script_module.load("experiments/figure1_start_steps.py")
 
 
-def test_counts_never_started_and_draws_starts_below_150(tmp_path, capsys):
-    both = tmp_path / "both"
-    both.mkdir()
-    steps = {"dresser": [0, 0, 12], "tabletop": [227, 90, 0, 5]}
-    i = 0
-    for fam, ss in steps.items():
-        for s in ss:
-            write_chunk(both, i, [{"format": RESULT_FORMAT, "index": i, "digest": f"d{i}", "chunk": i,
-                                   "scene_type": fam, "start_step": s, "error": None}])
-            i += 1
-    (both / "summary.json").write_text(json.dumps({"card": "cpu: test", "meta": {"variant": "dynamic+peak:0.05"}}))
-    out = tmp_path / "fig.png"
-    assert fig1.main([str(tmp_path), "--out", str(out)]) == 0
-    assert out.stat().st_size > 1000
-    got = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert got["dresser"] == {"n": 3, "never_started": 2, "mean": 4.0, "min": 0, "max": 12}
-    assert got["tabletop"]["never_started"] == 1 and got["tabletop"]["n"] == 4
-
-
-def _records(folder, steps, card="cpu: test"):
+def _records(folder, steps, variant="dynamic+rad"):
+    """One set's records, a start step each, scene type by scene type, and its summary.json."""
     folder.mkdir(parents=True)
     i = 0
     for fam, ss in steps.items():
@@ -36,7 +18,17 @@ def _records(folder, steps, card="cpu: test"):
             write_chunk(folder, i, [{"format": RESULT_FORMAT, "index": i, "digest": f"d{i}", "chunk": i,
                                      "scene_type": fam, "start_step": s, "error": None}])
             i += 1
-    (folder / "summary.json").write_text(json.dumps({"card": card, "meta": {"variant": "dynamic+rad"}}))
+    (folder / "summary.json").write_text(json.dumps({"card": "cpu: test", "meta": {"variant": variant}}))
+
+
+def test_counts_never_started_and_draws_starts_below_150(tmp_path, capsys):
+    _records(tmp_path / "both", {"dresser": [0, 0, 12], "tabletop": [227, 90, 0, 5]}, variant="dynamic+peak:0.05")
+    out = tmp_path / "fig.png"
+    assert fig1.main([str(tmp_path), "--out", str(out)]) == 0
+    assert out.stat().st_size > 1000
+    got = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert got["dresser"] == {"n": 3, "never_started": 2, "mean": 4.0, "min": 0, "max": 12}
+    assert got["tabletop"]["never_started"] == 1 and got["tabletop"]["n"] == 4
 
 
 def test_each_set_from_the_first_folder_holding_it(tmp_path):
