@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
+import sys
 
 import matplotlib
 
@@ -89,8 +90,6 @@ def main(argv=None) -> int:
     summary = {k: _summary(v) for k, v in pooled.items()}
     print(json.dumps(summary))
     if args.json:
-        import sys
-
         doc = {"sets": {s: {"folder": str(source[s]), "card": metas[s].get("card"),
                             "variant": metas[s].get("meta", {}).get("variant"),
                             "by_scene_type": {k: {**_summary(v), "std": float(np.std(v))} for k, v in st.items()},
