@@ -32,9 +32,10 @@ def start_steps(eval_dir: pathlib.Path, sets) -> dict:
     return out
 
 
-def _summary(v: list) -> dict:
-    return {"n": len(v), "never_started": sum(s == 0 for s in v), "mean": float(np.mean(v)),
-            "min": int(min(v)), "max": int(max(v))}
+def _summary(v: list, std: bool = False) -> dict:
+    out = {"n": len(v), "never_started": sum(s == 0 for s in v), "mean": float(np.mean(v)),
+           "min": int(min(v)), "max": int(max(v))}
+    return out | {"std": float(np.std(v))} if std else out
 
 
 def main(argv=None) -> int:
@@ -92,9 +93,8 @@ def main(argv=None) -> int:
     if args.json:
         doc = {"sets": {s: {"folder": str(source[s]), "card": metas[s].get("card"),
                             "variant": metas[s].get("meta", {}).get("variant"),
-                            "by_scene_type": {k: {**_summary(v), "std": float(np.std(v))} for k, v in st.items()},
-                            "all": _summary([x for v in st.values() for x in v])
-                            | {"std": float(np.std([x for v in st.values() for x in v]))}}
+                            "by_scene_type": {k: _summary(v, std=True) for k, v in st.items()},
+                            "all": _summary([x for v in st.values() for x in v], std=True)}
                         for s, st in per_set.items()},
                "pooled_by_scene_type": summary, "figure": str(args.out),
                "command": "python experiments/figure1_start_steps.py " + " ".join(sys.argv[1:] if argv is None else argv)}

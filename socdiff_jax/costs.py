@@ -511,6 +511,15 @@ def guide_coefficients(t: jax.Array, cfg: CostConfig, indices: tuple) -> jax.Arr
     return jnp.stack(coef)
 
 
+def combine_costs(vals: jax.Array, t: jax.Array, cfg: CostConfig) -> jax.Array:
+    """J = sum_i w_i (scale_i) C_i from all G raw costs (G,) (`all_costs`) at step t -> (): `sum_of_costs`'s
+    value, in XLA's float order."""
+    idx = cfg.active()
+    if not idx:
+        return jnp.zeros((), vals.dtype)
+    return jnp.sum(guide_coefficients(t, cfg, idx).astype(vals.dtype) * vals[jnp.asarray(idx)])
+
+
 def sum_of_costs(traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig, robot, boxes) -> jax.Array:
     """J = sum_i w_i (scale_i) C_i of one trajectory (H, 7) at step t -> ()."""
     idx = cfg.active()

@@ -285,10 +285,12 @@ class _Chain:
                  guide_cost_total=False):
         self.eps_fn, self.cost_fn, self.cfg = eps_fn, cost_fn, cfg
         self.value_and_grad_fn = value_and_grad_fn
-        self.guide_total = bool(guide_cost_total) and guide_cost_fn is not None
-        # guide_cost_fn as a scalar of its own: with guide_cost_total it returns (guide cost, J)
-        self.guide_cost_fn = guide_cost_fn if not self.guide_total else (lambda q, t, i: guide_cost_fn(q, t, i)[0])
-        self._guide_pair_fn = guide_cost_fn
+        # (guide cost, J or None) of one trajectory: with guide_cost_total, guide_cost_fn returns that pair itself
+        if guide_cost_fn is None or guide_cost_total:
+            self.guide_pair_fn = guide_cost_fn
+        else:
+            self.guide_pair_fn = lambda q, t, i: (guide_cost_fn(q, t, i), None)
+        self.guide_cost_fn = None if guide_cost_fn is None else (lambda q, t, i: self.guide_pair_fn(q, t, i)[0])
         self.unnorm = unnormalize if unnormalize is not None else (lambda q: q)
         self.schedule = schedule
         self.T = T
@@ -338,16 +340,13 @@ class _Chain:
                 return J, vjp(gq.astype(q.dtype))[0]
 
             return (*jax.vmap(one)(x), None)
-        if self.guide_total:
-            f2 = lambda xi, gi: self._guide_pair_fn(self.unnorm(xi), t, gi)
-            (val, J), g = jax.vmap(jax.value_and_grad(f2, has_aux=True))(x, self.guide_index)
-            return val, g, J
         if self.guide_index is None:
-            f = lambda xi, gi: self.cost_fn(self.unnorm(xi), t)
+            f = lambda xi, gi: (self.cost_fn(self.unnorm(xi), t), None)
         else:
-            f = lambda xi, gi: self.guide_cost_fn(self.unnorm(xi), t, gi)
+            f = lambda xi, gi: self.guide_pair_fn(self.unnorm(xi), t, gi)
         gi = self.guide_index if self.guide_index is not None else jnp.zeros((x.shape[0],), jnp.int32)
-        return (*jax.vmap(jax.value_and_grad(f))(x, gi), None)
+        (val, J), g = jax.vmap(jax.value_and_grad(f, has_aux=True))(x, gi)
+        return val, g, J
 
     def guidance(self, x, eps, t):
         """(K,H,D) guidance direction g at step t and (K,) summed cost J(x0_hat)."""

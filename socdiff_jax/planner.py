@@ -335,18 +335,14 @@ class Planner(PlanningHost):
         def value_and_grad_fn(q, t):
             return costs_lib.value_and_guidance_gradient(q, obstacles, t, ccfg, robot, boxes)
 
-        active = ccfg.active()
-
         def guide_cost_fn(q, t, i):
             # every guide's raw volume shares one FK; the traced index picks one (a one-hot dot,
             # not an index: an index's transpose is a scatter-add, not bit-reproducible on GPUs).
             # The same volumes give J (cost_fn's sum, XLA's float order) as an aux output, so a guided
-            # step's U_t needs no second pass of the costs (no gradient flows through it).
+            # step's U_t needs no second pass of the costs (no gradient flows through an aux output).
             vals = costs_lib.all_costs(q, obstacles, t, ccfg, robot, boxes)
             picked = transforms.mm(jax.nn.one_hot(i, vals.shape[0], dtype=vals.dtype), vals)
-            coef = costs_lib.guide_coefficients(t, ccfg, active).astype(vals.dtype)
-            total = jnp.sum(coef * vals[jnp.asarray(active)]) if active else jnp.zeros((), vals.dtype)
-            return picked, jax.lax.stop_gradient(total)
+            return picked, costs_lib.combine_costs(vals, t, ccfg)
 
         return guidance.sample_chain(
             eps_fn, cost_fn, self.schedule, m.to_model_space(start_q), m.to_model_space(goal_q), key, gcfg,

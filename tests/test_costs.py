@@ -332,6 +332,12 @@ def test_scales_and_weights(robot64):
         raw = np.asarray(all_costs_j(jnp.asarray(traj), obs, t, costs.CostConfig(), robot, boxes))
         cfg = costs.CostConfig(weights=w, apply_scales=True)
         J = float(sum_of_costs_j(jnp.asarray(traj), obs, t, cfg, robot, boxes))
+        # J from the twelve raw costs (the ensemble's guide pass), with and without guides switched off
+        assert float(costs.combine_costs(jnp.asarray(raw), t, cfg)) == pytest.approx(J, rel=1e-12)
+        off = costs.CostConfig(weights=tuple(0.0 if i in (2, 7) else x for i, x in enumerate(w)), apply_scales=True)
+        assert off.active() != cfg.active()
+        assert float(costs.combine_costs(jnp.asarray(raw), t, off)) == pytest.approx(
+            float(sum_of_costs_j(jnp.asarray(traj), obs, t, off, robot, boxes)), rel=1e-12)
     tp = ref_time(t)
     scale = np.array([1.4 + (tp - 1) / 255] * 6 + [0.05, 0.01, 0.1, 0.1, 0.05, 0.1])
     assert J == pytest.approx(float(np.sum(np.array(w) * scale * raw)), rel=1e-9)

@@ -282,14 +282,19 @@ def test_guide_assignment_slices():
             np.testing.assert_array_equal(np.nonzero(a == i)[0], np.arange(-(-i * k_ // g_), -(-(i + 1) * k_ // g_)))
 
 
+_GUIDE_DIRS = jnp.asarray(np.stack([np.cos(2 * np.pi * np.arange(12) / 12), np.sin(2 * np.pi * np.arange(12) / 12)], -1),
+                          jnp.float32)
+
+
+def _push_guide(q, t, i):
+    """Guide i of the ensemble tests: linear, a constant push along direction angle 2 pi i / 12."""
+    return -jnp.sum(q * _GUIDE_DIRS[i])
+
+
 def test_ensemble_mode_guides_each_slice():
     """Guide i pushes along direction angle 2 pi i / 12: each slice moves along its own guide's."""
     Ke = 24
-    ang = 2 * np.pi * np.arange(12) / 12
-    dirs = jnp.asarray(np.stack([np.cos(ang), np.sin(ang)], -1), jnp.float32)
-
-    def guide(q, t, i):
-        return -jnp.sum(q * dirs[i])  # linear: constant push along dirs[i]
+    guide = _push_guide
 
     def run(w, k):
         cfg = G.GuidanceConfig(K=Ke, w=w, start=16, mode="ensemble")
@@ -600,11 +605,7 @@ def test_ensemble_reads_j_from_the_guide_pass_with_the_same_gradient():
     """guide_cost_total: the guide function also returns J (aux), so a guided step needs no second cost_fn pass.
     The trajectories are the same bits as with the second pass; U_t on guided steps is cost_fn's to float order."""
     Ke = 24
-    ang = 2 * np.pi * np.arange(12) / 12
-    dirs = jnp.asarray(np.stack([np.cos(ang), np.sin(ang)], -1), jnp.float32)
-
-    def guide(q, t, i):
-        return -jnp.sum(q * dirs[i])
+    guide = _push_guide
 
     def guide_and_total(q, t, i):
         return guide(q, t, i), bump_cost(q, t)

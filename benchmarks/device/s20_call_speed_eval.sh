@@ -51,12 +51,10 @@ EV="dynamic+rad~w=0.008333"
 NSETS=$(echo ${SETS:-hybrid,global,both} | tr ',' '\n' | wc -l); SH=$(( (LEFT - 55) / NSETS ))
 SET_S_LIST=${SET_S_LIST:-$(printf "$SH%.0s," $(seq $NSETS) | sed 's/,$//')}; echo "eval with $LEFT s, set limits $SET_S_LIST"
 if [ "${MODE%% *}" = slice ]; then
-  env SKIP_INSTALL=1 NO_DATAGEN=1 TS_VERSION=v2 EVAL_MODEL=/tmp/ship_pool EVAL_VARIANT="$EV" OBSTACLE_BUCKET=16 \
-    KERNEL_SLICE=16 RESUME_FROM="${SLICE_FROM:-experiments/results/eval_h200_s20_v2_20261223/$EV}" SETS=${SETS:-hybrid,global,both} SET_S_LIST=${SET_S_LIST:-} WORKERS=${WORKERS:-3} BUDGET=$LEFT \
-    bash benchmarks/device/s5_call_b.sh
+  B=16; S=16; RF="${SLICE_FROM:-experiments/results/eval_h200_s20_v2_20261223/$EV}"
 else
-  env SKIP_INSTALL=1 NO_DATAGEN=1 TS_VERSION=v2 EVAL_MODEL=/tmp/ship_pool EVAL_VARIANT="$EV" OBSTACLE_BUCKET=48 \
-    RESUME_FROM="experiments/results/eval_h100_s19_v2_20261222/$EV experiments/results/ablate_h100_s18_v2_20261222/$EV" \
-    SETS=${SETS:-hybrid,global,both} SET_S_LIST=${SET_S_LIST:-} WORKERS=${WORKERS:-3} BUDGET=$LEFT \
-    bash benchmarks/device/s5_call_b.sh
+  B=48; S=0; RF="experiments/results/eval_h100_s19_v2_20261222/$EV experiments/results/ablate_h100_s18_v2_20261222/$EV"
 fi
+env SKIP_INSTALL=1 NO_DATAGEN=1 TS_VERSION=v2 EVAL_MODEL=/tmp/ship_pool EVAL_VARIANT="$EV" OBSTACLE_BUCKET=$B \
+  KERNEL_SLICE=$S RESUME_FROM="$RF" SETS=${SETS:-hybrid,global,both} SET_S_LIST=$SET_S_LIST WORKERS=${WORKERS:-3} \
+  BUDGET=$LEFT bash benchmarks/device/s5_call_b.sh
