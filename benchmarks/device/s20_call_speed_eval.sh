@@ -9,7 +9,8 @@
 # 3. the rule: if that file says identical and its chain at 48 costs >= RATIO (default 1.3) times 16, plan with each
 #    scene's own bucket and sliced columns (OBSTACLE_BUCKET=16 KERNEL_SLICE=16) into new folders; otherwise continue
 #    the committed bucket-48 folders (RESUME_FROM). $W/logs/decision.txt says which and why.
-# 4. s5_call_b.sh with the rest of CALL_BUDGET (default 590 s), three processes (WORKERS), sets hybrid, global, both.
+# 4. s5_call_b.sh with the rest of CALL_BUDGET (default 590 s), three processes (WORKERS), sets hybrid, global, both;
+#    each set's limit from what it has left (set_shares.py; SET_S_LIST overrides).
 # FORCE_MODE=slice|b48 skips the rule (and, with SKIP_SPEED=1, the speed parts: a later call evaluates only). The slice
 # mode continues the committed folders of session 20 (SLICE_FROM, default experiments/results/eval_h200_s20_v2_20261223/<variant>;
 # a warm machine's own folders come first), the b48 mode those of sessions 18-19.
@@ -47,14 +48,17 @@ echo "mode: $MODE" | tee $W/logs/decision.txt
 cd "$ROOT"
 LEFT=$(( ${CALL_BUDGET:-590} - $(elapsed) ))
 EV="dynamic+rad~w=0.008333"
-# each set an equal share of what s5_call_b.sh will have for evaluation (its LEFT: BUDGET - 45 - its start-up)
-NSETS=$(echo ${SETS:-hybrid,global,both} | tr ',' '\n' | wc -l); SH=$(( (LEFT - 55) / NSETS ))
-SET_S_LIST=${SET_S_LIST:-$(printf "$SH%.0s," $(seq $NSETS) | sed 's/,$//')}; echo "eval with $LEFT s, set limits $SET_S_LIST"
 if [ "${MODE%% *}" = slice ]; then
   B=16; S=16; RF="${SLICE_FROM:-experiments/results/eval_h200_s20_v2_20261223/$EV}"
 else
   B=48; S=0; RF="experiments/results/eval_h100_s19_v2_20261222/$EV experiments/results/ablate_h100_s18_v2_20261222/$EV"
 fi
+# each set's share of what s5_call_b.sh will have for evaluation (its LEFT: BUDGET - 45 - its start-up), from what
+# each set has left (set_shares.py: the warm machine's folders first, then the resumed ones; RATE problems/s)
+RFS=""; for R in $RF; do RFS="$RFS $ROOT/$R"; done
+SET_S_LIST=${SET_S_LIST:-$(python3 benchmarks/device/set_shares.py $(( LEFT - 55 )) ${SETS:-hybrid,global,both} \
+  "$W/eval_full/$EV" $RFS --rate ${RATE_PS:-1.6})}
+echo "eval with $LEFT s, set limits $SET_S_LIST"
 env SKIP_INSTALL=1 NO_DATAGEN=1 TS_VERSION=v2 EVAL_MODEL=/tmp/ship_pool EVAL_VARIANT="$EV" OBSTACLE_BUCKET=$B \
   KERNEL_SLICE=$S RESUME_FROM="$RF" SETS=${SETS:-hybrid,global,both} SET_S_LIST=$SET_S_LIST WORKERS=${WORKERS:-3} \
   BUDGET=$LEFT bash benchmarks/device/s5_call_b.sh
