@@ -422,6 +422,33 @@ def figure1_section() -> list[str]:
     return out
 
 
+def failure_anatomy_section() -> list[str]:
+    """Where the failures collide and how success falls with the start's link-box overlap
+    (experiments/failure_anatomy.py --json)."""
+    out = []
+    for d in sorted(RES.glob("failure_anatomy_*")):
+        if not (d / "failure_anatomy.json").is_file() or not (d / "failure_anatomy.png").is_file():
+            continue
+        r = _load(d / "failure_anatomy.json")
+        zones = list(next(iter(r["sets"].values()))["failures"])
+        rows = [f"| {s} | {sum(v['failures'].values())} | " + " | ".join(str(v["failures"][z]) for z in zones) + " |"
+                for s, v in r["sets"].items()]
+        e = r["pooled"]["overlap_edges_m3"]
+        so = r["pooled"]["success_by_start_overlap"]
+        bins = ("clear", "low", "mid", "high")
+        line = "; ".join(f"{st} " + ", ".join(f"{so[st][b]['pct']:.1f}% of {so[st][b]['n']}" for b in bins if b in so[st])
+                         for st in sorted(so))
+        out += [f"### Where the planner fails ({d.name})", "",
+                f"From the records of `{r['folder']}`; the first collision of the returned candidate, the first and last "
+                f"{r['edge']} of {r['waypoints'] - 1} segments counted as start and goal. `{r['command']}`.", "",
+                "| set | failures | " + " | ".join(zones) + " |", "|---|---|" + "---|" * len(zones), *rows, "",
+                f"Success by the overlap of the robot's link boxes (the AABBs the costs use) with the obstacles' at the "
+                f"start, bins none / <= {e[0] * 1e6:.0f} / <= {e[1] * 1e6:.0f} / > {e[1] * 1e6:.0f} cm^3 (terciles of "
+                f"the positive overlaps): {line}.", "",
+                f"![failure anatomy]({(d / 'failure_anatomy.png').relative_to(ROOT)})", ""]
+    return out
+
+
 def figure2_section() -> list[str]:
     """The paper's Figure 2 with our data (experiments/figure2_uncertainty.py), newest run first."""
     out = []
@@ -568,7 +595,7 @@ def main() -> int:
              "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
              "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
              "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
-    lines += eval_section() + paired_section() + tables_section() + w_sweep_section() + figure1_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
+    lines += eval_section() + paired_section() + tables_section() + w_sweep_section() + figure1_section() + failure_anatomy_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
     text = "\n".join(lines).rstrip() + "\n"
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"

@@ -1,0 +1,203 @@
+"""Where the planner's failures happen: the first collision's place along the trajectory, and the start's boxes.
+
+For each failed problem of an evaluation (paper's criterion), the record's `first_collision` names the segment
+of the returned candidate where the mesh check first found contact. This script sorts the failures into
+  start   the first collision within the first `--edge` segments (leaving the start),
+  goal    within the last `--edge` segments (reaching the goal configuration),
+  middle  anywhere else,
+  self    a self-collision first,
+  limits  no collision, only outside the joint limits,
+and, for every problem of the sets, computes the overlap volume of the robot's link boxes (the AABBs the costs
+use) with the obstacles' at the start configuration: if the boxes already overlap at the pinned start, the
+swept-volume guide cannot tell a safe way out from an unsafe one. Success is reported by that start overlap.
+
+Usage: python experiments/failure_anatomy.py FOLDER [--sets hybrid,global,both] [--testsets DIR]
+       [--waypoints 50] [--edge 3] [--out PNG] [--json OUT]     (FOLDER holds <set>/ evaluation folders)
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+ZONES = ("start", "middle", "goal", "self", "limits")
+OVERLAP_BINS = ("clear", "low", "mid", "high")
+
+
+def overlap_edges(values) -> tuple[float, float]:
+    """Tercile edges of the positive start overlaps (the bins low / mid / high; zero is "clear")."""
+    pos = np.asarray([v for v in values if v > 0], float)
+    if pos.size == 0:
+        return (0.0, 0.0)
+    lo, hi = np.quantile(pos, [1 / 3, 2 / 3])
+    return float(lo), float(hi)
+
+
+def overlap_bin(v: float, edges: tuple[float, float]) -> str:
+    if v <= 0:
+        return "clear"
+    return "low" if v <= edges[0] else "mid" if v <= edges[1] else "high"
+
+
+def zone(rec: dict, waypoints: int = 50, edge: int = 3) -> str | None:
+    """The failure zone of one record (None for a success or an errored record)."""
+    if rec.get("error") or rec.get("success_paper"):
+        return None
+    fc = rec.get("first_collision")
+    if not fc:
+        return "limits"
+    if fc.get("kind") == "self":
+        return "self"
+    w = int(fc["waypoint"])  # the segment w -> w + 1 of waypoints 0 .. waypoints - 1
+    if w < edge:
+        return "start"
+    if w >= waypoints - 1 - edge:
+        return "goal"
+    return "middle"
+
+
+def start_overlaps(problems) -> np.ndarray:
+    """Overlap volume (m^3) of the robot's link boxes with the raw obstacle AABBs at each problem's start."""
+    import jax
+    import jax.numpy as jnp
+
+    from socdiff_jax import costs
+    from socdiff_jax.planner import config_intersection_volume
+    from socdiff_jax.robot import geometry
+    from socdiff_jax.robot.kinematics import load_robot
+    from socdiff_jax.scene import io
+
+    robot = load_robot()
+    boxes = geometry.link_boxes(robot)
+    iv = jax.jit(lambda q, ob: config_intersection_volume(robot, boxes, q, ob))
+    out = np.zeros(len(problems))
+    for i, spec in enumerate(problems):
+        p = io.to_problem(spec)
+        ob = costs.obstacle_aabbs(p.scene)
+        n = int(np.sum(np.asarray(ob.mask)))
+        ob = costs.compact_obstacles(ob, costs.bucket_size(max(n, 1), 16))  # three shapes, three compiles
+        out[i] = float(iv(jnp.asarray(spec.start, jnp.float32), ob))
+    return out
+
+
+def anatomy(records: list[dict], overlaps: dict, waypoints: int, edge: int, edges: tuple[float, float]) -> dict:
+    """Failure zones overall and by scene type; success by start overlap bin (`overlap_bin`) and scene type."""
+    fails = {z: 0 for z in ZONES}
+    by_scene: dict = {}
+    by_overlap: dict = {}
+    for r in records:
+        if r.get("error"):
+            continue
+        z = zone(r, waypoints, edge)
+        st = r["scene_type"]
+        if z is not None:
+            fails[z] += 1
+            by_scene.setdefault(st, {q: 0 for q in ZONES})[z] += 1
+        key = overlap_bin(overlaps[r["index"]], edges)
+        cell = by_overlap.setdefault(st, {}).setdefault(key, [0, 0])
+        cell[0] += bool(r.get("success_paper"))
+        cell[1] += 1
+    return {"failures": fails, "failures_by_scene": by_scene, "overlap_edges_m3": list(edges),
+            "success_by_start_overlap": {st: {k: {"solved": v[0], "n": v[1], "pct": 100.0 * v[0] / v[1]}
+                                              for k, v in d.items()} for st, d in by_overlap.items()}}
+
+
+def draw(per_set: dict, pooled: dict, out: pathlib.Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    sets = list(per_set)
+    bottom = np.zeros(len(sets))
+    for z in ZONES:
+        v = np.array([per_set[s]["failures"][z] for s in sets], float)
+        a.bar(sets, v, bottom=bottom, label=z)
+        bottom += v
+    a.set_ylabel("failed problems")
+    a.set_title("first collision of the returned candidate")
+    a.legend(fontsize=8)
+    so = pooled["success_by_start_overlap"]
+    scenes = sorted(so)
+    x = np.arange(len(scenes))
+    e = pooled["overlap_edges_m3"]
+    labels = {"clear": "no overlap", "low": f"<= {e[0] * 1e6:.0f} cm^3", "mid": f"<= {e[1] * 1e6:.0f} cm^3",
+              "high": f"> {e[1] * 1e6:.0f} cm^3"}
+    wdt = 0.8 / len(OVERLAP_BINS)
+    for j, k in enumerate(OVERLAP_BINS):
+        pct = [so[s].get(k, {}).get("pct", np.nan) for s in scenes]
+        n = [so[s].get(k, {}).get("n", 0) for s in scenes]
+        bars = b.bar(x + (j - (len(OVERLAP_BINS) - 1) / 2) * wdt, pct, wdt, label=labels[k])
+        for r, m in zip(bars, n):
+            b.annotate(f"{m}", (r.get_x() + r.get_width() / 2, r.get_height()), ha="center", va="bottom", fontsize=6)
+    b.set_xticks(x, scenes)
+    b.set_ylim(50, 103)  # the axis starts at 50: the differences are a few points
+    b.set_ylabel("success, paper's criterion (%)")
+    b.set_title("by link-box overlap at the start (sets pooled; n above bars)")
+    b.legend(fontsize=8, loc="lower left")
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("folder", type=pathlib.Path)
+    ap.add_argument("--sets", default="hybrid,global,both")
+    ap.add_argument("--testsets", type=pathlib.Path, default=ROOT / "data" / "testsets" / "v2")
+    ap.add_argument("--waypoints", type=int, default=50)
+    ap.add_argument("--edge", type=int, default=3, help="segments at each end counted as start / goal")
+    ap.add_argument("--out", type=pathlib.Path, default=None, help="figure (PNG)")
+    ap.add_argument("--json", type=pathlib.Path, default=None)
+    a = ap.parse_args(argv)
+    if a.waypoints < 2 or not 0 < a.edge < a.waypoints // 2:
+        ap.error("--waypoints must be >= 2 and 0 < --edge < waypoints / 2")
+    from socdiff_jax import evaluate as ev
+    from socdiff_jax.provenance import provenance
+
+    per_set, all_recs, all_ov = {}, [], {}
+    for s in [x for x in a.sets.split(",") if x]:
+        d, set_file = a.folder / s, a.testsets / f"{s}.h5"
+        if not d.is_dir():
+            ap.error(f"{d}: not a folder")
+        if not set_file.is_file():
+            ap.error(f"{set_file}: no such test set")
+        recs = ev.read_results(d)
+        probs = ev.load_testset(set_file)
+        done = {r["index"] for r in recs}
+        rows = [p for p in probs if p.extra["testset_row"] in done]
+        ov = dict(zip((p.extra["testset_row"] for p in rows), start_overlaps(rows)))
+        per_set[s] = (recs, ov)
+        all_recs += [dict(r, index=(s, r["index"])) for r in recs]
+        all_ov.update({(s, i): v for i, v in ov.items()})
+    edges = overlap_edges(all_ov.values())
+    for s, (recs, ov) in per_set.items():
+        per_set[s] = anatomy(recs, ov, a.waypoints, a.edge, edges)
+        f = per_set[s]["failures"]
+        print(f"{s}: {sum(f.values())} failures of {len(recs)}: " + ", ".join(f"{z} {f[z]}" for z in ZONES))
+    pooled = anatomy(all_recs, all_ov, a.waypoints, a.edge, edges)
+    for st, d in sorted(pooled["success_by_start_overlap"].items()):
+        print(f"{st}: " + ", ".join(f"{k} {d[k]['pct']:.1f}% of {d[k]['n']}" for k in OVERLAP_BINS if k in d))
+    cmd = "python experiments/failure_anatomy.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    if a.out:
+        draw(per_set, pooled, a.out, f"{a.folder.parent.name}/{a.folder.name}: failures (paper's criterion) "
+             f"and start overlap; edge {a.edge} segments of {a.waypoints - 1}")
+    if a.json:
+        a.json.parent.mkdir(parents=True, exist_ok=True)
+        a.json.write_text(json.dumps({**provenance(), "folder": str(a.folder), "waypoints": a.waypoints,
+                                      "edge": a.edge, "sets": per_set, "pooled": pooled, "command": cmd},
+                                     indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,81 @@
+"""experiments/failure_anatomy.py: failures sorted by where they collide; the start's link-box overlap."""
+import numpy as np
+import pytest
+import script_module  # tests/script_module.py
+
+fa = script_module.load("experiments/failure_anatomy.py")
+
+
+def _rec(i, ok, wp=None, kind="env", scene="dresser"):
+    fc = None if wp is None else {"waypoint": wp, "position": wp + 0.5, "pair": ["cuboid0", "panda_hand"], "kind": kind}
+    return {"index": i, "error": None, "success_paper": ok, "first_collision": fc, "scene_type": scene}
+
+
+def test_zones_at_both_ends_middle_self_and_limits():
+    z = lambda r: fa.zone(r, waypoints=50, edge=3)
+    assert z(_rec(0, True)) is None
+    assert [z(_rec(0, False, w)) for w in (0, 2, 3, 45, 46, 48)] == ["start", "start", "middle", "middle", "goal", "goal"]
+    assert z(_rec(0, False, 20, kind="self")) == "self"
+    assert z(_rec(0, False)) == "limits"
+    assert z({"error": "boom", "success_paper": False}) is None
+
+
+def test_anatomy_counts_and_overlap_bins():
+    recs = [_rec(0, True), _rec(1, False, 0), _rec(2, False, 47, scene="cubby"), _rec(3, True, scene="cubby")]
+    ov = {0: 0.0, 1: 5e-3, 2: 1e-4, 3: 0.0}
+    edges = fa.overlap_edges(ov.values())
+    assert edges[0] < edges[1] and fa.overlap_bin(0.0, edges) == "clear" and fa.overlap_bin(5e-3, edges) == "high"
+    a = fa.anatomy(recs, ov, 50, 3, edges)
+    assert a["failures"] == {"start": 1, "middle": 0, "goal": 1, "self": 0, "limits": 0}
+    assert a["failures_by_scene"]["cubby"]["goal"] == 1
+    d = a["success_by_start_overlap"]["dresser"]
+    assert d["clear"] == {"solved": 1, "n": 1, "pct": 100.0} and d["high"]["solved"] == 0
+
+
+def test_start_overlap_against_numpy_boxes():
+    from socdiff_jax.robot import geometry, panda
+    from socdiff_jax.robot.kinematics import load_robot
+    from socdiff_jax.scene import io
+
+    robot = load_robot()
+    lo, hi = (np.asarray(x, np.float64) for x in geometry.link_box_aabbs(robot, geometry.link_boxes(robot),
+                                                                          np.asarray(panda.NEUTRAL, np.float32)))
+    centre = 0.5 * (lo[3] + hi[3])  # a 10 cm cube at one link box's centre, and one 5 m away
+
+    def spec(c):
+        return io.ProblemSpec(scene_type="tabletop", problem_type="neutral_start", start=panda.NEUTRAL.copy(),
+                              goal_position=np.array([0.5, 0.0, 0.4]), goal_quat_wxyz=np.array([0.0, 1.0, 0.0, 0.0]), goal_q=None,
+                              target_volume=io.default_target_volume(np.array([0.5, 0.0, 0.4])),
+                              cuboid_centers=c[None], cuboid_dims=np.full((1, 3), 0.1),
+                              cuboid_quats=np.array([[1.0, 0.0, 0.0, 0.0]]))
+
+    got = fa.start_overlaps([spec(centre), spec(centre + 5.0)])
+    olo, ohi = centre - 0.05, centre + 0.05
+    ref = np.sum(np.prod(np.clip(np.minimum(hi, ohi) - np.maximum(lo, olo), 0, None), axis=-1))
+    assert got[0] == pytest.approx(ref, rel=1e-4) and ref > 0
+    assert got[1] == 0.0
+
+
+@pytest.mark.skipif(not (fa.ROOT / "data" / "testsets" / "v2" / "global.h5").is_file(), reason="v2 test sets absent")
+def test_main_on_the_shipped_set_and_the_report_section(tmp_path, monkeypatch):
+    import json
+
+    from socdiff_jax.evaluate import RESULT_FORMAT, write_chunk
+
+    recs = [_rec(0, True), _rec(1, False, 1), _rec(2, False, 47), _rec(3, False, 20, kind="self")]
+    folder = tmp_path / "eval" / "variant"
+    for r in recs:
+        write_chunk(folder / "global", r["index"], [{"format": RESULT_FORMAT, "digest": f"d{r['index']}",
+                                                     "chunk": r["index"], **r}])
+    res = tmp_path / "results"
+    out = res / "failure_anatomy_x"
+    assert fa.main([str(folder), "--sets", "global", "--out", str(out / "failure_anatomy.png"),
+                    "--json", str(out / "failure_anatomy.json")]) == 0
+    doc = json.loads((out / "failure_anatomy.json").read_text())
+    assert doc["sets"]["global"]["failures"] == {"start": 1, "middle": 0, "goal": 1, "self": 1, "limits": 0}
+    assert sum(v["n"] for v in doc["pooled"]["success_by_start_overlap"]["dresser"].values()) == 4
+    report = script_module.load("experiments/report.py")
+    monkeypatch.setattr(report, "RES", res)
+    monkeypatch.setattr(report, "ROOT", tmp_path)
+    text = "\n".join(report.failure_anatomy_section())
+    assert "| global | 3 | 1 | 0 | 1 | 1 | 0 |" in text and "failure_anatomy_x/failure_anatomy.png" in text
