@@ -11,8 +11,13 @@ and, for every problem of the sets, computes the overlap volume of the robot's l
 use) with the obstacles' at the start configuration: if the boxes already overlap at the pinned start, the
 swept-volume guide cannot tell a safe way out from an unsafe one. Success is reported by that start overlap.
 
+With --against OTHER (another run of the same sets, e.g. the unguided chain) it also counts, on the problems
+both runs scored, how each of OTHER's failure zones fares here ("start -> solved": OTHER failed leaving the
+start, this run solved it).
+
 Usage: python experiments/failure_anatomy.py FOLDER [--sets hybrid,global,both] [--testsets DIR]
-       [--waypoints 50] [--edge 3] [--out PNG] [--json OUT]     (FOLDER holds <set>/ evaluation folders)
+       [--waypoints 50] [--edge 3] [--out PNG] [--json OUT] [--against OTHER]
+       (FOLDER and OTHER hold <set>/ evaluation folders)
 """
 from __future__ import annotations
 
@@ -60,6 +65,19 @@ def zone(rec: dict, waypoints: int = 50, edge: int = 3) -> str | None:
     if w >= waypoints - 1 - edge:
         return "goal"
     return "middle"
+
+
+def transitions(records_a: list[dict], records_b: list[dict], waypoints: int = 50, edge: int = 3) -> dict:
+    """On the problems both runs scored (matched by digest): {"B zone -> A zone": count} where either failed
+    ("solved" for a success), e.g. how many of B's start failures A solves."""
+    za = {r["digest"]: zone(r, waypoints, edge) for r in records_a if not r.get("error")}
+    zb = {r["digest"]: zone(r, waypoints, edge) for r in records_b if not r.get("error")}
+    out: dict = {}
+    for d in sorted(set(za) & set(zb)):
+        if za[d] or zb[d]:
+            k = f"{zb[d] or 'solved'} -> {za[d] or 'solved'}"
+            out[k] = out.get(k, 0) + 1
+    return {"n": len(set(za) & set(zb)), "counts": dict(sorted(out.items(), key=lambda kv: -kv[1]))}
 
 
 def start_overlaps(problems) -> np.ndarray:
@@ -158,13 +176,15 @@ def main(argv=None) -> int:
     ap.add_argument("--edge", type=int, default=3, help="segments at each end counted as start / goal")
     ap.add_argument("--out", type=pathlib.Path, default=None, help="figure (PNG)")
     ap.add_argument("--json", type=pathlib.Path, default=None)
+    ap.add_argument("--against", type=pathlib.Path, default=None,
+                    help="another run's folder (e.g. the unguided chain): zone transitions on the problems both scored")
     a = ap.parse_args(argv)
     if a.waypoints < 2 or not 0 < a.edge < a.waypoints // 2:
         ap.error("--waypoints must be >= 2 and 0 < --edge < waypoints / 2")
     from socdiff_jax import evaluate as ev
     from socdiff_jax.provenance import provenance
 
-    per_set, all_recs, all_ov = {}, [], {}
+    per_set, all_recs, all_ov, against = {}, [], {}, {}
     for s in [x for x in a.sets.split(",") if x]:
         d, set_file = a.folder / s, a.testsets / f"{s}.h5"
         if not d.is_dir():
@@ -177,6 +197,12 @@ def main(argv=None) -> int:
         rows = [p for p in probs if p.extra["testset_row"] in done]
         ov = dict(zip((p.extra["testset_row"] for p in rows), start_overlaps(rows)))
         per_set[s] = (recs, ov)
+        if a.against is not None:
+            if not (a.against / s).is_dir():
+                ap.error(f"{a.against / s}: not a folder")
+            against[s] = transitions(recs, ev.read_results(a.against / s), a.waypoints, a.edge)
+            print(f"{s} against {a.against} on {against[s]['n']} shared problems (theirs -> ours): "
+                  + ", ".join(f"{k} {v}" for k, v in against[s]["counts"].items()))
         all_recs += [dict(r, index=(s, r["index"])) for r in recs]
         all_ov.update({(s, i): v for i, v in ov.items()})
     edges = overlap_edges(all_ov.values())
@@ -194,7 +220,8 @@ def main(argv=None) -> int:
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         a.json.write_text(json.dumps({**provenance(), "folder": str(a.folder), "waypoints": a.waypoints,
-                                      "edge": a.edge, "sets": per_set, "pooled": pooled, "command": cmd},
+                                      "edge": a.edge, "sets": per_set, "pooled": pooled, "command": cmd,
+                                      **({"against": str(a.against), "transitions": against} if against else {})},
                                      indent=1) + "\n")
     return 0
 

@@ -444,8 +444,11 @@ def failure_anatomy_section() -> list[str]:
                 "| set | failures | " + " | ".join(zones) + " |", "|---|---|" + "---|" * len(zones), *rows, "",
                 f"Success by the overlap of the robot's link boxes (the AABBs the costs use) with the obstacles' at the "
                 f"start, bins none / <= {e[0] * 1e6:.0f} / <= {e[1] * 1e6:.0f} / > {e[1] * 1e6:.0f} cm^3 (terciles of "
-                f"the positive overlaps): {line}.", "",
-                f"![failure anatomy]({(d / 'failure_anatomy.png').relative_to(ROOT)})", ""]
+                f"the positive overlaps): {line}.", ""]
+        for s, t in r.get("transitions", {}).items():
+            out += [f"Against `{r['against']}` on {s}'s {t['n']} shared problems (its zone -> ours): "
+                    + ", ".join(f"{k} {v}" for k, v in t["counts"].items()) + ".", ""]
+        out += [f"![failure anatomy]({(d / 'failure_anatomy.png').relative_to(ROOT)})", ""]
     return out
 
 

@@ -70,7 +70,7 @@ def test_main_on_the_shipped_set_and_the_report_section(tmp_path, monkeypatch):
     res = tmp_path / "results"
     out = res / "failure_anatomy_x"
     assert fa.main([str(folder), "--sets", "global", "--out", str(out / "failure_anatomy.png"),
-                    "--json", str(out / "failure_anatomy.json")]) == 0
+                    "--json", str(out / "failure_anatomy.json"), "--against", str(folder)]) == 0
     doc = json.loads((out / "failure_anatomy.json").read_text())
     assert doc["sets"]["global"]["failures"] == {"start": 1, "middle": 0, "goal": 1, "self": 1, "limits": 0}
     assert sum(v["n"] for v in doc["pooled"]["success_by_start_overlap"]["dresser"].values()) == 4
@@ -79,3 +79,13 @@ def test_main_on_the_shipped_set_and_the_report_section(tmp_path, monkeypatch):
     monkeypatch.setattr(report, "ROOT", tmp_path)
     text = "\n".join(report.failure_anatomy_section())
     assert "| global | 3 | 1 | 0 | 1 | 1 | 0 |" in text and "failure_anatomy_x/failure_anatomy.png" in text
+    assert doc["transitions"]["global"] == {"n": 4, "counts": {"goal -> goal": 1, "self -> self": 1, "start -> start": 1}}
+    assert "on global's 4 shared problems (its zone -> ours): start -> start 1, goal -> goal 1, self -> self 1." in text
+
+
+def test_transitions_on_shared_problems_only():
+    a = [dict(_rec(0, True), digest="p0"), dict(_rec(1, False, 0), digest="p1"), dict(_rec(2, True), digest="p2"),
+         dict(_rec(9, False, 30), digest="only_a")]
+    b = [dict(_rec(0, False, 1), digest="p0"), dict(_rec(1, False, 20), digest="p1"), dict(_rec(2, True), digest="p2")]
+    t = fa.transitions(a, b)
+    assert t == {"n": 3, "counts": {"start -> solved": 1, "middle -> start": 1}}
