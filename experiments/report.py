@@ -439,12 +439,12 @@ def failure_anatomy_section() -> list[str]:
         line = "; ".join(f"{st} " + ", ".join(f"{so[st][b]['pct']:.1f}% of {so[st][b]['n']}" for b in bins if b in so[st])
                          for st in sorted(so))
         out += [f"### Where the planner fails ({d.name})", "",
-                f"From the records of `{r['folder']}`; the first collision of the returned candidate, the first and last "
-                f"{r['edge']} of {r['waypoints'] - 1} segments counted as start and goal. `{r['command']}`.", "",
+                (f"From the records of `{r['folder']}`; the first collision of the returned candidate, the first and "
+                 f"last {r['edge']} of {r['waypoints'] - 1} segments counted as start and goal. `{r['command']}`."), "",
                 "| set | failures | " + " | ".join(zones) + " |", "|---|---|" + "---|" * len(zones), *rows, "",
-                f"Success by the overlap of the robot's link boxes (the AABBs the costs use) with the obstacles' at the "
-                f"start, bins none / <= {e[0] * 1e6:.0f} / <= {e[1] * 1e6:.0f} / > {e[1] * 1e6:.0f} cm^3 (terciles of "
-                f"the positive overlaps): {line}.", ""]
+                (f"Success by the overlap of the robot's link boxes (the AABBs the costs use) with the obstacles' at "
+                 f"the start, bins none / <= {e[0] * 1e6:.0f} / <= {e[1] * 1e6:.0f} / > {e[1] * 1e6:.0f} cm^3 "
+                 f"(terciles of the positive overlaps): {line}."), ""]
         for s, t in r.get("transitions", {}).items():
             out += [f"Against `{r['against']}` on {s}'s {t['n']} shared problems (its zone -> ours): "
                     + ", ".join(f"{k} {v}" for k, v in t["counts"].items()) + ".", ""]
