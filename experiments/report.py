@@ -35,6 +35,20 @@ def _set_label(meta: dict) -> str:
 
 #: An evaluation folder whose sets all have fewer problems than this is shown after the others, marked small.
 SMALL_N = 30
+# eval_sets.py's folder for the default planner (since session 18), then the literal reading's; a folder holding
+# neither is read in the one-variant layout (<set>/summary.json)
+EVAL_VARIANTS = (("dynamic+rad~w=0.008333", ("the default planner (`dynamic+rad+w:0.008333`: dynamic start, guidance "
+                                              "on the predicted trajectory, step in radians, w = 0.1 / 12)")),
+                 ("dynamic", ("the literal reading (`dynamic`: dynamic start, guidance on the predicted trajectory, "
+                              "step in model space, w = 0.1)")))
+
+
+def eval_run(folder: pathlib.Path) -> tuple[pathlib.Path, str]:
+    """The variant folder an evaluation folder's headline rows come from, and its description."""
+    for name, what in EVAL_VARIANTS:
+        if (folder / name).is_dir():
+            return folder / name, what
+    return folder, "dynamic start, guidance on the predicted trajectory"
 #: Which model each evaluation folder planned with, where its folder name does not say.
 _MODEL_NOTES = {
     "eval_h100_s10_v2_20261221": " (trained on the 105,912-trajectory pool; the shipped default since session 7)",
@@ -58,6 +72,13 @@ _TIMING_NOTES = {
         ". **The plan column mixes two host loads:** session 10's plans ran beside the expert data generator (12 "
         "workers on the other 12 cores; median 0.90 s a plan), session 11's with it off (median 0.565 s); the "
         "latency rows under Speed separate them (`benchmarks/eval_latency.py`)"),
+    "eval_h200_s20_v2_20261223": (
+        ". **The plan column is a share, not a latency:** three evaluation processes shared the card (WORKERS=3), "
+        "so a plan's time is about three times its share of the GPU; the chain by obstacle bucket is in "
+        "`eval_h200_s20_v2_20261223/chain_by_bucket.json` and the lone-chain latency under Speed"),
+    "eval_h100_s19_v2_20261222": (
+        ". **The plan column is a share, not a latency:** three evaluation processes shared the card (WORKERS=3), "
+        "every scene padded to 48 obstacle slots"),
 }
 
 
@@ -68,15 +89,16 @@ def eval_section() -> list[str]:
             return str(_load(f).get("date", ""))
         return ""
 
-    def scored(folder):  # the largest n of its dynamic sets
-        return max((int(_load(f).get("overall", {}).get("n", 0)) for f in folder.rglob("summary.json")), default=0)
+    def scored(folder):  # the largest n of its headline sets
+        return max((int(_load(f).get("overall", {}).get("n", 0)) for f in eval_run(folder)[0].rglob("summary.json")),
+                   default=0)
 
     folders = sorted(RES.glob("eval_*"), key=lambda f: (newest(f), f.name), reverse=True)  # newest first
     n_max = {f: scored(f) for f in folders}
     # a folder with fewer than SMALL_N problems in every set comes after the others: a first look, not a headline
     for folder in [f for f in folders if n_max[f] >= SMALL_N] + [f for f in folders if n_max[f] < SMALL_N]:
-        # the one-variant layout (<set>/summary.json) or eval_sets.py's (<variant>/<set>/...): its dynamic rows
-        run = folder / "dynamic" if (folder / "dynamic").is_dir() else folder
+        # the one-variant layout (<set>/summary.json) or eval_sets.py's (<variant>/<set>/...): the default's rows
+        run, what = eval_run(folder)
         sets = [s for s in ("global", "both", "hybrid") if (run / s / "summary.json").is_file()]
         if not sets:
             continue
@@ -101,9 +123,10 @@ def eval_section() -> list[str]:
         if (folder / "PROVENANCE.md").is_file():  # planned over several calls and commits, or which model
             commit += f" (`{folder.name}/PROVENANCE.md` says which commit and model planned which chunks)"
         model = pathlib.Path(str(meta.get("model_dir", ""))).name
-        out += [f"### Success on our test sets ({folder.name})", "",
+        out += [f"### Success on our test sets ({folder.name}/{run.name})" if run != folder
+                else f"### Success on our test sets ({folder.name})", "",
                 f"Card {first['card']}, {first['date']}, {commit}; K = {meta.get('k')}, T = 256, "
-                f"dynamic start, guidance on the predicted trajectory; model `{model}`"
+                f"{what}; model `{model}`"
                 f"{_MODEL_NOTES.get(folder.name, '')}; cost kernel "
                 f"{meta.get('cost_kernel', 'xla')}. Problems: {_set_label(meta)}, "
                 + order + ".", "",

@@ -89,3 +89,4 @@ def test_transitions_on_shared_problems_only():
     b = [dict(_rec(0, False, 1), digest="p0"), dict(_rec(1, False, 20), digest="p1"), dict(_rec(2, True), digest="p2")]
     t = fa.transitions(a, b)
     assert t == {"n": 3, "counts": {"start -> solved": 1, "middle -> start": 1}}
+
