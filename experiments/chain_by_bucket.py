@@ -4,7 +4,8 @@ An evaluation planned with `OBSTACLE_BUCKET=16` runs each scene's costs at its o
 rounded up to a multiple of 16: 16, 32 or 48 slots). Its records keep the chain's time but not the bucket,
 so this script reads the problems back from the test set, groups the records by bucket and reports the
 median chain (records flagged compiling left out) per bucket and set. It also gives the mean chain of the
-mix against the mean had every scene run at the largest bucket's median: the padding saved, from one run.
+mix against the largest bucket's mean chain (what every plan would cost padded to that bucket: the chain's
+shape, not the scene, sets its time): the padding saved, within one run.
 
 Usage: python experiments/chain_by_bucket.py FOLDER [--sets hybrid,global,both] [--testsets DIR]
        [--multiple 16] [--json OUT]      (FOLDER holds <set>/ evaluation folders)
@@ -46,16 +47,16 @@ def group(records: list[dict], buckets: dict[int, int]) -> dict[int, list[float]
 
 
 def summarise(groups: dict[int, list[float]]) -> dict:
-    """Per bucket n / median / mean; the mix's mean chain and the same problems at the top bucket's median."""
+    """Per bucket n / median / mean; the mix's mean chain against the top bucket's mean (padding_ratio)."""
     rows = {str(b): {"n": len(v), "median_s": float(np.median(v)), "mean_s": float(np.mean(v))}
             for b, v in sorted(groups.items())}
     if not groups:
         return {"buckets": rows}
     allv = np.concatenate([np.asarray(v) for v in groups.values()])
     top = max(groups)
-    padded = float(np.median(groups[top]))
+    padded = float(np.mean(groups[top]))
     return {"buckets": rows, "n": int(allv.size), "mix_mean_s": float(allv.mean()), "top_bucket": top,
-            "all_at_top_median_s": padded, "padding_ratio": padded / float(allv.mean())}
+            "all_at_top_mean_s": padded, "padding_ratio": padded / float(allv.mean())}
 
 
 def main(argv=None) -> int:
@@ -86,7 +87,7 @@ def main(argv=None) -> int:
     print("all: " + ", ".join(f"{b} slots {r['median_s']:.2f} s (n = {r['n']})" for b, r in tot["buckets"].items()))
     if "mix_mean_s" in tot:
         print(f"mix mean chain {tot['mix_mean_s']:.2f} s; all at {tot['top_bucket']} slots "
-              f"{tot['all_at_top_median_s']:.2f} s ({tot['padding_ratio']:.2f}x)")
+              f"{tot['all_at_top_mean_s']:.2f} s ({tot['padding_ratio']:.2f}x)")
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         cards = sorted({json.loads((a.folder / s / "summary.json").read_text()).get("card", "?")

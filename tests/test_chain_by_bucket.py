@@ -21,7 +21,7 @@ def test_groups_by_bucket_and_skips_compiles_and_errors():
     s = cbb.summarise(g)
     assert s["buckets"]["16"] == {"n": 2, "median_s": 2.0, "mean_s": 2.0}
     assert s["n"] == 4 and s["mix_mean_s"] == pytest.approx(2.5)
-    assert s["top_bucket"] == 48 and s["padding_ratio"] == pytest.approx(4.0 / 2.5)
+    assert s["top_bucket"] == 48 and s["padding_ratio"] == pytest.approx(4.0 / 2.5)  # top mean 4.0 / mix mean 2.5
 
 
 def test_unknown_row_is_an_error():
