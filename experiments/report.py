@@ -15,6 +15,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 RES = ROOT / "experiments" / "results"
 BENCH = ROOT / "benchmarks" / "results"
 START, END = "<!-- RESULTS START (experiments/report.py) -->", "<!-- RESULTS END -->"
+GLANCE_START, GLANCE_END = "<!-- GLANCE START (experiments/report.py) -->", "<!-- GLANCE END -->"
 #: The seed paper's Table 1 row for its method (labelled as the paper's wherever shown).
 PAPER = {"global": 94.22, "both": 96.88, "hybrid": 96.66}
 
@@ -149,6 +150,38 @@ def eval_section() -> list[str]:
             out += ["Chosen guidance start steps per scene type (the paper's Figure 1, with our data; "
                     "`experiments/figure1_start_steps.py`):", "", f"![start steps]({fig.relative_to(ROOT)})", ""]
     return out
+
+
+def glance_section() -> list[str]:
+    """The default planner's success in a few lines for the top of the README: the newest evaluation folder
+    holding the default's variant folder (EVAL_VARIANTS[0]), beside the paper's reported numbers."""
+    name = EVAL_VARIANTS[0][0]
+    folders = [f for f in RES.glob("eval_*") if (f / name).is_dir()]
+    dated = []
+    for f in folders:
+        summ = {s: _load(f / name / s / "summary.json") for s in ("hybrid", "global", "both")
+                if (f / name / s / "summary.json").is_file()}
+        if summ:
+            dated.append((max(str(v.get("date", "")) for v in summ.values()), f, summ))
+    if not dated:
+        return []
+    _, folder, summ = max(dated, key=lambda x: (x[0], x[1].name))
+    rows = [f"| {s} | {v['problems_done']:,} of {v.get('problems_total', 0):,} | {v['overall']['success_paper_pct']:.1f}% | "
+            f"{v['overall']['success_mpinets_pct']:.1f}% | {PAPER[s]} |" for s, v in summ.items()]
+    cards = ", ".join(sorted({str(v.get("card")) for v in summ.values()}))
+    return [("**At a glance** (the default planner, K = 500, on our regenerated v2 sets; the last column is the "
+             "paper's, on M-pi-nets' own sets, so not the same problems):"), "",
+            "| set | problems planned | success, paper's criterion | M-pi-nets' criterion | the paper's reported % |",
+            "|---|---|---|---|---|", *rows, "",
+            f"From `{folder.relative_to(ROOT)}/{name}` ({cards}); every table and figure is under Results below."]
+
+
+def _replace_block(body: str, start: str, end: str, text: str, placeholder: str) -> str:
+    block = f"{start}\n{text}{end}"
+    if start in body:
+        head, rest = body.split(start, 1)
+        return head + block + rest.split(end, 1)[1]
+    return body.replace(placeholder, block)
 
 
 def paired_section() -> list[str]:
@@ -626,12 +659,9 @@ def main() -> int:
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"
     body = readme.read_text()
-    block = f"{START}\n{text}{END}"
-    if START in body:
-        head, rest = body.split(START, 1)
-        body = head + block + rest.split(END, 1)[1]
-    else:
-        body = body.replace("RESULTS_PLACEHOLDER", block)
+    body = _replace_block(body, START, END, text, "RESULTS_PLACEHOLDER")
+    glance = "\n".join(glance_section()).rstrip()
+    body = _replace_block(body, GLANCE_START, GLANCE_END, glance + "\n" if glance else "", "GLANCE_PLACEHOLDER")
     readme.write_text(body)
     (ROOT / "socdiff_jax" / "assets" / "default_model" / "TRAINING.md").write_text(training_card())
     print(text)

@@ -13,3 +13,27 @@ def test_report_headlines_the_default_variant_folder(tmp_path):
     assert run.name == "dynamic+rad~w=0.008333" and "w = 0.1 / 12" in what
     assert report.eval_run(tmp_path / "b")[0].name == "dynamic"
     assert report.eval_run(tmp_path / "c")[0] == tmp_path / "c"
+
+
+def test_glance_takes_the_newest_default_folder(tmp_path, monkeypatch):
+    import json
+
+    def summary(folder, s, done, pct, date):
+        (folder / s).mkdir(parents=True)
+        (folder / s / "summary.json").write_text(json.dumps({
+            "date": date, "card": "NVIDIA H200", "problems_done": done, "problems_total": 1800,
+            "overall": {"success_paper_pct": pct, "success_mpinets_pct": pct - 1}}))
+
+    res = tmp_path / "experiments" / "results"
+    summary(res / "eval_old" / "dynamic+rad~w=0.008333", "both", 100, 50.0, "2026-12-01")
+    summary(res / "eval_new" / "dynamic+rad~w=0.008333", "both", 1387, 97.2, "2026-12-23")
+    summary(res / "eval_newest_literal" / "dynamic", "both", 10, 10.0, "2026-12-24")  # not the default: ignored
+    monkeypatch.setattr(report, "RES", res)
+    monkeypatch.setattr(report, "ROOT", tmp_path)
+    text = "\n".join(report.glance_section())
+    assert "| both | 1,387 of 1,800 | 97.2% | 96.2% | 96.88 |" in text
+    assert "eval_new/dynamic+rad~w=0.008333" in text and "eval_old" not in text
+    body = report._replace_block("a GLANCE_PLACEHOLDER b", report.GLANCE_START, report.GLANCE_END, "x\n",
+                                 "GLANCE_PLACEHOLDER")
+    assert report._replace_block(body, report.GLANCE_START, report.GLANCE_END, "y\n", "GLANCE_PLACEHOLDER") == \
+        f"a {report.GLANCE_START}\ny\n{report.GLANCE_END} b"
