@@ -97,9 +97,7 @@ def start_overlaps(problems) -> np.ndarray:
     out = np.zeros(len(problems))
     for i, spec in enumerate(problems):
         p = io.to_problem(spec)
-        ob = costs.obstacle_aabbs(p.scene)
-        n = int(np.sum(np.asarray(ob.mask)))
-        ob = costs.compact_obstacles(ob, costs.bucket_size(max(n, 1), 16))  # three shapes, three compiles
+        ob = costs.compact_obstacles(costs.obstacle_aabbs(p.scene), multiple=16)  # three shapes, three compiles
         out[i] = float(iv(jnp.asarray(spec.start, jnp.float32), ob))
     return out
 
