@@ -325,11 +325,6 @@ class _Chain:
         return jax.vmap(lambda xi: self.cost_fn(self.unnorm(xi), t))(x)
 
     def _guide_value_grad(self, x, t):
-        """(K,) guide cost and (K,H,D) its gradient w.r.t. model-space x (see _guide_value_grad_total)."""
-        val, g, _ = self._guide_value_grad_total(x, t)
-        return val, g
-
-    def _guide_value_grad_total(self, x, t):
         """(K,) guide cost, (K,H,D) its gradient w.r.t. model-space x, and (K,) J of the same samples where the
         guide function gave it on the way (guide_cost_total), else None."""
         if self.guide_index is None and self.value_and_grad_fn is not None:
@@ -355,7 +350,7 @@ class _Chain:
             x0 = self.x0(x, eps, t)
             if cfg.on == "xt":
                 xg = jnp.clip(x, cfg.clip_lo, cfg.clip_hi) if cfg.clip_xt else x
-                _, g = self._guide_value_grad(xg, t)
+                _, g, _ = self._guide_value_grad(xg, t)
                 J = self.costs(x0, t)
             elif cfg.grad_through_denoiser:
                 gi = self.guide_index
@@ -369,7 +364,7 @@ class _Chain:
                 g = jax.grad(total)(x)
                 J = self.costs(x0, t)
             else:
-                val, g, J_guide = self._guide_value_grad_total(x0, t)
+                val, g, J_guide = self._guide_value_grad(x0, t)
                 if self.guide_index is None:
                     J = val
                 else:  # the summed J for U_t: from the guide function's own pass if it gave one, else cost_fn again
