@@ -11,7 +11,8 @@
 #    the committed bucket-48 folders (RESUME_FROM). $W/logs/decision.txt says which and why.
 # 4. s5_call_b.sh with the rest of CALL_BUDGET (default 590 s), three processes (WORKERS), sets hybrid, global, both;
 #    each set's limit from what it has left (set_shares.py; SET_S_LIST overrides).
-# FORCE_MODE=slice|b48 skips the rule (and, with SKIP_SPEED=1, the speed parts: a later call evaluates only). The slice
+# FORCE_MODE=slice|b48 skips the rule and the agreement (which only feeds the rule); with SKIP_SPEED=1 also the speed
+# parts (a later call evaluates only); without it, BUCKETS="16 32" times the costs' forms there first (#10). The slice
 # mode continues the committed folders of session 20 (SLICE_FROM, default experiments/results/eval_h200_s20_v2_20261223/<variant>;
 # a warm machine's own folders come first), the b48 mode those of sessions 18-19.
 # Carry: .whl_lite .devcarry/src .devcarry/franka_panda .devcarry/COMMIT .devcarry/jcc
@@ -26,7 +27,7 @@ if [ -z "${SKIP_SPEED:-}" ]; then
       --out $W/bench/parts_s19_b$b.json --tag s19_b$b 2>&1 | grep '^{\|Error' | cut -c1-900
     echo "parts bucket $b done at $(elapsed) s"; pack > /dev/null
   done
-  taskset -c 0-3 timeout ${AGREE_S:-200} python3 benchmarks/bucket_agreement.py --set $TS/global.h5 --model $MODEL \
+  [ -n "${FORCE_MODE:-}" ] || taskset -c 0-3 timeout ${AGREE_S:-200} python3 benchmarks/bucket_agreement.py --set $TS/global.h5 --model $MODEL \
     --n ${AGREE_N:-4} --buckets 16,48 --kernel pallas --kernel-slice 16 \
     --out $W/bench/bucket_agreement_s19_slice16.json 2>&1 | grep '^{"identical\|Error\|^->' | cut -c1-600
   echo "bucket agreement (slice 16) done at $(elapsed) s"; pack > /dev/null
