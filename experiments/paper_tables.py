@@ -121,12 +121,15 @@ class Row:
       variant: the run key looked up per set.
       paper_method: the paper's row name, or None when the paper has no such method.
       paper: (global, both, hybrid) paper %, None per set where the paper has no number.
+      against: the dynamic-start variant the row is paired with on the same problems (its settings' own:
+        "dynamic" for the model-space rows, DEFAULT for the default's).
     """
 
     label: str
     variant: str
     paper_method: str | None
     paper: tuple
+    against: str = "dynamic"
 
 
 def _show(path: pathlib.Path) -> str:
@@ -297,12 +300,25 @@ def table1_rows(runs: dict) -> list[Row]:
     return rows
 
 
+#: The default planner's variant key (dynamic start, radian step, w = 0.1 / 12); its ablations are "<variant>+rad+w:..."
+DEFAULT = "dynamic+rad+w:0.008333"
+DEFAULT_SUFFIX = DEFAULT.removeprefix("dynamic")
+
+
 def table2_rows(runs: dict) -> list[Row]:
-    """Fixed start steps 32/64/128/256 (and any other S found) against the dynamic start."""
+    """Fixed start steps 32/64/128/256 (and any other S found) against the dynamic start: first at the settings of
+    sessions 10-11 (step in model space, w = 0.1), then at the default's (radian step, w = 0.1 / 12), each paired
+    with the dynamic start of its own settings. The paper's numbers sit beside the first group only."""
     steps = sorted(set(_steps(runs, "fixed:")) | {32, 64, 128, 256})
     rows = [Row(f"fixed start step {s}", f"fixed:{s}", f"Start Step {s}" if str(s) in PAPER_TABLE2_BOTH else None,
                 (None, PAPER_TABLE2_BOTH.get(str(s)), None)) for s in steps]
     rows.append(Row("dynamic start (ours)", "dynamic", "Dynamic(Ours)", (None, PAPER_TABLE2_BOTH["Dynamic(Ours)"], None)))
+    none3 = (None, None, None)
+    steps_d = sorted(set(_steps(runs, "fixed:", DEFAULT_SUFFIX)) | {32, 64, 128, 256})
+    rows += [Row(f"fixed start step {s}, the default's settings (radian step, w = 0.1 / 12)", f"fixed:{s}{DEFAULT_SUFFIX}",
+                 None, none3, against=DEFAULT) for s in steps_d]
+    rows.append(Row("dynamic start, the default's settings (the default planner)", DEFAULT, None, none3,
+                    against=DEFAULT))
     return rows
 
 
@@ -312,7 +328,14 @@ def table3_rows(runs: dict) -> list[Row]:
             Row("guidance on x_t, gradient taken at x_t clipped to the joint limits (EDMP's sampler)", "xt+xtclip",
                 None, (None, None, None)),
             Row("guidance on x̂0 (dynamic start, ours)", "dynamic", "Predicted Trajectory(τ̂_0)",
-                PAPER_TABLE3["Predicted Trajectory(τ̂_0)"])]
+                PAPER_TABLE3["Predicted Trajectory(τ̂_0)"]),
+            # the same question at the default's settings (radian step, w = 0.1 / 12), paired with the default
+            Row("guidance on x_t, the default's settings", f"xt{DEFAULT_SUFFIX}", None, (None, None, None),
+                against=DEFAULT),
+            Row("guidance on x_t clipped to the joint limits, the default's settings", f"xt+xtclip{DEFAULT_SUFFIX}",
+                None, (None, None, None), against=DEFAULT),
+            Row("guidance on x̂0, the default's settings (the default planner)", DEFAULT, None, (None, None, None),
+                against=DEFAULT)]
 
 
 TABLES = (
@@ -336,9 +359,9 @@ def cell(run: Run | None, metric: str) -> str:
 
 def paired_with_dynamic(run: Run | None, dyn: Run | None, metric: str) -> dict | None:
     """The run and the dynamic start on exactly the problems both scored (by digest), when both are ours,
-    name one model and differ: {n, variant_pct, dynamic_pct, only_variant, only_dynamic, mcnemar_p}; else None.
-    An ablation run on the first problems of an interleaved set is then read against the same problems."""
-    if run is None or dyn is None or run.variant == "dynamic" or run.layout == "ompl" or dyn.layout == "ompl":
+    name one model and differ: {n, variant_pct, dynamic_pct, only_variant, only_dynamic, mcnemar_p, against}; else
+    None. An ablation run on the first problems of an interleaved set is then read against the same problems."""
+    if run is None or dyn is None or run.variant == dyn.variant or run.layout == "ompl" or dyn.layout == "ompl":
         return None
     if not run.model_dir or run.model_dir != dyn.model_dir:
         return None
@@ -347,13 +370,14 @@ def paired_with_dynamic(run: Run | None, dyn: Run | None, metric: str) -> dict |
     if not c["n"]:
         return None
     return {"n": c["n"], "variant_pct": c["a_pct"], "dynamic_pct": c["b_pct"], "only_variant": c["only_a"],
-            "only_dynamic": c["only_b"], "mcnemar_p": c["mcnemar_p"]}
+            "only_dynamic": c["only_b"], "mcnemar_p": c["mcnemar_p"], "against": dyn.variant}
 
 
 def _paired_text(p: dict | None) -> str:
     if p is None:
         return ""
-    return (f"; on the same {p['n']}: {p['variant_pct']:.1f} vs dynamic {p['dynamic_pct']:.1f}% "
+    who = "dynamic" if p.get("against", "dynamic") == "dynamic" else f"`{p['against']}`"
+    return (f"; on the same {p['n']}: {p['variant_pct']:.1f} vs {who} {p['dynamic_pct']:.1f}% "
             f"(McNemar p {p['mcnemar_p']:.2g})")
 
 
@@ -404,7 +428,7 @@ def build(runs: dict, metric: str) -> dict:
                     "total": r.n if r.complete else r.total, "complete": r.complete, "errors": r.errors,
                     "scene_n": r.scene_n, "file": r.file, "card": r.card, "commit": r.commit, "date": r.date, "k": r.k,
                     "cell": cell(r, metric),
-                    "paired_with_dynamic": paired_with_dynamic(r, runs.get(("dynamic", s)), metric)}
+                    "paired_with_dynamic": paired_with_dynamic(r, runs.get((row.against, s)), metric)}
             paper = {s: None if row.paper_method is None else row.paper[i] for i, s in enumerate(SETS)}
             rows.append({"method": row.label, "variant": row.variant, "ours": ours,
                          "paper_method": row.paper_method, "paper_pct": paper,

@@ -200,6 +200,34 @@ def test_a_variant_is_read_against_dynamic_on_the_same_problems(tmp_path):
     assert "`dynamic+clip`/both: 100.0% (n=2); on the same 2: 100.0 vs dynamic 50.0%" in other
 
 
+def test_the_defaults_ablations_are_read_against_the_default(tmp_path):
+    """Table 2's rows at the default's settings (fixed:S+rad+w:0.008333) pair with the default's dynamic start
+    (its folder is named dynamic+rad~w=0.008333), not with `dynamic` of the model-space step; Table 3 likewise."""
+    T, F = True, False
+    root = tmp_path / "ev"
+    folders = {"dynamic": {"d0": F, "d1": F, "d2": F},  # the model-space reading: fails all three
+               "dynamic+rad~w=0.008333": {"d0": T, "d1": T, "d2": F},
+               "fixed:128+rad+w:0.008333": {"d0": T, "d1": F, "d2": F},
+               "xt+rad+w:0.008333": {"d0": F, "d1": F, "d2": T}}
+    for v, recs in folders.items():
+        _write_summary(root / v / "both", "both", v, [(sp, sp) for sp in recs.values()])
+        (root / v / "both" / "results_0000.jsonl").write_text("".join(
+            json.dumps({"format": ev.RESULT_FORMAT, "index": i, "digest": d, "error": None, "success_paper": sp,
+                        "success_mpinets": sp}) + "\n"
+            for i, (d, sp) in enumerate(recs.items())))
+    out = tmp_path / "out"
+    assert pt.main(["--eval", str(root), "--no-ompl", "--out", str(out)]) == 0
+    md = (out / "tables.md").read_text()
+    cell = _row(md, T2, "fixed start step 128, the default's settings (radian step, w = 0.1 / 12)")[3]
+    assert "on the same 3: 33.3 vs `dynamic+rad+w:0.008333` 66.7%" in cell
+    assert _row(md, T2, "fixed start step 32, the default's settings (radian step, w = 0.1 / 12)")[3] == "not run"
+    assert _row(md, T2, "dynamic start, the default's settings (the default planner)")[3] == "66.7% (n=3)"
+    assert "vs `dynamic+rad+w:0.008333` 66.7%" in _row(md, T3, "guidance on x_t, the default's settings")[3]
+    p = json.loads((out / "tables.json").read_text())["tables"]["table2"]["rows"]
+    pw = [r for r in p if r["variant"] == "fixed:128+rad+w:0.008333"][0]["ours"]["both"]["paired_with_dynamic"]
+    assert pw["against"] == "dynamic+rad+w:0.008333" and pw["only_variant"] == 0 and pw["only_dynamic"] == 1
+
+
 def test_radian_step_baselines_get_their_own_rows_when_run(tree):
     """ensemble+rad and xt:S+rad (the baselines under the default step) appear as rows only where a run exists."""
     rc, md, _ = _run(tree)
