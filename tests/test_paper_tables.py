@@ -224,7 +224,7 @@ def test_the_defaults_ablations_are_read_against_the_default(tmp_path):
     assert _row(md, T2, "dynamic start, the default's settings (the default planner)")[3] == "66.7% (n=3)"
     assert "vs `dynamic+rad+w:0.008333` 66.7%" in _row(md, T3, "guidance on x_t, the default's settings")[3]
     p = json.loads((out / "tables.json").read_text())["tables"]["table2"]["rows"]
-    pw = [r for r in p if r["variant"] == "fixed:128+rad+w:0.008333"][0]["ours"]["both"]["paired_with_dynamic"]
+    pw = next(r for r in p if r["variant"] == "fixed:128+rad+w:0.008333")["ours"]["both"]["paired_with_dynamic"]
     assert pw["against"] == "dynamic+rad+w:0.008333" and pw["only_variant"] == 0 and pw["only_dynamic"] == 1
 
 
