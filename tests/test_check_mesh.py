@@ -69,6 +69,11 @@ def test_interpolate_resolution():
 
 def _pybullet_env_free(scene, qs):
     """Reference: pybullet closest points (< 0 = penetration), robot links 1.. vs obstacles."""
+    return ~(_pybullet_clearance(scene, qs, 0.0) < 0)
+
+
+def _pybullet_clearance(scene, qs, cap):
+    """Reference: pybullet's closest distance within `cap` (inf beyond it), robot links 1.. vs obstacles."""
     cid = pb.connect(pb.DIRECT)
     try:
         robot = pb.loadURDF(str(panda.urdf_path()), useFixedBase=True, physicsClientId=cid)
@@ -87,10 +92,10 @@ def _pybullet_env_free(scene, qs):
                 pb.resetJointState(robot, j, panda.FINGER_OPENING, physicsClientId=cid)
             dmin = np.inf
             for b in bodies:
-                for pt in pb.getClosestPoints(robot, b, 0.0, physicsClientId=cid):
+                for pt in pb.getClosestPoints(robot, b, cap, physicsClientId=cid):
                     if pt[3] >= 0:  # link index; -1 = link0 (base), ignored
                         dmin = min(dmin, pt[8])
-            out.append(not dmin < 0)
+            out.append(dmin)
         return np.array(out)
     finally:
         pb.disconnect(cid)
@@ -143,3 +148,33 @@ def test_config_valid_is_configs_valid_one_at_a_time():
     assert [mesh.config_valid(q) for q in qs] == want.tolist()
     with pytest.raises(ValueError, match="shape"):
         mesh.config_valid(qs[:2])
+
+
+def test_env_clearance_moves_with_a_wall_and_agrees_with_pybullet():
+    """A wide wall in front of the gripper: moving it away by 1 cm adds 1 cm of clearance (the closest point
+    stays on its big face); through the gripper it is negative and the config invalid; beyond the cap it is the
+    cap with no pair. Then random scenes against pybullet's closest points."""
+    p = _hand_position(panda.NEUTRAL, "panda_grasptarget")
+    wall = lambda x: make_scene(cuboids=[(np.array([x, 0.0, p[2]]), np.array([0.02, 1.0, 1.0]), IDQ)])
+    d0, pair = MeshChecker(wall(p[0] + 0.15)).env_clearance(panda.NEUTRAL, cap=0.2)
+    d1, _ = MeshChecker(wall(p[0] + 0.16)).env_clearance(panda.NEUTRAL, cap=0.2)
+    assert 0.05 < d0 < 0.15 and "cuboid0" in pair and pair[0].startswith("panda_")
+    assert abs((d1 - d0) - 0.01) < 2e-4, (d0, d1)
+    inside = MeshChecker(wall(p[0]))
+    dneg, _ = inside.env_clearance(panda.NEUTRAL)
+    assert dneg < 0 and not inside.config_valid(panda.NEUTRAL)
+    assert MeshChecker(wall(p[0] + 0.5)).env_clearance(panda.NEUTRAL, cap=0.05) == (0.05, None)
+    assert MeshChecker(None).env_clearance(panda.NEUTRAL) == (0.05, None)
+    with pytest.raises(ValueError, match="shape"):
+        inside.env_clearance(np.zeros(6))
+    with pytest.raises(ValueError, match="cap"):
+        inside.env_clearance(panda.NEUTRAL, cap=0.0)
+    rng = np.random.default_rng(5)
+    scene = random_scene(rng, num_cuboids=8, num_cylinders=0)
+    qs = random_configs(rng, 40)
+    cap = 0.05
+    mine = np.array([MeshChecker(scene).env_clearance(q, cap)[0] for q in qs])
+    ref = np.minimum(_pybullet_clearance(scene, qs, cap), cap)
+    near = (mine < cap) | (ref < cap)
+    assert near.sum() >= 10  # the fixture has configurations near the boxes
+    assert np.all(np.abs(mine - ref)[near] < 0.002), np.c_[mine, ref][near]  # within 1 mm here (35 near)

@@ -175,6 +175,36 @@ class MeshChecker:
         r = self.config_report(qs)
         return r["env_free"] & r["self_free"] & r["within_limits"]
 
+    def env_clearance(self, q: np.ndarray, cap: float = 0.05) -> tuple[float, tuple | None]:
+        """One configuration (7,) -> (distance in m from the moving robot to the nearest obstacle, capped at
+        `cap`; negative when they penetrate, and the (robot geom, obstacle geom) names of that pair, None
+        when nothing is within `cap`).
+
+        MuJoCo's `mj_geomDistance` over every robot geom except the fixed base (`panda_link0` sits on the
+        table, so its distance is the same for every configuration) and every obstacle. The collision test
+        (`config_valid`) stays the check: the two agree on the sign except within about 0.1 mm, where
+        the narrow phases differ (`mj_geomDistance` found -0.03 mm for a config the collision test passes).
+        """
+        q = np.asarray(q, dtype=np.float64)
+        if q.shape != (panda.DOF,):
+            raise ValueError(f"env_clearance: q must have shape ({panda.DOF},), got {q.shape}")
+        if not cap > 0:
+            raise ValueError(f"env_clearance: cap must be > 0, got {cap}")
+        m, d = self.model, self.data
+        self._qpos[:] = q
+        _kinematics(m, d)
+        base = m.body("panda_link0").id
+        obstacles = [g for g in range(m.ngeom) if self._is_obstacle[g]]
+        robot = [g for g in range(m.ngeom) if not self._is_obstacle[g] and m.geom_bodyid[g] != base
+                 and (m.geom_contype[g] or m.geom_conaffinity[g])]
+        best, pair, fromto = float(cap), None, np.zeros(6)
+        for a in robot:
+            for b in obstacles:
+                dist = float(mujoco.mj_geomDistance(m, d, a, b, cap, fromto))
+                if dist < best:
+                    best, pair = dist, (self.geom_names[a], self.geom_names[b])
+        return best, pair
+
     def check_trajectory(self, waypoints: np.ndarray, *, resolution_rad: float = DEFAULT_RESOLUTION_RAD,
                          stop_at_first: bool = False) -> TrajectoryReport:
         """Check waypoints (H, 7) and the linear segments between them at `resolution_rad`."""
