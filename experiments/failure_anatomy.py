@@ -9,14 +9,17 @@ of the returned candidate where the mesh check first found contact. This script 
   limits  no collision, only outside the joint limits,
 and, for every problem of the sets, computes the overlap volume of the robot's link boxes (the AABBs the costs
 use) with the obstacles' at the start configuration: if the boxes already overlap at the pinned start, the
-swept-volume guide cannot tell a safe way out from an unsafe one. Success is reported by that start overlap.
+swept-volume guide cannot tell a safe way out from an unsafe one. Success is reported by that start overlap,
+and by the start's mesh clearance: the distance from the moving robot's meshes to the nearest obstacle at the
+start configuration (`check.MeshChecker.env_clearance`, capped at `--cap`), in fixed bins, with how many of the
+failures that collide leaving the start fall in each bin.
 
 With --against OTHER (another run of the same sets, e.g. the unguided chain) it also counts, on the problems
 both runs scored, how each of OTHER's failure zones fares here ("start -> solved": OTHER failed leaving the
 start, this run solved it).
 
 Usage: python experiments/failure_anatomy.py FOLDER [--sets hybrid,global,both] [--testsets DIR]
-       [--waypoints 50] [--edge 3] [--out PNG] [--json OUT] [--against OTHER]
+       [--waypoints 50] [--edge 3] [--cap 0.05] [--out PNG] [--json OUT] [--against OTHER]
        (FOLDER and OTHER hold <set>/ evaluation folders)
 """
 from __future__ import annotations
@@ -33,6 +36,10 @@ sys.path.insert(0, str(ROOT))
 
 ZONES = ("start", "middle", "goal", "self", "limits")
 OVERLAP_BINS = ("clear", "low", "mid", "high")
+#: Mesh clearance bins at the start (m): under 2 mm (touching, or penetrating by the narrow phases' margin),
+#: 2-10 mm, 10-25 mm and 25 mm or more.
+CLEARANCE_EDGES_M = (0.002, 0.010, 0.025)
+CLEARANCE_BINS = ("<2mm", "2-10mm", "10-25mm", ">=25mm")
 
 
 def overlap_edges(values) -> tuple[float, float]:
@@ -48,6 +55,11 @@ def overlap_bin(v: float, edges: tuple[float, float]) -> str:
     if v <= 0:
         return "clear"
     return "low" if v <= edges[0] else "mid" if v <= edges[1] else "high"
+
+
+def clearance_bin(v: float) -> str:
+    """The CLEARANCE_BINS label of a start clearance in m."""
+    return CLEARANCE_BINS[int(np.searchsorted(CLEARANCE_EDGES_M, v, side="right"))]
 
 
 def zone(rec: dict, waypoints: int = 50, edge: int = 3) -> str | None:
@@ -102,11 +114,29 @@ def start_overlaps(problems) -> np.ndarray:
     return out
 
 
-def anatomy(records: list[dict], overlaps: dict, waypoints: int, edge: int, edges: tuple[float, float]) -> dict:
-    """Failure zones overall and by scene type; success by start overlap bin (`overlap_bin`) and scene type."""
+def start_clearances(problems, cap: float = 0.05) -> np.ndarray:
+    """Mesh clearance (m, capped at `cap`) between the moving robot and the obstacles at each problem's start."""
+    from socdiff_jax.check import MeshChecker
+    from socdiff_jax.scene import io
+
+    return np.array([MeshChecker(io.to_problem(spec).scene).env_clearance(np.asarray(spec.start, np.float64), cap)[0]
+                     for spec in problems])
+
+
+def _pct(d: dict) -> dict:
+    return {k: {"solved": v[0], "n": v[1], "pct": 100.0 * v[0] / v[1]} for k, v in d.items()}
+
+
+def anatomy(records: list[dict], overlaps: dict, waypoints: int, edge: int, edges: tuple[float, float],
+            clearances: dict | None = None) -> dict:
+    """Failure zones overall and by scene type; success by start overlap bin (`overlap_bin`) and scene type;
+    with `clearances` ({index: m}) also success by start clearance bin (`clearance_bin`) per scene type and
+    over all ("all"), and the start-zone failures per clearance bin."""
     fails = {z: 0 for z in ZONES}
     by_scene: dict = {}
     by_overlap: dict = {}
+    by_clear: dict = {}
+    start_fails = {b: 0 for b in CLEARANCE_BINS}
     for r in records:
         if r.get("error"):
             continue
@@ -119,9 +149,21 @@ def anatomy(records: list[dict], overlaps: dict, waypoints: int, edge: int, edge
         cell = by_overlap.setdefault(st, {}).setdefault(key, [0, 0])
         cell[0] += bool(r.get("success_paper"))
         cell[1] += 1
-    return {"failures": fails, "failures_by_scene": by_scene, "overlap_edges_m3": list(edges),
-            "success_by_start_overlap": {st: {k: {"solved": v[0], "n": v[1], "pct": 100.0 * v[0] / v[1]}
-                                              for k, v in d.items()} for st, d in by_overlap.items()}}
+        if clearances is not None:
+            cb = clearance_bin(clearances[r["index"]])
+            for group in (st, "all"):
+                c = by_clear.setdefault(group, {}).setdefault(cb, [0, 0])
+                c[0] += bool(r.get("success_paper"))
+                c[1] += 1
+            start_fails[cb] += z == "start"
+    out = {"failures": fails, "failures_by_scene": by_scene, "overlap_edges_m3": list(edges),
+           "success_by_start_overlap": {st: _pct(d) for st, d in by_overlap.items()}}
+    if clearances is not None:
+        out |= {"clearance_edges_m": list(CLEARANCE_EDGES_M),
+                "success_by_start_clearance": {g: {b: _pct(d)[b] for b in CLEARANCE_BINS if b in d}
+                                               for g, d in by_clear.items()},
+                "start_failures_by_clearance": start_fails}
+    return out
 
 
 def draw(per_set: dict, pooled: dict, out: pathlib.Path, title: str) -> None:
@@ -130,7 +172,9 @@ def draw(per_set: dict, pooled: dict, out: pathlib.Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    sc = pooled.get("success_by_start_clearance")
+    fig, axes = plt.subplots(1, 3 if sc else 2, figsize=(16 if sc else 11, 4.2))
+    a, b = axes[0], axes[1]
     sets = list(per_set)
     bottom = np.zeros(len(sets))
     for z in ZONES:
@@ -158,6 +202,23 @@ def draw(per_set: dict, pooled: dict, out: pathlib.Path, title: str) -> None:
     b.set_ylabel("success, paper's criterion (%)")
     b.set_title("by link-box overlap at the start (sets pooled; n above bars)")
     b.legend(fontsize=8, loc="lower left")
+    if sc:
+        c = axes[2]
+        groups = sorted(g for g in sc if g != "all") + ["all"]
+        x = np.arange(len(groups))
+        wdt = 0.8 / len(CLEARANCE_BINS)
+        for j, k in enumerate(CLEARANCE_BINS):
+            pct = [sc[g].get(k, {}).get("pct", np.nan) for g in groups]
+            n = [sc[g].get(k, {}).get("n", 0) for g in groups]
+            bars = c.bar(x + (j - (len(CLEARANCE_BINS) - 1) / 2) * wdt, pct, wdt, label=k)
+            for r, m in zip(bars, n):
+                c.annotate(f"{m}", (r.get_x() + r.get_width() / 2, r.get_height()), ha="center", va="bottom",
+                           fontsize=6)
+        c.set_xticks(x, groups)
+        c.set_ylim(50, 103)
+        c.set_ylabel("success, paper's criterion (%)")
+        c.set_title("by mesh clearance at the start (sets pooled)")
+        c.legend(fontsize=8, loc="lower left", title="clearance", title_fontsize=8)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -172,6 +233,7 @@ def main(argv=None) -> int:
     ap.add_argument("--testsets", type=pathlib.Path, default=ROOT / "data" / "testsets" / "v2")
     ap.add_argument("--waypoints", type=int, default=50)
     ap.add_argument("--edge", type=int, default=3, help="segments at each end counted as start / goal")
+    ap.add_argument("--cap", type=float, default=0.05, help="start clearance cap (m); 0 skips the clearance")
     ap.add_argument("--out", type=pathlib.Path, default=None, help="figure (PNG)")
     ap.add_argument("--json", type=pathlib.Path, default=None)
     ap.add_argument("--against", type=pathlib.Path, default=None,
@@ -179,10 +241,12 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.waypoints < 2 or not 0 < a.edge < a.waypoints // 2:
         ap.error("--waypoints must be >= 2 and 0 < --edge < waypoints / 2")
+    if a.cap < 0 or (a.cap and a.cap <= CLEARANCE_EDGES_M[-1]):
+        ap.error(f"--cap must be 0 (no clearance) or above the last bin edge {CLEARANCE_EDGES_M[-1]} m")
     from socdiff_jax import evaluate as ev
     from socdiff_jax.provenance import provenance
 
-    per_set, all_recs, all_ov, against = {}, [], {}, {}
+    per_set, all_recs, all_ov, all_cl, against = {}, [], {}, {}, {}
     for s in [x for x in a.sets.split(",") if x]:
         d, set_file = a.folder / s, a.testsets / f"{s}.h5"
         if not d.is_dir():
@@ -193,8 +257,10 @@ def main(argv=None) -> int:
         probs = ev.load_testset(set_file)
         done = {r["index"] for r in recs}
         rows = [p for p in probs if p.extra["testset_row"] in done]
-        ov = dict(zip((p.extra["testset_row"] for p in rows), start_overlaps(rows)))
-        per_set[s] = (recs, ov)
+        ids = [p.extra["testset_row"] for p in rows]
+        ov = dict(zip(ids, start_overlaps(rows)))
+        cl = dict(zip(ids, start_clearances(rows, a.cap))) if a.cap else None
+        per_set[s] = (recs, ov, cl)
         if a.against is not None:
             if not (a.against / s).is_dir():
                 ap.error(f"{a.against / s}: not a folder")
@@ -203,14 +269,19 @@ def main(argv=None) -> int:
                   + ", ".join(f"{k} {v}" for k, v in against[s]["counts"].items()))
         all_recs += [dict(r, index=(s, r["index"])) for r in recs]
         all_ov.update({(s, i): v for i, v in ov.items()})
+        all_cl.update({(s, i): v for i, v in (cl or {}).items()})
     edges = overlap_edges(all_ov.values())
-    for s, (recs, ov) in per_set.items():
-        per_set[s] = anatomy(recs, ov, a.waypoints, a.edge, edges)
+    for s, (recs, ov, cl) in per_set.items():
+        per_set[s] = anatomy(recs, ov, a.waypoints, a.edge, edges, cl)
         f = per_set[s]["failures"]
         print(f"{s}: {sum(f.values())} failures of {len(recs)}: " + ", ".join(f"{z} {f[z]}" for z in ZONES))
-    pooled = anatomy(all_recs, all_ov, a.waypoints, a.edge, edges)
+    pooled = anatomy(all_recs, all_ov, a.waypoints, a.edge, edges, all_cl if a.cap else None)
     for st, d in sorted(pooled["success_by_start_overlap"].items()):
         print(f"{st}: " + ", ".join(f"{k} {d[k]['pct']:.1f}% of {d[k]['n']}" for k in OVERLAP_BINS if k in d))
+    for g, d in sorted(pooled.get("success_by_start_clearance", {}).items()):
+        print(f"clearance {g}: " + ", ".join(f"{k} {d[k]['pct']:.1f}% of {d[k]['n']}" for k in CLEARANCE_BINS if k in d))
+    if a.cap:
+        print("start failures by clearance: " + ", ".join(f"{k} {v}" for k, v in pooled["start_failures_by_clearance"].items()))
     cmd = "python experiments/failure_anatomy.py " + " ".join(argv if argv is not None else sys.argv[1:])
     if a.out:
         draw(per_set, pooled, a.out, f"{a.folder.parent.name}/{a.folder.name}: failures (paper's criterion) "
@@ -218,7 +289,7 @@ def main(argv=None) -> int:
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         a.json.write_text(json.dumps({**provenance(), "folder": str(a.folder), "waypoints": a.waypoints,
-                                      "edge": a.edge, "sets": per_set, "pooled": pooled, "command": cmd,
+                                      "edge": a.edge, "clearance_cap_m": a.cap or None, "sets": per_set, "pooled": pooled, "command": cmd,
                                       **({"against": str(a.against), "transitions": against} if against else {})},
                                      indent=1) + "\n")
     return 0

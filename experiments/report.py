@@ -501,6 +501,16 @@ def failure_anatomy_section() -> list[str]:
                 (f"Success by the overlap of the robot's link boxes (the AABBs the costs use) with the obstacles' at "
                  f"the start, bins none / <= {e[0] * 1e6:.0f} / <= {e[1] * 1e6:.0f} / > {e[1] * 1e6:.0f} cm^3 "
                  f"(terciles of the positive overlaps): {line}."), ""]
+        sc = r["pooled"].get("success_by_start_clearance")
+        if sc:
+            cb = list(r["pooled"]["start_failures_by_clearance"])
+            cl = "; ".join(f"{g} " + ", ".join(f"{b} {sc[g][b]['pct']:.1f}% of {sc[g][b]['n']}" for b in cb if b in sc[g])
+                           for g in sorted(sc, key=lambda g: (g == "all", g)))
+            sf = r["pooled"]["start_failures_by_clearance"]
+            out += [(f"Success by the mesh clearance at the start (the moving robot's meshes to the nearest obstacle, "
+                     f"`MeshChecker.env_clearance`, capped at {r['clearance_cap_m'] * 100:.0f} cm): {cl}. The "
+                     f"{sum(sf.values())} failures that collide leaving the start by that clearance: "
+                     + ", ".join(f"{b} {v}" for b, v in sf.items()) + "."), ""]
         for s, t in r.get("transitions", {}).items():
             out += [f"Against `{r['against']}` on {s}'s {t['n']} shared problems (its zone -> ours): "
                     + ", ".join(f"{k} {v}" for k, v in t["counts"].items()) + ".", ""]

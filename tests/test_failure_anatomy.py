@@ -32,6 +32,36 @@ def test_anatomy_counts_and_overlap_bins():
     assert d["clear"] == {"solved": 1, "n": 1, "pct": 100.0} and d["high"]["solved"] == 0
 
 
+def test_clearance_bins_and_start_failures():
+    assert [fa.clearance_bin(v) for v in (-0.001, 0.0019, 0.002, 0.0099, 0.01, 0.03, 0.05)] == [
+        "<2mm", "<2mm", "2-10mm", "2-10mm", "10-25mm", ">=25mm", ">=25mm"]
+    recs = [_rec(0, True), _rec(1, False, 0), _rec(2, False, 47, scene="cubby"), _rec(3, True, scene="cubby")]
+    ov = {0: 0.0, 1: 5e-3, 2: 1e-4, 3: 0.0}
+    cl = {0: 0.04, 1: 0.001, 2: 0.001, 3: 0.015}
+    a = fa.anatomy(recs, ov, 50, 3, fa.overlap_edges(ov.values()), cl)
+    assert a["success_by_start_clearance"]["all"] == {"<2mm": {"solved": 0, "n": 2, "pct": 0.0},
+                                                      "10-25mm": {"solved": 1, "n": 1, "pct": 100.0},
+                                                      ">=25mm": {"solved": 1, "n": 1, "pct": 100.0}}
+    assert a["success_by_start_clearance"]["cubby"]["<2mm"]["n"] == 1
+    assert a["start_failures_by_clearance"] == {"<2mm": 1, "2-10mm": 0, "10-25mm": 0, ">=25mm": 0}  # the goal one not
+    assert "success_by_start_clearance" not in fa.anatomy(recs, ov, 50, 3, fa.overlap_edges(ov.values()))
+
+
+def test_start_clearance_is_the_checkers():
+    from socdiff_jax.check import MeshChecker
+    from socdiff_jax.robot import panda
+    from socdiff_jax.scene import io
+
+    spec = io.ProblemSpec(scene_type="tabletop", problem_type="neutral_start", start=panda.NEUTRAL.copy(),
+                          goal_position=np.array([0.5, 0.0, 0.4]), goal_quat_wxyz=np.array([0.0, 1.0, 0.0, 0.0]),
+                          goal_q=None, target_volume=io.default_target_volume(np.array([0.5, 0.0, 0.4])),
+                          cuboid_centers=np.array([[0.55, 0.0, 0.2]]), cuboid_dims=np.full((1, 3), 0.1),
+                          cuboid_quats=np.array([[1.0, 0.0, 0.0, 0.0]]))
+    got = fa.start_clearances([spec], cap=0.3)
+    want = MeshChecker(io.to_problem(spec).scene).env_clearance(panda.NEUTRAL, 0.3)[0]
+    assert got.shape == (1,) and got[0] == want and 0 < want < 0.3
+
+
 def test_start_overlap_against_numpy_boxes():
     from socdiff_jax.robot import geometry, panda
     from socdiff_jax.robot.kinematics import load_robot
@@ -74,11 +104,15 @@ def test_main_on_the_shipped_set_and_the_report_section(tmp_path, monkeypatch):
     doc = json.loads((out / "failure_anatomy.json").read_text())
     assert doc["sets"]["global"]["failures"] == {"start": 1, "middle": 0, "goal": 1, "self": 1, "limits": 0}
     assert sum(v["n"] for v in doc["pooled"]["success_by_start_overlap"]["dresser"].values()) == 4
+    assert sum(v["n"] for v in doc["pooled"]["success_by_start_clearance"]["all"].values()) == 4
+    assert doc["clearance_cap_m"] == 0.05 and sum(doc["pooled"]["start_failures_by_clearance"].values()) == 1
     report = script_module.load("experiments/report.py")
     monkeypatch.setattr(report, "RES", res)
     monkeypatch.setattr(report, "ROOT", tmp_path)
     text = "\n".join(report.failure_anatomy_section())
     assert "| global | 3 | 1 | 0 | 1 | 1 | 0 |" in text and "failure_anatomy_x/failure_anatomy.png" in text
+    assert "Success by the mesh clearance at the start" in text and "capped at 5 cm" in text
+    assert "The 1 failures that collide leaving the start by that clearance: <2mm " in text
     assert doc["transitions"]["global"] == {"n": 4, "counts": {"goal -> goal": 1, "self -> self": 1, "start -> start": 1}}
     assert "on global's 4 shared problems (its zone -> ours): start -> start 1, goal -> goal 1, self -> self 1." in text
 
