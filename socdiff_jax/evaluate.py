@@ -339,7 +339,8 @@ def _jsonable(x):
 
 _CHECK_KEYS = ("collision_free", "self_collision_free", "within_joint_limits", "in_target_volume",
                "outside_negative_volumes", "success_paper", "success_mpinets", "first_collision",
-               "num_checked_configurations")
+               "num_checked_configurations", "collision_free_at_waypoints", "self_collision_free_at_waypoints",
+               "success_paper_waypoints", "success_mpinets_waypoints")
 
 
 def score_trajectory(spec, waypoints: np.ndarray, *, dt: float = metrics_lib.DT,
@@ -1001,6 +1002,11 @@ def aggregate(records: Sequence[dict]) -> dict:
         "errors": len(recs) - len(ok),
         "success_paper_pct": _pct(r.get("success_paper") for r in recs),
         "success_mpinets_pct": _pct(r.get("success_mpinets") for r in recs),
+        # the same criteria with collisions at the waypoints only (M-pi-nets' literal rule), over the records
+        # that carry them (written since session 22; None for older folders), on the planner's same choice
+        **{f"{k}_pct": _pct(r[k] for r in recs if k in r) for k in ("success_paper_waypoints",
+                                                                     "success_mpinets_waypoints")},
+        "waypoints_verdict_n": sum(1 for r in recs if "success_paper_waypoints" in r),
         "planner_success_pct": _pct(r.get("planner_success") for r in recs),
         "within_1cm_pct": _pct(r.get("within_1cm") for r in recs),
         "within_5cm_pct": _pct(r.get("within_5cm") for r in recs),
@@ -1104,6 +1110,16 @@ def markdown_table(rows: Sequence[tuple[str, dict]]) -> str:
     return "\n".join([head, sep, *body])
 
 
+def _waypoint_line(o: dict) -> list[str]:
+    """The criteria read with collisions at the waypoints only (M-pi-nets' rule), when records carry them."""
+    n = o.get("waypoints_verdict_n") or 0
+    if not n:
+        return []
+    return [(f"- collisions at the waypoints only (M-pi-nets' literal rule; the columns check the segments between"
+             f" them too), over {n} records: success paper {_f(o['success_paper_waypoints_pct'])}%, success"
+             f" M-pi-nets {_f(o['success_mpinets_waypoints_pct'])}% (the planner's same choice of candidate).")]
+
+
 def summary_markdown(summary: dict) -> str:
     """summary.md text: header lines and the overall / per scene / per problem-type tables."""
     m = summary.get("meta", {})
@@ -1124,6 +1140,7 @@ def summary_markdown(summary: dict) -> str:
          + (f"; with P = {summary.get('chunk')} problems per plan_batch call the chain time is shared by P"
             " (throughput, not single-problem latency: use --chunk 1 for latency)."
             if summary.get("chunk", 1) != 1 else " of one problem planned alone (chunks of 1: single-problem latency).")),
+        *_waypoint_line(summary["overall"]),
         "",
         "## Overall",
         "",

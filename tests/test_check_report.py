@@ -84,6 +84,28 @@ def test_report_collision_and_limits():
     assert not r["within_joint_limits"] and not r["success_mpinets"]
 
 
+def test_waypoint_only_verdicts_are_mpinets_literal_rule():
+    """A post that only the segment between two waypoints passes through: the criteria fail, their
+    waypoint-only readings (M-pi-nets' "no collision at any waypoint") pass. A post at a waypoint fails both."""
+    q0, q1 = panda.NEUTRAL.copy(), panda.NEUTRAL.copy()
+    q0[0], q1[0] = -1.0, 1.0
+    traj = np.stack([q0, q1])
+    p, quat = _goal(traj)
+    mid = _mujoco_right_gripper(0.5 * (q0 + q1))[:3, 3]
+    post = make_scene(cuboids=[(mid, np.full(3, 0.03), IDQ)])
+    r = check_problem_arrays(traj, goal_position=p, goal_quat=quat, scene=post)
+    assert not r["collision_free"] and not r["success_paper"] and not r["success_mpinets"]
+    assert r["collision_free_at_waypoints"] and r["self_collision_free_at_waypoints"]
+    assert r["success_paper_waypoints"] and r["success_mpinets_waypoints"]
+    at_goal = make_scene(cuboids=[(_mujoco_right_gripper(q1)[:3, 3], np.full(3, 0.08), IDQ)])
+    r = check_problem_arrays(traj, goal_position=p, goal_quat=quat, scene=at_goal)
+    assert not r["collision_free_at_waypoints"] and not r["success_paper_waypoints"]
+    r = check_problem_arrays(traj, goal_position=p + [0.02, 0, 0], goal_quat=quat, scene=post)  # misses the goal
+    assert r["success_paper_waypoints"] and not r["success_mpinets_waypoints"]
+    free = check_problem_arrays(_traj(), goal_position=_goal(_traj())[0], goal_quat=_goal(_traj())[1])
+    assert free["success_paper"] and free["success_paper_waypoints"] and free["success_mpinets_waypoints"]
+
+
 def test_cli_check(tmp_path, capsys):
     from socdiff_jax import cli
     from socdiff_jax.scene import io

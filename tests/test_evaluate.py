@@ -145,6 +145,9 @@ def test_aggregation_equals_hand_counts(reference_run, specs):
     assert o["within_15deg_pct"] == 75.0 and o["within_30deg_pct"] == 100.0
     assert o["env_collision_pct"] == 25.0 and o["self_collision_pct"] == 0.0
     assert o["planner_success_pct"] == 100.0 and o["ik_failure_pct"] == 0.0
+    # waypoints only (M-pi-nets' literal rule): the box sits on waypoints, so the same verdicts here
+    assert o["waypoints_verdict_n"] == 4
+    assert o["success_paper_waypoints_pct"] == 75.0 and o["success_mpinets_waypoints_pct"] == 25.0
     # plan time: 0.1 .. 0.4 s; p98 by linear interpolation between the 3rd and 4th sorted values
     t = o["plan_time_s"]
     assert t["mean"] == pytest.approx(0.25) and t["median"] == pytest.approx(0.25)
@@ -174,7 +177,22 @@ def test_aggregation_equals_hand_counts(reference_run, specs):
     assert saved["overall"] == o and {"device", "card", "date", "commit", "machine"} <= set(saved)
     md = (out / "summary.md").read_text()
     assert "| all | 4 | 75.00 | 25.00 |" in md and "## By scene type" in md
+    assert "collisions at the waypoints only (M-pi-nets' literal rule" in md and "over 4 records: success paper 75.00%" in md
     assert sorted(p.name for p in out.glob("results_*.jsonl")) == ["results_0000.jsonl", "results_0001.jsonl"]
+
+
+def test_waypoint_verdicts_aggregate_over_the_records_that_carry_them():
+    """Folders written before session 22 lack the waypoint-only verdicts: the rate is over the records that
+    have them (None when none does), and a collision between waypoints only counts against the main one."""
+    old = {"error": None, "success_paper": True, "success_mpinets": True}
+    seg = {"error": None, "success_paper": False, "success_mpinets": False, "success_paper_waypoints": True,
+           "success_mpinets_waypoints": True}
+    both = {"error": None, "success_paper": False, "success_mpinets": False, "success_paper_waypoints": False,
+            "success_mpinets_waypoints": False}
+    assert ev.aggregate([old, old])["success_paper_waypoints_pct"] is None
+    a = ev.aggregate([old, seg, both])
+    assert a["waypoints_verdict_n"] == 2 and a["success_paper_waypoints_pct"] == 50.0
+    assert a["success_mpinets_waypoints_pct"] == 50.0 and a["success_paper_pct"] == pytest.approx(100 / 3)
 
 
 def test_summary_says_a_variant_overrides_the_command_guidance_settings(specs, tmp_path):

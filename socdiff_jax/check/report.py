@@ -114,6 +114,9 @@ def check_problem_arrays(waypoints, *, goal_position, goal_quat, scene=None, sta
       dict with collision_free, first_collision ({waypoint, position, pair, kind} or None),
       self_collision_free, within_joint_limits, position_error_m, orientation_error_deg,
       in_target_volume, outside_negative_volumes, success_paper, success_mpinets, and more.
+      The `*_at_waypoints` verdicts and `success_paper_waypoints` / `success_mpinets_waypoints` read the
+      same criteria with collisions checked at the waypoints only (M-pi-nets' rule, "no collision at any
+      waypoint"), not also between them; they can only be as true or truer than the others.
     """
     waypoints = np.asarray(waypoints, dtype=np.float64)
     assert waypoints.ndim == 2 and waypoints.shape[1] == panda.DOF, waypoints.shape
@@ -128,8 +131,14 @@ def check_problem_arrays(waypoints, *, goal_position, goal_quat, scene=None, sta
     in_target = all(point_in_box(p, *b) for b in targets)
     outside_neg = not any(point_in_box(p, *b) for b in _boxes(negative_volumes))
     success_paper = traj.collision_free and traj.self_collision_free
-    success_mpinets = (success_paper and traj.within_joint_limits and pos_err < POSITION_TOLERANCE_M
-                       and ori_err < ORIENTATION_TOLERANCE_DEG and in_target and outside_neg)
+    goal_ok = (traj.within_joint_limits and pos_err < POSITION_TOLERANCE_M and ori_err < ORIENTATION_TOLERANCE_DEG
+               and in_target and outside_neg)
+    success_mpinets = success_paper and goal_ok
+    if success_paper:  # free along the segments, so free at the waypoints they join
+        wp_env = wp_self = True
+    else:
+        at = checker.config_report(waypoints)
+        wp_env, wp_self = bool(np.all(at["env_free"])), bool(np.all(at["self_free"]))
     first = None
     if traj.first_collision_position is not None:
         first = {"waypoint": traj.first_collision_waypoint, "position": traj.first_collision_position,
@@ -145,6 +154,10 @@ def check_problem_arrays(waypoints, *, goal_position, goal_quat, scene=None, sta
         "outside_negative_volumes": bool(outside_neg),
         "success_paper": bool(success_paper),
         "success_mpinets": bool(success_mpinets),
+        "collision_free_at_waypoints": wp_env,
+        "self_collision_free_at_waypoints": wp_self,
+        "success_paper_waypoints": wp_env and wp_self,
+        "success_mpinets_waypoints": bool(wp_env and wp_self and goal_ok),
         "num_waypoints": int(len(waypoints)),
         "num_checked_configurations": traj.num_checked,
         "resolution_rad": float(resolution_rad),
