@@ -4,6 +4,7 @@
 #   .devcarry/franka_panda pybullet_data's Panda URDF and collision meshes (SOCDIFF_PANDA_DIR on the device)
 #   .devcarry/src, COMMIT  the committed HEAD's code (snapshot.sh)
 #   .devdata/, .devcarry/jcc/  harvests and compilation caches kept in main's history (restore_archive.sh)
+#   .devcarry/refail/      the default's evaluation less its failures, for re-planning them (replan_failures.py)
 # and print the carry's size. Needs the venv (PYTHON, default /work/venv/bin/python) with pybullet and wheel.
 # Usage (here): bash benchmarks/device/prepare_carry.sh
 set -euo pipefail
@@ -24,6 +25,12 @@ if [ ! -f .devcarry/franka_panda/panda.urdf ]; then
   cp -r "$src/meshes/collision" .devcarry/franka_panda/meshes/
 fi
 bash benchmarks/device/restore_archive.sh
+# the default's evaluation without its failed problems (experiments/replan_failures.py seed, about 1 MiB): a call
+# resuming it (SLICE_FROM=.devcarry/refail/<variant>) re-plans only the failed and unfinished problems, with the
+# same keys, and their records carry the waypoint-only verdicts (NEXT.md, session 22)
+rm -rf .devcarry/refail
+JAX_PLATFORMS=cpu "$py" experiments/replan_failures.py seed "experiments/results/eval_h200_s20_v2_20261223/dynamic+rad~w=0.008333" \
+  ".devcarry/refail/dynamic+rad~w=0.008333"
 bash benchmarks/device/snapshot.sh
 tracked=$(git ls-files -z | xargs -0 stat -c %s | awk "{s += \$1} END {print s}")
 echo "carry: tree $(( tracked / 1048576 )) MiB + $(du -sm .whl_lite | cut -f1) (.whl_lite) + $(du -sm .devcarry | cut -f1) (.devcarry) MiB of 64"
