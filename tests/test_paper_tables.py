@@ -34,6 +34,14 @@ def _write_summary(folder: pathlib.Path, set_name: str, variant, outcomes, total
     (folder / "summary.json").write_text(json.dumps(s))
 
 
+def _write_records(folder: pathlib.Path, outcomes: dict) -> None:
+    """results_0000.jsonl of records {digest: success} (both criteria the same), for the pairing by digest."""
+    (folder / "results_0000.jsonl").write_text("".join(
+        json.dumps({"format": ev.RESULT_FORMAT, "index": i, "digest": d, "error": None, "success_paper": sp,
+                    "success_mpinets": sp}) + "\n"
+        for i, (d, sp) in enumerate(outcomes.items())))
+
+
 def _row(md: str, table: str, method: str) -> list[str]:
     """The cells of the row whose first cell is `method` in the section titled `table`."""
     section = md.split(f"## {table}", 1)[1].split("\n## ", 1)[0]
@@ -183,10 +191,7 @@ def test_a_variant_is_read_against_dynamic_on_the_same_problems(tmp_path):
     fix = {"d0": F, "d1": T, "d2": F}
     clip = {"d1": T, "d2": T}
     for v, recs in (("dynamic", dyn), ("fixed:64", fix), ("dynamic+clip", clip)):
-        (root / v / "both" / "results_0000.jsonl").write_text("".join(
-            json.dumps({"format": ev.RESULT_FORMAT, "index": i, "digest": d, "error": None, "success_paper": sp,
-                        "success_mpinets": sp}) + "\n"
-            for i, (d, sp) in enumerate(recs.items())))
+        _write_records(root / v / "both", recs)
     out = tmp_path / "out"
     assert pt.main(["--eval", str(root), "--no-ompl", "--out", str(out)]) == 0
     md = (out / "tables.md").read_text()
@@ -211,10 +216,7 @@ def test_the_defaults_ablations_are_read_against_the_default(tmp_path):
                "xt+rad+w:0.008333": {"d0": F, "d1": F, "d2": T}}
     for v, recs in folders.items():
         _write_summary(root / v / "both", "both", v, [(sp, sp) for sp in recs.values()])
-        (root / v / "both" / "results_0000.jsonl").write_text("".join(
-            json.dumps({"format": ev.RESULT_FORMAT, "index": i, "digest": d, "error": None, "success_paper": sp,
-                        "success_mpinets": sp}) + "\n"
-            for i, (d, sp) in enumerate(recs.items())))
+        _write_records(root / v / "both", recs)
     out = tmp_path / "out"
     assert pt.main(["--eval", str(root), "--no-ompl", "--out", str(out)]) == 0
     md = (out / "tables.md").read_text()
