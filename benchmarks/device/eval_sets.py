@@ -11,7 +11,8 @@ a suffix @DTYPE (e.g. dynamic@float32) runs the U-Net in that compute dtype inst
 suffixes ~FIELD=VALUE (e.g. dynamic+rad~w=0.008333) replace GuidanceConfig fields (floats), as `socdiff evaluate --w`.
 N problems are spread evenly over each set (its scene mix kept). Env: SOCDIFF_EVAL_K, SOCDIFF_BUCKET,
 SOCDIFF_SETS (comma list, default both,global,hybrid), SOCDIFF_KERNEL (CostConfig.kernel), SOCDIFF_KERNEL_SLICE (CostConfig.kernel_slice), SOCDIFF_ORDER_BUCKET, SOCDIFF_INTERLEAVE (1: evaluate(interleave=True)), SOCDIFF_SET_S (seconds per set),
-SOCDIFF_WORKER ("i/n": this process is worker i of n sharing the folders, evaluate(worker=(i, n))).
+SOCDIFF_WORKER ("i/n": this process is worker i of n sharing the folders, evaluate(worker=(i, n))), SOCDIFF_SAVE_TRAJ
+(1: each record keeps its chosen trajectory, evaluate(save_trajectories=True); not a resume setting).
 Each variant runs on every set (global, both, hybrid) that exists in TESTSETS_DIR, as far as the
 time limit allows; summaries go to OUT_DIR/<variant>/<set>/summary.{json,md}.
 """
@@ -36,6 +37,7 @@ INTERLEAVE = os.environ.get("SOCDIFF_INTERLEAVE", "0") == "1"  # evaluate(interl
 SET_S = float(os.environ.get("SOCDIFF_SET_S", "inf"))  # time limit of each set (so a cut leaves every set some)
 # per-set limits in SETS order (comma list, e.g. 200,130,130), overriding SOCDIFF_SET_S where given
 SET_S_LIST = [float(x) for x in os.environ.get("SOCDIFF_SET_S_LIST", "").split(",") if x]
+SAVE_TRAJ = os.environ.get("SOCDIFF_SAVE_TRAJ", "0") == "1"  # keep each chosen trajectory in its record (resumes as before)
 _W = os.environ.get("SOCDIFF_WORKER", "")
 WORKER = ev.parse_worker(_W) if _W else None  # e.g. "1/3" -> (1, 3)
 
@@ -85,7 +87,7 @@ def main() -> int:
                     "order_bucket": ORDER_BUCKET, **({"kernel_slice": KERNEL_SLICE} if KERNEL_SLICE else {})}
             s = ev.evaluate(problems, p, jax.random.PRNGKey(0), out_dir / variant / name, chunk=chunk,
                             progress=False, time_limit=left, meta=meta, order_bucket=ORDER_BUCKET,
-                            interleave=INTERLEAVE, worker=WORKER)
+                            interleave=INTERLEAVE, worker=WORKER, save_trajectories=SAVE_TRAJ)
             o = s["overall"]
             print(json.dumps({"variant": variant, "set": name, "worker": _W or None, "done": s["problems_done"],
                               "success_paper_pct": o.get("success_paper_pct"), "success_mpinets_pct": o.get("success_mpinets_pct"),
