@@ -27,7 +27,7 @@ fi
 # Entries newer than this marker were compiled on this machine (the archive's keep their old mtimes): pack_cache
 # keeps those first when the whole cache is over its limit.
 [ -e /tmp/jcc_seeded ] || touch /tmp/jcc_seeded
-# Return the compilation cache as $OUT/jcc_<card>.tgz when it is under JCC_MAX_MB (default 10, so that the tree (33 MiB), .whl_lite (14) and .devcarry stay under the 64 MiB carry; a returned file may
+# Return the compilation cache as $OUT/jcc_<card>.tgz when it is under JCC_MAX_MB (default 10, so that the tree (38 MiB in session 22), .whl_lite (10; ompl apart in .whl_ompl) and .devcarry stay under the 64 MiB carry; a returned file may
 # have 16 MiB): copy it to .devcarry/jcc/<card>.tgz here for the next session's calls.
 # Over the limit, it returns a pruned cache instead of none (session 18: 12-14 MiB, not returned): the entries this
 # machine compiled (newer than /tmp/jcc_seeded: the current code's programs), newest first, as many as fit JCC_MAX_MB

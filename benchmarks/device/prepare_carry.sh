@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Build everything a device call carries, in a fresh checkout (none of it is tracked):
-#   .whl_lite/            cp312 wheels of mujoco, mujoco-mjx (slimmed by slim_wheels.sh), ompl and trimesh (~14 MiB)
+#   .whl_lite/            cp312 wheels of mujoco, mujoco-mjx (slimmed by slim_wheels.sh) and trimesh (~10 MiB)
+#   .whl_ompl/            ompl's cp312 wheel (4.4 MiB): carry it only for calls that generate expert data
 #   .devcarry/franka_panda pybullet_data's Panda URDF and collision meshes (SOCDIFF_PANDA_DIR on the device)
 #   .devcarry/src, COMMIT  the committed HEAD's code (snapshot.sh)
 #   .devdata/, .devcarry/jcc/  harvests and compilation caches kept in main's history (restore_archive.sh)
@@ -18,6 +19,10 @@ if [ ! -d .whl_lite ] || [ -z "$(ls .whl_lite/*.whl 2>/dev/null)" ]; then
   PYTHON=$py bash benchmarks/device/slim_wheels.sh "$tmp" .whl_lite
   rm -rf "$tmp"
 fi
+# ompl's wheel (4.4 MiB) only serves the expert data generator: it goes in .whl_ompl/, carried only by calls that
+# generate data (common.sh installs .whl*/*.whl), so that evaluation calls have room for the compilation cache
+mkdir -p .whl_ompl
+for w in .whl_lite/ompl-*.whl; do [ -f "$w" ] && mv "$w" .whl_ompl/; done
 if [ ! -f .devcarry/franka_panda/panda.urdf ]; then
   src=$("$py" -c "import pybullet_data, os; print(os.path.join(pybullet_data.getDataPath(), 'franka_panda'))")
   mkdir -p .devcarry/franka_panda/meshes
@@ -33,4 +38,4 @@ JAX_PLATFORMS=cpu "$py" experiments/replan_failures.py seed "experiments/results
   ".devcarry/refail/dynamic+rad~w=0.008333"
 bash benchmarks/device/snapshot.sh
 tracked=$(git ls-files -z | xargs -0 stat -c %s | awk "{s += \$1} END {print s}")
-echo "carry: tree $(( tracked / 1048576 )) MiB + $(du -sm .whl_lite | cut -f1) (.whl_lite) + $(du -sm .devcarry | cut -f1) (.devcarry) MiB of 64"
+echo "carry: tree $(( tracked / 1048576 )) MiB + $(du -sm .whl_lite | cut -f1) (.whl_lite) + $(du -sm .devcarry | cut -f1) (.devcarry) MiB of 64 (+ $(du -sm .whl_ompl | cut -f1) with .whl_ompl)"

@@ -5,6 +5,10 @@
 # started unless it is already running or NO_DATAGEN is set (its load slows the planner: time latency without it). Sets ROOT, TS (the test sets: data/testsets/$TS_VERSION, default v1) and MODEL (the shipped model).
 ROOT=$PWD; export PYTHONPATH=$ROOT/.devcarry/src:/tmp/site
 cd .devcarry/src
+if [ -z "${NO_DATAGEN:-}" ] && ! ls /tmp/site/ompl > /dev/null 2>&1; then
+  echo "no ompl in /tmp/site (carry .whl_ompl for calls that generate data): the data generator stays off"
+  NO_DATAGEN=1
+fi
 if [ -z "${NO_DATAGEN:-}" ] && ! pgrep -f "data generate" > /dev/null; then
   rm -rf /tmp/data
   echo ${DATAGEN_SEED:-$(( 1000 + $(date +%s) % 900000 ))} > /tmp/datagen_seed
