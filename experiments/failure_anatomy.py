@@ -12,7 +12,8 @@ use) with the obstacles' at the start configuration: if the boxes already overla
 swept-volume guide cannot tell a safe way out from an unsafe one. Success is reported by that start overlap,
 and by the start's mesh clearance: the distance from the moving robot's meshes to the nearest obstacle at the
 start configuration (`check.MeshChecker.env_clearance`, capped at `--cap`), in fixed bins, with how many of the
-failures that collide leaving the start fall in each bin.
+failures that collide leaving the start fall in each bin, how many of them collide in the very first segment,
+and how many with the start's nearest pair (robot geom and obstacle) or its nearest obstacle.
 
 With --against OTHER (another run of the same sets, e.g. the unguided chain) it also counts, on the problems
 both runs scored, how each of OTHER's failure zones fares here ("start -> solved": OTHER failed leaving the
@@ -114,13 +115,15 @@ def start_overlaps(problems) -> np.ndarray:
     return out
 
 
-def start_clearances(problems, cap: float = 0.05) -> np.ndarray:
-    """Mesh clearance (m, capped at `cap`) between the moving robot and the obstacles at each problem's start."""
+def start_clearances(problems, cap: float = 0.05) -> tuple[np.ndarray, list]:
+    """Mesh clearance (m, capped at `cap`) between the moving robot and the obstacles at each problem's start,
+    and the nearest (robot geom, obstacle) pair of each (None when nothing is within `cap`)."""
     from socdiff_jax.check import MeshChecker
     from socdiff_jax.scene import io
 
-    return np.array([MeshChecker(io.to_problem(spec).scene).env_clearance(np.asarray(spec.start, np.float64), cap)[0]
-                     for spec in problems])
+    got = [MeshChecker(io.to_problem(spec).scene).env_clearance(np.asarray(spec.start, np.float64), cap)
+           for spec in problems]
+    return np.array([d for d, _ in got]), [p for _, p in got]
 
 
 def _pct(d: dict) -> dict:
@@ -128,15 +131,17 @@ def _pct(d: dict) -> dict:
 
 
 def anatomy(records: list[dict], overlaps: dict, waypoints: int, edge: int, edges: tuple[float, float],
-            clearances: dict | None = None) -> dict:
+            clearances: dict | None = None, nearest: dict | None = None) -> dict:
     """Failure zones overall and by scene type; success by start overlap bin (`overlap_bin`) and scene type;
     with `clearances` ({index: m}) also success by start clearance bin (`clearance_bin`) per scene type and
-    over all ("all"), and the start-zone failures per clearance bin."""
+    over all ("all"), and the start-zone failures per clearance bin; with `nearest` ({index: (robot geom,
+    obstacle) or None}) also how many start failures first collide in segment 0 and with that pair or obstacle."""
     fails = {z: 0 for z in ZONES}
     by_scene: dict = {}
     by_overlap: dict = {}
     by_clear: dict = {}
     start_fails = {b: 0 for b in CLEARANCE_BINS}
+    start_how = {"n": 0, "first_segment": 0, "nearest_pair": 0, "nearest_obstacle": 0}
     for r in records:
         if r.get("error"):
             continue
@@ -156,6 +161,12 @@ def anatomy(records: list[dict], overlaps: dict, waypoints: int, edge: int, edge
                 c[0] += bool(r.get("success_paper"))
                 c[1] += 1
             start_fails[cb] += z == "start"
+        if nearest is not None and z == "start":
+            fc, near = r["first_collision"], nearest[r["index"]]
+            start_how["n"] += 1
+            start_how["first_segment"] += int(fc["waypoint"]) == 0
+            start_how["nearest_pair"] += near is not None and set(near) == set(fc["pair"])
+            start_how["nearest_obstacle"] += near is not None and near[1] in fc["pair"]
     out = {"failures": fails, "failures_by_scene": by_scene, "overlap_edges_m3": list(edges),
            "success_by_start_overlap": {st: _pct(d) for st, d in by_overlap.items()}}
     if clearances is not None:
@@ -163,6 +174,8 @@ def anatomy(records: list[dict], overlaps: dict, waypoints: int, edge: int, edge
                 "success_by_start_clearance": {g: {b: _pct(d)[b] for b in CLEARANCE_BINS if b in d}
                                                for g, d in by_clear.items()},
                 "start_failures_by_clearance": start_fails}
+    if nearest is not None:
+        out["start_failures_how"] = start_how
     return out
 
 
@@ -246,7 +259,7 @@ def main(argv=None) -> int:
     from socdiff_jax import evaluate as ev
     from socdiff_jax.provenance import provenance
 
-    per_set, all_recs, all_ov, all_cl, against = {}, [], {}, {}, {}
+    per_set, all_recs, all_ov, all_cl, all_near, against = {}, [], {}, {}, {}, {}
     for s in [x for x in a.sets.split(",") if x]:
         d, set_file = a.folder / s, a.testsets / f"{s}.h5"
         if not d.is_dir():
@@ -259,8 +272,11 @@ def main(argv=None) -> int:
         rows = [p for p in probs if p.extra["testset_row"] in done]
         ids = [p.extra["testset_row"] for p in rows]
         ov = dict(zip(ids, start_overlaps(rows)))
-        cl = dict(zip(ids, start_clearances(rows, a.cap))) if a.cap else None
-        per_set[s] = (recs, ov, cl)
+        cl = near = None
+        if a.cap:
+            dist, pairs = start_clearances(rows, a.cap)
+            cl, near = dict(zip(ids, dist)), dict(zip(ids, pairs))
+        per_set[s] = (recs, ov, cl, near)
         if a.against is not None:
             if not (a.against / s).is_dir():
                 ap.error(f"{a.against / s}: not a folder")
@@ -270,18 +286,20 @@ def main(argv=None) -> int:
         all_recs += [dict(r, index=(s, r["index"])) for r in recs]
         all_ov.update({(s, i): v for i, v in ov.items()})
         all_cl.update({(s, i): v for i, v in (cl or {}).items()})
+        all_near.update({(s, i): v for i, v in (near or {}).items()})
     edges = overlap_edges(all_ov.values())
-    for s, (recs, ov, cl) in per_set.items():
-        per_set[s] = anatomy(recs, ov, a.waypoints, a.edge, edges, cl)
+    for s, (recs, ov, cl, near) in per_set.items():
+        per_set[s] = anatomy(recs, ov, a.waypoints, a.edge, edges, cl, near)
         f = per_set[s]["failures"]
         print(f"{s}: {sum(f.values())} failures of {len(recs)}: " + ", ".join(f"{z} {f[z]}" for z in ZONES))
-    pooled = anatomy(all_recs, all_ov, a.waypoints, a.edge, edges, all_cl if a.cap else None)
+    pooled = anatomy(all_recs, all_ov, a.waypoints, a.edge, edges, *((all_cl, all_near) if a.cap else (None, None)))
     for st, d in sorted(pooled["success_by_start_overlap"].items()):
         print(f"{st}: " + ", ".join(f"{k} {d[k]['pct']:.1f}% of {d[k]['n']}" for k in OVERLAP_BINS if k in d))
     for g, d in sorted(pooled.get("success_by_start_clearance", {}).items()):
         print(f"clearance {g}: " + ", ".join(f"{k} {d[k]['pct']:.1f}% of {d[k]['n']}" for k in CLEARANCE_BINS if k in d))
     if a.cap:
         print("start failures by clearance: " + ", ".join(f"{k} {v}" for k, v in pooled["start_failures_by_clearance"].items()))
+        print("start failures: " + ", ".join(f"{k} {v}" for k, v in pooled["start_failures_how"].items()))
     cmd = "python experiments/failure_anatomy.py " + " ".join(argv if argv is not None else sys.argv[1:])
     if a.out:
         draw(per_set, pooled, a.out, f"{a.folder.parent.name}/{a.folder.name}: failures (paper's criterion) "

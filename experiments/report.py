@@ -510,7 +510,11 @@ def failure_anatomy_section() -> list[str]:
             out += [(f"Success by the mesh clearance at the start (the moving robot's meshes to the nearest obstacle, "
                      f"`MeshChecker.env_clearance`, capped at {r['clearance_cap_m'] * 100:.0f} cm): {cl}. The "
                      f"{sum(sf.values())} failures that collide leaving the start by that clearance: "
-                     + ", ".join(f"{b} {v}" for b, v in sf.items()) + "."), ""]
+                     + ", ".join(f"{b} {v}" for b, v in sf.items()) + "."
+                     + ("" if "start_failures_how" not in r["pooled"] else
+                        " Of them, {first_segment} first collide in the very first segment (waypoint 0 to 1), {nearest_pair}"
+                        " with the pair nearest at the start and {nearest_obstacle} with its nearest obstacle."
+                        .format(**r["pooled"]["start_failures_how"]))), ""]
         for s, t in r.get("transitions", {}).items():
             out += [f"Against `{r['against']}` on {s}'s {t['n']} shared problems (its zone -> ours): "
                     + ", ".join(f"{k} {v}" for k, v in t["counts"].items()) + ".", ""]

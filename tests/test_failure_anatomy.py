@@ -45,6 +45,12 @@ def test_clearance_bins_and_start_failures():
     assert a["success_by_start_clearance"]["cubby"]["<2mm"]["n"] == 1
     assert a["start_failures_by_clearance"] == {"<2mm": 1, "2-10mm": 0, "10-25mm": 0, ">=25mm": 0}  # the goal one not
     assert "success_by_start_clearance" not in fa.anatomy(recs, ov, 50, 3, fa.overlap_edges(ov.values()))
+    near = {0: None, 1: ("panda_hand", "cuboid0"), 2: ("panda_link6", "cuboid3"), 3: None}
+    how = fa.anatomy(recs, ov, 50, 3, fa.overlap_edges(ov.values()), cl, near)["start_failures_how"]
+    assert how == {"n": 1, "first_segment": 1, "nearest_pair": 1, "nearest_obstacle": 1}  # record 1: segment 0, the pair
+    near[1] = ("panda_link5", "cuboid0")  # the same obstacle, another link
+    how = fa.anatomy(recs, ov, 50, 3, fa.overlap_edges(ov.values()), cl, near)["start_failures_how"]
+    assert how["nearest_pair"] == 0 and how["nearest_obstacle"] == 1
 
 
 def test_start_clearance_is_the_checkers():
@@ -57,9 +63,9 @@ def test_start_clearance_is_the_checkers():
                           goal_q=None, target_volume=io.default_target_volume(np.array([0.5, 0.0, 0.4])),
                           cuboid_centers=np.array([[0.55, 0.0, 0.2]]), cuboid_dims=np.full((1, 3), 0.1),
                           cuboid_quats=np.array([[1.0, 0.0, 0.0, 0.0]]))
-    got = fa.start_clearances([spec], cap=0.3)
-    want = MeshChecker(io.to_problem(spec).scene).env_clearance(panda.NEUTRAL, 0.3)[0]
-    assert got.shape == (1,) and got[0] == want and 0 < want < 0.3
+    got, pairs = fa.start_clearances([spec], cap=0.3)
+    want, pair = MeshChecker(io.to_problem(spec).scene).env_clearance(panda.NEUTRAL, 0.3)
+    assert got.shape == (1,) and got[0] == want and 0 < want < 0.3 and pairs == [pair] and pair[1] == "cuboid0"
 
 
 def test_start_overlap_against_numpy_boxes():
@@ -113,6 +119,7 @@ def test_main_on_the_shipped_set_and_the_report_section(tmp_path, monkeypatch):
     assert "| global | 3 | 1 | 0 | 1 | 1 | 0 |" in text and "failure_anatomy_x/failure_anatomy.png" in text
     assert "Success by the mesh clearance at the start" in text and "capped at 5 cm" in text
     assert "The 1 failures that collide leaving the start by that clearance: <2mm " in text
+    assert "Of them, 0 first collide in the very first segment" in text  # record 1 collides in segment 1
     assert doc["transitions"]["global"] == {"n": 4, "counts": {"goal -> goal": 1, "self -> self": 1, "start -> start": 1}}
     assert "on global's 4 shared problems (its zone -> ours): start -> start 1, goal -> goal 1, self -> self 1." in text
 
