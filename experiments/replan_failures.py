@@ -5,8 +5,8 @@ Records written before session 22 lack the waypoint-only verdicts (`success_pape
 them (free along the segments, so at the waypoints), so only the failures need planning again. Re-planning
 all of a set would take an hour of device time; this takes the failures' few minutes.
 
-  seed SRC DST     DST/<set>/ gets SRC's run.json and every record except the failed and errored ones
-                   (packed). An evaluation resumed in DST (the same settings, e.g. `s20_call_speed_eval.sh`
+  seed SRC DST     DST/<set>/ gets SRC's run.json, every record except the failed and errored ones (packed)
+                   and a summary of those (so that benchmarks/device/set_shares.py sees what is left). An evaluation resumed in DST (the same settings, e.g. `s20_call_speed_eval.sh`
                    with SLICE_FROM=DST) plans exactly the missing chunks, with the keys of the first run
                    (chunk c is planned with fold_in(key, c)).
   compare ORIG NEW --out DIR
@@ -47,7 +47,8 @@ def kept(records: list[dict]) -> list[dict]:
 
 
 def seed(src: pathlib.Path, dst: pathlib.Path, sets: list[str]) -> dict:
-    """Write dst/<set>/ (run.json + packed kept records) for each set; {set: {"kept": n, "dropped": m}}."""
+    """Write dst/<set>/ (run.json, packed kept records, their summary) for each set; {set: {"kept": n,
+    "dropped": m}}. The summary keeps SRC's problems_total and meta."""
     from socdiff_jax.scene import io
 
     out = {}
@@ -61,6 +62,8 @@ def seed(src: pathlib.Path, dst: pathlib.Path, sets: list[str]) -> dict:
         io.atomic_write(d / ev.PACKED_NAME, lambda f, b=blob: f.write(b), mode="wb")
         if {r["digest"] for r in ev.read_results(d)} != {r["digest"] for r in keep}:
             raise OSError(f"{d}: read-back differs from the kept records")
+        old = json.loads((src / s / "summary.json").read_text()) if (src / s / "summary.json").is_file() else {}
+        ev.write_summary(d, ev.summarize(keep, total=old.get("problems_total"), meta=old.get("meta")))
         out[s] = {"kept": len(keep), "dropped": len(recs) - len(keep)}
     return out
 

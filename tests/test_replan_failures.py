@@ -21,6 +21,7 @@ def _folder(root, recs):
     for r in recs:
         ev.write_chunk(d, r["chunk"], [r])
     (d / "run.json").write_text(json.dumps({"meta": {"set": "both"}}))
+    (d / "summary.json").write_text(json.dumps({"problems_total": 10, "problems_done": len(recs), "meta": {"set": "both"}}))
     return root
 
 
@@ -32,6 +33,10 @@ def test_seed_keeps_the_solved_records_and_the_resume_sees_the_rest_missing(tmp_
     assert [r["index"] for r in got] == [0, 2] and got == [orig[0], orig[2]]
     assert ev.read_packed(tmp_path / "dst" / "both").keys() == {0, 2}  # chunks 1 and 3 are for the resume
     assert (tmp_path / "dst" / "both" / "run.json").read_text() == (src / "both" / "run.json").read_text()
+    summ = json.loads((tmp_path / "dst" / "both" / "summary.json").read_text())
+    assert summ["problems_done"] == 2 and summ["problems_total"] == 10 and summ["meta"] == {"set": "both"}
+    ss = script_module.load("benchmarks/device/set_shares.py")
+    assert ss.remaining_of("both", [tmp_path / "dst"], 1800) == 8  # what the call's set limits read
 
 
 def test_compare_takes_waypoint_verdicts_only_from_reproduced_replans(tmp_path):
