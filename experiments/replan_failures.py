@@ -27,7 +27,6 @@ Usage: python experiments/replan_failures.py seed SRC DST [--sets hybrid,global,
 from __future__ import annotations
 
 import argparse
-import gzip
 import json
 import pathlib
 import shutil
@@ -46,11 +45,18 @@ def kept(records: list[dict]) -> list[dict]:
     return [r for r in records if r.get("error") is None and r.get("success_paper")]
 
 
+def _write_by_chunk(folder: pathlib.Path, records: list[dict]) -> None:
+    """Records written as the evaluation writes them: one chunk file per chunk (`evaluate.write_chunk`)."""
+    by_chunk: dict = {}
+    for r in records:
+        by_chunk.setdefault(r["chunk"], []).append(r)
+    for c, recs in by_chunk.items():
+        ev.write_chunk(folder, c, recs)
+
+
 def seed(src: pathlib.Path, dst: pathlib.Path, sets: list[str]) -> dict:
     """Write dst/<set>/ (run.json, packed kept records, their summary) for each set; {set: {"kept": n,
     "dropped": m}}. The summary keeps SRC's problems_total and meta."""
-    from socdiff_jax.scene import io
-
     out = {}
     for s in sets:
         recs = ev.read_results(src / s)
@@ -58,10 +64,8 @@ def seed(src: pathlib.Path, dst: pathlib.Path, sets: list[str]) -> dict:
         d = dst / s
         d.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(src / s / "run.json", d / "run.json")
-        blob = gzip.compress(ev._jsonl(sorted(keep, key=lambda r: r["chunk"])).encode(), mtime=0)  # pack_results' bytes
-        io.atomic_write(d / ev.PACKED_NAME, lambda f, b=blob: f.write(b), mode="wb")
-        if {r["digest"] for r in ev.read_results(d)} != {r["digest"] for r in keep}:
-            raise OSError(f"{d}: read-back differs from the kept records")
+        _write_by_chunk(d, keep)
+        ev.pack_results(d)  # one packed file, written atomically and read back before the chunk files go
         old = json.loads((src / s / "summary.json").read_text()) if (src / s / "summary.json").is_file() else {}
         ev.write_summary(d, ev.summarize(keep, total=old.get("problems_total"), meta=old.get("meta")))
         out[s] = {"kept": len(keep), "dropped": len(recs) - len(keep)}
@@ -74,11 +78,7 @@ def add_missing(orig: pathlib.Path, new: pathlib.Path, sets: list[str]) -> dict:
     for s in sets:
         have = {r["digest"] for r in ev.read_results(orig / s)}
         add = [r for r in ev.read_results(new / s) if r["digest"] not in have]
-        by_chunk: dict = {}
-        for r in add:
-            by_chunk.setdefault(r["chunk"], []).append(r)
-        for c, recs in by_chunk.items():
-            ev.write_chunk(orig / s, c, recs)
+        _write_by_chunk(orig / s, add)
         out[s] = len(add)
     return out
 
@@ -167,6 +167,9 @@ def main(argv=None) -> int:
                 ap.error(f"{a.src / s}: no run.json (not an evaluation folder)")
         if a.src.resolve() == a.dst.resolve():
             ap.error("DST must differ from SRC")
+        for s in sets:
+            if (a.dst / s).is_dir() and ev.read_results(a.dst / s):
+                ap.error(f"{a.dst / s} already holds records: seed into an empty folder")
         for s, c in seed(a.src, a.dst, sets).items():
             print(f"{s}: kept {c['kept']}, dropped {c['dropped']} (to be re-planned)")
         return 0

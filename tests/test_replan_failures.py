@@ -1,6 +1,7 @@
 """experiments/replan_failures.py: seed a folder without the failures, then read the re-plans against the originals."""
 import json
 
+import pytest
 import script_module  # tests/script_module.py
 
 from socdiff_jax import evaluate as ev
@@ -37,6 +38,8 @@ def test_seed_keeps_the_solved_records_and_the_resume_sees_the_rest_missing(tmp_
     assert summ["problems_done"] == 2 and summ["problems_total"] == 10 and summ["meta"] == {"set": "both"}
     ss = script_module.load("benchmarks/device/set_shares.py")
     assert ss.remaining_of("both", [tmp_path / "dst"], 1800) == 8  # what the call's set limits read
+    with pytest.raises(SystemExit):  # a second seed into the same folder would merge with the first
+        rf.main(["seed", str(src), str(tmp_path / "dst"), "--sets", "both"])
 
 
 def test_compare_takes_waypoint_verdicts_only_from_reproduced_replans(tmp_path):
