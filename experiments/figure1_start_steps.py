@@ -32,6 +32,27 @@ def start_steps(eval_dir: pathlib.Path, sets) -> dict:
     return out
 
 
+#: Start-step bins for the success table: steps [lo, hi) (T = 256; a start of t guides t of the 256 steps).
+START_EDGES = (0, 220, 230, 240, 257)
+
+
+def success_by_start(eval_dir: pathlib.Path, sets, edges=START_EDGES) -> dict:
+    """{"[lo,hi)": {"n", "solved", "pct"}} of the records (paper's criterion) whose start step falls in each bin.
+    The detector answers the problem, so this shows which problems it starts late or early, not a cause."""
+    from socdiff_jax import evaluate as ev
+
+    out = {f"[{lo},{hi})": [0, 0] for lo, hi in zip(edges[:-1], edges[1:])}
+    for s in sets:
+        for r in ev.read_results(eval_dir / s):
+            if r.get("error") is None and r.get("start_step") is not None:
+                k = int(np.searchsorted(edges, int(r["start_step"]), side="right")) - 1
+                if 0 <= k < len(edges) - 1:
+                    b = out[f"[{edges[k]},{edges[k + 1]})"]
+                    b[0] += bool(r.get("success_paper"))
+                    b[1] += 1
+    return {k: {"n": n, "solved": ok, "pct": 100.0 * ok / n if n else None} for k, (ok, n) in out.items()}
+
+
 def _summary(v: list, std: bool = False) -> dict:
     out = {"n": len(v), "never_started": sum(s == 0 for s in v), "mean": float(np.mean(v)),
            "min": int(min(v)), "max": int(max(v))}
@@ -88,13 +109,17 @@ def main(argv=None) -> int:
     for st in per_set.values():
         for scene, v in st.items():
             pooled.setdefault(scene, []).extend(v)
+    by_start = {s: success_by_start(source[s], [s]) for s in sets}
+    for s, d in by_start.items():
+        print(f"{s} success by start step: " + ", ".join(f"{k} {v['pct']:.1f}% of {v['n']}" for k, v in d.items() if v["n"]))
     summary = {k: _summary(v) for k, v in pooled.items()}
-    print(json.dumps(summary))
+    print(json.dumps(summary))  # last line: the pooled summary
     if args.json:
         doc = {"sets": {s: {"folder": str(source[s]), "card": metas[s].get("card"),
                             "variant": metas[s].get("meta", {}).get("variant"),
                             "by_scene_type": {k: _summary(v, std=True) for k, v in st.items()},
-                            "all": _summary([x for v in st.values() for x in v], std=True)}
+                            "all": _summary([x for v in st.values() for x in v], std=True),
+                            "success_by_start_step": by_start[s]}
                         for s, st in per_set.items()},
                "pooled_by_scene_type": summary, "figure": str(args.out),
                "command": "python experiments/figure1_start_steps.py " + " ".join(sys.argv[1:] if argv is None else argv)}

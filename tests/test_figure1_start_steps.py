@@ -51,3 +51,14 @@ def test_a_set_no_folder_holds_is_an_error(tmp_path):
     _records(tmp_path / "a" / "hybrid", {"cubby": [230]})
     with pytest.raises(SystemExit, match="global"):
         fig1.main([str(tmp_path / "a"), "--set", "global", "--out", str(tmp_path / "f.png")])
+
+
+def test_success_by_start_step_bins(tmp_path):
+    d = tmp_path / "both"
+    d.mkdir()
+    recs = [(225, False), (228, True), (235, True), (250, True), (100, True)]
+    write_chunk(d, 0, [{"format": RESULT_FORMAT, "index": i, "digest": f"d{i}", "chunk": 0, "scene_type": "cubby",
+                        "start_step": s, "success_paper": ok, "error": None} for i, (s, ok) in enumerate(recs)])
+    got = fig1.success_by_start(tmp_path, ["both"])
+    assert got["[220,230)"] == {"n": 2, "solved": 1, "pct": 50.0}
+    assert got["[0,220)"]["n"] == 1 and got["[240,257)"]["solved"] == 1 and got["[230,240)"]["pct"] == 100.0
