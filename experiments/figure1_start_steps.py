@@ -33,7 +33,9 @@ def start_steps(eval_dir: pathlib.Path, sets) -> dict:
 
 
 #: Start-step bins for the success table: steps [lo, hi) (T = 256; a start of t guides t of the 256 steps).
-START_EDGES = (0, 220, 230, 240, 257)
+#: t = 227 alone: where the EMA's warm-up from U~_{T+1} = 0 flattens at gamma 0.9 (`GuidanceConfig`), the start
+#: of every problem whose weights stay one-hot until then.
+START_EDGES = (0, 227, 228, 240, 257)
 
 
 def success_by_start(eval_dir: pathlib.Path, sets, edges=START_EDGES) -> dict:

@@ -56,9 +56,9 @@ def test_a_set_no_folder_holds_is_an_error(tmp_path):
 def test_success_by_start_step_bins(tmp_path):
     d = tmp_path / "both"
     d.mkdir()
-    recs = [(225, False), (228, True), (235, True), (250, True), (100, True)]
+    recs = [(227, False), (227, True), (235, True), (250, True), (100, True)]
     write_chunk(d, 0, [{"format": RESULT_FORMAT, "index": i, "digest": f"d{i}", "chunk": 0, "scene_type": "cubby",
                         "start_step": s, "success_paper": ok, "error": None} for i, (s, ok) in enumerate(recs)])
     got = fig1.success_by_start(tmp_path, ["both"])
-    assert got["[220,230)"] == {"n": 2, "solved": 1, "pct": 50.0}
-    assert got["[0,220)"]["n"] == 1 and got["[240,257)"]["solved"] == 1 and got["[230,240)"]["pct"] == 100.0
+    assert got["[227,228)"] == {"n": 2, "solved": 1, "pct": 50.0}
+    assert got["[0,227)"]["n"] == 1 and got["[240,257)"]["solved"] == 1 and got["[228,240)"]["pct"] == 100.0
