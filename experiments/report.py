@@ -475,6 +475,16 @@ def figure1_section() -> list[str]:
                     for k, v in sorted(r["pooled_by_scene_type"].items()))
                 + ". The paper says its start step \"varies significantly across scene types\" (its Figure 1, on Both).",
                 "", f"![start steps]({(d / 'figure1_start_steps.png').relative_to(ROOT)})", ""]
+        by_start = {s: v["success_by_start_step"] for s, v in r["sets"].items() if v.get("success_by_start_step")}
+        if by_start:
+            bins = list(next(iter(by_start.values())))
+            out += ["Success (paper's criterion) by start step. t = 227 is where the detector's EMA warm-up flattens "
+                    "(`GuidanceConfig.min_uniformity_rel`): the start of problems whose cost weights stay one-hot "
+                    "until then, not a peak of uniformity. The detector answers the problem, so this says which "
+                    "problems start there, not that the start causes the failures.", "",
+                    "| set | " + " | ".join(f"start {b}" for b in bins) + " |", "|---|" + "---|" * len(bins),
+                    *[f"| {s} | " + " | ".join(f"{v[b]['pct']:.1f}% of {v[b]['n']}" if v[b]["n"] else "-"
+                                               for b in bins) + " |" for s, v in by_start.items()], ""]
     return out
 
 
