@@ -126,6 +126,20 @@ def start_clearances(problems, cap: float = 0.05) -> tuple[np.ndarray, list]:
     return np.array([d for d, _ in got]), [p for _, p in got]
 
 
+def set_paths(ap: argparse.ArgumentParser, folder: pathlib.Path, sets: str, testsets: pathlib.Path) -> list:
+    """[(set name, its evaluation folder, its test-set file)] for the comma-separated `sets`; an argparse error
+    (exit 2) for a missing folder or test set."""
+    out = []
+    for s in [x for x in sets.split(",") if x]:
+        d, set_file = folder / s, testsets / f"{s}.h5"
+        if not d.is_dir():
+            ap.error(f"{d}: not a folder")
+        if not set_file.is_file():
+            ap.error(f"{set_file}: no such test set")
+        out.append((s, d, set_file))
+    return out
+
+
 def _pct(d: dict) -> dict:
     return {k: {"solved": v[0], "n": v[1], "pct": 100.0 * v[0] / v[1]} for k, v in d.items()}
 
@@ -260,12 +274,7 @@ def main(argv=None) -> int:
     from socdiff_jax.provenance import provenance
 
     per_set, all_recs, all_ov, all_cl, all_near, against = {}, [], {}, {}, {}, {}
-    for s in [x for x in a.sets.split(",") if x]:
-        d, set_file = a.folder / s, a.testsets / f"{s}.h5"
-        if not d.is_dir():
-            ap.error(f"{d}: not a folder")
-        if not set_file.is_file():
-            ap.error(f"{set_file}: no such test set")
+    for s, d, set_file in set_paths(ap, a.folder, a.sets, a.testsets):
         recs = ev.read_results(d)
         probs = ev.load_testset(set_file)
         done = {r["index"] for r in recs}

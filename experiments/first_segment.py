@@ -28,6 +28,8 @@ import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "experiments"))
+from failure_anatomy import set_paths  # (the sets' folders and test-set files, checked)
 
 GROUPS = ("first", "other", "solved")
 
@@ -101,12 +103,7 @@ def main(argv=None) -> int:
     robot = load_robot()
     ee = jax.jit(lambda q: frame_pose(robot, q)[:3, 3])
     rows = []
-    for s in [x for x in a.sets.split(",") if x]:
-        d, set_file = a.folder / s, a.testsets / f"{s}.h5"
-        if not d.is_dir():
-            ap.error(f"{d}: not a folder")
-        if not set_file.is_file():
-            ap.error(f"{set_file}: no such test set")
+    for s, d, set_file in set_paths(ap, a.folder, a.sets, a.testsets):
         recs = [r for r in ev.read_results(d) if r.get("trajectory") is not None and not r.get("error")]
         specs = {p.extra["testset_row"]: p for p in ev.load_testset(set_file)}
         print(f"{s}: {len(recs)} records with a trajectory")
