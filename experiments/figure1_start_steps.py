@@ -9,6 +9,7 @@ histogram per scene type. Usage:
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import pathlib
 import sys
@@ -20,15 +21,16 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
-def start_steps(eval_dir: pathlib.Path, sets) -> dict:
-    """{scene type: [start step, ...]} over the records of the given sets."""
-    from socdiff_jax import evaluate as ev
+def _started(records: list[dict]) -> list[dict]:
+    """The records that planned and name a start step."""
+    return [r for r in records if r.get("error") is None and r.get("start_step") is not None]
 
+
+def start_steps(records: list[dict]) -> dict:
+    """{scene type: [start step, ...]} over one set's records (`evaluate.read_results`)."""
     out: dict = {}
-    for s in sets:
-        for r in ev.read_results(eval_dir / s):
-            if r.get("error") is None and r.get("start_step") is not None:
-                out.setdefault(r["scene_type"], []).append(int(r["start_step"]))
+    for r in _started(records):
+        out.setdefault(r["scene_type"], []).append(int(r["start_step"]))
     return out
 
 
@@ -38,20 +40,16 @@ def start_steps(eval_dir: pathlib.Path, sets) -> dict:
 START_EDGES = (0, 227, 228, 240, 257)
 
 
-def success_by_start(eval_dir: pathlib.Path, sets, edges=START_EDGES) -> dict:
-    """{"[lo,hi)": {"n", "solved", "pct"}} of the records (paper's criterion) whose start step falls in each bin.
-    The detector answers the problem, so this shows which problems it starts late or early, not a cause."""
-    from socdiff_jax import evaluate as ev
-
-    out = {f"[{lo},{hi})": [0, 0] for lo, hi in zip(edges[:-1], edges[1:])}
-    for s in sets:
-        for r in ev.read_results(eval_dir / s):
-            if r.get("error") is None and r.get("start_step") is not None:
-                k = int(np.searchsorted(edges, int(r["start_step"]), side="right")) - 1
-                if 0 <= k < len(edges) - 1:
-                    b = out[f"[{edges[k]},{edges[k + 1]})"]
-                    b[0] += bool(r.get("success_paper"))
-                    b[1] += 1
+def success_by_start(records: list[dict], edges=START_EDGES) -> dict:
+    """{"[lo,hi)": {"n", "solved", "pct"}} of one set's records (paper's criterion) whose start step falls in each
+    bin. The detector answers the problem, so this shows which problems it starts late or early, not a cause."""
+    out = {f"[{lo},{hi})": [0, 0] for lo, hi in itertools.pairwise(edges)}
+    for r in _started(records):
+        k = int(np.searchsorted(edges, int(r["start_step"]), side="right")) - 1
+        if 0 <= k < len(edges) - 1:
+            b = out[f"[{edges[k]},{edges[k + 1]})"]
+            b[0] += bool(r.get("success_paper"))
+            b[1] += 1
     return {k: {"n": n, "solved": ok, "pct": 100.0 * ok / n if n else None} for k, (ok, n) in out.items()}
 
 
@@ -79,7 +77,10 @@ def main(argv=None) -> int:
         if not held:
             raise SystemExit(f"no folder of {[str(d) for d in dirs]} holds {s}/summary.json")
         source[s] = held[0]
-    per_set = {s: start_steps(source[s], [s]) for s in sets}
+    from socdiff_jax import evaluate as ev
+
+    records = {s: ev.read_results(source[s] / s) for s in sets}  # each set read once, for both tables
+    per_set = {s: start_steps(records[s]) for s in sets}
     metas = {s: json.loads((source[s] / s / "summary.json").read_text()) for s in sets}
     fig, axes = plt.subplots(1, len(sets), figsize=(6 if len(sets) == 1 else 4.2 * len(sets), 3.4),
                              sharey=True, squeeze=False)
@@ -111,7 +112,7 @@ def main(argv=None) -> int:
     for st in per_set.values():
         for scene, v in st.items():
             pooled.setdefault(scene, []).extend(v)
-    by_start = {s: success_by_start(source[s], [s]) for s in sets}
+    by_start = {s: success_by_start(records[s]) for s in sets}
     for s, d in by_start.items():
         print(f"{s} success by start step: " + ", ".join(f"{k} {v['pct']:.1f}% of {v['n']}" for k, v in d.items() if v["n"]))
     summary = {k: _summary(v) for k, v in pooled.items()}

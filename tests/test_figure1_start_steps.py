@@ -4,7 +4,7 @@ import json
 import pytest
 import script_module  # tests/script_module.py
 
-from socdiff_jax.evaluate import RESULT_FORMAT, write_chunk
+from socdiff_jax.evaluate import RESULT_FORMAT, read_results, write_chunk
 
 fig1 = script_module.load("experiments/figure1_start_steps.py")
 
@@ -59,6 +59,6 @@ def test_success_by_start_step_bins(tmp_path):
     recs = [(227, False), (227, True), (235, True), (250, True), (100, True)]
     write_chunk(d, 0, [{"format": RESULT_FORMAT, "index": i, "digest": f"d{i}", "chunk": 0, "scene_type": "cubby",
                         "start_step": s, "success_paper": ok, "error": None} for i, (s, ok) in enumerate(recs)])
-    got = fig1.success_by_start(tmp_path, ["both"])
+    got = fig1.success_by_start(read_results(d))
     assert got["[227,228)"] == {"n": 2, "solved": 1, "pct": 50.0}
     assert got["[0,227)"]["n"] == 1 and got["[240,257)"]["solved"] == 1 and got["[228,240)"]["pct"] == 100.0
