@@ -6,6 +6,7 @@ with penetration `dist < 0` between an allowed geom pair (see `mujoco_model`).
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import mujoco
 import numpy as np
@@ -193,17 +194,23 @@ class MeshChecker:
         m, d = self.model, self.data
         self._qpos[:] = q
         _kinematics(m, d)
+        best, pair, fromto = float(cap), None, np.zeros(6)
+        for a, b in self._clearance_pairs:
+            dist = float(mujoco.mj_geomDistance(m, d, a, b, cap, fromto))
+            if dist < best:
+                best, pair = dist, (self.geom_names[a], self.geom_names[b])
+        return best, pair
+
+    @functools.cached_property
+    def _clearance_pairs(self) -> list[tuple[int, int]]:
+        """(robot geom, obstacle geom) ids that `env_clearance` measures, the same for every configuration:
+        every colliding robot geom except the fixed base's, against every obstacle."""
+        m = self.model
         base = m.body("panda_link0").id
         obstacles = [g for g in range(m.ngeom) if self._is_obstacle[g]]
         robot = [g for g in range(m.ngeom) if not self._is_obstacle[g] and m.geom_bodyid[g] != base
                  and (m.geom_contype[g] or m.geom_conaffinity[g])]
-        best, pair, fromto = float(cap), None, np.zeros(6)
-        for a in robot:
-            for b in obstacles:
-                dist = float(mujoco.mj_geomDistance(m, d, a, b, cap, fromto))
-                if dist < best:
-                    best, pair = dist, (self.geom_names[a], self.geom_names[b])
-        return best, pair
+        return [(a, b) for a in robot for b in obstacles]
 
     def check_trajectory(self, waypoints: np.ndarray, *, resolution_rad: float = DEFAULT_RESOLUTION_RAD,
                          stop_at_first: bool = False) -> TrajectoryReport:
