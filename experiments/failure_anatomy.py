@@ -185,7 +185,7 @@ def anatomy(records: list[dict], overlaps: dict, waypoints: int, edge: int, edge
            "success_by_start_overlap": {st: _pct(d) for st, d in by_overlap.items()}}
     if clearances is not None:
         out |= {"clearance_edges_m": list(CLEARANCE_EDGES_M),
-                "success_by_start_clearance": {g: {b: _pct(d)[b] for b in CLEARANCE_BINS if b in d}
+                "success_by_start_clearance": {g: _pct({b: d[b] for b in CLEARANCE_BINS if b in d})
                                                for g, d in by_clear.items()},
                 "start_failures_by_clearance": start_fails}
     if nearest is not None:

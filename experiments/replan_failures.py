@@ -173,11 +173,11 @@ def main(argv=None) -> int:
         for s, c in seed(a.src, a.dst, sets).items():
             print(f"{s}: kept {c['kept']}, dropped {c['dropped']} (to be re-planned)")
         return 0
+    for s in sets:  # compare and add-missing read both folders of every set
+        for f in (a.orig / s, a.new / s):
+            if not f.is_dir():
+                ap.error(f"{f}: not a folder")
     if a.cmd == "add-missing":
-        for s in sets:
-            for f in (a.orig / s, a.new / s):
-                if not f.is_dir():
-                    ap.error(f"{f}: not a folder")
         for s, n in add_missing(a.orig, a.new, sets).items():
             print(f"{s}: added {n} records")
         return 0
@@ -185,9 +185,6 @@ def main(argv=None) -> int:
 
     doc = {**provenance(), "orig": str(a.orig), "new": str(a.new), "cost_tol": a.cost_tol, "sets": {}}
     for s in sets:
-        for f in (a.orig / s, a.new / s):
-            if not f.is_dir():
-                ap.error(f"{f}: not a folder")
         doc["sets"][s] = c = compare_set(ev.read_results(a.orig / s), ev.read_results(a.new / s), a.cost_tol)
         print(f"{s}: {c['reproduced']} of {c['replanned']} re-plans reproduced ({c['missing']} missing); "
               f"paper waypoints {c['waypoints_pct_low']['success_paper']:.1f}-{c['waypoints_pct_high']['success_paper']:.1f}%")
