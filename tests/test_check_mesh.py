@@ -38,6 +38,35 @@ def test_waypoints_free_but_segment_collides():
     assert checker.check_trajectory(np.stack([q0, q1]), resolution_rad=10.0).collision_free
 
 
+def test_waypoint_verdicts_match_config_report():
+    # The waypoint-only verdicts come from check_trajectory's one pass; the reference is config_report
+    # on the waypoints alone. A segment collision leaves them true; a waypoint collision makes them false.
+    q0 = panda.NEUTRAL.copy()
+    q0[0] = -1.0
+    q1 = q0.copy()
+    q1[0] = 1.0
+    qm = 0.5 * (q0 + q1)
+    scene = make_scene(cuboids=[(_hand_position(qm), np.array([0.03, 0.03, 0.03]), IDQ)])
+    checker = MeshChecker(scene)
+    rng = np.random.default_rng(0)
+    cases = [np.stack([q0, q1]), np.stack([q0, qm, q1]), np.stack([q0, np.zeros(7), q1])]
+    cases += [random_configs(rng, 4) for _ in range(3)]
+    seen = set()
+    for w in cases:
+        rep = checker.check_trajectory(w)
+        ref = checker.config_report(w)
+        assert rep.waypoints_collision_free == bool(ref["env_free"].all())
+        assert rep.waypoints_self_collision_free == bool(ref["self_free"].all())
+        assert rep.collision_free <= rep.waypoints_collision_free  # along the segments implies at the waypoints
+        seen.add((rep.collision_free, rep.waypoints_collision_free, rep.waypoints_self_collision_free))
+    assert {(False, True, True), (False, False, True)} <= seen and any(not s for _, _, s in seen)
+    # A pass that stops at the first collision before the end does not know the waypoint verdicts.
+    rep = checker.check_trajectory(np.stack([q0, qm, q1]), stop_at_first=True)
+    assert not rep.valid and rep.waypoints_collision_free is None and rep.waypoints_self_collision_free is None
+    rep = MeshChecker(None).check_trajectory(np.stack([panda.NEUTRAL, panda.NEUTRAL]), stop_at_first=True)
+    assert rep.valid and rep.waypoints_collision_free and rep.waypoints_self_collision_free
+
+
 def test_self_collision_folded_and_neutral():
     checker = MeshChecker(None)
     r = checker.config_report(np.stack([panda.NEUTRAL, np.zeros(7)]))

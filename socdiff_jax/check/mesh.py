@@ -39,6 +39,9 @@ class TrajectoryReport:
       first_collision_pair: (geom name, geom name) of that contact, None if none.
       first_collision_kind: "env" or "self", None if none.
       num_checked: number of configurations checked (waypoints + interpolated).
+      waypoints_collision_free, waypoints_self_collision_free: the same two verdicts read at the
+        waypoints only (M-pi-nets' rule), from the same pass; None when `stop_at_first` ended the
+        pass at a collision before the last waypoint, so that they are not known.
     """
 
     collision_free: bool
@@ -49,6 +52,8 @@ class TrajectoryReport:
     first_collision_pair: tuple | None
     first_collision_kind: str | None
     num_checked: int
+    waypoints_collision_free: bool | None = None
+    waypoints_self_collision_free: bool | None = None
 
     @property
     def valid(self) -> bool:
@@ -217,15 +222,21 @@ class MeshChecker:
         """Check waypoints (H, 7) and the linear segments between them at `resolution_rad`."""
         waypoints = np.asarray(waypoints, dtype=np.float64)
         configs, positions = interpolate(waypoints, resolution_rad)
-        env_ok = self_ok = True
+        at_waypoint = positions == np.round(positions)  # i + n/n is exact; interior i + k/n never integral
+        env_ok = self_ok = wp_env_ok = wp_self_ok = True
         first = None
-        for q, pos in zip(configs, positions):
+        complete = True
+        for j, (q, pos) in enumerate(zip(configs, positions)):
             e, s = self._collide(q)
             env_ok &= e is None
             self_ok &= s is None
+            if at_waypoint[j]:
+                wp_env_ok &= e is None
+                wp_self_ok &= s is None
             if first is None and (e or s):
                 first = (float(pos), e or s, "env" if e else "self")
                 if stop_at_first:
+                    complete = j == len(configs) - 1
                     break
         return TrajectoryReport(
             collision_free=bool(env_ok),
@@ -236,4 +247,6 @@ class MeshChecker:
             first_collision_pair=None if first is None else first[1],
             first_collision_kind=None if first is None else first[2],
             num_checked=len(configs),
+            waypoints_collision_free=bool(wp_env_ok) if complete else None,
+            waypoints_self_collision_free=bool(wp_self_ok) if complete else None,
         )

@@ -134,11 +134,7 @@ def check_problem_arrays(waypoints, *, goal_position, goal_quat, scene=None, sta
     goal_ok = (traj.within_joint_limits and pos_err < POSITION_TOLERANCE_M and ori_err < ORIENTATION_TOLERANCE_DEG
                and in_target and outside_neg)
     success_mpinets = success_paper and goal_ok
-    if success_paper:  # free along the segments, so free at the waypoints they join
-        wp_env = wp_self = True
-    else:
-        at = checker.config_report(waypoints)
-        wp_env, wp_self = bool(np.all(at["env_free"])), bool(np.all(at["self_free"]))
+    wp_env, wp_self = traj.waypoints_collision_free, traj.waypoints_self_collision_free  # the same pass
     first = None
     if traj.first_collision_position is not None:
         first = {"waypoint": traj.first_collision_waypoint, "position": traj.first_collision_position,
