@@ -1,7 +1,7 @@
 """CHOMP on the planner's own costs as a Table 1 baseline (issue #9): success and time on one CPU core.
 
 Usage: python experiments/chomp_baseline.py [--sets global,both,hybrid] [--n 40] [--seed 0]
-           [--variant chomp] [--subset eval|tune] [--iterations N --restarts R --lambda-smooth L
+           [--variant chomp] [--subset eval|tune] [--interleave] [--time-limit S] [--worker I/N] [--iterations N --restarts R --lambda-smooth L
            --eta E --max-step RAD --cost-step T --noise-std RAD --no-keep-best]
            [--out experiments/results/chomp_baseline]
 
@@ -18,6 +18,11 @@ reads (`--eval <out>`).
 the problems of our other Table 1 runs); --subset tune takes a disjoint tuning subset (10 spread
 problems offset by 23 rows, moved off the eval rows) written under <out>/tune/<variant>/<set>, so
 parameters can be chosen without looking at the evaluation problems.
+
+--interleave plans each set in `evaluate`'s interleaved order, so a run stopped by --time-limit (seconds per set) has
+scored an evenly spread sample of it and a later run with the same arguments continues it; --worker I/N makes this
+process worker I of N sharing the folders (one per core: `evaluate(worker=...)`), whose plan times are then taken
+beside N - 1 others.
 
 Timing: one process, one thread (XLA's CPU intra-op pool and numba limited to one thread, as
 experiments/ompl_baseline.py). Every obstacle-bucket shape is compiled on a warm-up problem
@@ -96,9 +101,16 @@ def run_set(name: str, args, cfg: chomp.ChompConfig, planner: chomp.ChompPlanner
             "goal": "pose (IK as the planner: planner.Planner.goal)",
             "selection": "first mesh-valid restart in (J at t=0, final objective) order",
             "machine": provenance.machine() + " (one process, one thread)"}
+    if args.interleave:
+        meta["order"] = "interleaved"
+    worker = None
+    if args.worker:
+        i, n = (int(x) for x in args.worker.split("/"))
+        worker = (i, n)
     t0 = time.perf_counter()
     summary = ev.evaluate(specs, planner, jax.random.PRNGKey(args.seed), out_dir, chunk=1,
-                          progress=not args.quiet, meta=meta, resume=not args.no_resume)
+                          progress=not args.quiet, meta=meta, resume=not args.no_resume,
+                          interleave=args.interleave, time_limit=args.time_limit, worker=worker)
     summary["warm_up_s_per_bucket"] = {str(k): v for k, v in sorted(compile_s.items())}
     summary["wall_s"] = time.perf_counter() - t0
     ev.write_summary(out_dir, summary)
@@ -116,6 +128,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(RESULTS))
     ap.add_argument("--no-resume", action="store_true", help="start over instead of reusing finished problems")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap.add_argument("--interleave", action="store_true", help="plan in interleaved order (a cut run is a spread sample)")
+    ap.add_argument("--time-limit", type=float, default=None, help="seconds per set (evaluate's time_limit)")
+    ap.add_argument("--worker", default=None, help="I/N: worker I of N processes sharing the folders")
     d = chomp.ChompConfig()
     ap.add_argument("--iterations", type=int, default=d.iterations)
     ap.add_argument("--restarts", type=int, default=d.restarts)
@@ -132,6 +147,12 @@ def main(argv=None) -> int:
                                 keep_best=not a.no_keep_best)
     except ValueError as exc:
         ap.error(str(exc))
+    if a.worker is not None:
+        parts = a.worker.split("/")
+        if len(parts) != 2 or not all(p.isdigit() for p in parts) or not 0 <= int(parts[0]) < int(parts[1]):
+            ap.error(f"--worker must be I/N with 0 <= I < N, got {a.worker!r}")
+    if a.time_limit is not None and not a.time_limit > 0:
+        ap.error(f"--time-limit must be > 0 seconds, got {a.time_limit}")
     planner = chomp.ChompPlanner(cfg)
     for name in a.sets.split(","):
         s = ev._jsonable(run_set(name, a, cfg, planner))

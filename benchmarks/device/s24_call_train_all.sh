@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Device call "train on the whole archive, then evaluate it paired" (#6, session 24): the data-size curve's full-scale
-# point at 202,692 trajectories. The full recipe (the shipped model's: Adam lr 1e-3, bf16 compute, 2,500 steps at batch
-# 16,384, seed 0) on every archive that `data/archive/INDEX.tsv` sends to .devdata/ (12 files, 202,692 verified
-# trajectories of sessions 10-23; none of them is in the 105,912-trajectory pool the shipped `ship_pool` learned from),
+# point at 213,774 trajectories. The full recipe (the shipped model's: Adam lr 1e-3, bf16 compute, 2,500 steps at batch
+# 16,384, seed 0) on every archive that `data/archive/INDEX.tsv` sends to .devdata/ (13 files, 213,774 verified
+# trajectories of sessions 10-24; none of them is in the 105,912-trajectory pool the shipped `ship_pool` learned from),
 # then that model with the default planner (dynamic+rad, w = 0.1 / 12, each scene's own bucket with slices of 16) on
 # the interleaved v2 set SET (default global), the same problems in the same order as the default's committed folder
 # (`experiments/results/eval_h200_s20_v2_20261223/dynamic+rad~w=0.008333`), so `paired_compare.py` sets the two
