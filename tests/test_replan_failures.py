@@ -57,12 +57,29 @@ def test_compare_takes_waypoint_verdicts_only_from_reproduced_replans(tmp_path):
     assert rf.same(orig[1], dict(new[0], cost=1.5 + 1e-7), 1e-5) and not rf.same(orig[1], dict(new[0], cost=1.6), 1e-5)
 
 
+def test_compare_estimates_unknown_failures_from_the_redraws_that_fail_again(tmp_path):
+    # 10 problems: 4 solved; 6 failures, none reproduced (another cand): 4 re-plans fail again, 1 of them free at the
+    # waypoints; 1 re-plan succeeds (not counted in the share); 1 failure not re-planned.
+    other = dict(cand=9, fc=FC)
+    orig = [_rec(i, True) for i in range(4)] + [_rec(i, False, fc=FC) for i in range(4, 10)]
+    new = [_rec(4, False, success_paper_waypoints=True, success_mpinets_waypoints=False, **other)]
+    new += [_rec(i, False, success_paper_waypoints=False, success_mpinets_waypoints=False, **other) for i in (5, 6, 7)]
+    new += [_rec(8, True, cand=9, success_paper_waypoints=True, success_mpinets_waypoints=True)]
+    c = rf.compare_set(orig, new, 1e-5)
+    assert (c["reproduced"], c["not_reproduced"], c["missing"]) == (0, 5, 1)
+    assert c["redraw"] == {"failed_again": 4, "failed_again_pass_waypoints": {"success_paper": 1, "success_mpinets": 0}}
+    # 4 solved + 6 unknown x 1/4 = 5.5 of 10; M-pi-nets: none of those failing again passes
+    assert c["waypoints_pct_est"]["success_paper"] == pytest.approx(55.0)
+    assert c["waypoints_pct_est"]["success_mpinets"] == pytest.approx(40.0)
+    assert c["waypoints_pct_low"]["success_paper"] <= 55.0 <= c["waypoints_pct_high"]["success_paper"]
+
+
 def test_compare_writes_a_table(tmp_path):
     orig = _folder(tmp_path / "o", [_rec(0, True), _rec(1, False, fc=FC)])
     new = _folder(tmp_path / "n", [_rec(1, False, fc=FC, success_paper_waypoints=False, success_mpinets_waypoints=False)])
     assert rf.main(["compare", str(orig), str(new), "--out", str(tmp_path / "out"), "--sets", "both"]) == 0
     md = (tmp_path / "out" / "waypoints.md").read_text()
-    assert "| both | 2 | 1 | 1 | 0 | 0 | 50.0 | 50.0 | 50.0 | 50.0 |" in md
+    assert "| both | 2 | 1 | 1 | 0 | 0 | 0 / 0 | 50.0 | 50.0 | - | 50.0 | 50.0 | - |" in md
     assert json.loads((tmp_path / "out" / "waypoints.json").read_text())["sets"]["both"]["reproduced"] == 1
 
 
@@ -72,3 +89,7 @@ def test_add_missing_writes_only_problems_the_original_never_scored(tmp_path):
     assert rf.main(["add-missing", str(orig), str(new), "--sets", "both"]) == 0
     got = {r["index"]: r for r in ev.read_results(orig / "both")}
     assert sorted(got) == [0, 1, 2] and got[1]["success_paper"] is False and got[2]["success_paper"] is True
+    summ = json.loads((orig / "both" / "summary.json").read_text())  # summarised again over all three
+    assert summ["problems_done"] == 3 and summ["problems_total"] == 10 and summ["meta"] == {"set": "both"}
+    assert summ["overall"]["success_paper_pct"] == pytest.approx(200 / 3)
+    assert summ["added_records"][0]["n"] == 1
