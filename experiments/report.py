@@ -628,6 +628,29 @@ def data_size_section() -> list[str]:
     png = RES / "data_size" / "data_size.png"
     if png.is_file():
         out += ["", f"![data size]({png.relative_to(ROOT)})"]
+    return out + [""] + data_size_full_section()
+
+
+def data_size_full_section() -> list[str]:
+    """The full-recipe points (experiments/data_size_full.py): one row per paired comparison, paper's criterion."""
+    f = RES / "data_size_full" / "data_size_full.json"
+    if not f.is_file():
+        return []
+    d = _load(f)
+    out = ["#### At the full recipe, from paired model comparisons (`experiments/data_size_full.py`)", "",
+           ("Each row sets two models trained with the full recipe on different amounts of expert data side by side "
+            "on the same problems (paper's criterion; M-pi-nets' in `experiments/results/data_size_full/`); "
+            "p: exact two-sided McNemar test."), "",
+           "| test sets | set | paired n | smaller | % | larger | % | only smaller | only larger | p |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in d["rows"]:
+        if r["criterion"] == "success_paper":
+            out.append(f"| {r['testsets']} | {r['set']} | {r['n']} | {r['a_trajectories']:,} | {r['a_pct']:.1f} | "
+                       f"{r['b_trajectories']:,} | {r['b_pct']:.1f} | {r['only_a']} | {r['only_b']} | {r['mcnemar_p']:.3g} |")
+    out += [""] + [f"- {n}" for n in d.get("notes", [])]
+    png = f.with_suffix(".png")
+    if png.is_file():
+        out += ["", f"![data size, full recipe]({png.relative_to(ROOT)})"]
     return out + [""]
 
 
