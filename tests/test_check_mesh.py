@@ -17,17 +17,20 @@ def _hand_position(q, frame="panda_hand"):
     return np.asarray(kinematics.frame_pose(kinematics.load_robot(), np.asarray(q, np.float32), frame))[:3, 3]
 
 
-def test_waypoints_free_but_segment_collides():
-    # Sweep joint 1 from -1 to +1 rad: the gripper passes through the x-z plane at q1 = 0.
+def _sweep_and_post():
+    """Joint 1 swept from -1 to +1 rad (the gripper passes through the x-z plane at q1 = 0) and a checker of a thin
+    post standing where the gripper is at the mid configuration only -> (q0, q1, qm, checker)."""
     q0 = panda.NEUTRAL.copy()
     q0[0] = -1.0
     q1 = q0.copy()
     q1[0] = 1.0
     qm = 0.5 * (q0 + q1)
     p = _hand_position(qm)  # independent reference: JAX FK, not MuJoCo
-    # A thin post standing where the gripper is at the mid configuration only.
-    scene = make_scene(cuboids=[(p, np.array([0.03, 0.03, 0.03]), IDQ)])
-    checker = MeshChecker(scene)
+    return q0, q1, qm, MeshChecker(make_scene(cuboids=[(p, np.array([0.03, 0.03, 0.03]), IDQ)]))
+
+
+def test_waypoints_free_but_segment_collides():
+    q0, q1, qm, checker = _sweep_and_post()
     r = checker.config_report(np.stack([q0, q1, qm]))
     assert r["env_free"][0] and r["env_free"][1] and not r["env_free"][2]
     rep = checker.check_trajectory(np.stack([q0, q1]))
@@ -41,13 +44,7 @@ def test_waypoints_free_but_segment_collides():
 def test_waypoint_verdicts_match_config_report():
     # The waypoint-only verdicts come from check_trajectory's one pass; the reference is config_report
     # on the waypoints alone. A segment collision leaves them true; a waypoint collision makes them false.
-    q0 = panda.NEUTRAL.copy()
-    q0[0] = -1.0
-    q1 = q0.copy()
-    q1[0] = 1.0
-    qm = 0.5 * (q0 + q1)
-    scene = make_scene(cuboids=[(_hand_position(qm), np.array([0.03, 0.03, 0.03]), IDQ)])
-    checker = MeshChecker(scene)
+    q0, q1, qm, checker = _sweep_and_post()
     rng = np.random.default_rng(0)
     cases = [np.stack([q0, q1]), np.stack([q0, qm, q1]), np.stack([q0, np.zeros(7), q1])]
     cases += [random_configs(rng, 4) for _ in range(3)]
