@@ -21,7 +21,7 @@ import sys
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from socdiff_jax.provenance import provenance  # noqa: E402
+from socdiff_jax.provenance import provenance
 
 CRITERIA = ("success_paper", "success_mpinets")
 

@@ -488,6 +488,44 @@ def figure1_section() -> list[str]:
     return out
 
 
+def literal_rule_section() -> list[str]:
+    """M-pi-nets' literal rule (collisions at the waypoints only) from re-planned failures
+    (experiments/replan_failures.py compare) and the first segment of the re-plans (experiments/first_segment.py)."""
+    out = []
+    for f in sorted(RES.glob("*/waypoints_literal/waypoints.json")):
+        d = _load(f)
+        out += [f"### The criteria at the waypoints only (M-pi-nets' literal rule; `{f.parent.relative_to(ROOT)}`)", "",
+                (f"The failures of `{d['orig']}` re-planned with the same keys (`{d['new']}`). A success passes at "
+                 "the waypoints as along the segments; a failure adds its waypoint verdict where its re-plan "
+                 "reproduced it, else it is unknown (bounds). 'est.' treats the re-plans as second draws: the share "
+                 "of those failing along the segments again that pass at the waypoints ('again': passing / failing "
+                 "again), applied to every unknown failure."), "",
+                "| set | problems | re-planned | reproduced | again | paper % (segments) | paper % (waypoints) | est. "
+                "| M-pi-nets % (segments) | M-pi-nets % (waypoints) | est. |", "|---" * 11 + "|"]
+        def cell(c, k):
+            lo, hi = c["waypoints_pct_low"][k], c["waypoints_pct_high"][k]
+            return f"{lo:.1f}" if abs(hi - lo) < 1e-9 else f"{lo:.1f}-{hi:.1f}"
+
+        def e(c, k):
+            v = c.get("waypoints_pct_est", {}).get(k)
+            return "-" if v is None else f"{v:.1f}"
+
+        for name, c in d["sets"].items():
+            rd = c.get("redraw", {"failed_again": 0, "failed_again_pass_waypoints": {"success_paper": 0}})
+            out.append(f"| {name} | {c['problems']:,} | {c['replanned']} | {c['reproduced']} | "
+                       f"{rd['failed_again_pass_waypoints']['success_paper']} / {rd['failed_again']} | "
+                       f"{c['main_pct']['success_paper']:.1f} | {cell(c, 'success_paper')} | {e(c, 'success_paper')} | "
+                       f"{c['main_pct']['success_mpinets']:.1f} | {cell(c, 'success_mpinets')} | {e(c, 'success_mpinets')} |")
+        png = f.parent.parent / "first_segment" / "first_segment.png"
+        if png.is_file():
+            out += ["", ("Where the re-plans collide first (`experiments/first_segment.py`): 'first' = in segment 0, "
+                         "from the pinned start to waypoint 1; left, segment 0's length against the trajectory's "
+                         "median segment; right, the mesh clearance at the start and at waypoint 1."), "",
+                    f"![first segment]({png.relative_to(ROOT)})"]
+        out.append("")
+    return out
+
+
 def failure_anatomy_section() -> list[str]:
     """Where the failures collide and how success falls with the start's link-box overlap
     (experiments/failure_anatomy.py --json)."""
@@ -701,7 +739,7 @@ def main() -> int:
              "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
              "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
              "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
-    lines += eval_section() + paired_section() + tables_section() + w_sweep_section() + figure1_section() + failure_anatomy_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
+    lines += eval_section() + paired_section() + tables_section() + w_sweep_section() + figure1_section() + failure_anatomy_section() + literal_rule_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
     text = "\n".join(lines).rstrip() + "\n"
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"

@@ -60,7 +60,7 @@ def test_compare_takes_waypoint_verdicts_only_from_reproduced_replans(tmp_path):
 def test_compare_estimates_unknown_failures_from_the_redraws_that_fail_again(tmp_path):
     # 10 problems: 4 solved; 6 failures, none reproduced (another cand): 4 re-plans fail again, 1 of them free at the
     # waypoints; 1 re-plan succeeds (not counted in the share); 1 failure not re-planned.
-    other = dict(cand=9, fc=FC)
+    other = {"cand": 9, "fc": FC}
     orig = [_rec(i, True) for i in range(4)] + [_rec(i, False, fc=FC) for i in range(4, 10)]
     new = [_rec(4, False, success_paper_waypoints=True, success_mpinets_waypoints=False, **other)]
     new += [_rec(i, False, success_paper_waypoints=False, success_mpinets_waypoints=False, **other) for i in (5, 6, 7)]
