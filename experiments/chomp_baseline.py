@@ -103,10 +103,7 @@ def run_set(name: str, args, cfg: chomp.ChompConfig, planner: chomp.ChompPlanner
             "machine": provenance.machine() + " (one process, one thread)"}
     if args.interleave:
         meta["order"] = "interleaved"
-    worker = None
-    if args.worker:
-        i, n = (int(x) for x in args.worker.split("/"))
-        worker = (i, n)
+    worker = ev.parse_worker(args.worker) if args.worker else None
     t0 = time.perf_counter()
     summary = ev.evaluate(specs, planner, jax.random.PRNGKey(args.seed), out_dir, chunk=1,
                           progress=not args.quiet, meta=meta, resume=not args.no_resume,
@@ -148,9 +145,10 @@ def main(argv=None) -> int:
     except ValueError as exc:
         ap.error(str(exc))
     if a.worker is not None:
-        parts = a.worker.split("/")
-        if len(parts) != 2 or not all(p.isdigit() for p in parts) or not 0 <= int(parts[0]) < int(parts[1]):
-            ap.error(f"--worker must be I/N with 0 <= I < N, got {a.worker!r}")
+        try:
+            ev.parse_worker(a.worker)
+        except ValueError as exc:
+            ap.error(f"--{exc}")
     if a.time_limit is not None and not a.time_limit > 0:
         ap.error(f"--time-limit must be > 0 seconds, got {a.time_limit}")
     planner = chomp.ChompPlanner(cfg)
