@@ -500,22 +500,7 @@ def literal_rule_section() -> list[str]:
                  "reproduced it, else it is unknown (bounds). 'est.' treats the re-plans as second draws: the share "
                  "of those failing along the segments again that pass at the waypoints ('again': passing / failing "
                  "again), applied to every unknown failure."), "",
-                "| set | problems | re-planned | reproduced | again | paper % (segments) | paper % (waypoints) | est. "
-                "| M-pi-nets % (segments) | M-pi-nets % (waypoints) | est. |", "|---" * 11 + "|"]
-        def cell(c, k):
-            lo, hi = c["waypoints_pct_low"][k], c["waypoints_pct_high"][k]
-            return f"{lo:.1f}" if abs(hi - lo) < 1e-9 else f"{lo:.1f}-{hi:.1f}"
-
-        def e(c, k):
-            v = c.get("waypoints_pct_est", {}).get(k)
-            return "-" if v is None else f"{v:.1f}"
-
-        for name, c in d["sets"].items():
-            rd = c.get("redraw", {"failed_again": 0, "failed_again_pass_waypoints": {"success_paper": 0}})
-            out.append(f"| {name} | {c['problems']:,} | {c['replanned']} | {c['reproduced']} | "
-                       f"{rd['failed_again_pass_waypoints']['success_paper']} / {rd['failed_again']} | "
-                       f"{c['main_pct']['success_paper']:.1f} | {cell(c, 'success_paper')} | {e(c, 'success_paper')} | "
-                       f"{c['main_pct']['success_mpinets']:.1f} | {cell(c, 'success_mpinets')} | {e(c, 'success_mpinets')} |")
+                *d.get("table", ["(no table: run `experiments/replan_failures.py compare` again)"])]
         png = f.parent.parent / "first_segment" / "first_segment.png"
         if png.is_file():
             out += ["", ("Where the re-plans collide first (`experiments/first_segment.py`): 'first' = in segment 0, "
