@@ -79,17 +79,17 @@ def add_missing(orig: pathlib.Path, new: pathlib.Path, sets: list[str]) -> dict:
     {set: records added}."""
     out = {}
     for s in sets:
-        have = {r["digest"] for r in ev.read_results(orig / s)}
+        existing = ev.read_results(orig / s)
+        have = {r["digest"] for r in existing}
         add = [r for r in ev.read_results(new / s) if r["digest"] not in have]
         _write_by_chunk(orig / s, add)
         out[s] = len(add)
         if add:
             f = orig / s / "summary.json"
             old = json.loads(f.read_text()) if f.is_file() else {}
-            fresh = ev.summarize(ev.read_results(orig / s), total=old.get("problems_total"), meta=old.get("meta"))
-            merged = {**fresh, **old}
-            for k in ("problems_done", "problems_total", "overall", "by_scene_type", "by_problem_type"):
-                merged[k] = fresh[k]
+            fresh = ev.summarize(existing + add, total=old.get("problems_total"), meta=old.get("meta"))
+            counts = ("problems_done", "problems_total", "overall", "by_scene_type", "by_problem_type")
+            merged = {**fresh, **old, **{k: fresh[k] for k in counts}}  # old's device, date and settings; new counts
             merged["added_records"] = list(old.get("added_records", [])) + [{"n": len(add), "from": str(new / s),
                                                                             "summarized": fresh.get("date")}]
             ev.write_summary(orig / s, merged)
