@@ -103,11 +103,10 @@ def run_set(name: str, args, cfg: chomp.ChompConfig, planner: chomp.ChompPlanner
             "machine": provenance.machine() + " (one process, one thread)"}
     if args.interleave:
         meta["order"] = "interleaved"
-    worker = ev.parse_worker(args.worker) if args.worker else None
     t0 = time.perf_counter()
     summary = ev.evaluate(specs, planner, jax.random.PRNGKey(args.seed), out_dir, chunk=1,
                           progress=not args.quiet, meta=meta, resume=not args.no_resume,
-                          interleave=args.interleave, time_limit=args.time_limit, worker=worker)
+                          interleave=args.interleave, time_limit=args.time_limit, worker=args.worker)
     summary["warm_up_s_per_bucket"] = {str(k): v for k, v in sorted(compile_s.items())}
     summary["wall_s"] = time.perf_counter() - t0
     ev.write_summary(out_dir, summary)
@@ -146,7 +145,7 @@ def main(argv=None) -> int:
         ap.error(str(exc))
     if a.worker is not None:
         try:
-            ev.parse_worker(a.worker)
+            a.worker = ev.parse_worker(a.worker)  # (I, N), as evaluate takes it
         except ValueError as exc:
             ap.error(f"--{exc}")
     if a.time_limit is not None and not a.time_limit > 0:
