@@ -412,6 +412,9 @@ def tables_section() -> list[str]:
                + ["Its Table 2 (fixed guidance start steps against dynamic, v2 Both, each variant paired with "
                   "dynamic on the same problems):", ""]
                + (_table_under(RES / "tables_v2" / "tables.md", "## Table 2") or ("", []))[1]
+               + ["Its Table 3 (the costs' gradient on x_t against x̂0, v2 Both, each variant paired with dynamic "
+                  "on the same problems):", ""]
+               + (_table_under(RES / "tables_v2" / "tables.md", "## Table 3") or ("", []))[1]
                if (RES / "tables_v2" / "tables.md").is_file() else [])
             + cpu_tables_section())
 
