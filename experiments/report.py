@@ -460,6 +460,35 @@ def _table_under(path: pathlib.Path, heading: str) -> tuple[str, list[str]] | No
     return lines[i], rows + [""]
 
 
+def start_step_section() -> list[str]:
+    """Table 2 as a figure: success against the guidance start step (experiments/start_step_figure.py)."""
+    d = RES / "start_step"
+    if not ((d / "start_step.json").is_file() and (d / "start_step.png").is_file()):
+        return []
+    r = _load(d / "start_step.json")
+    rows = []
+    for name, e in r["readings"].items():
+        dyn = e["dynamic"]
+        for p in e["points"]:
+            vs = p.get("vs_dynamic")
+            rows.append(f"| {name} | fixed {p['step']} | {e['n']} | {p['pct']:.1f} ({p['ci95'][0]:.1f}-{p['ci95'][1]:.1f}) | "
+                        + (f"{vs['only_fixed']} / {vs['only_dynamic']} (p {vs['mcnemar_p']:.2g})" if vs else "-") + " |")
+        if dyn is not None:
+            where = f" (median step {dyn['start_step_median']:g})" if dyn["start_step_median"] is not None else ""
+            rows.append(f"| {name} | dynamic{where} | {e['n']} | {dyn['pct']:.1f} ({dyn['ci95'][0]:.1f}-{dyn['ci95'][1]:.1f}) | - |")
+        if e["unguided"] is not None:
+            u = e["unguided"]
+            rows.append(f"| {name} | unguided | {e['n']} | {u['pct']:.1f} ({u['ci95'][0]:.1f}-{u['ci95'][1]:.1f}) | - |")
+    paper = ", ".join(f"{k} {v:.2f}" for k, v in r["paper_table2_both"].items())
+    return [f"### Table 2 as a figure: success against the guidance start step ({r['set']}; commit {r['commit']})", "",
+            f"Drawn by `{r['command'].split(' --point')[0]} ...` (`{(d / 'COMMAND.sh').relative_to(ROOT)}`); each "
+            "reading's rows are on the problems all its folders scored. 'a / b': solved by the fixed start alone / by "
+            "the dynamic start alone, exact McNemar p. The paper's Table 2 (its numbers, not ours, M-pi-nets' Both): "
+            f"{paper}.", "",
+            "| reading | start | n | success % (95% CI) | vs dynamic |", "|---|---|---|---|---|", *rows, "",
+            f"![start step]({(d / 'start_step.png').relative_to(ROOT)})", ""]
+
+
 def figure1_section() -> list[str]:
     """The paper's Figure 1 for one variant over several sets (experiments/figure1_start_steps.py --json)."""
     out = []
@@ -727,7 +756,7 @@ def main() -> int:
              "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
              "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
              "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
-    lines += eval_section() + paired_section() + tables_section() + w_sweep_section() + figure1_section() + failure_anatomy_section() + literal_rule_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
+    lines += eval_section() + paired_section() + tables_section() + start_step_section() + w_sweep_section() + figure1_section() + failure_anatomy_section() + literal_rule_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
     text = "\n".join(lines).rstrip() + "\n"
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"
