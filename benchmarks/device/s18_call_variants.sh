@@ -1,19 +1,27 @@
 #!/usr/bin/env bash
-# Device call "variants in parallel" (#9, session 18): each variant of VARIANTS in its own evaluation process on the
-# interleaved v2 Both set, all at once on one GPU (process i on cores 4i..4i+3 with 0.8/n of the GPU memory), so each
+# Device call "variants in parallel" (#9, session 18): each variant of VARIANTS in its own evaluation process on its
+# interleaved v2 set (VARIANT_SETS, default Both), all at once on one GPU (process i on cores 4i..4i+3 with 0.8/n of the GPU memory), so each
 # gets the whole budget and the compiles overlap (session 14: three processes plan 1.19-1.24x the problems per second
 # of one). Variant names are eval_sets.py's, with ~FIELD=VALUE for a guidance field (e.g. dynamic+rad~w=0.008333).
-# Folders: $W/ablate/<variant>/both; SEED_FROM (a committed folder of <variant>/both, in the tree) seeds a fresh
+# Folders: $W/ablate/<variant>/<set>; SEED_FROM (committed folders of <variant>/<set>, in the tree, space-separated:
+# the first that holds a pair seeds it) seeds a fresh
 # machine's so the call continues them (same bucket and settings, or evaluate() refuses the resume).
 # Plan times of processes sharing the GPU are throughput shares, not latency (the records say so: "worker" is unset,
 # so record it here in logs/parallel.txt).
 # The expert data generator (#6) runs on the cores left (DATAGEN_CORES, default 4n..15) unless NO_DATAGEN is set.
 # Carry: .whl_lite .devcarry/src .devcarry/franka_panda .devcarry/COMMIT [.devcarry/jcc]
-# Env: VARIANTS, SET_S (default: the budget), BUDGET (default 560), OBSTACLE_BUCKET (default 48), KERNEL_SLICE (default 0;
+# Env: VARIANTS, VARIANT_SETS (one set per variant, in VARIANTS' order, e.g. "hybrid global"; default both for each:
+# session 25, so one call can carry Table 1's and 3's rows on Global and Hybrid), SET_S (default: the budget), BUDGET (default 560), OBSTACLE_BUCKET (default 48), KERNEL_SLICE (default 0;
 # 16 with OBSTACLE_BUCKET=16 plans each scene at its own bucket with the same bits, as session 20's folders), TS_VERSION (default v2).
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
 read -r -a VS <<< "${VARIANTS:?VARIANTS is required}"
 NV=${#VS[@]}
+read -r -a SS <<< "${VARIANT_SETS:-}"
+[ "${#SS[@]}" -eq 0 ] || [ "${#SS[@]}" -eq "$NV" ] || { echo "VARIANT_SETS names ${#SS[@]} sets for $NV variants"; exit 2; }
+for i in $(seq 0 $(( NV - 1 ))); do
+  SS[$i]=${SS[$i]:-both}
+  case ${SS[$i]} in global|both|hybrid) ;; *) echo "VARIANT_SETS: unknown set ${SS[$i]} (global, both or hybrid)"; exit 2;; esac
+done
 [ "$NV" -le 4 ] || { echo "at most 4 variants (4 cores each)"; exit 2; }
 export TS_VERSION=${TS_VERSION:-v2}
 DATAGEN_CORES=${DATAGEN_CORES:-$(( 4 * NV ))-15}; DATAGEN_WORKERS=${DATAGEN_WORKERS:-$(( 16 - 4 * NV ))}
@@ -25,15 +33,18 @@ source benchmarks/device/common.sh
 source benchmarks/device/start_datagen.sh
 M=/tmp/ship_pool; [ -d $M ] || { mkdir -p $M; cp "$MODEL/config.json" "$MODEL/params.npz" $M/; }
 if [ -n "${SEED_FROM:-}" ]; then
-  for v in "${VS[@]}"; do
-    [ -d "$W/ablate/$v/both" ] || [ ! -d "$ROOT/$SEED_FROM/$v/both" ] || { mkdir -p "$W/ablate/$v"; cp -r "$ROOT/$SEED_FROM/$v/both" "$W/ablate/$v/both"; rm -f "$W/ablate/$v/both/.run.lock"; echo "seeded $v from $SEED_FROM"; }
+  for i in $(seq 0 $(( NV - 1 ))); do
+    v=${VS[$i]}; s=${SS[$i]}
+    for seed in $SEED_FROM; do  # several folders: the first that holds <variant>/<set> seeds it
+      [ -d "$W/ablate/$v/$s" ] || [ ! -d "$ROOT/$seed/$v/$s" ] || { mkdir -p "$W/ablate/$v"; cp -r "$ROOT/$seed/$v/$s" "$W/ablate/$v/$s"; rm -f "$W/ablate/$v/$s/.run.lock"; echo "seeded $v/$s from $seed"; }
+    done
   done
 fi
 BUDGET=${BUDGET:-560}; LEFT=$(( BUDGET - 45 - $(elapsed) )); echo "model $M, $NV processes, $LEFT s each"
-echo "$NV variants in parallel on one GPU: ${VS[*]} (datagen: ${GEN_BEFORE:-${NO_DATAGEN:+off}${NO_DATAGEN:-$DATAGEN_WORKERS workers on $DATAGEN_CORES}})" > $W/logs/parallel.txt
+echo "$NV variants in parallel on one GPU: ${VS[*]} on ${SS[*]} (datagen: ${GEN_BEFORE:-${NO_DATAGEN:+off}${NO_DATAGEN:-$DATAGEN_WORKERS workers on $DATAGEN_CORES}})" > $W/logs/parallel.txt
 EPIDS=""
 for i in $(seq 0 $(( NV - 1 ))); do
-  SOCDIFF_SETS=both SOCDIFF_SET_S=${SET_S:-$LEFT} SOCDIFF_KERNEL=pallas SOCDIFF_KERNEL_SLICE=${KERNEL_SLICE:-0} SOCDIFF_BUCKET=${OBSTACLE_BUCKET:-48} \
+  SOCDIFF_SETS=${SS[$i]} SOCDIFF_SET_S=${SET_S:-$LEFT} SOCDIFF_KERNEL=pallas SOCDIFF_KERNEL_SLICE=${KERNEL_SLICE:-0} SOCDIFF_BUCKET=${OBSTACLE_BUCKET:-48} \
     SOCDIFF_ORDER_BUCKET=16 SOCDIFF_INTERLEAVE=1 XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.8 / $NV, 3))") \
     taskset -c $(( 4 * i ))-$(( 4 * i + 3 )) timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $M $TS \
     $W/ablate 1800 1 $LEFT "${VS[$i]}" 2>&1 | grep '^{\|limit\|Error\|Traceback' | cut -c1-600 &
