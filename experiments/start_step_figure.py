@@ -45,6 +45,12 @@ def _percentile(xs: list[float], q: float) -> float:
     return s[lo] + (s[hi] - s[lo]) * (pos - lo)
 
 
+def _row(solved: dict, folder: str) -> dict:
+    """One folder's success on the reading's common problems ({digest: solved}), with its 95% Wilson interval."""
+    k, n = sum(solved.values()), len(solved)
+    return {"folder": folder, "pct": 100.0 * k / n, "ci95": w_sweep_figure.wilson(k, n)}
+
+
 def readings(points: list[tuple[str, str, str]], set_name: str) -> dict:
     """{reading: {"n", "points": [...fixed, by step], "dynamic": {...} | None, "unguided": {...} | None}}."""
     out = {}
@@ -74,20 +80,16 @@ def readings(points: list[tuple[str, str, str]], set_name: str) -> dict:
         folders = dict(mine)
         entry = {"n": len(common), "points": [], "dynamic": None, "unguided": None}
 
-        def row(step):
-            k = sum(solved[step].values())
-            return {"folder": folders[step], "pct": 100.0 * k / len(common), "ci95": w_sweep_figure.wilson(k, len(common))}
-
         if "dynamic" in solved:
             r = by_step["dynamic"]
             chosen = [float(r[d]["start_step"]) for d in common if r[d].get("start_step") is not None]
-            entry["dynamic"] = {**row("dynamic"), "start_step_median": _percentile(chosen, 0.5) if chosen else None,
+            entry["dynamic"] = {**_row(solved["dynamic"], folders["dynamic"]), "start_step_median": _percentile(chosen, 0.5) if chosen else None,
                                 "start_step_p05_p95": [_percentile(chosen, 0.05), _percentile(chosen, 0.95)]
                                 if chosen else None}
         if "unguided" in solved:
-            entry["unguided"] = row("unguided")
+            entry["unguided"] = _row(solved["unguided"], folders["unguided"])
         for step in sorted(fixed, key=int):
-            p = {"step": int(step), **row(step)}
+            p = {"step": int(step), **_row(solved[step], folders[step])}
             if "dynamic" in solved:
                 a = sum(solved[step][d] and not solved["dynamic"][d] for d in common)
                 b = sum(solved["dynamic"][d] and not solved[step][d] for d in common)

@@ -1,0 +1,129 @@
+"""Land a device call's returned evaluation folders in the committed ones, losing nothing, then pair each variant.
+
+A call of `benchmarks/device/s18_call_variants.sh` returns RETURNED/<variant>/<set>/ (evaluate's folders, each
+continued from a committed seed). For each of them this script
+
+1. refuses, unless --force, when the committed folder holds a scored problem the returned one lacks (the call did
+   not start from it: landing would lose records);
+2. replaces DEST/<variant>/<set> by the returned folder, without its `.run.lock`, and packs it
+   (`evaluate.pack_results`);
+3. with --pair-with, writes DEST/paired_<slug>_vs_default/ (`experiments/paired_compare.py`) against the
+   reference folder for every variant landed.
+
+DEST is --into, or for a <variant>/<set> named by --to VARIANT/SET=FOLDER that folder (e.g. the ensemble's sets
+live in two sessions' folders). Prints one line a folder: records before and after, success (paper's criterion).
+
+  python experiments/land_results.py /tmp/r3/ablate --into experiments/results/ablate_h200_s22_v2_20261223 \
+      --pair-with "experiments/results/eval_h200_s20_v2_20261223/dynamic+rad~w=0.008333" --label "(H200, s25)"
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import pathlib
+import re
+import shutil
+import sys
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+
+import paired_compare  # the same folder: records by digest, the pairing itself
+
+from socdiff_jax import evaluate as ev
+
+
+def slug(variant: str) -> str:
+    """A folder-name form of a variant: "fixed:32+rad+w:0.008333" -> "fixed32_rad_w0.008333"."""
+    return re.sub(r"_+", "_", re.sub(r"[^A-Za-z0-9.]+", "_", variant.replace(":", ""))).strip("_")
+
+
+def returned_folders(returned: pathlib.Path) -> list[tuple[str, str, pathlib.Path]]:
+    """(variant, set, folder) of every RETURNED/<variant>/<set>/ that holds evaluate's run.json."""
+    out = [(run.parent.parent.name, run.parent.name, run.parent) for run in sorted(returned.glob("*/*/run.json"))]
+    if not out:
+        raise SystemExit(f"error: {returned}: no <variant>/<set>/run.json under it")
+    return out
+
+
+def lost_problems(src: pathlib.Path, dst: pathlib.Path) -> list[str]:
+    """Digests of the problems dst has scored and src has not (landing src on dst would lose them)."""
+    old = paired_compare.records(dst) if dst.is_dir() else {}
+    return sorted(set(old) - set(paired_compare.records(src)))
+
+
+def _refuse(src: pathlib.Path, dst: pathlib.Path, lost: list[str]) -> None:
+    raise SystemExit(f"error: {dst}: {len(lost)} scored problems are not in {src} (the call did not continue this "
+                     "folder); nothing landed. --force replaces it anyway.")
+
+
+def land(src: pathlib.Path, dst: pathlib.Path, force: bool = False) -> dict:
+    """Replace dst by src (no .run.lock, packed); refuse when dst holds a scored problem src lacks (unless force)."""
+    lost = lost_problems(src, dst)
+    if lost and not force:
+        _refuse(src, dst, lost)
+    old = paired_compare.records(dst) if dst.is_dir() else {}
+    new = paired_compare.records(src)
+    tmp = dst.with_name(dst.name + ".landing")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    shutil.copytree(src, tmp)
+    (tmp / ".run.lock").unlink(missing_ok=True)
+    ev.pack_results(tmp)
+    if dst.exists():
+        shutil.rmtree(dst)
+    tmp.rename(dst)  # the committed folder is replaced only once its successor is complete
+    solved = sum(bool(r.get("success_paper")) for r in new.values())
+    return {"before": len(old), "after": len(new), "lost": len(lost),
+            "success_paper_pct": 100.0 * solved / len(new) if new else float("nan")}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("returned", type=pathlib.Path, help="the call's folder of <variant>/<set>/ (e.g. /tmp/r3/ablate)")
+    ap.add_argument("--into", type=pathlib.Path, required=True, help="the committed folder of <variant>/<set>/")
+    ap.add_argument("--to", action="append", default=[], metavar="VARIANT/SET=FOLDER",
+                    help="land this <variant>/<set> in FOLDER instead of --into")
+    ap.add_argument("--pair-with", help="reference folder of <set>/ (the default planner) to pair each variant with")
+    ap.add_argument("--ref-label", default="dynamic start, the default")
+    ap.add_argument("--label", default="", help="appended to each variant's label in the pairings, e.g. '(H200, s25)'")
+    ap.add_argument("--force", action="store_true", help="land even where the committed folder has records the returned lacks")
+    a = ap.parse_args(argv)
+    to = {}
+    for item in a.to:
+        key, eq, folder = item.partition("=")
+        if not eq or key.count("/") != 1 or not folder:
+            ap.error(f"--to {item!r}: expected VARIANT/SET=FOLDER")
+        to[tuple(key.split("/"))] = pathlib.Path(folder)
+    found = returned_folders(a.returned)
+    unknown = set(to) - {(v, s) for v, s, _ in found}
+    if unknown:
+        ap.error(f"--to names {', '.join('/'.join(k) for k in sorted(unknown))}, which the call did not return")
+    if a.pair_with and not pathlib.Path(a.pair_with).is_dir():
+        ap.error(f"--pair-with {a.pair_with}: not a folder")
+    # check every folder before landing any, so a refusal leaves the tree as it was
+    for v, s, src in found:
+        dst = to.get((v, s), a.into) / v / s
+        lost = [] if a.force else lost_problems(src, dst)
+        if lost:
+            _refuse(src, dst, lost)
+    landed = {}
+    for v, s, src in found:
+        dest = to.get((v, s), a.into)
+        r = land(src, dest / v / s, force=a.force)
+        landed.setdefault((dest, v), []).append(s)
+        print(f"{dest / v / s}: {r['before']} -> {r['after']} records, {r['success_paper_pct']:.1f}% (paper's criterion)")
+    if a.pair_with:
+        for (dest, v), sets in landed.items():
+            out = dest / f"paired_{slug(v)}_vs_default"
+            with contextlib.redirect_stdout(io.StringIO()):  # it prints its whole table; paired.md keeps it
+                paired_compare.main(["--a", str(dest / v), "--a-label", f"{v} {a.label}".strip(), "--b", a.pair_with,
+                                     "--b-label", a.ref_label, "--sets", ",".join(sorted(sets)), "--out", str(out)])
+            print(f"paired: {out / 'paired.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
