@@ -34,6 +34,24 @@ def records(folder: pathlib.Path) -> dict:
     return {r["digest"]: r for r in ev.read_results(folder) if r.get("error") is None and r.get("digest")}
 
 
+def common_records(folders, set_name: str, what: str) -> tuple[list[dict], list[str]]:
+    """Each folder's records of one set (FOLDER/<set_name>/) and the digests all of them scored, sorted; exits
+    naming the folder that is missing or empty, or `what` (e.g. "K = 8") when they share no problem."""
+    recs = []
+    for folder in folders:
+        path = pathlib.Path(folder) / set_name
+        if not path.is_dir():
+            raise SystemExit(f"error: {path}: no such evaluation folder (--set {set_name})")
+        r = records(path)
+        if not r:
+            raise SystemExit(f"error: {path}: no scored problems")
+        recs.append(r)
+    common = sorted(set.intersection(*(set(r) for r in recs)))
+    if not common:
+        raise SystemExit(f"error: {what}: the folders share no problem")
+    return recs, common
+
+
 def mcnemar_p(b: int, c: int) -> float:
     """Exact two-sided McNemar p-value: b, c discordant counts (binomial(b + c, 1/2))."""
     n = b + c

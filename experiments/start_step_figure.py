@@ -63,18 +63,7 @@ def readings(points: list[tuple[str, str, str]], set_name: str) -> dict:
         fixed = [s for s in steps if s not in SPECIAL]
         if len(set(fixed)) != len(fixed):
             raise SystemExit(f"error: reading {name!r}: a fixed step given twice")
-        recs = []
-        for _, folder in mine:
-            path = pathlib.Path(folder) / set_name
-            if not path.is_dir():
-                raise SystemExit(f"error: {path}: no such evaluation folder (--set {set_name})")
-            r = paired_compare.records(path)
-            if not r:
-                raise SystemExit(f"error: {path}: no scored problems")
-            recs.append(r)
-        common = sorted(set.intersection(*(set(r) for r in recs)))
-        if not common:
-            raise SystemExit(f"error: reading {name!r}: its folders share no problem")
+        recs, common = paired_compare.common_records([f for _, f in mine], set_name, f"reading {name!r}")
         by_step = dict(zip(steps, recs))
         solved = {step: {d: bool(r[d][CRITERION]) for d in common} for step, r in by_step.items()}
         folders = dict(mine)

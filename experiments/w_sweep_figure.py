@@ -47,18 +47,7 @@ def sweep(points: list[tuple[int, float, str]], refs: list[tuple[int, str, str]]
     out = {}
     for K in sorted({p[0] for p in points} | {r[0] for r in refs}):
         runs = [("point", w, f) for k, w, f in points if k == K] + [("ref", lab, f) for k, lab, f in refs if k == K]
-        recs = []
-        for _, _, folder in runs:
-            path = pathlib.Path(folder) / set_name
-            if not path.is_dir():
-                raise SystemExit(f"error: {path}: no such evaluation folder (--set {set_name})")
-            r = paired_compare.records(path)
-            if not r:
-                raise SystemExit(f"error: {path}: no scored problems")
-            recs.append(r)
-        common = sorted(set.intersection(*(set(r) for r in recs)))
-        if not common:
-            raise SystemExit(f"error: K = {K}: the folders share no problem")
+        recs, common = paired_compare.common_records([f for _, _, f in runs], set_name, f"K = {K}")
         solved = [{d: bool(r[d][CRITERION]) for d in common} for r in recs]
         refs_k = [(lab, s) for (kind, lab, _), s in zip(runs, solved) if kind == "ref"]
         entry = {"n": len(common), "points": [], "refs": []}
