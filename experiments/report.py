@@ -520,6 +520,16 @@ def figure1_section() -> list[str]:
     return out
 
 
+def start_overlap_section() -> list[str]:
+    """Success by how much the start's link boxes overlap the obstacles' boxes (experiments/start_overlap.py)."""
+    md = RES / "start_overlap" / "default_all_starts.md"
+    if not md.is_file():
+        return []
+    body = md.read_text().splitlines()[1:]
+    return [f"### Success by the start's box overlap (`{md.parent.relative_to(ROOT)}`, its PROVENANCE.md reads it)",
+            *body, ""]
+
+
 def literal_rule_section() -> list[str]:
     """M-pi-nets' literal rule (collisions at the waypoints only) from re-planned failures
     (experiments/replan_failures.py compare) and the first segment of the re-plans (experiments/first_segment.py)."""
@@ -756,7 +766,7 @@ def main() -> int:
              "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
              "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
              "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
-    lines += eval_section() + paired_section() + tables_section() + start_step_section() + w_sweep_section() + figure1_section() + failure_anatomy_section() + literal_rule_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
+    lines += eval_section() + paired_section() + tables_section() + start_step_section() + w_sweep_section() + figure1_section() + failure_anatomy_section() + start_overlap_section() + literal_rule_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
     text = "\n".join(lines).rstrip() + "\n"
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"

@@ -52,7 +52,7 @@ def test_paired_by_bin_counts_discordant_pairs():
             {"set": "both", "index": 2, "iv0_cm3": 20000.0, "solved": False},
             {"set": "both", "index": 3, "iv0_cm3": 20000.0, "solved": True}]  # not scored by the other run
     other = {("both", 0): True, ("both", 1): False, ("both", 2): True}
-    none, small, mid, big = so.paired_by_bin(rows, other)
+    none, small, _, big = so.paired_by_bin(rows, other)
     assert (none["n"], none["pct"], none["other_pct"], none["only_this"], none["only_other"]) == (1, 100.0, 100.0, 0, 0)
     assert small["n"] == 0 and small["pct"] is None
     assert (big["n"], big["pct"], big["other_pct"], big["only_this"], big["only_other"]) == (2, 50.0, 50.0, 1, 1)
