@@ -126,6 +126,14 @@ def start_clearances(problems, cap: float = 0.05) -> tuple[np.ndarray, list]:
     return np.array([d for d, _ in got]), [p for _, p in got]
 
 
+def set_arguments(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """The arguments set_paths reads: FOLDER (of <set>/ evaluation folders), --sets and --testsets (v2 by default)."""
+    ap.add_argument("folder", type=pathlib.Path)
+    ap.add_argument("--sets", default="hybrid,global,both")
+    ap.add_argument("--testsets", type=pathlib.Path, default=ROOT / "data" / "testsets" / "v2")
+    return ap
+
+
 def set_paths(ap: argparse.ArgumentParser, folder: pathlib.Path, sets: str, testsets: pathlib.Path) -> list:
     """[(set name, its evaluation folder, its test-set file)] for the comma-separated `sets`; an argparse error
     (exit 2) for a missing folder or test set."""
@@ -254,10 +262,7 @@ def draw(per_set: dict, pooled: dict, out: pathlib.Path, title: str) -> None:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("folder", type=pathlib.Path)
-    ap.add_argument("--sets", default="hybrid,global,both")
-    ap.add_argument("--testsets", type=pathlib.Path, default=ROOT / "data" / "testsets" / "v2")
+    ap = set_arguments(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
     ap.add_argument("--waypoints", type=int, default=50)
     ap.add_argument("--edge", type=int, default=3, help="segments at each end counted as start / goal")
     ap.add_argument("--cap", type=float, default=0.05, help="start clearance cap (m); 0 skips the clearance")

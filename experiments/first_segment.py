@@ -29,7 +29,10 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "experiments"))
-from failure_anatomy import set_paths  # (the sets' folders and test-set files, checked)
+from failure_anatomy import (  # (the sets' folders and test-set files, checked)
+    set_arguments,
+    set_paths,
+)
 
 GROUPS = ("first", "other", "solved")
 
@@ -81,10 +84,7 @@ def analyse(rows: list[dict]) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("folder", type=pathlib.Path)
-    ap.add_argument("--sets", default="hybrid,global,both")
-    ap.add_argument("--testsets", type=pathlib.Path, default=ROOT / "data" / "testsets" / "v2")
+    ap = set_arguments(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
     ap.add_argument("--cap", type=float, default=0.05, help="clearance cap (m); 0 skips the clearances")
     ap.add_argument("--json", type=pathlib.Path, default=None)
     ap.add_argument("--out", type=pathlib.Path, default=None, help="figure (PNG)")

@@ -33,7 +33,10 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "experiments"))
-from failure_anatomy import set_paths  # (the sets' folders and test-set files, checked)
+from failure_anatomy import (  # (the sets' folders and test-set files, checked)
+    set_arguments,
+    set_paths,
+)
 from first_segment import GROUPS, group  # the same groups
 
 CM3 = 1e6  # m^3 -> cm^3
@@ -92,10 +95,7 @@ def summarise(rows: list[dict]) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("folder", type=pathlib.Path)
-    ap.add_argument("--sets", default="hybrid,global,both")
-    ap.add_argument("--testsets", type=pathlib.Path, default=ROOT / "data" / "testsets" / "v2")
+    ap = set_arguments(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
     ap.add_argument("--first-segment", type=pathlib.Path, default=None,
                     help="first_segment.py's JSON for the same folder: joins clear1_m by (set, index)")
     ap.add_argument("--json", type=pathlib.Path, default=None)
