@@ -8,7 +8,7 @@ continued from a committed seed). For each of them this script
 2. replaces DEST/<variant>/<set> by the returned folder, without its `.run.lock`, and packs it
    (`evaluate.pack_results`);
 3. with --pair-with, writes DEST/paired_<slug>_vs_default/ (`experiments/paired_compare.py`) against the
-   reference folder for every variant landed.
+   reference folder for every variant landed, over every set its folder holds (landed now or before).
 
 DEST is --into, or for a <variant>/<set> named by --to VARIANT/SET=FOLDER that folder (e.g. the ensemble's sets
 live in two sessions' folders). Prints one line a folder: records before and after, success (paper's criterion).
@@ -61,11 +61,11 @@ def _refuse(src: pathlib.Path, dst: pathlib.Path, lost: list[str]) -> None:
 
 def land(src: pathlib.Path, dst: pathlib.Path, force: bool = False) -> dict:
     """Replace dst by src (no .run.lock, packed); refuse when dst holds a scored problem src lacks (unless force)."""
-    lost = lost_problems(src, dst)
-    if lost and not force:
-        _refuse(src, dst, lost)
     old = paired_compare.records(dst) if dst.is_dir() else {}
     new = paired_compare.records(src)
+    lost = sorted(set(old) - set(new))
+    if lost and not force:
+        _refuse(src, dst, lost)
     tmp = dst.with_name(dst.name + ".landing")
     if tmp.exists():
         shutil.rmtree(tmp)
@@ -109,14 +109,18 @@ def main(argv=None) -> int:
         lost = [] if a.force else lost_problems(src, dst)
         if lost:
             _refuse(src, dst, lost)
-    landed = {}
+    landed = []  # (dest, variant), in the order first landed
     for v, s, src in found:
         dest = to.get((v, s), a.into)
         r = land(src, dest / v / s, force=a.force)
-        landed.setdefault((dest, v), []).append(s)
+        if (dest, v) not in landed:
+            landed.append((dest, v))
         print(f"{dest / v / s}: {r['before']} -> {r['after']} records, {r['success_paper_pct']:.1f}% (paper's criterion)")
     if a.pair_with:
-        for (dest, v), sets in landed.items():
+        ref = pathlib.Path(a.pair_with)
+        for dest, v in landed:
+            # every set the variant's folder holds and the reference has, not only those this call landed
+            sets = sorted(d.name for d in (dest / v).iterdir() if (d / "run.json").is_file() and (ref / d.name).is_dir())
             out = dest / f"paired_{slug(v)}_vs_default"
             with contextlib.redirect_stdout(io.StringIO()):  # it prints its whole table; paired.md keeps it
                 paired_compare.main(["--a", str(dest / v), "--a-label", f"{v} {a.label}".strip(), "--b", a.pair_with,

@@ -74,3 +74,16 @@ def test_bad_arguments_are_named(tmp_path):
         lr.main([str(ret), "--into", str(tmp_path / "i"), "--to", f"zz/both={tmp_path}"])  # not returned
     with pytest.raises(SystemExit, match="no <variant>/<set>/run.json"):
         lr.main([str(tmp_path / "empty"), "--into", str(tmp_path / "i")])
+
+
+def test_pairing_covers_the_sets_landed_before(tmp_path):
+    ret = tmp_path / "ret"
+    _folder(ret / "v" / "global", {"g1": True})
+    into = tmp_path / "into"
+    _folder(into / "v" / "both", {"b1": False})  # landed by an earlier call
+    ref = tmp_path / "ref"
+    _folder(ref / "both", {"b1": True})
+    _folder(ref / "global", {"g1": False})
+    assert lr.main([str(ret), "--into", str(into), "--pair-with", str(ref)]) == 0
+    md = (into / "paired_v_vs_default" / "paired.md").read_text()
+    assert "## both" in md and "## global" in md
