@@ -53,8 +53,23 @@ def bin_label(i: int) -> str:
     return f"> {lo / 1000:g} L" if hi == float("inf") else f"{lo / 1000:g}-{hi / 1000:g} L"
 
 
+def aabb_bloat(scene) -> float:
+    """The scene's obstacle AABBs' summed volume over the obstacles' own (cuboids, and cylinders as pi r^2 h): how
+    much space the box costs take for obstacles (1 = axis-aligned cuboids only)."""
+    from socdiff_jax import costs as costs_lib
+
+    ob = costs_lib.obstacle_aabbs(scene)
+    m = np.asarray(ob.mask)
+    aabb = float(np.prod(np.asarray(ob.hi)[m] - np.asarray(ob.lo)[m], axis=1).sum())
+    cm, ym = np.asarray(scene.cuboid_mask, bool), np.asarray(scene.cylinder_mask, bool)
+    true = float(np.prod(np.asarray(scene.cuboid_dims)[cm], axis=1).sum()
+                 + (np.pi * np.asarray(scene.cylinder_radius)[ym] ** 2 * np.asarray(scene.cylinder_height)[ym]).sum())
+    return aabb / true if true > 0 else float("nan")
+
+
 def by_start_overlap(rows: list[dict]) -> dict:
-    """{set or "all": [{"bin", "n", "solved", "pct"} per bin of BINS_CM3]} from rows with "set", "iv0_cm3", "solved"."""
+    """{set or "all": [{"bin", "n", "solved", "pct"[, "bloat_median"]} per bin of BINS_CM3]} from rows with "set",
+    "iv0_cm3", "solved" (and "bloat", `aabb_bloat`, when every row of a bin has it)."""
     out = {}
     for name in sorted({r["set"] for r in rows}) + ["all"]:
         rs = [r for r in rows if name == "all" or r["set"] == name]
@@ -63,7 +78,10 @@ def by_start_overlap(rows: list[dict]) -> dict:
             lo = -1.0 if i == 0 else BINS_CM3[i - 1]
             b = [r for r in rs if lo < r["iv0_cm3"] <= hi]
             k = sum(r["solved"] for r in b)
-            table.append({"bin": bin_label(i), "n": len(b), "solved": k, "pct": 100.0 * k / len(b) if b else None})
+            entry = {"bin": bin_label(i), "n": len(b), "solved": k, "pct": 100.0 * k / len(b) if b else None}
+            if b and all("bloat" in r for r in b):
+                entry["bloat_median"] = float(np.median([r["bloat"] for r in b]))
+            table.append(entry)
         out[name] = table
     return out
 
@@ -197,10 +215,11 @@ def _all_starts(a, ap, iv_and_grad, command: str) -> int:
         print(f"{s}: {len(recs)} scored records")
         for r in recs:
             spec = specs[r["index"]]
-            ob = costs_lib.compact_obstacles(costs_lib.obstacle_aabbs(io.to_problem(spec).scene), multiple=16)
+            scene = io.to_problem(spec).scene
+            ob = costs_lib.compact_obstacles(costs_lib.obstacle_aabbs(scene), multiple=16)
             iv0, _ = iv_and_grad(jnp.asarray(np.asarray(spec.start, np.float32)), ob)
             rows.append({"set": s, "index": r["index"], "scene_type": r["scene_type"], "iv0_cm3": CM3 * float(iv0),
-                         "solved": bool(r.get("success_paper"))})
+                         "solved": bool(r.get("success_paper")), "bloat": aabb_bloat(scene)})
     if not rows:
         ap.error(f"{a.folder}: no scored record")
     res = by_start_overlap(rows)
@@ -226,6 +245,9 @@ def _all_starts(a, ap, iv_and_grad, command: str) -> int:
              "|---|" + "---|" * len(BINS_CM3)]
     for name, table in res.items():
         lines.append(f"| {name} | " + " | ".join(f"{b['pct']:.1f}% of {b['n']}" if b["n"] else "-" for b in table) + " |")
+    lines += ["", ("The scenes' obstacle AABBs take this many times the obstacles' own volume (median of the problems in "
+                   "each bin, all sets; rotated obstacles make the boxes larger than the obstacles): ")
+              + ", ".join(f"{b['bin']} {b['bloat_median']:.1f}x" for b in res["all"] if "bloat_median" in b) + "."]
     for label, p in paired.items():
         lines += ["", (f"Paired with {label} (`{p['folder']}`) on the problems both scored: this folder's success / "
                        f"{label}'s, the discordant pairs (solved by this folder alone / by {label} alone) and the "

@@ -57,3 +57,23 @@ def test_paired_by_bin_counts_discordant_pairs():
     assert small["n"] == 0 and small["pct"] is None
     assert (big["n"], big["pct"], big["other_pct"], big["only_this"], big["only_other"]) == (2, 50.0, 50.0, 1, 1)
     assert big["mcnemar_p"] == 1.0
+
+
+def test_bloat_of_axis_aligned_and_rotated_boxes():
+    import numpy as np
+
+    from socdiff_jax.scene.types import Scene
+
+    def scene(quat):
+        return Scene(cuboid_center=np.zeros((1, 3), np.float32), cuboid_dims=np.array([[1.0, 1.0, 1.0]], np.float32),
+                     cuboid_quat=np.array([quat], np.float32), cuboid_mask=np.array([True]),
+                     cylinder_center=np.zeros((1, 3), np.float32), cylinder_radius=np.zeros(1, np.float32),
+                     cylinder_height=np.zeros(1, np.float32), cylinder_quat=np.array([[1.0, 0, 0, 0]], np.float32),
+                     cylinder_mask=np.array([False]))
+
+    assert so.aabb_bloat(scene([1.0, 0, 0, 0])) == pytest.approx(1.0)
+    c, s = np.cos(np.pi / 8), np.sin(np.pi / 8)  # 45 degrees about z: the unit cube's AABB is sqrt(2) x sqrt(2) x 1
+    assert so.aabb_bloat(scene([c, 0, 0, s])) == pytest.approx(2.0, rel=1e-5)
+    rows = [{"set": "both", "iv0_cm3": 0.0, "solved": True, "bloat": 1.0},
+            {"set": "both", "iv0_cm3": 0.0, "solved": True, "bloat": 3.0}]
+    assert so.by_start_overlap(rows)["all"][0]["bloat_median"] == 2.0
