@@ -134,6 +134,19 @@ def set_arguments(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
     return ap
 
 
+def set_records(ap: argparse.ArgumentParser, a: argparse.Namespace, trajectories: bool):
+    """Yield (set name, record, its test-set problem) for every scored record of a.folder's sets (set_arguments'
+    namespace); with trajectories=True only records that keep their chosen trajectory. Prints each set's count."""
+    from socdiff_jax import evaluate as ev
+
+    for s, d, set_file in set_paths(ap, a.folder, a.sets, a.testsets):
+        recs = [r for r in ev.read_results(d) if not r.get("error") and (not trajectories or r.get("trajectory") is not None)]
+        specs = {p.extra["testset_row"]: p for p in ev.load_testset(set_file)}
+        print(f"{s}: {len(recs)} {'records with a trajectory' if trajectories else 'scored records'}")
+        for r in recs:
+            yield s, r, specs[r["index"]]
+
+
 def set_paths(ap: argparse.ArgumentParser, folder: pathlib.Path, sets: str, testsets: pathlib.Path) -> list:
     """[(set name, its evaluation folder, its test-set file)] for the comma-separated `sets`; an argparse error
     (exit 2) for a missing folder or test set."""

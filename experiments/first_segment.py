@@ -29,9 +29,9 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "experiments"))
-from failure_anatomy import (  # (the sets' folders and test-set files, checked)
+from failure_anatomy import (  # (the sets' records and problems, checked)
     set_arguments,
-    set_paths,
+    set_records,
 )
 
 GROUPS = ("first", "other", "solved")
@@ -94,7 +94,6 @@ def main(argv=None) -> int:
     import jax
     import jax.numpy as jnp
 
-    from socdiff_jax import evaluate as ev
     from socdiff_jax.check import MeshChecker
     from socdiff_jax.provenance import provenance
     from socdiff_jax.robot.kinematics import frame_pose, load_robot
@@ -103,27 +102,22 @@ def main(argv=None) -> int:
     robot = load_robot()
     ee = jax.jit(lambda q: frame_pose(robot, q)[:3, 3])
     rows = []
-    for s, d, set_file in set_paths(ap, a.folder, a.sets, a.testsets):
-        recs = [r for r in ev.read_results(d) if r.get("trajectory") is not None and not r.get("error")]
-        specs = {p.extra["testset_row"]: p for p in ev.load_testset(set_file)}
-        print(f"{s}: {len(recs)} records with a trajectory")
-        for r in recs:
-            spec = specs[r["index"]]
-            traj = np.asarray(r["trajectory"], np.float64)
-            row = {"set": s, "index": r["index"], "scene_type": r["scene_type"], "group": group(r),
-                   **segment_stats(traj),
-                   "start_pinned_rad": float(np.abs(traj[0] - np.asarray(spec.start, np.float64)).max()),
-                   "ee0_m": float(np.linalg.norm(np.asarray(ee(jnp.asarray(traj[1], jnp.float32)))
-                                                 - np.asarray(ee(jnp.asarray(traj[0], jnp.float32)))))}
-            fc = r.get("first_collision")
-            if row["group"] == "first":
-                row["at"] = float(fc["position"])
-                row["pair"] = fc.get("pair")
-            if a.cap:
-                mc = MeshChecker(io.to_problem(spec).scene)
-                row["clear0_m"], _ = mc.env_clearance(traj[0], a.cap)
-                row["clear1_m"], _ = mc.env_clearance(traj[1], a.cap)
-            rows.append(row)
+    for s, r, spec in set_records(ap, a, trajectories=True):
+        traj = np.asarray(r["trajectory"], np.float64)
+        row = {"set": s, "index": r["index"], "scene_type": r["scene_type"], "group": group(r),
+               **segment_stats(traj),
+               "start_pinned_rad": float(np.abs(traj[0] - np.asarray(spec.start, np.float64)).max()),
+               "ee0_m": float(np.linalg.norm(np.asarray(ee(jnp.asarray(traj[1], jnp.float32)))
+                                             - np.asarray(ee(jnp.asarray(traj[0], jnp.float32)))))}
+        fc = r.get("first_collision")
+        if row["group"] == "first":
+            row["at"] = float(fc["position"])
+            row["pair"] = fc.get("pair")
+        if a.cap:
+            mc = MeshChecker(io.to_problem(spec).scene)
+            row["clear0_m"], _ = mc.env_clearance(traj[0], a.cap)
+            row["clear1_m"], _ = mc.env_clearance(traj[1], a.cap)
+        rows.append(row)
     if not rows:
         ap.error(f"{a.folder}: no record keeps a trajectory (plan with save_trajectories=True)")
     res = analyse(rows)

@@ -33,9 +33,9 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "experiments"))
-from failure_anatomy import (  # (the sets' folders and test-set files, checked)
+from failure_anatomy import (  # (the sets' records and problems, checked)
     set_arguments,
-    set_paths,
+    set_records,
 )
 from first_segment import GROUPS, group  # the same groups
 
@@ -131,7 +131,6 @@ def main(argv=None) -> int:
     import jax.numpy as jnp
 
     from socdiff_jax import costs as costs_lib
-    from socdiff_jax import evaluate as ev
     from socdiff_jax.planner import config_intersection_volume
     from socdiff_jax.provenance import provenance
     from socdiff_jax.robot import geometry
@@ -145,21 +144,17 @@ def main(argv=None) -> int:
         command = shlex.join(["python", "experiments/start_overlap.py", *(sys.argv[1:] if argv is None else argv)])
         return _all_starts(a, ap, iv_and_grad, command)
     rows = []
-    for s, d, set_file in set_paths(ap, a.folder, a.sets, a.testsets):
-        recs = [r for r in ev.read_results(d) if r.get("trajectory") is not None and not r.get("error")]
-        specs = {p.extra["testset_row"]: p for p in ev.load_testset(set_file)}
-        print(f"{s}: {len(recs)} records with a trajectory")
-        for r in recs:
-            ob = costs_lib.compact_obstacles(costs_lib.obstacle_aabbs(io.to_problem(specs[r["index"]]).scene), multiple=16)
-            traj = jnp.asarray(np.asarray(r["trajectory"], np.float32))
-            iv0, _ = iv_and_grad(traj[0], ob)
-            iv1, g1 = iv_and_grad(traj[1], ob)
-            row = {"set": s, "index": r["index"], "scene_type": r["scene_type"], "group": group(r),
-                   "iv0_cm3": CM3 * float(iv0), "iv1_cm3": CM3 * float(iv1), "grad1": float(jnp.linalg.norm(g1)),
-                   "worse1": bool(float(iv1) > float(iv0))}
-            if (s, r["index"]) in clear:
-                row["clear1_m"] = clear[(s, r["index"])]
-            rows.append(row)
+    for s, r, spec in set_records(ap, a, trajectories=True):
+        ob = costs_lib.compact_obstacles(costs_lib.obstacle_aabbs(io.to_problem(spec).scene), multiple=16)
+        traj = jnp.asarray(np.asarray(r["trajectory"], np.float32))
+        iv0, _ = iv_and_grad(traj[0], ob)
+        iv1, g1 = iv_and_grad(traj[1], ob)
+        row = {"set": s, "index": r["index"], "scene_type": r["scene_type"], "group": group(r),
+               "iv0_cm3": CM3 * float(iv0), "iv1_cm3": CM3 * float(iv1), "grad1": float(jnp.linalg.norm(g1)),
+               "worse1": bool(float(iv1) > float(iv0))}
+        if (s, r["index"]) in clear:
+            row["clear1_m"] = clear[(s, r["index"])]
+        rows.append(row)
     if not rows:
         ap.error(f"{a.folder}: no record keeps a trajectory (plan with save_trajectories=True)")
     res = summarise(rows)
@@ -209,17 +204,12 @@ def _all_starts(a, ap, iv_and_grad, command: str) -> int:
     from socdiff_jax.scene import io
 
     rows = []
-    for s, d, set_file in set_paths(ap, a.folder, a.sets, a.testsets):
-        recs = [r for r in ev.read_results(d) if not r.get("error")]
-        specs = {p.extra["testset_row"]: p for p in ev.load_testset(set_file)}
-        print(f"{s}: {len(recs)} scored records")
-        for r in recs:
-            spec = specs[r["index"]]
-            scene = io.to_problem(spec).scene
-            ob = costs_lib.compact_obstacles(costs_lib.obstacle_aabbs(scene), multiple=16)
-            iv0, _ = iv_and_grad(jnp.asarray(np.asarray(spec.start, np.float32)), ob)
-            rows.append({"set": s, "index": r["index"], "scene_type": r["scene_type"], "iv0_cm3": CM3 * float(iv0),
-                         "solved": bool(r.get("success_paper")), "bloat": aabb_bloat(scene)})
+    for s, r, spec in set_records(ap, a, trajectories=False):
+        scene = io.to_problem(spec).scene
+        ob = costs_lib.compact_obstacles(costs_lib.obstacle_aabbs(scene), multiple=16)
+        iv0, _ = iv_and_grad(jnp.asarray(np.asarray(spec.start, np.float32)), ob)
+        rows.append({"set": s, "index": r["index"], "scene_type": r["scene_type"], "iv0_cm3": CM3 * float(iv0),
+                     "solved": bool(r.get("success_paper")), "bloat": aabb_bloat(scene)})
     if not rows:
         ap.error(f"{a.folder}: no scored record")
     res = by_start_overlap(rows)
