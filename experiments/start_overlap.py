@@ -33,9 +33,10 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "experiments"))
-from failure_anatomy import (  # (the sets' records and problems, checked)
+from failure_anatomy import (  # (the sets' records and problems, checked; the start's overlap)
     set_arguments,
     set_records,
+    start_overlaps,
 )
 from first_segment import GROUPS, group  # the same groups
 
@@ -137,12 +138,12 @@ def main(argv=None) -> int:
     from socdiff_jax.robot.kinematics import load_robot
     from socdiff_jax.scene import io
 
+    if a.all_starts:
+        command = shlex.join(["python", "experiments/start_overlap.py", *(sys.argv[1:] if argv is None else argv)])
+        return _all_starts(a, ap, command)
     robot = load_robot()
     boxes = geometry.link_boxes(robot)
     iv_and_grad = jax.jit(jax.value_and_grad(lambda q, ob: config_intersection_volume(robot, boxes, q, ob)))
-    if a.all_starts:
-        command = shlex.join(["python", "experiments/start_overlap.py", *(sys.argv[1:] if argv is None else argv)])
-        return _all_starts(a, ap, iv_and_grad, command)
     rows = []
     for s, r, spec in set_records(ap, a, trajectories=True):
         ob = costs_lib.compact_obstacles(costs_lib.obstacle_aabbs(io.to_problem(spec).scene), multiple=16)
@@ -194,22 +195,18 @@ def paired_by_bin(rows: list[dict], other: dict) -> list[dict]:
     return out
 
 
-def _all_starts(a, ap, iv_and_grad, command: str) -> int:
-    """--all-starts: the start's overlap for every scored record of a.folder, success tabulated by it."""
-    import jax.numpy as jnp
-
-    from socdiff_jax import costs as costs_lib
+def _all_starts(a, ap, command: str) -> int:
+    """--all-starts: the start's overlap (failure_anatomy.start_overlaps, the measure its anatomy bins in terciles)
+    for every scored record of a.folder, success tabulated by it in litres and paired with --against."""
     from socdiff_jax import evaluate as ev
     from socdiff_jax.provenance import provenance
     from socdiff_jax.scene import io
 
-    rows = []
-    for s, r, spec in set_records(ap, a, trajectories=False):
-        scene = io.to_problem(spec).scene
-        ob = costs_lib.compact_obstacles(costs_lib.obstacle_aabbs(scene), multiple=16)
-        iv0, _ = iv_and_grad(jnp.asarray(np.asarray(spec.start, np.float32)), ob)
-        rows.append({"set": s, "index": r["index"], "scene_type": r["scene_type"], "iv0_cm3": CM3 * float(iv0),
-                     "solved": bool(r.get("success_paper")), "bloat": aabb_bloat(scene)})
+    got = list(set_records(ap, a, trajectories=False))
+    ivs = start_overlaps([spec for _, _, spec in got])
+    rows = [{"set": s, "index": r["index"], "scene_type": r["scene_type"], "iv0_cm3": CM3 * float(iv0),
+             "solved": bool(r.get("success_paper")), "bloat": aabb_bloat(io.to_problem(spec).scene)}
+            for (s, r, spec), iv0 in zip(got, ivs)]
     if not rows:
         ap.error(f"{a.folder}: no scored record")
     res = by_start_overlap(rows)
