@@ -22,6 +22,12 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+sys.path.insert(0, str(ROOT / "experiments"))
+from failure_anatomy import (  # (the sets' folders and test-set files, checked)
+    set_arguments,
+    set_paths,
+)
+
 from socdiff_jax import evaluate as ev
 from socdiff_jax.costs import bucket_size
 from socdiff_jax.provenance import provenance
@@ -60,23 +66,14 @@ def summarise(groups: dict[int, list[float]]) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("folder", type=pathlib.Path)
-    ap.add_argument("--sets", default="hybrid,global,both")
-    ap.add_argument("--testsets", type=pathlib.Path, default=ROOT / "data" / "testsets" / "v2")
+    ap = set_arguments(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
     ap.add_argument("--multiple", type=int, default=16)
     ap.add_argument("--json", type=pathlib.Path, default=None)
     a = ap.parse_args(argv)
     if a.multiple <= 0:
         ap.error("--multiple must be positive")
     per_set, pooled = {}, {}
-    for s in [x for x in a.sets.split(",") if x]:
-        d = a.folder / s
-        if not d.is_dir():
-            ap.error(f"{d}: not a folder")
-        set_file = a.testsets / f"{s}.h5"
-        if not set_file.is_file():
-            ap.error(f"{set_file}: no such test set")
+    for s, d, set_file in set_paths(ap, a.folder, a.sets, a.testsets):
         g = group(ev.read_results(d), buckets_of(set_file, a.multiple))
         per_set[s] = summarise(g)
         for b, v in g.items():
