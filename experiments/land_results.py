@@ -48,24 +48,13 @@ def returned_folders(returned: pathlib.Path) -> list[tuple[str, str, pathlib.Pat
     return out
 
 
-def lost_problems(src: pathlib.Path, dst: pathlib.Path) -> list[str]:
-    """Digests of the problems dst has scored and src has not (landing src on dst would lose them)."""
-    old = paired_compare.records(dst) if dst.is_dir() else {}
-    return sorted(set(old) - set(paired_compare.records(src)))
-
-
 def _refuse(src: pathlib.Path, dst: pathlib.Path, lost: list[str]) -> None:
     raise SystemExit(f"error: {dst}: {len(lost)} scored problems are not in {src} (the call did not continue this "
                      "folder); nothing landed. --force replaces it anyway.")
 
 
-def land(src: pathlib.Path, dst: pathlib.Path, force: bool = False) -> dict:
-    """Replace dst by src (no .run.lock, packed); refuse when dst holds a scored problem src lacks (unless force)."""
-    old = paired_compare.records(dst) if dst.is_dir() else {}
-    new = paired_compare.records(src)
-    lost = sorted(set(old) - set(new))
-    if lost and not force:
-        _refuse(src, dst, lost)
+def replace(src: pathlib.Path, dst: pathlib.Path) -> None:
+    """Replace dst by a copy of src without its .run.lock, packed; dst is removed only once its successor is whole."""
     tmp = dst.with_name(dst.name + ".landing")
     if tmp.exists():
         shutil.rmtree(tmp)
@@ -74,10 +63,7 @@ def land(src: pathlib.Path, dst: pathlib.Path, force: bool = False) -> dict:
     ev.pack_results(tmp)
     if dst.exists():
         shutil.rmtree(dst)
-    tmp.rename(dst)  # the committed folder is replaced only once its successor is complete
-    solved = sum(bool(r.get("success_paper")) for r in new.values())
-    return {"before": len(old), "after": len(new), "lost": len(lost),
-            "success_paper_pct": 100.0 * solved / len(new) if new else float("nan")}
+    tmp.rename(dst)
 
 
 def main(argv=None) -> int:
@@ -103,19 +89,24 @@ def main(argv=None) -> int:
         ap.error(f"--to names {', '.join('/'.join(k) for k in sorted(unknown))}, which the call did not return")
     if a.pair_with and not pathlib.Path(a.pair_with).is_dir():
         ap.error(f"--pair-with {a.pair_with}: not a folder")
-    # check every folder before landing any, so a refusal leaves the tree as it was
-    for v, s, src in found:
-        dst = to.get((v, s), a.into) / v / s
-        lost = [] if a.force else lost_problems(src, dst)
-        if lost:
-            _refuse(src, dst, lost)
-    landed = []  # (dest, variant), in the order first landed
+    # every folder's records read once and checked before any lands, so a refusal leaves the tree as it was
+    plan = []
     for v, s, src in found:
         dest = to.get((v, s), a.into)
-        r = land(src, dest / v / s, force=a.force)
+        dst = dest / v / s
+        old = paired_compare.records(dst) if dst.is_dir() else {}
+        new = paired_compare.records(src)
+        lost = sorted(set(old) - set(new))
+        if lost and not a.force:
+            _refuse(src, dst, lost)
+        plan.append((dest, v, src, dst, len(old), new))
+    landed = []  # (dest, variant), in the order first landed
+    for dest, v, src, dst, before, new in plan:
+        replace(src, dst)
         if (dest, v) not in landed:
             landed.append((dest, v))
-        print(f"{dest / v / s}: {r['before']} -> {r['after']} records, {r['success_paper_pct']:.1f}% (paper's criterion)")
+        pct = 100.0 * sum(bool(r.get("success_paper")) for r in new.values()) / len(new) if new else float("nan")
+        print(f"{dst}: {before} -> {len(new)} records, {pct:.1f}% (paper's criterion)")
     if a.pair_with:
         ref = pathlib.Path(a.pair_with)
         for dest, v in landed:
