@@ -433,16 +433,29 @@ def cpu_tables_section() -> list[str]:
     return [intro, "", head, rows[0], *ran, ""]
 
 
+def _figure_section(d: pathlib.Path, stem: str, title: str, alt: str) -> list[str]:
+    """A figure script's output folder d (stem.json, stem.md, stem.png) as a section: `title` (formatted with the
+    JSON's set and commit), the figure, then the script's own tables with their headings one level down."""
+    if not ((d / f"{stem}.md").is_file() and (d / f"{stem}.png").is_file()):
+        return []
+    r = _load(d / f"{stem}.json")
+    body = ["#" + line if line.startswith("## ") else line for line in (d / f"{stem}.md").read_text().splitlines()[1:]]
+    return [title.format(set=r["set"], commit=r.get("commit", "unknown")), "",
+            f"![{alt}]({(d / f'{stem}.png').relative_to(ROOT)})", *body, ""]
+
+
 def w_sweep_section() -> list[str]:
     """Success against the guidance scale w (experiments/w_sweep_figure.py), with its tables."""
-    d = RES / "w_sweep"
-    if not ((d / "w_sweep.md").is_file() and (d / "w_sweep.png").is_file()):
-        return []
-    r = _load(d / "w_sweep.json")
-    body = ["#" + line if line.startswith("## ") else line for line in (d / "w_sweep.md").read_text().splitlines()[1:]]
-    title = (f"### Success against the guidance scale w ({r['set']}; `experiments/w_sweep_figure.py`, commit "
-             f"{r.get('commit', 'unknown')})")
-    return [title, "", f"![w sweep]({(d / 'w_sweep.png').relative_to(ROOT)})", *body, ""]
+    return _figure_section(RES / "w_sweep", "w_sweep", "### Success against the guidance scale w ({set}; "
+                           "`experiments/w_sweep_figure.py`, commit {commit})", "w sweep")
+
+
+def start_step_section() -> list[str]:
+    """Table 2 as a figure: success against the guidance start step (experiments/start_step_figure.py), with its
+    tables (each reading's paired rows, the paper's numbers apart)."""
+    return _figure_section(RES / "start_step", "start_step", "### Table 2 as a figure: success against the guidance "
+                           "start step ({set}; `experiments/results/start_step/COMMAND.sh`, commit {commit})",
+                           "start step")
 
 
 def _table_under(path: pathlib.Path, heading: str) -> tuple[str, list[str]] | None:
@@ -458,35 +471,6 @@ def _table_under(path: pathlib.Path, heading: str) -> tuple[str, list[str]] | No
         elif rows:
             break
     return lines[i], rows + [""]
-
-
-def start_step_section() -> list[str]:
-    """Table 2 as a figure: success against the guidance start step (experiments/start_step_figure.py)."""
-    d = RES / "start_step"
-    if not ((d / "start_step.json").is_file() and (d / "start_step.png").is_file()):
-        return []
-    r = _load(d / "start_step.json")
-    rows = []
-    for name, e in r["readings"].items():
-        dyn = e["dynamic"]
-        for p in e["points"]:
-            vs = p.get("vs_dynamic")
-            rows.append(f"| {name} | fixed {p['step']} | {e['n']} | {p['pct']:.1f} ({p['ci95'][0]:.1f}-{p['ci95'][1]:.1f}) | "
-                        + (f"{vs['only_fixed']} / {vs['only_dynamic']} (p {vs['mcnemar_p']:.2g})" if vs else "-") + " |")
-        if dyn is not None:
-            where = f" (median step {dyn['start_step_median']:g})" if dyn["start_step_median"] is not None else ""
-            rows.append(f"| {name} | dynamic{where} | {e['n']} | {dyn['pct']:.1f} ({dyn['ci95'][0]:.1f}-{dyn['ci95'][1]:.1f}) | - |")
-        if e["unguided"] is not None:
-            u = e["unguided"]
-            rows.append(f"| {name} | unguided | {e['n']} | {u['pct']:.1f} ({u['ci95'][0]:.1f}-{u['ci95'][1]:.1f}) | - |")
-    paper = ", ".join(f"{k} {v:.2f}" for k, v in r["paper_table2_both"].items())
-    return [f"### Table 2 as a figure: success against the guidance start step ({r['set']}; commit {r['commit']})", "",
-            f"Drawn by `{r['command'].split(' --point')[0]} ...` (`{(d / 'COMMAND.sh').relative_to(ROOT)}`); each "
-            "reading's rows are on the problems all its folders scored. 'a / b': solved by the fixed start alone / by "
-            "the dynamic start alone, exact McNemar p. The paper's Table 2 (its numbers, not ours, M-pi-nets' Both): "
-            f"{paper}.", "",
-            "| reading | start | n | success % (95% CI) | vs dynamic |", "|---|---|---|---|---|", *rows, "",
-            f"![start step]({(d / 'start_step.png').relative_to(ROOT)})", ""]
 
 
 def figure1_section() -> list[str]:
