@@ -95,28 +95,74 @@ def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynam
     return out
 
 
-def throughput(model_dir, problems, k: int, P: int, bucket: int, order_bucket: int = 0, kernel: str = "xla") -> dict:
-    """evaluate()'s pipelined batch loop over the problems twice: the second pass is all warm."""
+def throughput(model_dir, problems, k: int, P: int, bucket: int, order_bucket: int = 0, kernel: str = "xla",
+               kernel_slice: int = 0, batch_chain: str = "auto", cold_pass: bool = True) -> dict:
+    """evaluate()'s pipelined batch loop over the problems twice: the second pass is all warm.
+
+    cold_pass False: instead of a whole first pass, one chunk of each bucket present is planned first (the
+    compiles), then one timed pass. Each problem's outcome (success, start step, chosen candidate) is kept,
+    so that runs of other P or batch chains can be compared problem by problem."""
     import tempfile
 
     cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=k), obstacle_bucket=bucket,
-                                    costs=costs_lib.CostConfig(kernel=kernel))
+                                    costs=costs_lib.CostConfig(kernel=kernel, kernel_slice=kernel_slice),
+                                    batch_chain=batch_chain)
     p = planner_lib.Planner(model_dir=model_dir, cfg=cfg)
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
-        ev.evaluate(problems, p, jax.random.PRNGKey(0), pathlib.Path(d) / "cold", chunk=P, progress=False,
-                    order_bucket=order_bucket)
+        if cold_pass:
+            ev.evaluate(problems, p, jax.random.PRNGKey(0), pathlib.Path(d) / "cold", chunk=P, progress=False,
+                        order_bucket=order_bucket)
+        else:  # one chunk per bucket compiles what the pass needs
+            order = ev.evaluation_order(problems, order_bucket)
+            firsts = {}
+            for i in order:
+                firsts.setdefault(costs_lib.bucket_size(problems[i].num_cuboids + problems[i].num_cylinders,
+                                                        bucket or 1), []).append(problems[i])
+            for group in firsts.values():
+                warm_batch = (group * P)[:P]
+                if P == 1:
+                    p.plan(warm_batch[0], jax.random.PRNGKey(1))
+                else:
+                    p.plan_batch(warm_batch, jax.random.PRNGKey(1))
         cold = time.perf_counter() - t0
         compiles = p.trace_count
         t0 = time.perf_counter()
         s = ev.evaluate(problems, p, jax.random.PRNGKey(0), pathlib.Path(d) / "warm", chunk=P, progress=False,
                         order_bucket=order_bucket)
         warm = time.perf_counter() - t0
+        records = ev.read_results(pathlib.Path(d) / "warm")
     assert p.trace_count == compiles, "the warm pass recompiled"
     o = s["overall"]
-    return {"P": P, "bucket": bucket, "order_bucket": order_bucket, "k": k, "problems": len(problems), "cold_pass_s": cold, "warm_pass_s": warm,
+    return {"P": P, "bucket": bucket, "order_bucket": order_bucket, "k": k, "kernel": kernel,
+            "kernel_slice": kernel_slice, "batch_chain": batch_chain, "lockstep": cfg.lockstep_batch() and P > 1,
+            "problems": len(problems), "cold_pass": cold_pass, "cold_pass_s": cold, "warm_pass_s": warm,
             "problems_per_s": len(problems) / warm, "compiles": compiles,
-            "success_paper_pct": o.get("success_paper_pct"), "peak_bytes": _peak_bytes()}
+            "success_paper_pct": o.get("success_paper_pct"), "peak_bytes": _peak_bytes(),
+            "outcomes": [{"index": r["index"], "success": r.get("success_paper"), "start_step": r.get("start_step"),
+                          "chosen": r.get("candidate_index")} for r in records]}
+
+
+def agreement(rows: list[dict]) -> list[dict]:
+    """Each throughput row's outcomes against the first row of the same P, problem by problem: how many share the
+    start step, the verdict and the chosen candidate. Rows of one P draw the same keys (evaluate folds the chunk
+    into the key and plan_batch splits it P ways), so they compute the same chains by another loop, and only
+    rounding may move them; rows of different P draw other samples and are compared by their success alone."""
+    out = []
+    for r in rows:
+        first = next(q for q in rows if q["P"] == r["P"])
+        ref = {o["index"]: o for o in first["outcomes"]}
+        both = [(ref[o["index"]], o) for o in r["outcomes"] if o["index"] in ref]
+        out.append({"P": r["P"], "batch_chain": r["batch_chain"], "against": first["batch_chain"],
+                    "problems": len(both),
+                    "same_start_step": sum(a["start_step"] == b["start_step"] for a, b in both),
+                    "start_step_max_abs_diff": max((abs((a["start_step"] or 0) - (b["start_step"] or 0))
+                                                    for a, b in both), default=None),
+                    "same_verdict": sum(a["success"] == b["success"] for a, b in both),
+                    "same_chosen": sum(a["chosen"] == b["chosen"] for a, b in both),
+                    "successes": sum(bool(b["success"]) for _, b in both),
+                    "successes_ref": sum(bool(a["success"]) for a, _ in both)})
+    return out
 
 
 def flops(model_dir, k: int, bucket_sizes, start_step: float | None) -> dict:
@@ -181,6 +227,13 @@ def main(argv=None) -> int:
                     help="latency: GuidanceConfig.steps_per_iteration values, each a variant (e.g. 1,4)")
     ap.add_argument("--time-table", default="1", help="latency: PlannerConfig.time_table values, e.g. 1,0")
     ap.add_argument("--order-bucket", type=int, default=8, help="throughput: sort problems by bucket (0 = off)")
+    ap.add_argument("--kernel-slice", type=int, default=0, help="CostConfig.kernel_slice (16: the default's)")
+    ap.add_argument("--batch-chain", default="auto", choices=planner_lib.BATCH_CHAINS,
+                    help="throughput: PlannerConfig.batch_chain unless a --P item names one (8:lockstep)")
+    ap.add_argument("--warmup-only", action="store_true",
+                    help="throughput: compile with one chunk per bucket instead of a whole cold pass")
+    ap.add_argument("--only-bucket", type=int, default=0,
+                    help="throughput: only problems whose obstacles fill this bucket (e.g. 16), spread over the set")
     a = ap.parse_args(argv)
     sections = a.sections.split(",")
     res = dict(provenance(), tag=a.tag, kernel=a.kernel, xla_flags=os.environ.get("XLA_FLAGS", ""), set=a.set, k=a.k,
@@ -217,13 +270,23 @@ def main(argv=None) -> int:
     if "throughput" in sections:
         res["throughput"] = []
         tp_problems = ev.load_problems(a.set, a.n_throughput, select="spread")
+        if a.only_bucket:
+            tp_problems = [q for q in ev.load_problems(a.set, None, select="first")
+                           if costs_lib.bucket_size(q.num_cuboids + q.num_cylinders, a.only_bucket) == a.only_bucket]
+            step = max(1, len(tp_problems) // a.n_throughput)
+            tp_problems = tp_problems[::step][: a.n_throughput]
         b = int(a.buckets.split(",")[-1]) or 8
-        for P in [int(x) for x in a.P.split(",")]:
-            r = throughput(a.model, tp_problems, a.k, P, b, a.order_bucket, kernel=a.kernel)
+        for item in a.P.split(","):  # "8" or "8:lockstep" (PlannerConfig.batch_chain, default --batch-chain)
+            P, _, chain = item.partition(":")
+            r = throughput(a.model, tp_problems, a.k, int(P), b, a.order_bucket, kernel=a.kernel,
+                           kernel_slice=a.kernel_slice, batch_chain=chain or a.batch_chain, cold_pass=not a.warmup_only)
             res["throughput"].append(r)
-            print(json.dumps({"section": "throughput", **{k: r[k] for k in ("P", "bucket", "problems_per_s",
+            res["throughput_agreement"] = agreement(res["throughput"])
+            print(json.dumps({"section": "throughput", **{k: r[k] for k in ("P", "batch_chain", "lockstep", "bucket",
+                                                                                 "problems_per_s", "cold_pass_s",
                                                                                  "warm_pass_s", "compiles",
-                                                                                 "success_paper_pct")}}), flush=True)
+                                                                                 "success_paper_pct")},
+                              "agreement": res["throughput_agreement"][-1]}), flush=True)
             save()
     if "flops" in sections:
         res["flops"] = flops(a.model, a.k, (80, 8, 16, 24, 40), start_step)

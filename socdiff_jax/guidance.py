@@ -594,6 +594,7 @@ def sample_chain_soft(
     unnormalize: Callable[[jax.Array], jax.Array] | None = None,
     remat: bool = True,
     value_and_grad_fn: Callable | None = None,
+    guide_cost_total: bool = False,
 ) -> ChainResult:
     """Differentiable Algorithm 1: one lax.scan over all T steps with a guidance mask.
 
@@ -602,19 +603,27 @@ def sample_chain_soft(
     soft_tau_rel * epsilon (the threshold test relaxed), times the hard step guards; lam
     reaches the output through U_t. With hard=True, p_t is the 0/1 test (then only w gets a
     gradient) and the chain equals `sample_chain` with the same key. Fixed starts and "off"
-    use their exact 0/1 masks. The gradient g is computed at every step (the price of a scan).
-    `start_step` is the expected start step sum_t t (m_t - m_{t+1}).
+    use their exact 0/1 masks. The gradient g is computed at every step (the price of a scan),
+    except with start="off", where no step is guided. `start_step` is the expected start step
+    sum_t t (m_t - m_{t+1}); with hard=True it is the int32 start step, as `sample_chain` reports it.
+
+    With hard=True and remat=False this is also the lockstep chain of a batch (`sample_chain_lockstep`):
+    under vmap over problems every member takes the same T steps, where `sample_chain`'s two while
+    loops run until the slowest member of each is done. guide_cost_total: as in `sample_chain`.
     """
     D = start.shape[-1]
     T = int(jnp.shape(schedule.betas)[0])
-    chain = _Chain(eps_fn, cost_fn, schedule, cfg, guide_cost_fn, unnormalize, T, value_and_grad_fn)
+    chain = _Chain(eps_fn, cost_fn, schedule, cfg, guide_cost_fn, unnormalize, T, value_and_grad_fn, guide_cost_total)
     key_init, key_noise = jax.random.split(key)
     x_T = _initial_x(key_init, cfg.K, H, D, start, goal, start.dtype)
 
     def step(carry, t):
         x, u_ema_prev, m_prev = carry
         eps = chain.eps(x, t)
-        g, J = chain.guidance(x, eps, t)
+        if cfg.start == "off":  # never guided: the detector's costs only
+            g, J = jnp.zeros_like(x), chain.costs(chain.x0(x, eps, t), t)
+        else:
+            g, J = chain.guidance(x, eps, t)
         u, u_ema, delta = chain.detect(J, u_ema_prev, t, cfg.lam, cfg.gamma)
         if cfg.start == "dynamic" and not hard:
             # smooth |.| so the relaxed test has a gradient at delta = 0
@@ -629,7 +638,9 @@ def sample_chain_soft(
         else:
             p = chain.fire_rule(t, delta, u_ema).astype(x.dtype)
         m = 1.0 - (1.0 - m_prev) * (1.0 - p)
-        x_g = x - cfg.w * m * g
+        # where, not a product alone: an unguided step keeps x as it is even where g is not finite
+        # (at large t the costs of x0_hat may overflow)
+        x_g = jnp.where(m > 0, x - cfg.w * m * g, x)
         if cfg.recompute_eps:
             eps = chain.eps(x_g, t)
         x_next = chain.reverse(x_g, eps, t, key_noise, start, goal)
@@ -646,14 +657,32 @@ def sample_chain_soft(
     cost = jax.vmap(lambda q: cost_fn(q, jnp.asarray(0, jnp.int32)))(traj)
     m_next = jnp.concatenate([m[1:], jnp.zeros((1,), m.dtype)])  # m_{t+1}
     steps = jnp.arange(1, T + 1, dtype=m.dtype)
+    start_step = jnp.sum(steps * (m - m_next))
+    if hard:  # m is 0 / 1 and falls from 1 to 0 once: the sum is the start step exactly
+        start_step = jnp.round(start_step).astype(jnp.int32)
     return ChainResult(
         trajectories=traj,
         cost=cost,
-        start_step=jnp.sum(steps * (m - m_next)),
+        start_step=start_step,
         u_curve=u,
         u_ema_curve=u_ema,
         guide_mask=m,
     )
+
+
+def sample_chain_lockstep(eps_fn: EpsFn, cost_fn: CostFn, schedule, start: jax.Array, goal: jax.Array,
+                          key: jax.Array, cfg: GuidanceConfig, *, H: int, **kwargs) -> ChainResult:
+    """Algorithm 1 for one problem as one lax.scan of T steps: `sample_chain`'s chain (same key, same
+    start step; test), for a batch of problems under vmap.
+
+    `sample_chain`'s two while loops, vmapped over P problems whose detectors fire at different steps,
+    run max(T - s_p) detector steps and then max(s_p) guided ones, every member computing each step
+    (up to about 330 steps of a 256-step chain on v2 scenes). Here every member takes T steps, each
+    with the guidance gradient (masked until its own start), so a batch costs T steps. `sample_chain_soft`
+    with hard=True and no remat; keyword arguments as `sample_chain` (guide_cost_fn, unnormalize,
+    value_and_grad_fn, guide_cost_total).
+    """
+    return sample_chain_soft(eps_fn, cost_fn, schedule, start, goal, key, cfg, H=H, hard=True, remat=False, **kwargs)
 
 
 def ema_warmup_steps(gamma: float, u_level_rel: float, epsilon_rel: float) -> int:

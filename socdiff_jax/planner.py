@@ -18,6 +18,7 @@ Determinism: the key is split into (ik, chain) keys by name; same key, same plan
 from __future__ import annotations
 
 import dataclasses
+import functools
 import pathlib
 import time
 
@@ -56,6 +57,13 @@ class PlannerConfig:
       time_table: compute the U-Net's time projections for all T steps once, before the chain's
         loops (`model.time_projections`), and index one row per step, so the loop body runs no
         time-path kernels (the same values: bit-identical to the in-network path on the CPU, test).
+      batch_chain: the chain plan_batch vmaps over its P problems. "while": `guidance.sample_chain`
+        (plan()'s own two while loops; members whose detectors fire at different steps make the batch
+        run max(T - s_p) + max(s_p) steps). "lockstep": `guidance.sample_chain_lockstep`, one scan of
+        T steps, each with the guidance gradient. "auto" (default): lockstep for a dynamic start,
+        whose start steps differ per problem, while for fixed starts and "off" (every member starts at
+        the same step, so the while loops already move together and skip the gradient before it).
+        The same chain either way (same start step; trajectories to float rounding).
     """
 
     guidance: guidance.GuidanceConfig = dataclasses.field(default_factory=guidance.GuidanceConfig)
@@ -69,6 +77,21 @@ class PlannerConfig:
     shard_problems: bool = True
     obstacle_bucket: int = 8
     time_table: bool = True
+    batch_chain: str = "auto"
+
+    def __post_init__(self):
+        if self.batch_chain not in BATCH_CHAINS:
+            raise ValueError(f"PlannerConfig.batch_chain must be one of {BATCH_CHAINS}, got {self.batch_chain!r}")
+
+    def lockstep_batch(self) -> bool:
+        """Does plan_batch run the lockstep chain (batch_chain, with "auto" resolved by the guidance start)."""
+        if self.batch_chain == "auto":
+            return self.guidance.start == "dynamic"
+        return self.batch_chain == "lockstep"
+
+
+#: PlannerConfig.batch_chain's values.
+BATCH_CHAINS = ("auto", "while", "lockstep")
 
 
 @dataclasses.dataclass
@@ -307,11 +330,16 @@ class Planner(PlanningHost):
         self._init_host(cfg or PlannerConfig(), checker_factory)
         self.trace_count = 0  # incremented each time the chain is traced (one per compile)
         self._chain_jit = jax.jit(self._chain)
-        self._chain_batch_jit = jax.jit(jax.vmap(self._chain, in_axes=(None, 0, 0, 0, 0, None)))
+        lockstep = functools.partial(self._chain, lockstep=True)
+        self._chain_batch_jit = {
+            False: jax.jit(jax.vmap(self._chain, in_axes=(None, 0, 0, 0, 0, None))),
+            True: jax.jit(jax.vmap(lockstep, in_axes=(None, 0, 0, 0, 0, None))),
+        }
 
     # ------------------------------------------------------------------ traced
-    def _chain(self, params, start_q, goal_q, obstacles, key, gcfg: guidance.GuidanceConfig):
-        """One problem's chain: start_q, goal_q (7,) radians -> ChainResult."""
+    def _chain(self, params, start_q, goal_q, obstacles, key, gcfg: guidance.GuidanceConfig, lockstep: bool = False):
+        """One problem's chain: start_q, goal_q (7,) radians -> ChainResult (lockstep: one scan of T steps,
+        `guidance.sample_chain_lockstep`, else `guidance.sample_chain`)."""
         self.trace_count += 1  # Python side effect: runs only while tracing
         m, ccfg, robot, boxes = self.model, self.cfg.costs, self.robot, self.boxes
 
@@ -344,7 +372,8 @@ class Planner(PlanningHost):
             picked = transforms.mm(jax.nn.one_hot(i, vals.shape[0], dtype=vals.dtype), vals)
             return picked, costs_lib.combine_costs(vals, t, ccfg)
 
-        return guidance.sample_chain(
+        sample = guidance.sample_chain_lockstep if lockstep else guidance.sample_chain
+        return sample(
             eps_fn, cost_fn, self.schedule, m.to_model_space(start_q), m.to_model_space(goal_q), key, gcfg,
             H=self.cfg.horizon, guide_cost_fn=None if gcfg.mode == "sum" else guide_cost_fn,
             unnormalize=m.from_model_space, value_and_grad_fn=value_and_grad_fn, guide_cost_total=True)
@@ -433,7 +462,7 @@ class Planner(PlanningHost):
         starts = jnp.stack([jnp.asarray(p.start, jnp.float32) for p in problems])
         goal_qs = jnp.stack([jnp.asarray(g[0], jnp.float32) for g in goals])
         starts, goal_qs, obstacles, chain_keys = self._shard_problems((starts, goal_qs, obstacles, chain_keys), P)
-        r = self._chain_batch_jit(self.model.params, starts, goal_qs, obstacles, chain_keys,
+        r = self._chain_batch_jit[self.cfg.lockstep_batch()](self.model.params, starts, goal_qs, obstacles, chain_keys,
                                  guidance.with_traced_start(self.cfg.guidance))
         return {"problems": problems, "goals": goals, "result": r, "checkers": checkers,
                 "t0": t0, "t1": t1, "t_launch": time.perf_counter()}

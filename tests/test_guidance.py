@@ -629,3 +629,71 @@ def test_ensemble_reads_j_from_the_guide_pass_with_the_same_gradient():
     np.testing.assert_array_equal(np.asarray(zero.trajectories), np.asarray(old.trajectories))
     np.testing.assert_allclose(np.asarray(zero.u_curve)[:16], Ke, rtol=1e-6)  # all J equal: U = K
     np.testing.assert_array_equal(np.asarray(zero.u_curve)[16:], np.asarray(old.u_curve)[16:])
+
+
+# ----------------------------------------------------------------------------- lockstep chain (plan_batch's)
+
+
+def test_lockstep_batch_equals_per_problem_while_chains():
+    """vmapped over members whose detectors fire at different steps (one never), the lockstep scan gives each
+    member its own `sample_chain`: the same start step, trajectories and U curve."""
+    scales = np.stack([_plateau_scale(), np.where(np.arange(T + 1) % 2 == 0, 1e3, 1e-4), _plateau_scale() * 0 + 1e-3])
+    scales = jnp.asarray(scales, jnp.float32)
+    keys = jax.random.split(jax.random.PRNGKey(5), 3)
+    cfg = G.GuidanceConfig(K=K, w=0.05, lam=0.1, gamma=0.5, epsilon_rel=0.01, epsilon_scale="K", start="dynamic")
+
+    def run(fn, scale, key):
+        return fn(_pinned_eps, _scaled_cost(scale), SCHED, jnp.zeros(D), jnp.zeros(D), key, cfg, H=H)
+
+    rb = jax.jit(jax.vmap(lambda s, k: run(G.sample_chain_lockstep, s, k)))(scales, keys)
+    assert rb.start_step.dtype == jnp.int32
+    starts = [int(s) for s in rb.start_step]
+    assert len(set(starts)) == 3 and 0 in starts, starts  # members really differ, one never guided
+    single = jax.jit(lambda s, k: run(G.sample_chain, s, k))
+    for p in range(3):
+        rp = single(scales[p], keys[p])
+        assert int(rp.start_step) == starts[p]
+        np.testing.assert_allclose(np.asarray(rb.trajectories[p]), np.asarray(rp.trajectories), atol=1e-5)
+        np.testing.assert_allclose(np.asarray(rb.u_curve[p]), np.asarray(rp.u_curve), rtol=1e-5)
+        np.testing.assert_array_equal(np.asarray(rb.guide_mask[p]), np.asarray(rp.guide_mask))
+
+
+@pytest.mark.parametrize("start", ["off", 16, "fixed"])
+def test_lockstep_chain_equals_the_while_chain_for_fixed_starts_and_off(start):
+    kw = {"fixed_start": 9.0} if start == "fixed" else {}
+    cfg = G.GuidanceConfig(K=K, w=0.1, lam=0.5, gamma=0.5, epsilon_rel=0.02, start=start, **kw)
+    key = jax.random.PRNGKey(3)
+    a = jax.jit(lambda: G.sample_chain(gaussian_eps, bump_cost, SCHED, MU[0], MU[-1], key, cfg, H=H))()
+    b = jax.jit(lambda: G.sample_chain_lockstep(gaussian_eps, bump_cost, SCHED, MU[0], MU[-1], key, cfg, H=H))()
+    assert int(a.start_step) == int(b.start_step) == {"off": 0, 16: 16, "fixed": 9}[start]
+    np.testing.assert_allclose(np.asarray(b.trajectories), np.asarray(a.trajectories), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(b.cost), np.asarray(a.cost), rtol=1e-5, atol=1e-7)
+
+
+def test_lockstep_chain_keeps_x_where_an_unguided_step_has_no_finite_gradient():
+    """Before its start a lockstep step computes the gradient and discards it: a non-finite one must not leak."""
+    def nan_before_8(q, t):  # the cost and its gradient are not finite at t > 8, finite from the start on
+        return bump_cost(q, t) * jnp.where(t > 8, jnp.inf, 1.0)
+
+    cfg = G.GuidanceConfig(K=K, w=0.1, lam=0.5, gamma=0.5, epsilon_rel=0.02, start=8)
+    key = jax.random.PRNGKey(1)
+    r = jax.jit(lambda: G.sample_chain_lockstep(gaussian_eps, nan_before_8, SCHED, MU[0], MU[-1], key, cfg, H=H))()
+    ref = jax.jit(lambda: G.sample_chain(gaussian_eps, nan_before_8, SCHED, MU[0], MU[-1], key, cfg, H=H))()
+    assert np.all(np.isfinite(np.asarray(r.trajectories)))
+    np.testing.assert_allclose(np.asarray(r.trajectories), np.asarray(ref.trajectories), atol=1e-5)
+
+
+def test_lockstep_ensemble_reads_j_from_the_guide_pass():
+    Ke = 24
+
+    def guide_and_total(q, t, i):
+        return _push_guide(q, t, i), bump_cost(q, t)
+
+    cfg = G.GuidanceConfig(K=Ke, w=0.1, start=16, mode="ensemble")
+    key = jax.random.PRNGKey(2)
+    a = jax.jit(lambda: G.sample_chain(gaussian_eps, bump_cost, SCHED, MU[0], MU[-1], key, cfg, H=H,
+                                       guide_cost_fn=guide_and_total, guide_cost_total=True))()
+    b = jax.jit(lambda: G.sample_chain_lockstep(gaussian_eps, bump_cost, SCHED, MU[0], MU[-1], key, cfg, H=H,
+                                                guide_cost_fn=guide_and_total, guide_cost_total=True))()
+    np.testing.assert_allclose(np.asarray(b.trajectories), np.asarray(a.trajectories), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(b.u_curve), np.asarray(a.u_curve), rtol=1e-5)

@@ -307,3 +307,32 @@ def test_ensemble_plan_takes_u_t_from_the_guide_pass(tiny_model, monkeypatch):
     assert new.start_step == old.start_step == T and new.index == old.index
     np.testing.assert_allclose(new.u_curve, old.u_curve, rtol=1e-5)
     assert float(np.min(old.u_curve)) < 0.99 * 12  # the candidates' J differ, so U_t tells a wrong J apart
+
+
+def test_lockstep_plan_batch_equals_the_while_batch_and_single_plans(tiny_model):
+    """batch_chain "lockstep" (one scan of T steps) plans a dynamic-start batch as the vmapped while loops do, and
+    each member as plan() does with its split key: same start step, the same chosen candidate to float rounding."""
+    specs = [_spec(0.45, 0.6), _spec(0.5, -0.5), _spec(0.4, 0.3)]
+    key = jax.random.PRNGKey(1)
+    kw = {"w": 0.5, "start": "dynamic", "epsilon_rel": 0.05}
+    out = {}
+    for mode in ("while", "lockstep"):
+        p = planner.Planner(cfg=dataclasses.replace(_cfg(**kw), batch_chain=mode), model=tiny_model)
+        assert p.cfg.lockstep_batch() == (mode == "lockstep")
+        out[mode] = p.plan_batch(specs, key)
+    singles = [p.plan(s, k) for s, k in zip(specs, jax.random.split(key, len(specs)))]
+    assert any(r.start_step > 0 for r in singles)
+    for a, b, c in zip(out["while"], out["lockstep"], singles):
+        assert a.start_step == b.start_step == c.start_step
+        assert (a.index, a.success) == (b.index, b.success) == (c.index, c.success)
+        np.testing.assert_allclose(b.costs, a.costs, rtol=1e-4, atol=1e-7)
+        np.testing.assert_allclose(b.trajectory, c.trajectory, atol=1e-4)
+
+
+def test_batch_chain_auto_is_lockstep_for_dynamic_starts_only():
+    assert _cfg(start="dynamic").lockstep_batch()
+    assert not _cfg(start=16).lockstep_batch() and not _cfg(start="off").lockstep_batch()
+    assert not dataclasses.replace(_cfg(start="dynamic"), batch_chain="while").lockstep_batch()
+    assert dataclasses.replace(_cfg(start=16), batch_chain="lockstep").lockstep_batch()
+    with pytest.raises(ValueError, match="batch_chain"):
+        dataclasses.replace(_cfg(), batch_chain="scan")

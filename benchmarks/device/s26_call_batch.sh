@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Device call "batches" (#10, session 26): several problems per chain, then table rows planned that way.
+# 1. bench_plan.py's throughput section in one process (no generator, nothing else on the GPU): the default planner
+#    (K = 500, Pallas kernel, slices of 16, bucket 16) over BENCH_N Global problems whose scenes fill bucket 16 (so one
+#    program a configuration), at each item of BENCH_P ("P" or "P:CHAIN", PlannerConfig.batch_chain: "while" is the
+#    vmapped two while loops, "lockstep" one scan of T steps). Problems per second from a warm pass; each problem's
+#    start step, verdict and choice beside those of the first item of the same P (same keys).
+#    BENCH_P="" skips it.
+# 2. With VARIANTS set: s18_call_variants.sh for the rest of BUDGET, each variant's folders planned in chunks of CHUNK
+#    (default 16; new folders: a folder resumes only at its own chunk).
+# Carry: .whl_lite .devcarry/src .devcarry/franka_panda .devcarry/COMMIT .devcarry/jcc
+[ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
+source benchmarks/device/common.sh
+NO_DATAGEN=1
+source benchmarks/device/start_datagen.sh
+BP=${BENCH_P-1,8:while,8:lockstep,16:lockstep}
+if [ -n "$BP" ]; then
+  taskset -c 0-3 timeout ${BENCH_S:-330} python3 benchmarks/bench_plan.py --set $TS/${BENCH_SET:-global}.h5 --model $MODEL \
+    --k 500 --sections throughput --buckets 16 --kernel pallas --kernel-slice 16 --order-bucket 16 --only-bucket 16 \
+    --warmup-only --n-throughput ${BENCH_N:-48} --P "$BP" --out $W/bench/batch_s26${BENCH_TAG:-}.json \
+    --tag s26_batch${BENCH_TAG:-} 2>&1 | grep '^{\|Error\|Traceback' | cut -c1-1500
+  echo "bench done at $(elapsed) s"; pack > /dev/null
+fi
+cd "$ROOT"
+if [ -n "${VARIANTS:-}" ]; then
+  CHUNK=${CHUNK:-16} NO_DATAGEN=1 BUDGET=$(( ${BUDGET:-575} - $(elapsed) )) bash benchmarks/device/s18_call_variants.sh
+else
+  pack_cache; pack; echo "total $(elapsed) s"
+fi
