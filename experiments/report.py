@@ -272,9 +272,14 @@ def speed_section() -> list[str]:
                        f"{lat['median_total_s']:.3f} s (chain {lat['median_chain_s']:.3f} s) over {len(lat['rows'])} problems "
                        f"x {len(lat['rows'][0]['warm'])}{det} | {d['card']} | `{p.name}` |")
         for th in d.get("throughput", []):  # bench_plan.py --sections throughput: P problems per chain
-            out.append(f"| throughput, K={th['k']}, {th['P']} problems per chain, bucket {th['bucket']}, "
+            loop = ""
+            if th["P"] > 1 and "lockstep" in th:  # session 26 on: which batch chain
+                loop = ", lockstep scan" if th["lockstep"] else ", vmapped while loops"
+            kern = f", kernel {th['kernel']} (slices of {th['kernel_slice']})" if th.get("kernel_slice") else ""
+            cold = ("cold pass" if th.get("cold_pass", True) else "one chunk a bucket first")
+            out.append(f"| throughput, K={th['k']}, {th['P']} problems per chain{loop}, bucket {th['bucket']}{kern}, "
                        f"{th['problems']} problems of {_set_name(str(d.get('set', '?')))}, warm pass | "
-                       f"{th['problems_per_s']:.2f} problems/s ({th['warm_pass_s']:.1f} s; cold pass "
+                       f"{th['problems_per_s']:.2f} problems/s ({th['warm_pass_s']:.1f} s; {cold} "
                        f"{th['cold_pass_s']:.0f} s with {th['compiles']} compiles) | {d['card']} | `{p.name}` |")
         if "floor" in d:
             f = d["floor"]
