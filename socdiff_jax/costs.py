@@ -177,6 +177,16 @@ class CostConfig:
         (K = 500, `benchmarks/results/bucket_agreement_h200_s20_slice16_20261223.json`) plans at buckets 16
         and 48 were the same bits with 16, and the guided step's value and gradient at bucket 48 took 2.38
         against 2.75 ms (`parts_h200_s20_b48_kernels_20261223.json`). Ignored by the xla path.
+      obstacle_frame: where each robot box meets each obstacle. "world" (EDMP's, the default): the robot
+        boxes' world AABBs against the obstacles' world AABBs. "oriented" (ours, an option): each obstacle as
+        its own box (cuboid; cylinder as its (2r, 2r, h) box) in its own frame, against the AABB of each
+        robot box taken in that frame (`robot_boxes_in_frames`). For axis-aligned obstacles the two are the
+        same volumes; for a rotated one the world AABB holds space the obstacle does not (session 25: the
+        v2 problems whose start overlaps the world boxes by more than 10 litres, all dresser scenes, have
+        obstacle AABBs of a median 21.5x the obstacles' volume, and those starts overlap their boxes by a
+        median 18 litres in world AABBs, 0.3 litres in the obstacles' frames). Inflation (clearance,
+        expansion) applies to the obstacle's own sides. XLA's path only (costs.py), with autodiff through
+        the box poses; the IK goal filter keeps world AABBs.
     """
 
     guides: tuple = struct.field(pytree_node=False, default_factory=edmp_guides)
@@ -188,11 +198,20 @@ class CostConfig:
     edmp_T: int = struct.field(pytree_node=False, default=255)
     kernel: str = struct.field(pytree_node=False, default="xla")
     kernel_slice: int = struct.field(pytree_node=False, default=16)
+    obstacle_frame: str = struct.field(pytree_node=False, default="world")
+
+    def __post_init__(self):
+        if self.obstacle_frame not in OBSTACLE_FRAMES:
+            raise ValueError(f"CostConfig.obstacle_frame must be one of {OBSTACLE_FRAMES}, got {self.obstacle_frame!r}")
 
     def use_kernel(self) -> str | None:
-        """None for XLA's path, else "pallas" or "interpret" (how J and its gradient are computed)."""
+        """None for XLA's path, else "pallas" or "interpret" (how J and its gradient are computed).
+        Obstacles in their own frames (obstacle_frame "oriented") always take XLA's path: the kernel pairs
+        world AABBs only."""
         if self.kernel not in ("xla", "pallas", "interpret", "auto"):
             raise ValueError(f"CostConfig.kernel must be xla, pallas, interpret or auto, got {self.kernel!r}")
+        if self.obstacle_frame == "oriented":
+            return None
         if self.kernel == "auto":
             from socdiff_jax import costs_kernel
 
@@ -234,6 +253,10 @@ class CostConfig:
         return 1.0 + (t.astype(dtype) - 1.0) * ((self.edmp_T - 1) / (self.T - 1))
 
 
+#: CostConfig.obstacle_frame's values.
+OBSTACLE_FRAMES = ("world", "oriented")
+
+
 # ----------------------------------------------------------------------------- obstacles
 
 
@@ -245,11 +268,16 @@ class ObstacleBoxes:
       lo: (B, 3) min corner (m); zeros for padding.
       hi: (B, 3) max corner (m); zeros for padding.
       mask: (B,) bool, True for real obstacles; masked boxes add exactly 0.
+      rot: (B, 3, 3) each obstacle's rotation (its frame to the world; identity for padding), or None.
+      half: (B, 3) each obstacle's own half sides in its frame (zeros for padding), or None. With rot,
+        the obstacle itself, centred where its AABB is; CostConfig(obstacle_frame="oriented") needs both.
     """
 
     lo: jax.Array
     hi: jax.Array
     mask: jax.Array
+    rot: jax.Array | None = None
+    half: jax.Array | None = None
 
 
 def _safe_quat(quat: jax.Array) -> jax.Array:
@@ -270,10 +298,12 @@ def oriented_box_aabb(center: jax.Array, half: jax.Array, quat: jax.Array) -> tu
 
 
 def obstacle_aabbs(scene: Scene) -> ObstacleBoxes:
-    """Scene -> ObstacleBoxes (B = C + Y): cuboids, then cylinders as rotated (2r, 2r, h) boxes."""
+    """Scene -> ObstacleBoxes (B = C + Y): cuboids, then cylinders as rotated (2r, 2r, h) boxes, with each
+    box's own rotation and half sides (for CostConfig(obstacle_frame="oriented"))."""
     C = scene.cuboid_center.shape[0]
     Y = scene.cylinder_center.shape[0]
-    c_lo, c_hi = oriented_box_aabb(scene.cuboid_center, scene.cuboid_dims / 2, scene.cuboid_quat)
+    c_half = scene.cuboid_dims / 2
+    c_lo, c_hi = oriented_box_aabb(scene.cuboid_center, c_half, scene.cuboid_quat)
     r = scene.cylinder_radius
     # True bound of the cylinder: (2r, 2r, h); EDMP's (r, r, h) under-covers it.
     y_half = jnp.stack([r, r, scene.cylinder_height / 2], axis=-1)
@@ -281,8 +311,11 @@ def obstacle_aabbs(scene: Scene) -> ObstacleBoxes:
     mask = jnp.concatenate([scene.cuboid_mask, scene.cylinder_mask]).astype(bool)
     lo = jnp.where(mask[:, None], jnp.concatenate([c_lo, y_lo]), 0.0)
     hi = jnp.where(mask[:, None], jnp.concatenate([c_hi, y_hi]), 0.0)
+    quat = jnp.concatenate([scene.cuboid_quat, scene.cylinder_quat])
+    rot = transforms.quat_to_rotmat(_safe_quat(jnp.where(mask[:, None], quat, 0.0)))
+    half = jnp.where(mask[:, None], jnp.concatenate([c_half, y_half]), 0.0)
     assert lo.shape == (C + Y, 3) and mask.shape == (C + Y,), (lo.shape, mask.shape)
-    return ObstacleBoxes(lo=lo, hi=hi, mask=mask)
+    return ObstacleBoxes(lo=lo, hi=hi, mask=mask, rot=rot, half=half)
 
 
 def bucket_size(count: int, multiple: int = 8) -> int:
@@ -313,7 +346,13 @@ def compact_obstacles(obstacles: ObstacleBoxes, size: int | None = None, multipl
     lo[: idx.size], hi[: idx.size] = lo_src[idx], hi_src[idx]
     m = np.zeros((B,), bool)
     m[: idx.size] = True
-    return ObstacleBoxes(lo=jnp.asarray(lo), hi=jnp.asarray(hi), mask=jnp.asarray(m))
+    rot = half = None
+    if obstacles.rot is not None and obstacles.half is not None:
+        rot = np.broadcast_to(np.eye(3, dtype=lo.dtype), (B, 3, 3)).copy()
+        half = np.zeros((B, 3), lo.dtype)
+        rot[: idx.size], half[: idx.size] = np.asarray(obstacles.rot)[idx], np.asarray(obstacles.half)[idx]
+        rot, half = jnp.asarray(rot), jnp.asarray(half)
+    return ObstacleBoxes(lo=jnp.asarray(lo), hi=jnp.asarray(hi), mask=jnp.asarray(m), rot=rot, half=half)
 
 
 def inflate(obstacles: ObstacleBoxes, clearance: jax.Array, expansion: jax.Array) -> ObstacleBoxes:
@@ -349,6 +388,43 @@ def robot_aabbs(robot, boxes, traj: jax.Array) -> tuple[jax.Array, jax.Array]:
     lo, hi = jax.vmap(lambda q: geometry.link_box_aabbs(robot, boxes, q))(traj)
     assert lo.shape == (traj.shape[0], boxes.num_boxes, 3), lo.shape
     return lo, hi
+
+
+def robot_boxes_in_frames(robot, boxes, traj: jax.Array, obstacles: ObstacleBoxes) -> tuple[jax.Array, jax.Array]:
+    """AABBs of the L robot boxes at every waypoint in each obstacle's own frame (origin at its centre):
+    traj (H, 7) -> lo, hi (B, H, L, 3). The obstacle b itself is the box [-half_b, half_b] there."""
+    from socdiff_jax.robot import geometry  # lazy: geometry is another stage's module
+
+    if obstacles.rot is None or obstacles.half is None:
+        raise ValueError("obstacle_frame='oriented' needs ObstacleBoxes with rot and half (costs.obstacle_aabbs)")
+    H, L, B = traj.shape[0], boxes.num_boxes, obstacles.mask.shape[0]
+    T = jax.vmap(lambda q: geometry.link_box_poses(robot, boxes, q))(traj).reshape(H * L, 4, 4)
+    Rt = jnp.swapaxes(obstacles.rot, -1, -2)  # (B, 3, 3): world -> obstacle
+    half = jnp.tile(boxes.half_extents.astype(T.dtype), (H, 1))  # (H L, 3)
+    # written for one obstacle and vmapped over B, as multiply-adds (full float32 on every device: a GPU's dot
+    # may round to TF32); (H L) flattened: XLA's CPU backend crashed (segfault) on the vmapped gradient of the
+    # same products broadcast at rank 6 over (B, H, L, 3, 3, 3)
+    def one(Rt_b, c_b):
+        centre = transforms.small_matvec(Rt_b[None], T[:, :3, 3] - c_b[None])  # (H L, 3)
+        R = transforms.small_mm(Rt_b[None], T[:, :3, :3])  # (H L, 3, 3): box -> obstacle
+        reach = transforms.small_matvec(jnp.abs(R), half)
+        return centre - reach, centre + reach
+
+    lo, hi = jax.vmap(one)(Rt, (obstacles.lo + obstacles.hi) / 2)  # (B, H L, 3)
+    return lo.reshape(B, H, L, 3), hi.reshape(B, H, L, 3)
+
+
+def _robot_boxes(robot, boxes, traj: jax.Array, obstacles: ObstacleBoxes, cfg: CostConfig):
+    """The robot boxes the costs pair with the obstacles: world AABBs (H, L, 3) or, with obstacle_frame
+    "oriented", AABBs in each obstacle's frame (B, H, L, 3)."""
+    if cfg.obstacle_frame == "oriented":
+        return robot_boxes_in_frames(robot, boxes, traj, obstacles)
+    return robot_aabbs(robot, boxes, traj)
+
+
+def own_boxes(obstacles: ObstacleBoxes) -> ObstacleBoxes:
+    """Each obstacle as the box [-half, half] of its own frame (what `robot_boxes_in_frames` pairs with)."""
+    return ObstacleBoxes(lo=-obstacles.half, hi=obstacles.half, mask=obstacles.mask)
 
 
 # ----------------------------------------------------------------------------- overlap
@@ -414,6 +490,15 @@ def _overlap_sum_bwd(res, ct):
 _overlap_sum.defvjp(_overlap_sum_fwd, _overlap_sum_bwd)
 
 
+def paired_overlap_sum(r_lo: jax.Array, r_hi: jax.Array, o_lo: jax.Array, o_hi: jax.Array, o_mask: jax.Array) -> jax.Array:
+    """Sum over b of the overlaps of N robot boxes in obstacle b's frame (B, N, 3) with obstacle b (B, 3) -> ()
+    (`_overlap_sum`'s pairs taken along the obstacle axis only; autodiff's gradient)."""
+    d = jnp.minimum(r_hi, o_hi[:, None, :]) - jnp.maximum(r_lo, o_lo[:, None, :])  # (B, N, 3)
+    live = (d[..., 0] > 0) & (d[..., 1] > 0) & (d[..., 2] > 0) & o_mask[:, None]
+    d = jnp.where(live[..., None], d, 0.0)  # where, not maximum: exactly zero gradient unless overlapping
+    return jnp.sum(d[..., 0] * d[..., 1] * d[..., 2])
+
+
 def _robot_set(lo: jax.Array, hi: jax.Array, kind: str, include_endpoints: bool) -> tuple[jax.Array, jax.Array]:
     """Boxes a guide tests, flattened: (…, H, L, 3) -> (…, N, 3) (waypoints or swept segments)."""
     if not include_endpoints:
@@ -445,14 +530,21 @@ def _costs_for(lo, hi, obstacles: ObstacleBoxes, t, cfg: CostConfig, indices: tu
     """Raw costs of the guides in `indices` -> (len(indices),).
 
     lo, hi: (H, L, 3) shared robot AABBs, or (len(indices), H, L, 3) with one copy per
-    guide when per_guide_robot (so one backward pass yields every guide's gradient).
+    guide when per_guide_robot (so one backward pass yields every guide's gradient); with
+    obstacle_frame "oriented", (B, H, L, 3) (or (len(indices), B, H, L, 3)) from `_robot_boxes`.
     """
-    obs = guide_obstacles(obstacles, t, cfg, indices)
+    oriented = cfg.obstacle_frame == "oriented"
+    obs = guide_obstacles(own_boxes(obstacles) if oriented else obstacles, t, cfg, indices)
     out = [None] * len(indices)
     for (kind, endpoints), pos in _guide_groups(cfg, indices).items():
         pick = lambda a: _pick(a, pos)
         o_lo, o_hi = pick(obs.lo), pick(obs.hi)  # (G', B, 3)
-        if per_guide_robot:
+        if oriented:
+            r_lo, r_hi = _robot_set(pick(lo) if per_guide_robot else lo, pick(hi) if per_guide_robot else hi,
+                                    kind, endpoints)  # ((G',) B, N, 3)
+            axes = (0, 0, 0, 0, None) if per_guide_robot else (None, None, 0, 0, None)
+            vals = jax.vmap(paired_overlap_sum, in_axes=axes)(r_lo, r_hi, o_lo, o_hi, obs.mask)
+        elif per_guide_robot:
             r_lo, r_hi = _robot_set(pick(lo), pick(hi), kind, endpoints)  # (G', N, 3)
             vals = jax.vmap(_overlap_sum, in_axes=(0, 0, 0, 0, None))(r_lo, r_hi, o_lo, o_hi, obs.mask)
         else:
@@ -489,13 +581,13 @@ def costs_from_aabbs(lo: jax.Array, hi: jax.Array, obstacles: ObstacleBoxes, t: 
 
 def all_costs(traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig, robot, boxes) -> jax.Array:
     """The G = 12 raw guide costs (overlap volumes, m^3) of one trajectory (H, 7) at step t -> (G,)."""
-    lo, hi = robot_aabbs(robot, boxes, traj)
-    return costs_from_aabbs(lo, hi, obstacles, t, cfg)
+    lo, hi = _robot_boxes(robot, boxes, traj, obstacles, cfg)
+    return _costs_for(lo, hi, obstacles, t, cfg, tuple(range(len(cfg.guides))), False)
 
 
 def single_cost(index: int, traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig, robot, boxes) -> jax.Array:
     """Raw cost of guide `index` (0..G-1, static) of one trajectory -> ()."""
-    lo, hi = robot_aabbs(robot, boxes, traj)
+    lo, hi = _robot_boxes(robot, boxes, traj, obstacles, cfg)
     return _costs_for(lo, hi, obstacles, t, cfg, (index,), False)[0]
 
 
@@ -525,7 +617,7 @@ def sum_of_costs(traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: C
     idx = cfg.active()
     if not idx:
         return jnp.zeros((), traj.dtype)
-    lo, hi = robot_aabbs(robot, boxes, traj)
+    lo, hi = _robot_boxes(robot, boxes, traj, obstacles, cfg)
     coef = guide_coefficients(t, cfg, idx).astype(lo.dtype)
     kernel = cfg.use_kernel()
     if kernel is not None:
@@ -560,7 +652,7 @@ def value_and_guidance_gradient(
     idx = cfg.active()
     if not idx:
         return jnp.zeros((), traj.dtype), jnp.zeros_like(traj)
-    (lo, hi), vjp = jax.vjp(lambda x: robot_aabbs(robot, boxes, x), traj)
+    (lo, hi), vjp = jax.vjp(lambda x: _robot_boxes(robot, boxes, x, obstacles, cfg), traj)
     coef = guide_coefficients(t, cfg, idx).astype(lo.dtype)
     normalising = cfg.apply_normalization and any(cfg.guides[i].normalize != 0.0 for i in idx)
     row_mask = jnp.ones((H, 1), traj.dtype).at[0].set(0).at[-1].set(0)
@@ -611,7 +703,7 @@ def guide_gradients(traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg
     """Raw gradient of each of the G guides (unweighted, unnormalised): (G, H, 7)."""
     G = len(cfg.guides)
     idx = tuple(range(G))
-    (lo, hi), vjp = jax.vjp(lambda x: robot_aabbs(robot, boxes, x), traj)
+    (lo, hi), vjp = jax.vjp(lambda x: _robot_boxes(robot, boxes, x, obstacles, cfg), traj)
     lo_g = jnp.broadcast_to(lo, (G,) + lo.shape)
     hi_g = jnp.broadcast_to(hi, (G,) + hi.shape)
     glo, ghi = jax.grad(lambda a, b: jnp.sum(_costs_for(a, b, obstacles, t, cfg, idx, True)), argnums=(0, 1))(lo_g, hi_g)

@@ -136,6 +136,8 @@ COST_VARIANTS = {
     "paper": costs_lib.CostConfig.paper_default,
     "norm": lambda: costs_lib.CostConfig(apply_normalization=True),
     "edmp": costs_lib.CostConfig.edmp,
+    # ours, not EDMP's: each obstacle as its own box in its own frame (CostConfig.obstacle_frame, session 26)
+    "obb": lambda: costs_lib.CostConfig(obstacle_frame="oriented"),
 }
 
 
@@ -152,10 +154,18 @@ def variant_config(name: str, *, K: int = 500, obstacle_bucket: int = 8, kernel:
     return PlannerConfig(guidance=gcfg, costs=ccfg, obstacle_bucket=obstacle_bucket)
 
 
-def config_intersection_volume(robot, boxes, q: jax.Array, obstacles: costs_lib.ObstacleBoxes) -> jax.Array:
-    """Summed overlap volume (m^3) of the robot boxes at q (7,) with the raw obstacle AABBs -> ()."""
+def config_intersection_volume(robot, boxes, q: jax.Array, obstacles: costs_lib.ObstacleBoxes,
+                               obstacle_frame: str = "world") -> jax.Array:
+    """Summed overlap volume (m^3) of the robot boxes at q (7,) with the raw obstacle AABBs -> () (obstacle_frame
+    "oriented": with each obstacle's own box, the robot boxes bounded in its frame, as CostConfig's option)."""
     from socdiff_jax.robot import geometry
 
+    if obstacle_frame == "oriented":
+        lo, hi = costs_lib.robot_boxes_in_frames(robot, boxes, q[None], obstacles)  # (B, 1, L, 3)
+        own = costs_lib.own_boxes(obstacles)
+        return costs_lib.paired_overlap_sum(lo[:, 0], hi[:, 0], own.lo, own.hi, own.mask)
+    if obstacle_frame != "world":
+        raise ValueError(f"obstacle_frame must be one of {costs_lib.OBSTACLE_FRAMES}, got {obstacle_frame!r}")
     lo, hi = geometry.link_box_aabbs(robot, boxes, q)
     v = costs_lib.overlap_volume(lo[:, None], hi[:, None], obstacles.lo[None], obstacles.hi[None])
     return jnp.sum(jnp.where(obstacles.mask[None], v, 0.0))
@@ -230,6 +240,10 @@ class PlanningHost:
         """Obstacle AABBs of one scene (B',) or of a list of scenes stacked (P, B'), B' bucketed."""
         one = not isinstance(scenes, (list, tuple))
         boxes = [costs_lib.obstacle_aabbs(sc) for sc in ([scenes] if one else scenes)]
+        if getattr(self.cfg.costs, "obstacle_frame", "world") != "oriented":
+            # the world AABBs alone: the chain's compiled program (and its cache entries) stay those of
+            # world-frame costs, which never read the obstacles' own frames
+            boxes = [b.replace(rot=None, half=None) for b in boxes]
         if self.cfg.obstacle_bucket:
             count = max(int(np.sum(np.asarray(b.mask))) for b in boxes)
             size = costs_lib.bucket_size(count, self.cfg.obstacle_bucket)

@@ -545,3 +545,130 @@ def test_compact_obstacles_keeps_costs_and_gradient(robot32):
         # float32 summation order differs (cancelling terms): compare at the array's scale
         ga, gb = np.asarray(a[1]), np.asarray(b[1])
         np.testing.assert_allclose(gb, ga, rtol=1e-5, atol=1e-6 * np.abs(ga).max())
+
+
+# ----------------------------------------------------------------------------- obstacles in their own frames
+
+
+def rotated_obstacles_near_robot(rng, robot, boxes, traj, n, quat=None):
+    """A Scene of n rotated cuboids centred near random robot box centres (so most overlap)."""
+    rlo, rhi = np_robot_aabbs(robot, boxes, traj)
+    h, l = rng.integers(0, len(traj), n), rng.integers(0, len(boxes.frame), n)
+    c = (rlo[h, l] + rhi[h, l]) / 2 + rng.uniform(-0.1, 0.1, (n, 3))
+    q = np.roll(Rotation.random(n, random_state=rng.integers(1 << 31)).as_quat(), 1, axis=1) if quat is None \
+        else np.tile(quat, (n, 1))
+    z = lambda *s: jnp.zeros(s)
+    return Scene(cuboid_center=jnp.asarray(c), cuboid_dims=jnp.asarray(rng.uniform(0.05, 0.4, (n, 3))),
+                 cuboid_quat=jnp.asarray(q), cuboid_mask=jnp.ones(n, bool), cylinder_center=z(1, 3),
+                 cylinder_radius=z(1), cylinder_height=z(1), cylinder_quat=z(1, 4), cylinder_mask=jnp.zeros(1, bool))
+
+
+def np_oriented_costs(traj, scene, t, robot, boxes):
+    """(12,) costs with each robot box bounded in each cuboid's own frame (corner enumeration), by loops."""
+    T_frames = np.asarray(jax.vmap(lambda q: kinematics.forward_kinematics(robot, q))(jnp.asarray(traj)))
+    Tfb, half = np.asarray(boxes.T_frame_box), np.asarray(boxes.half_extents)
+    signs = np.array(list(itertools.product([-1.0, 1.0], repeat=3)))
+    cen, dims = np.asarray(scene.cuboid_center), np.asarray(scene.cuboid_dims)
+    Rs = Rotation.from_quat(np.roll(np.asarray(scene.cuboid_quat), -1, axis=1)).as_matrix()
+    H, L = len(traj), len(boxes.frame)
+    out = []
+    for gid in costs.GUIDE_IDS:
+        c, e = ref_schedules(gid, ref_time(t)) if t >= 1 else (0.0, 0.0)
+        total = 0.0
+        for b in range(len(cen)):
+            d = np.maximum(dims[b], e) + c
+            olo, ohi = -d / 2, d / 2
+            lo, hi = np.zeros((H, L, 3)), np.zeros((H, L, 3))
+            for h in range(H):
+                for l, f in enumerate(boxes.frame):
+                    T = T_frames[h, f] @ Tfb[l]
+                    corners = ((signs * half[l]) @ T[:3, :3].T + T[:3, 3] - cen[b]) @ Rs[b]  # into b's frame
+                    lo[h, l], hi[h, l] = np_aabb(corners)
+            for l in range(L):
+                if gid <= 5:
+                    total += sum(np_overlap(lo[h, l], hi[h, l], olo, ohi) for h in range(1, H - 1))
+                else:
+                    total += sum(np_overlap(np.minimum(lo[h, l], lo[h + 1, l]), np.maximum(hi[h, l], hi[h + 1, l]),
+                                            olo, ohi) for h in range(H - 1))
+        out.append(total)
+    return np.array(out)
+
+
+ORIENTED = costs.CostConfig(obstacle_frame="oriented")
+
+
+@pytest.mark.parametrize("t", [0, 60, 256])
+def test_oriented_costs_match_numpy_reference(robot64, t):
+    robot, boxes = robot64
+    rng = np.random.default_rng(40 + t)
+    traj = random_traj(rng, 5)
+    with x64():
+        scene = rotated_obstacles_near_robot(rng, robot, boxes, traj, 4)
+        ob = costs.compact_obstacles(costs.obstacle_aabbs(scene), multiple=8)  # padded: 4 dead boxes
+        got = np.asarray(all_costs_j(jnp.asarray(traj), ob, t, ORIENTED, robot, boxes))
+        world = np.asarray(all_costs_j(jnp.asarray(traj), ob, t, costs.CostConfig(), robot, boxes))
+        J = float(sum_of_costs_j(jnp.asarray(traj), ob, t, ORIENTED, robot, boxes))
+    ref = np_oriented_costs(traj, scene, t, robot, boxes)
+    assert ref.max() > 1e-4
+    np.testing.assert_allclose(got, ref, rtol=1e-6, atol=1e-12)
+    assert J == pytest.approx(ref.sum(), rel=1e-6)
+    if t == 0:  # raw sizes: the world AABBs of rotated boxes hold space they do not (inflated, either may be larger)
+        assert world.sum() > got.sum()
+
+
+def test_oriented_costs_equal_world_costs_for_axis_aligned_obstacles(robot64):
+    robot, boxes = robot64
+    rng = np.random.default_rng(7)
+    traj = random_traj(rng, 6)
+    with x64():
+        scene = rotated_obstacles_near_robot(rng, robot, boxes, traj, 5, quat=np.array([1.0, 0, 0, 0]))
+        ob = costs.obstacle_aabbs(scene)
+        for t in (0, 100, 256):
+            a = value_grad_j(jnp.asarray(traj), ob, t, ORIENTED, robot, boxes)
+            b = value_grad_j(jnp.asarray(traj), ob, t, costs.CostConfig(), robot, boxes)
+            assert float(b[0]) > 1e-4
+            assert float(a[0]) == pytest.approx(float(b[0]), rel=1e-9)
+            np.testing.assert_allclose(np.asarray(a[1]), np.asarray(b[1]), rtol=1e-7, atol=1e-12)
+            np.testing.assert_allclose(np.asarray(all_costs_j(jnp.asarray(traj), ob, t, ORIENTED, robot, boxes)),
+                                       np.asarray(all_costs_j(jnp.asarray(traj), ob, t, costs.CostConfig(), robot, boxes)),
+                                       rtol=1e-9, atol=1e-14)
+
+
+def test_oriented_gradient_matches_finite_differences_and_the_per_guide_path(robot64):
+    robot, boxes = robot64
+    rng = np.random.default_rng(8)
+    traj = random_traj(rng, 5)
+    with x64():
+        ob = costs.obstacle_aabbs(rotated_obstacles_near_robot(rng, robot, boxes, traj, 4))
+        J = lambda x: float(sum_of_costs_j(jnp.asarray(x), ob, 100, ORIENTED, robot, boxes))
+        fd = central_fd(J, traj)
+        Jv, g = value_grad_j(jnp.asarray(traj), ob, 100, ORIENTED, robot, boxes)
+        # each guide's gradient (one robot-box copy per guide, the normalising path's layout) sums to it
+        each = np.asarray(guide_gradients_j(jnp.asarray(traj), ob, 100, ORIENTED, robot, boxes))
+    assert np.abs(fd).max() > 1e-3
+    np.testing.assert_allclose(np.asarray(g), fd, rtol=1e-5, atol=1e-8)
+    assert float(Jv) == pytest.approx(J(traj), rel=1e-12)
+    np.testing.assert_allclose(each.sum(0), np.asarray(g), rtol=1e-9, atol=1e-12)
+
+
+def test_obstacle_frames_carry_through_packing_and_are_checked(robot32):
+    robot, boxes = robot32
+    rng = np.random.default_rng(9)
+    scene = random_scene(rng)
+    ob = costs.obstacle_aabbs(scene)
+    mask = np.asarray(ob.mask)
+    R = Rotation.from_quat(np.roll(np.asarray(scene.cuboid_quat)[:3], -1, axis=1)).as_matrix()
+    np.testing.assert_allclose(np.asarray(ob.rot)[:3], R, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(ob.half)[:3], np.asarray(scene.cuboid_dims)[:3] / 2, atol=1e-7)
+    packed = costs.compact_obstacles(ob, 16)
+    n = int(mask.sum())
+    np.testing.assert_array_equal(np.asarray(packed.rot)[:n], np.asarray(ob.rot)[mask])
+    np.testing.assert_array_equal(np.asarray(packed.half)[:n], np.asarray(ob.half)[mask])
+    np.testing.assert_array_equal(np.asarray(packed.rot)[n:], np.broadcast_to(np.eye(3), (16 - n, 3, 3)))
+    assert not np.asarray(packed.half)[n:].any()
+    assert ORIENTED.replace(kernel="pallas").use_kernel() is None  # the kernel pairs world AABBs only
+    with pytest.raises(ValueError, match="obstacle_frame"):
+        costs.CostConfig(obstacle_frame="local")
+    bare = costs.ObstacleBoxes(lo=ob.lo, hi=ob.hi, mask=ob.mask)
+    with pytest.raises(ValueError, match="rot and half"):
+        costs.sum_of_costs(jnp.zeros((4, 7)), bare, 10, ORIENTED, robot, boxes)

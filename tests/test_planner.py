@@ -336,3 +336,27 @@ def test_batch_chain_auto_is_lockstep_for_dynamic_starts_only():
     assert dataclasses.replace(_cfg(start=16), batch_chain="lockstep").lockstep_batch()
     with pytest.raises(ValueError, match="batch_chain"):
         dataclasses.replace(_cfg(), batch_chain="scan")
+
+
+def test_oriented_obstacle_costs_plan_an_axis_aligned_scene_as_world_boxes(tiny_model):
+    """CostConfig(obstacle_frame="oriented") reaches the chain (the obstacles carry their frames only then), and on
+    a scene of axis-aligned boxes it plans what the world AABBs plan."""
+    from socdiff_jax import costs
+
+    spec = _spec()
+    out = {}
+    for frame in ("world", "oriented"):
+        cfg = dataclasses.replace(_cfg(w=0.5, start=T), costs=costs.CostConfig(obstacle_frame=frame))
+        p = planner.Planner(cfg=cfg, model=tiny_model)
+        ob = p.obstacles(io.to_problem(spec).scene)
+        assert (ob.rot is not None) == (frame == "oriented")
+        out[frame] = p.plan(spec, jax.random.PRNGKey(3))
+    a, b = out["world"], out["oriented"]
+    assert a.start_step == b.start_step and a.index == b.index
+    np.testing.assert_allclose(b.costs, a.costs, rtol=1e-5, atol=1e-9)
+    np.testing.assert_allclose(b.trajectory, a.trajectory, atol=1e-5)
+    assert P_variant_frame("dynamic%obb") == "oriented" and P_variant_frame("dynamic") == "world"
+
+
+def P_variant_frame(name):
+    return planner.variant_config(name, K=K).costs.obstacle_frame

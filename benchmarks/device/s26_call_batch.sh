@@ -7,7 +7,8 @@
 #    start step, verdict and choice beside those of the first item of the same P (same keys).
 #    BENCH_P="" skips it.
 # 2. With VARIANTS set: s18_call_variants.sh for the rest of BUDGET, each variant's folders planned in chunks of CHUNK
-#    (default 16; new folders: a folder resumes only at its own chunk).
+#    (default 16; new folders: a folder resumes only at its own chunk), on TS_VERSION's sets (default v2; e.g.
+#    v2_overlap10, experiments/overlap_subset.py's problems whose start overlaps the world boxes by over 10 litres).
 # Carry: .whl_lite .devcarry/src .devcarry/franka_panda .devcarry/COMMIT .devcarry/jcc
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
 source benchmarks/device/common.sh
@@ -15,7 +16,7 @@ NO_DATAGEN=1
 source benchmarks/device/start_datagen.sh
 BP=${BENCH_P-1,8:while,8:lockstep,16:lockstep}
 if [ -n "$BP" ]; then
-  taskset -c 0-3 timeout ${BENCH_S:-330} python3 benchmarks/bench_plan.py --set $TS/${BENCH_SET:-global}.h5 --model $MODEL \
+  taskset -c 0-3 timeout ${BENCH_S:-330} python3 benchmarks/bench_plan.py --set $ROOT/data/testsets/v2/${BENCH_SET:-global}.h5 --model $MODEL \
     --k 500 --sections throughput --buckets 16 --kernel pallas --kernel-slice 16 --order-bucket 16 --only-bucket 16 \
     --warmup-only --n-throughput ${BENCH_N:-48} --P "$BP" --out $W/bench/batch_s26${BENCH_TAG:-}.json \
     --tag s26_batch${BENCH_TAG:-} 2>&1 | grep '^{\|Error\|Traceback' | cut -c1-1500
