@@ -181,10 +181,11 @@ class CostConfig:
         boxes' world AABBs against the obstacles' world AABBs. "oriented" (ours, an option): each obstacle as
         its own box (cuboid; cylinder as its (2r, 2r, h) box) in its own frame, against the AABB of each
         robot box taken in that frame (`robot_boxes_in_frames`). For axis-aligned obstacles the two are the
-        same volumes; for a rotated one the world AABB holds space the obstacle does not (session 25: the
-        v2 problems whose start overlaps the world boxes by more than 10 litres, all dresser scenes, have
-        obstacle AABBs of a median 21.5x the obstacles' volume, and those starts overlap their boxes by a
-        median 18 litres in world AABBs, 0.3 litres in the obstacles' frames). Inflation (clearance,
+        same volumes; for a rotated one the world AABB holds space the obstacle does not. The v2 problems
+        whose start overlaps the world boxes by more than 10 litres, all dresser scenes, have obstacle AABBs
+        of a median 21.5x the obstacles' volume (session 25, `experiments/start_overlap.py`), and those starts
+        overlap by a median 17-18 litres in world AABBs, 0.3 litres in the obstacles' frames (session 26,
+        `experiments/overlap_subset.py`). Inflation (clearance,
         expansion) applies to the obstacle's own sides. XLA's path only (costs.py), with autodiff through
         the box poses; the IK goal filter keeps world AABBs.
     """
