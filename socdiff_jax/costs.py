@@ -540,17 +540,12 @@ def _costs_for(lo, hi, obstacles: ObstacleBoxes, t, cfg: CostConfig, indices: tu
     for (kind, endpoints), pos in _guide_groups(cfg, indices).items():
         pick = lambda a: _pick(a, pos)
         o_lo, o_hi = pick(obs.lo), pick(obs.hi)  # (G', B, 3)
-        if oriented:
-            r_lo, r_hi = _robot_set(pick(lo) if per_guide_robot else lo, pick(hi) if per_guide_robot else hi,
-                                    kind, endpoints)  # ((G',) B, N, 3)
-            axes = (0, 0, 0, 0, None) if per_guide_robot else (None, None, 0, 0, None)
-            vals = jax.vmap(paired_overlap_sum, in_axes=axes)(r_lo, r_hi, o_lo, o_hi, obs.mask)
-        elif per_guide_robot:
-            r_lo, r_hi = _robot_set(pick(lo), pick(hi), kind, endpoints)  # (G', N, 3)
-            vals = jax.vmap(_overlap_sum, in_axes=(0, 0, 0, 0, None))(r_lo, r_hi, o_lo, o_hi, obs.mask)
-        else:
-            r_lo, r_hi = _robot_set(lo, hi, kind, endpoints)  # (N, 3)
-            vals = jax.vmap(_overlap_sum, in_axes=(None, None, 0, 0, None))(r_lo, r_hi, o_lo, o_hi, obs.mask)
+        # ((G',) N, 3) robot boxes, or ((G',) B, N, 3) in the obstacles' frames, each paired with every obstacle
+        # (_overlap_sum) or with its own frame's obstacle (paired_overlap_sum)
+        r_lo, r_hi = _robot_set(pick(lo) if per_guide_robot else lo, pick(hi) if per_guide_robot else hi,
+                                kind, endpoints)
+        axes = (0, 0, 0, 0, None) if per_guide_robot else (None, None, 0, 0, None)
+        vals = jax.vmap(paired_overlap_sum if oriented else _overlap_sum, in_axes=axes)(r_lo, r_hi, o_lo, o_hi, obs.mask)
         for k, p in enumerate(pos):
             out[p] = vals[k]
     return jnp.stack(out)
@@ -572,8 +567,9 @@ def _weighted_total(lo, hi, obstacles: ObstacleBoxes, t, cfg: CostConfig, indice
 
 
 def costs_from_aabbs(lo: jax.Array, hi: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig) -> jax.Array:
-    """All G raw costs (m^3) from precomputed robot AABBs lo, hi (H, L, 3) -> (G,)."""
-    assert lo.ndim == 3 and lo.shape[-1] == 3, lo.shape
+    """All G raw costs (m^3) from precomputed robot AABBs lo, hi (H, L, 3), or (B, H, L, 3) in the obstacles'
+    frames with obstacle_frame "oriented" (`_robot_boxes`) -> (G,)."""
+    assert lo.ndim == (4 if cfg.obstacle_frame == "oriented" else 3) and lo.shape[-1] == 3, lo.shape
     return _costs_for(lo, hi, obstacles, t, cfg, tuple(range(len(cfg.guides))), False)
 
 
@@ -583,7 +579,7 @@ def costs_from_aabbs(lo: jax.Array, hi: jax.Array, obstacles: ObstacleBoxes, t: 
 def all_costs(traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig, robot, boxes) -> jax.Array:
     """The G = 12 raw guide costs (overlap volumes, m^3) of one trajectory (H, 7) at step t -> (G,)."""
     lo, hi = _robot_boxes(robot, boxes, traj, obstacles, cfg)
-    return _costs_for(lo, hi, obstacles, t, cfg, tuple(range(len(cfg.guides))), False)
+    return costs_from_aabbs(lo, hi, obstacles, t, cfg)
 
 
 def single_cost(index: int, traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig, robot, boxes) -> jax.Array:
