@@ -298,9 +298,9 @@ def oriented_box_aabb(center: jax.Array, half: jax.Array, quat: jax.Array) -> tu
     return center - reach, center + reach
 
 
-def obstacle_aabbs(scene: Scene) -> ObstacleBoxes:
+def obstacle_aabbs(scene: Scene, frames: bool = True) -> ObstacleBoxes:
     """Scene -> ObstacleBoxes (B = C + Y): cuboids, then cylinders as rotated (2r, 2r, h) boxes, with each
-    box's own rotation and half sides (for CostConfig(obstacle_frame="oriented"))."""
+    box's own rotation and half sides (for CostConfig(obstacle_frame="oriented")) unless frames is False."""
     C = scene.cuboid_center.shape[0]
     Y = scene.cylinder_center.shape[0]
     c_half = scene.cuboid_dims / 2
@@ -312,10 +312,12 @@ def obstacle_aabbs(scene: Scene) -> ObstacleBoxes:
     mask = jnp.concatenate([scene.cuboid_mask, scene.cylinder_mask]).astype(bool)
     lo = jnp.where(mask[:, None], jnp.concatenate([c_lo, y_lo]), 0.0)
     hi = jnp.where(mask[:, None], jnp.concatenate([c_hi, y_hi]), 0.0)
+    assert lo.shape == (C + Y, 3) and mask.shape == (C + Y,), (lo.shape, mask.shape)
+    if not frames:
+        return ObstacleBoxes(lo=lo, hi=hi, mask=mask)
     quat = jnp.concatenate([scene.cuboid_quat, scene.cylinder_quat])
     rot = transforms.quat_to_rotmat(_safe_quat(jnp.where(mask[:, None], quat, 0.0)))
     half = jnp.where(mask[:, None], jnp.concatenate([c_half, y_half]), 0.0)
-    assert lo.shape == (C + Y, 3) and mask.shape == (C + Y,), (lo.shape, mask.shape)
     return ObstacleBoxes(lo=lo, hi=hi, mask=mask, rot=rot, half=half)
 
 

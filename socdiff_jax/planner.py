@@ -239,11 +239,10 @@ class PlanningHost:
     def obstacles(self, scenes) -> costs_lib.ObstacleBoxes:
         """Obstacle AABBs of one scene (B',) or of a list of scenes stacked (P, B'), B' bucketed."""
         one = not isinstance(scenes, (list, tuple))
-        boxes = [costs_lib.obstacle_aabbs(sc) for sc in ([scenes] if one else scenes)]
-        if getattr(self.cfg.costs, "obstacle_frame", "world") != "oriented":
-            # the world AABBs alone: the chain's compiled program (and its cache entries) stay those of
-            # world-frame costs, which never read the obstacles' own frames
-            boxes = [b.replace(rot=None, half=None) for b in boxes]
+        # the obstacles' own frames only for costs that read them: otherwise the chain's compiled program (and its
+        # cache entries) stay those of world-frame costs
+        frames = self.cfg.costs.obstacle_frame == "oriented"
+        boxes = [costs_lib.obstacle_aabbs(sc, frames) for sc in ([scenes] if one else scenes)]
         if self.cfg.obstacle_bucket:
             count = max(int(np.sum(np.asarray(b.mask))) for b in boxes)
             size = costs_lib.bucket_size(count, self.cfg.obstacle_bucket)
