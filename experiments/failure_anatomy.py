@@ -93,8 +93,9 @@ def transitions(records_a: list[dict], records_b: list[dict], waypoints: int = 5
     return {"n": len(set(za) & set(zb)), "counts": dict(sorted(out.items(), key=lambda kv: -kv[1]))}
 
 
-def start_overlaps(problems) -> np.ndarray:
-    """Overlap volume (m^3) of the robot's link boxes with the raw obstacle AABBs at each problem's start."""
+def start_overlaps(problems, obstacle_frame: str = "world") -> np.ndarray:
+    """Overlap volume (m^3) of the robot's link boxes with the raw obstacle AABBs at each problem's start
+    (obstacle_frame "oriented": with each obstacle's own box, as `planner.config_intersection_volume` has it)."""
     import jax
     import jax.numpy as jnp
 
@@ -106,11 +107,12 @@ def start_overlaps(problems) -> np.ndarray:
 
     robot = load_robot()
     boxes = geometry.link_boxes(robot)
-    iv = jax.jit(lambda q, ob: config_intersection_volume(robot, boxes, q, ob))
+    iv = jax.jit(lambda q, ob: config_intersection_volume(robot, boxes, q, ob, obstacle_frame))
+    frames = obstacle_frame == "oriented"
     out = np.zeros(len(problems))
     for i, spec in enumerate(problems):
         p = io.to_problem(spec)
-        ob = costs.compact_obstacles(costs.obstacle_aabbs(p.scene), multiple=16)  # three shapes, three compiles
+        ob = costs.compact_obstacles(costs.obstacle_aabbs(p.scene, frames), multiple=16)  # three shapes, three compiles
         out[i] = float(iv(jnp.asarray(spec.start, jnp.float32), ob))
     return out
 

@@ -24,28 +24,9 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "experiments"))
-from failure_anatomy import start_overlaps  # noqa: E402  (world AABBs, the anatomy's measure)
+from failure_anatomy import start_overlaps  # noqa: E402  (the anatomy's measure, in either frame)
 
 LITRE = 1e-3  # m^3
-
-
-def oriented_start_overlaps(problems) -> np.ndarray:
-    """Overlap (m^3) of the robot's link boxes at each start with the obstacles in their own frames."""
-    import jax
-    import jax.numpy as jnp
-
-    from socdiff_jax import costs
-    from socdiff_jax.planner import config_intersection_volume
-    from socdiff_jax.robot import geometry
-    from socdiff_jax.robot.kinematics import load_robot
-    from socdiff_jax.scene import io
-
-    robot = load_robot()
-    boxes = geometry.link_boxes(robot)
-    iv = jax.jit(lambda q, ob: config_intersection_volume(robot, boxes, q, ob, "oriented"))
-    return np.array([float(iv(jnp.asarray(s.start, jnp.float32),
-                              costs.compact_obstacles(costs.obstacle_aabbs(io.to_problem(s).scene), multiple=16)))
-                     for s in problems])
 
 
 def main(argv=None) -> int:
@@ -70,7 +51,7 @@ def main(argv=None) -> int:
         world = start_overlaps(problems)
         keep = np.flatnonzero(world > a.above_litres * LITRE)
         subset = [problems[i] for i in keep]
-        oriented = oriented_start_overlaps(subset)
+        oriented = start_overlaps(subset, "oriented")
         out = a.out / f"{name}.h5"
         io.save_problem_set(subset, out)
         back = ev.load_problems(out)
