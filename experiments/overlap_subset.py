@@ -24,7 +24,7 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "experiments"))
-from failure_anatomy import start_overlaps  # noqa: E402  (the anatomy's measure, in either frame)
+from failure_anatomy import start_overlaps  # the anatomy's measure, in either frame
 
 LITRE = 1e-3  # m^3
 
