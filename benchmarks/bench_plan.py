@@ -269,12 +269,12 @@ def main(argv=None) -> int:
         save()
     if "throughput" in sections:
         res["throughput"] = []
-        tp_problems = ev.load_problems(a.set, a.n_throughput, select="spread")
         if a.only_bucket:
-            tp_problems = [q for q in ev.load_problems(a.set, None, select="first")
-                           if costs_lib.bucket_size(q.num_cuboids + q.num_cylinders, a.only_bucket) == a.only_bucket]
-            step = max(1, len(tp_problems) // a.n_throughput)
-            tp_problems = tp_problems[::step][: a.n_throughput]
+            fill = [q for q in ev.load_problems(a.set)
+                    if costs_lib.bucket_size(q.num_cuboids + q.num_cylinders, a.only_bucket) == a.only_bucket]
+            tp_problems = [fill[i] for i in ev.spread_indices(len(fill), a.n_throughput)]
+        else:
+            tp_problems = ev.load_problems(a.set, a.n_throughput, select="spread")
         b = int(a.buckets.split(",")[-1]) or 8
         for item in a.P.split(","):  # "8" or "8:lockstep" (PlannerConfig.batch_chain, default --batch-chain)
             P, _, chain = item.partition(":")
