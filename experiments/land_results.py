@@ -79,8 +79,10 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     to = {}
     for item in a.to:
-        key, eq, folder = item.partition("=")
-        if not eq or key.count("/") != 1 or not folder:
+        # a variant has no '/' but may hold '=' (dynamic+rad~w=0.008333): the key ends at the first '=' after its '/'
+        cut = item.find("=", item.find("/") + 1) if "/" in item else -1
+        key, folder = (item[:cut], item[cut + 1:]) if cut > 0 else (item, "")
+        if key.count("/") != 1 or not folder:
             ap.error(f"--to {item!r}: expected VARIANT/SET=FOLDER")
         to[tuple(key.split("/"))] = pathlib.Path(folder)
     found = returned_folders(a.returned)

@@ -76,6 +76,15 @@ def test_bad_arguments_are_named(tmp_path):
         lr.main([str(tmp_path / "empty"), "--into", str(tmp_path / "i")])
 
 
+def test_a_variant_holding_an_equals_sign_lands_where_to_says(tmp_path):
+    ret = tmp_path / "ret"
+    _folder(ret / "dyn~w=0.1" / "global", {"x": True})
+    into, other = tmp_path / "into", tmp_path / "o=ther"
+    assert lr.main([str(ret), "--into", str(into), "--to", f"dyn~w=0.1/global={other}"]) == 0
+    assert {r["digest"] for r in ev.read_results(other / "dyn~w=0.1" / "global")} == {"x"}
+    assert not (into / "dyn~w=0.1").exists()
+
+
 def test_pairing_covers_the_sets_landed_before(tmp_path):
     ret = tmp_path / "ret"
     _folder(ret / "v" / "global", {"g1": True})
