@@ -1,7 +1,8 @@
 """Benchmark of the twelve AABB costs: value and value+gradient for K samples, vmapped and jitted.
 
-Usage: python benchmarks/bench_costs.py [--out benchmarks/results/costs_cpu.json] [--K 500]
-Runs unchanged on CPU or GPU (whatever JAX picks); prints a one-line summary.
+Usage: python benchmarks/bench_costs.py [--out benchmarks/results/costs_cpu.json] [--K 500] [--frames world,oriented]
+Runs unchanged on CPU or GPU (whatever JAX picks); prints a one-line summary. Each case also records the compiled
+program's temporary memory (XLA's memory_analysis; None where the backend gives none).
 """
 from __future__ import annotations
 
@@ -22,7 +23,8 @@ from timing import time_calls
 
 
 def fixture(K: int, H: int, B: int, seed: int = 0):
-    """K trajectories near NEUTRAL and B obstacle boxes around the workspace (most overlap some samples)."""
+    """K trajectories near NEUTRAL and B obstacle boxes around the workspace (most overlap some samples), each
+    also given a random orientation (rot, half: what obstacle_frame "oriented" reads; the world costs ignore it)."""
     rng = np.random.default_rng(seed)
     a = panda.NEUTRAL + rng.uniform(-0.6, 0.6, (K, 1, 7))
     b = panda.NEUTRAL + rng.uniform(-0.6, 0.6, (K, 1, 7))
@@ -30,15 +32,27 @@ def fixture(K: int, H: int, B: int, seed: int = 0):
     trajs = (1 - s) * a + s * b + 0.05 * rng.standard_normal((K, H, 7))
     c = rng.uniform([0.2, -0.6, 0.0], [0.8, 0.6, 0.8], (B, 3))
     d = rng.uniform(0.05, 0.3, (B, 3))
+    q = rng.standard_normal((B, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    rot = np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+                    np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+                    np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
     obs = costs.ObstacleBoxes(lo=jnp.asarray(c - d / 2, jnp.float32), hi=jnp.asarray(c + d / 2, jnp.float32),
-                              mask=jnp.asarray(np.arange(B) < B - 2))  # two padded entries
+                              mask=jnp.asarray(np.arange(B) < B - 2),  # two padded entries
+                              rot=jnp.asarray(rot, jnp.float32), half=jnp.asarray(d / 2, jnp.float32))
     return jnp.asarray(trajs, jnp.float32), obs
 
 
 def timeit(fn, args, repeats: int) -> dict:
     """Compile and first run timed apart, one more warm-up call, then `repeats` timed calls."""
     t = time_calls(lambda: jax.block_until_ready(fn(*args)), repeats, warmup=2)
-    return {"median_s": t.median_s, "min_s": t.min_s, "repeats": repeats, "compile_and_first_s": t.first_s}
+    try:
+        temp = int(fn.lower(*args).compile().memory_analysis().temp_size_in_bytes)
+    except Exception:  # noqa: BLE001  (a backend without memory analysis)
+        temp = None
+    return {"median_s": t.median_s, "min_s": t.min_s, "repeats": repeats, "compile_and_first_s": t.first_s,
+            "temp_bytes": temp}
 
 
 def main(argv=None) -> int:
@@ -48,8 +62,15 @@ def main(argv=None) -> int:
     p.add_argument("--H", type=int, default=50)
     p.add_argument("--B", default="40", help="obstacle slots, comma list")
     p.add_argument("--kernels", default="xla", help="comma list of CostConfig.kernel values (xla, pallas, interpret)")
+    p.add_argument("--frames", default="world", help="comma list of CostConfig.obstacle_frame values (world, oriented;"
+                   " oriented takes XLA's path whatever the kernel)")
+    p.add_argument("--tag", default="", help="a label kept in the output (e.g. which form of the code ran)")
     p.add_argument("--repeats", type=int, default=5)
     args = p.parse_args(argv)
+    frames = args.frames.split(",")
+    bad = [f for f in frames if f not in ("world", "oriented")]
+    if bad:
+        p.error(f"--frames: unknown {bad} (world, oriented)")
 
     robot = kinematics.load_robot(jnp.float32)
     boxes = geometry.link_boxes(robot)
@@ -62,23 +83,24 @@ def main(argv=None) -> int:
         for B in Bs:
             trajs, obs = fixture(K, args.H, B)
             ref = None
-            for kernel in kernels:
-                cfg = costs.CostConfig(kernel=kernel)
+            for kernel, frame in [(k, f) for f in frames for k in kernels if f == "world" or k == "xla"]:
+                cfg = costs.CostConfig(kernel=kernel, obstacle_frame=frame)
                 cases = {"value_paper": (cfg, costs.batched_sum_of_costs),
                          "value_and_grad_paper": (cfg, costs.batched_value_and_gradient)}
-                if kernel == "xla" and K == Ks[0] and B == Bs[0]:
+                if kernel == "xla" and frame == "world" and K == Ks[0] and B == Bs[0]:
                     cases["value_and_grad_edmp_normalised"] = (costs.CostConfig.edmp(), costs.batched_value_and_gradient)
                     cases["all_costs"] = (costs.CostConfig.paper_default(), costs.batched_costs)
                 for name, (c, fn) in cases.items():
                     jf = jax.jit(lambda x, o, tt, fn=fn, c=c: fn(x, o, tt, c, robot, boxes))
                     key = name if len(Ks) == len(Bs) == len(kernels) == 1 else f"{name}/{kernel}/K{K}/B{B}"
+                    key += "" if len(frames) == 1 else f"/{frame}"
                     try:
                         results[key] = timeit(jf, (trajs, obs, t), args.repeats)
                     except Exception as e:  # a kernel that does not compile here: recorded, not fatal
                         results[key] = {"error": f"{type(e).__name__}: {str(e)[:2000]}"}
                         print(f"{key}: {results[key]['error'][:600]}", flush=True)
                         break
-                    if name == "value_and_grad_paper":
+                    if name == "value_and_grad_paper" and frame == frames[0]:
                         a, b = jf(trajs, obs, t), jf(trajs, obs, t)
                         same = all(bool(np.array_equal(np.asarray(x), np.asarray(y))) for x, y in zip(a, b))
                         chk = {"bit_identical_rerun": same}
@@ -102,10 +124,13 @@ def main(argv=None) -> int:
         "machine": machine(),
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "commit": commit(),
+        "tag": args.tag,
+        "costs_module": costs.__file__,
         "jax": jax.__version__,
         "backend": jax.default_backend(),
         "shape": {"K": Ks if len(Ks) > 1 else Ks[0], "H": args.H, "L": boxes.num_boxes,
-                  "B": Bs if len(Bs) > 1 else Bs[0], "guides": costs.NUM_GUIDES, "t": int(t), "kernels": kernels},
+                  "B": Bs if len(Bs) > 1 else Bs[0], "guides": costs.NUM_GUIDES, "t": int(t), "kernels": kernels,
+                  "frames": frames},
         "load_average_1min": load,
         "fraction_samples_with_overlap": float(np.mean(J > 0)),
         "results": results,

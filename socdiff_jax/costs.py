@@ -402,19 +402,23 @@ def robot_boxes_in_frames(robot, boxes, traj: jax.Array, obstacles: ObstacleBoxe
         raise ValueError("obstacle_frame='oriented' needs ObstacleBoxes with rot and half (costs.obstacle_aabbs)")
     H, L, B = traj.shape[0], boxes.num_boxes, obstacles.mask.shape[0]
     T = jax.vmap(lambda q: geometry.link_box_poses(robot, boxes, q))(traj).reshape(H * L, 4, 4)
-    Rt = jnp.swapaxes(obstacles.rot, -1, -2)  # (B, 3, 3): world -> obstacle
-    half = jnp.tile(boxes.half_extents.astype(T.dtype), (H, 1))  # (H L, 3)
-    # written for one obstacle and vmapped over B, as multiply-adds (full float32 on every device: a GPU's dot
-    # may round to TF32); (H L) flattened: XLA's CPU backend crashed (segfault) on the vmapped gradient of the
-    # same products broadcast at rank 6 over (B, H, L, 3, 3, 3)
-    def one(Rt_b, c_b):
-        centre = transforms.small_matvec(Rt_b[None], T[:, :3, 3] - c_b[None])  # (H L, 3)
-        R = transforms.small_mm(Rt_b[None], T[:, :3, :3])  # (H L, 3, 3): box -> obstacle
-        reach = transforms.small_matvec(jnp.abs(R), half)
-        return centre - reach, centre + reach
-
-    lo, hi = jax.vmap(one)(Rt, (obstacles.lo + obstacles.hi) / 2)  # (B, H L, 3)
-    return lo.reshape(B, H, L, 3), hi.reshape(B, H, L, 3)
+    half = jnp.tile(boxes.half_extents.astype(T.dtype), (H, 1))  # (N, 3), N = H L
+    Rt = jnp.swapaxes(obstacles.rot, -1, -2).astype(T.dtype)  # (B, 3, 3): world -> obstacle
+    c = ((obstacles.lo + obstacles.hi) / 2).astype(T.dtype)  # (B, 3): the obstacles' centres
+    # Written component by component on (B, N) arrays, as float32 multiply-adds (a GPU's dot may round to TF32):
+    # centre_i = sum_k Rt_ik (p_k - c_k), reach_i = sum_j |sum_k Rt_ik R_kj| half_j. The same products as
+    # (B, N, 3, 3) broadcasts of small_mm / small_matvec made the oriented costs' value 6.5x slower on the CPU
+    # (minor axes of 3 defeat vectorisation; session 27's bench_costs --frames), and a rank-6 form of them crashed
+    # XLA's CPU backend (session 26)
+    p = [T[None, :, k, 3] - c[:, k, None] for k in range(3)]
+    lo, hi = [], []
+    for i in range(3):
+        centre = sum(Rt[:, i, k, None] * p[k] for k in range(3))
+        reach = sum(jnp.abs(sum(Rt[:, i, k, None] * T[None, :, k, j] for k in range(3))) * half[None, :, j]
+                    for j in range(3))
+        lo.append(centre - reach)
+        hi.append(centre + reach)
+    return jnp.stack(lo, -1).reshape(B, H, L, 3), jnp.stack(hi, -1).reshape(B, H, L, 3)
 
 
 def _robot_boxes(robot, boxes, traj: jax.Array, obstacles: ObstacleBoxes, cfg: CostConfig):
@@ -495,11 +499,12 @@ _overlap_sum.defvjp(_overlap_sum_fwd, _overlap_sum_bwd)
 
 def paired_overlap_sum(r_lo: jax.Array, r_hi: jax.Array, o_lo: jax.Array, o_hi: jax.Array, o_mask: jax.Array) -> jax.Array:
     """Sum over b of the overlaps of N robot boxes in obstacle b's frame (B, N, 3) with obstacle b (B, 3) -> ()
-    (`_overlap_sum`'s pairs taken along the obstacle axis only; autodiff's gradient)."""
-    d = jnp.minimum(r_hi, o_hi[:, None, :]) - jnp.maximum(r_lo, o_lo[:, None, :])  # (B, N, 3)
-    live = (d[..., 0] > 0) & (d[..., 1] > 0) & (d[..., 2] > 0) & o_mask[:, None]
-    d = jnp.where(live[..., None], d, 0.0)  # where, not maximum: exactly zero gradient unless overlapping
-    return jnp.sum(d[..., 0] * d[..., 1] * d[..., 2])
+    (`_overlap_sum`'s pairs taken along the obstacle axis only). Written as `_overlap_sum` of each obstacle alone,
+    vmapped over b, so it takes that hand-written VJP (residuals are the inputs) instead of autodiff's, which stored
+    the (B, N, 3) intermediates of min / max / where. With the component-wise frames of `robot_boxes_in_frames`
+    (session 27) the oriented value and gradient took 3.1x less time and 2.2x less temporary memory at K = 500 on
+    the CPU (`benchmarks/results/costs_cpu_frames_{before,after}_s27_20261224.json`)."""
+    return jnp.sum(jax.vmap(_overlap_sum)(r_lo, r_hi, o_lo[:, None], o_hi[:, None], o_mask[:, None]))
 
 
 def _robot_set(lo: jax.Array, hi: jax.Array, kind: str, include_endpoints: bool) -> tuple[jax.Array, jax.Array]:

@@ -651,6 +651,43 @@ def test_oriented_gradient_matches_finite_differences_and_the_per_guide_path(rob
     np.testing.assert_allclose(each.sum(0), np.asarray(g), rtol=1e-9, atol=1e-12)
 
 
+def _paired_overlap_sum_autodiff(r_lo, r_hi, o_lo, o_hi, o_mask):
+    """The form paired_overlap_sum replaced (autodiff through min / max / where): its reference."""
+    d = jnp.minimum(r_hi, o_hi[:, None, :]) - jnp.maximum(r_lo, o_lo[:, None, :])
+    live = (d[..., 0] > 0) & (d[..., 1] > 0) & (d[..., 2] > 0) & o_mask[:, None]
+    d = jnp.where(live[..., None], d, 0.0)
+    return jnp.sum(d[..., 0] * d[..., 1] * d[..., 2])
+
+
+def test_paired_overlap_sum_vjp_equals_autodiff_including_ties_and_dead_slots():
+    rng = np.random.default_rng(11)
+    B, N = 5, 40
+    with x64():
+        o_c = rng.uniform(-0.2, 0.2, (B, 3))
+        o_h = rng.uniform(0.05, 0.2, (B, 3))
+        o_lo, o_hi = jnp.asarray(o_c - o_h), jnp.asarray(o_c + o_h)
+        c = o_c[:, None, :] + rng.uniform(-0.3, 0.3, (B, N, 3))
+        h = rng.uniform(0.02, 0.15, (B, N, 3))
+        r_lo, r_hi = c - h, c + h
+        # boxes inside their obstacle but for one face that ties with the obstacle's: the 1/2 : 1/2 split
+        r_lo[:2, :4], r_hi[:2, :4] = o_c[:2, None] - o_h[:2, None] / 2, o_c[:2, None] + o_h[:2, None] / 2
+        r_hi[0, :4, 0] = np.asarray(o_hi)[0, 0]
+        r_lo[1, :4, 1] = np.asarray(o_lo)[1, 1]
+        r_lo, r_hi = jnp.asarray(r_lo), jnp.asarray(r_hi)
+        mask = jnp.asarray([True, True, True, False, True])  # a dead slot overlaps too and must count nothing
+        args = (r_lo, r_hi, o_lo, o_hi, mask)
+        v, g = jax.value_and_grad(costs.paired_overlap_sum, argnums=(0, 1, 2, 3))(*args)
+        v_ref, g_ref = jax.value_and_grad(_paired_overlap_sum_autodiff, argnums=(0, 1, 2, 3))(*args)
+        dead = _paired_overlap_sum_autodiff(r_lo, r_hi, o_lo, o_hi, jnp.ones(B, bool)) - v_ref
+    assert float(v_ref) > 1e-3 and float(dead) > 1e-5
+    assert float(v) == pytest.approx(float(v_ref), rel=1e-12)
+    # the tied face moves half the face area (dy dz of a box o_h wide in y and z): the split, in both forms
+    assert np.asarray(g_ref[1])[0, 0, 0] == pytest.approx(0.5 * o_h[0, 1] * o_h[0, 2], rel=1e-12)
+    for a, b in zip(g, g_ref):
+        assert np.abs(np.asarray(b)).max() > 0
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-15)
+
+
 def test_obstacle_frames_carry_through_packing_and_are_checked(robot32):
     robot, boxes = robot32
     rng = np.random.default_rng(9)
