@@ -9,11 +9,19 @@
 # 2. With VARIANTS set: s18_call_variants.sh for the rest of BUDGET, each variant's folders planned in chunks of CHUNK
 #    (default 16; new folders: a folder resumes only at its own chunk), on TS_VERSION's sets (default v2; e.g.
 #    v2_overlap10, experiments/overlap_subset.py's problems whose start overlaps the world boxes by over 10 litres).
+# 0. With BENCH_COSTS=1 (session 27), first: bench_costs.py's value and gradient of the world boxes (XLA and the
+#    Pallas kernel) and of the obstacles' frames (XLA) at K = 500 and 8,000 (P = 16), 16 obstacle slots, with each
+#    compiled program's temporary memory -> bench/costs_frames.json.
 # Carry: .whl_lite .devcarry/src .devcarry/franka_panda .devcarry/COMMIT .devcarry/jcc
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
 source benchmarks/device/common.sh
 NO_DATAGEN=1
 source benchmarks/device/start_datagen.sh
+if [ -n "${BENCH_COSTS:-}" ]; then
+  taskset -c 0-3 timeout ${BENCH_COSTS_S:-150} python3 benchmarks/bench_costs.py --K 500,8000 --B 16 --kernels xla,pallas \
+    --frames world,oriented --repeats 5 --tag s27_frames --out $W/bench/costs_frames.json 2>&1 | grep '^bench_costs\|^checks\|Error\|Traceback' | cut -c1-1500
+  echo "bench_costs done at $(elapsed) s"
+fi
 BP=${BENCH_P-1,8:while,8:lockstep,16:lockstep}
 if [ -n "$BP" ]; then
   taskset -c 0-3 timeout ${BENCH_S:-330} python3 benchmarks/bench_plan.py --set $ROOT/data/testsets/v2/${BENCH_SET:-global}.h5 --model $MODEL \
