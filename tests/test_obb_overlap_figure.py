@@ -2,7 +2,6 @@
 import json
 
 import pytest
-
 import script_module
 
 fig = script_module.load("experiments/obb_overlap_figure.py")
@@ -36,10 +35,9 @@ def test_main_pairs_by_digest_over_the_manifest(tmp_path):
                                                                                      "d": True})):
         folder = tmp_path / name / "global"
         folder.mkdir(parents=True)
-        with open(folder / "results_0000.jsonl", "w") as f:
-            for i, (d, ok) in enumerate(solved.items()):
-                f.write(json.dumps({"format": ev.RESULT_FORMAT, "index": i, "digest": d, "error": None,
-                                    "success_paper": ok}) + "\n")
+        (folder / "results_0000.jsonl").write_text("".join(
+            json.dumps({"format": ev.RESULT_FORMAT, "index": i, "digest": d, "error": None, "success_paper": ok}) + "\n"
+            for i, (d, ok) in enumerate(solved.items())))
     out = tmp_path / "out"
     assert fig.main(["--manifest", str(tmp_path / "m.json"), "--frames", str(tmp_path / "frames"), "--world",
                      str(tmp_path / "world"), "--sets", "global", "--bins", "2", "--out", str(out)]) == 0
