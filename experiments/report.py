@@ -519,6 +519,20 @@ def start_overlap_section() -> list[str]:
             *body, ""]
 
 
+def obb_overlap_section() -> list[str]:
+    """The oriented costs against world boxes on the starts that overlap (experiments/obb_overlap_figure.py)."""
+    out = []
+    for f in sorted(RES.glob("*/obb_overlap.json")):
+        if not (f.parent / "obb_overlap.png").is_file() or not (f.parent / "obb_overlap.md").is_file():
+            continue
+        r = _load(f)
+        out += [f"### Obstacles in their own frames on starts inside the world boxes (`{f.parent.relative_to(ROOT)}`, "
+                f"commit {r['provenance']['commit']})", "",
+                f"![obstacle frames by start overlap]({(f.parent / 'obb_overlap.png').relative_to(ROOT)})",
+                *(f.parent / "obb_overlap.md").read_text().splitlines()[1:], ""]
+    return out
+
+
 def literal_rule_section() -> list[str]:
     """M-pi-nets' literal rule (collisions at the waypoints only) from re-planned failures
     (experiments/replan_failures.py compare) and the first segment of the re-plans (experiments/first_segment.py)."""
@@ -755,7 +769,7 @@ def main() -> int:
              "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
              "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
              "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
-    lines += eval_section() + paired_section() + tables_section() + start_step_section() + w_sweep_section() + figure1_section() + failure_anatomy_section() + start_overlap_section() + literal_rule_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
+    lines += eval_section() + paired_section() + tables_section() + start_step_section() + w_sweep_section() + figure1_section() + failure_anatomy_section() + start_overlap_section() + obb_overlap_section() + literal_rule_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
     text = "\n".join(lines).rstrip() + "\n"
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"
