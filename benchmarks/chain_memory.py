@@ -1,0 +1,92 @@
+"""How much device memory one plan_batch chain asks for, by variant and P, without running it.
+
+For each variant and P the planner's batch chain (`Planner._chain_batch_jit`, the program `plan_batch` runs) is
+lowered and compiled for P problems of a test set (their scenes packed at the planner's obstacle bucket) and XLA's
+memory analysis read: temporary bytes (what the allocator must find at once, beside arguments and outputs),
+argument and output bytes. Nothing is planned, so a CPU gives a GPU's order of magnitude in minutes (each backend
+fuses its own way: compare variants within one run and backend, not across).
+
+  python benchmarks/chain_memory.py --set data/testsets/v2/global.h5 --k 500 --P 1,16 \
+      --variants "dynamic+rad~w=0.008333,dynamic+rad%obb~w=0.008333" --out benchmarks/results/chain_memory_....json
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import pathlib
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks" / "device"))
+
+from eval_sets import (
+    split_fields,  # "dynamic+rad~w=0.008333" -> ("dynamic+rad", {"w": 0.008333})
+)
+
+from socdiff_jax import evaluate as ev
+from socdiff_jax import guidance
+from socdiff_jax import planner as planner_lib
+from socdiff_jax.provenance import commit, machine
+
+
+def chain_memory(planner, problems: list, P: int) -> dict:
+    """Compile the batch chain for the first P problems and read its memory analysis (bytes)."""
+    batch = [planner._as_problem(p) for p in problems[:P]]  # scene.io.ProblemSpec -> the planner's Problem
+    keys = jax.vmap(jax.random.split)(jax.random.split(jax.random.PRNGKey(0), P))[:, 1]
+    obstacles = planner.obstacles([p.scene for p in batch])
+    starts = jnp.stack([jnp.asarray(p.start, jnp.float32) for p in batch])
+    goals = jnp.stack([jnp.asarray(p.goal_q, jnp.float32) for p in batch])  # the stored goal (no IK: shapes only)
+    fn = planner._chain_batch_jit[planner.cfg.lockstep_batch()]
+    t0 = time.perf_counter()
+    compiled = fn.lower(planner.model.params, starts, goals, obstacles, keys,
+                        guidance.with_traced_start(planner.cfg.guidance)).compile()
+    m = compiled.memory_analysis()
+    return {"P": P, "lockstep": planner.cfg.lockstep_batch(), "bucket": int(obstacles.mask.shape[-1]),
+            "compile_s": time.perf_counter() - t0, "temp_bytes": int(m.temp_size_in_bytes),
+            "argument_bytes": int(m.argument_size_in_bytes), "output_bytes": int(m.output_size_in_bytes)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--set", type=pathlib.Path, required=True, help="a test set (.h5); its first problems are used")
+    ap.add_argument("--model", default=None, help="model folder (default: the shipped one)")
+    ap.add_argument("--k", type=int, default=500)
+    ap.add_argument("--P", default="1,16", help="problems per chain, comma list")
+    ap.add_argument("--variants", default="dynamic+rad~w=0.008333", help="comma list of evaluate variants")
+    ap.add_argument("--bucket", type=int, default=16, help="PlannerConfig.obstacle_bucket")
+    ap.add_argument("--kernel", default="xla", help="CostConfig.kernel (xla on a CPU; pallas on a GPU)")
+    ap.add_argument("--tag", default="", help="a label kept in the output (e.g. which form of the code ran)")
+    ap.add_argument("--out", type=pathlib.Path, required=True)
+    a = ap.parse_args(argv)
+    Ps = [int(x) for x in a.P.split(",") if x]
+    if not Ps or min(Ps) < 1 or a.k < 1:
+        ap.error("--P needs positive integers and --k must be >= 1")
+    problems = ev.load_problems(a.set, max(Ps), use_goal_q=True)
+    if len(problems) < max(Ps):
+        ap.error(f"{a.set}: {len(problems)} problems, fewer than P = {max(Ps)}")
+    rows = []
+    for variant in [v for v in a.variants.split(",") if v]:
+        named, fields = split_fields(variant)
+        cfg = planner_lib.variant_config(named, K=a.k, obstacle_bucket=a.bucket, kernel=a.kernel, **fields)
+        planner = planner_lib.Planner(model_dir=a.model, cfg=cfg)
+        for P in Ps:
+            row = {"variant": variant, **chain_memory(planner, problems, P)}
+            rows.append(row)
+            print(f"chain_memory {variant} P={P}: temp {row['temp_bytes'] / 2**30:.2f} GiB "
+                  f"(compiled in {row['compile_s']:.0f} s)", flush=True)
+    out = {"machine": machine(), "backend": jax.default_backend(), "jax": jax.__version__, "commit": commit(),
+           "socdiff_jax": str(pathlib.Path(planner_lib.__file__).parent), "tag": a.tag,
+           "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"), "set": str(a.set),
+           "k": a.k, "kernel": a.kernel, "rows": rows}
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_text(json.dumps(out, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
