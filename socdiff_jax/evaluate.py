@@ -695,15 +695,68 @@ def _clear(out_dir: pathlib.Path) -> None:
             p.unlink()
 
 
-def _warn_batch(c: int, exc: Exception) -> None:
+def _warn_batch(c: int, exc: Exception, P: int) -> None:
     import warnings
 
-    warnings.warn(f"evaluate: plan_batch failed on chunk {c} ({type(exc).__name__}: {exc}); "
-                  "planning its problems one by one", stacklevel=3)
+    halves = _out_of_memory(exc) and P // 2 >= 2  # then _plan_after_failure says the batch size it takes
+    then = "" if halves else "; planning its problems one by one"
+    warnings.warn(f"evaluate: plan_batch failed on chunk {c} ({type(exc).__name__}: {exc}){then}", stacklevel=3)
 
 
-def _plan_chunk(planner, specs: list, key, c: int, P: int, pad: bool):
-    """Plan one chunk -> (results or None each, errors each, wall seconds, compiled flag)."""
+def _out_of_memory(exc: Exception) -> bool:
+    """Whether a failed plan_batch ran out of device memory (XLA's RESOURCE_EXHAUSTED), not on a bad problem."""
+    text = f"{type(exc).__name__}: {exc}"
+    return "RESOURCE_EXHAUSTED" in text or "out of memory" in text.lower()
+
+
+def _one_by_one(planner, specs: list, key_c) -> tuple[list, list]:
+    """plan() each problem with key fold_in(key_c, j) -> (results or None each, errors each)."""
+    import jax
+
+    results: list = [None] * len(specs)
+    errors: list = [None] * len(specs)
+    for j, s in enumerate(specs):
+        try:
+            results[j] = planner.plan(s, jax.random.fold_in(key_c, j))
+        except Exception as exc:  # noqa: BLE001  (recorded per problem, the run goes on)
+            errors[j] = f"{type(exc).__name__}: {exc}"
+    return results, errors
+
+
+def _plan_after_failure(planner, specs: list, key_c, P: int, exc: Exception, c: int) -> tuple[list, list]:
+    """A chunk whose plan_batch(P) failed -> (results or None each, errors each).
+
+    Out of device memory with P // 2 >= 2, it is planned in batches of P // 2 (each padded to that size: one
+    compiled shape; keys fold_in(fold_in(key_c, P + offset), P // 2)), halving again where a half runs out too,
+    instead of one problem at a time (session 27: the oriented costs at P = 16 ran out on two chunks of each
+    process, which then went one problem at a time). Any other failure (a bad problem spoils its batch) plans
+    them one by one, as before."""
+    import warnings
+
+    import jax
+
+    half = P // 2
+    if not (_out_of_memory(exc) and half >= 2 and len(specs) > 1 and hasattr(planner, "plan_batch")):
+        return _one_by_one(planner, specs, key_c)
+    warnings.warn(f"evaluate: chunk {c} ran out of device memory at {P} problems a batch; planning it in batches "
+                  f"of {half}", stacklevel=3)
+    results: list = [None] * len(specs)
+    errors: list = [None] * len(specs)
+    for off in range(0, len(specs), half):
+        part = specs[off:off + half]
+        key_part = jax.random.fold_in(jax.random.fold_in(key_c, P + off), half)
+        try:
+            got, err = list(planner.plan_batch(part + [part[-1]] * (half - len(part)), key_part))[: len(part)], None
+        except Exception as exc2:  # noqa: BLE001  (halved again, or one by one)
+            got, err = _plan_after_failure(planner, part, key_part, half, exc2, c)
+        results[off:off + len(part)] = got
+        errors[off:off + len(part)] = err if err is not None else [None] * len(part)
+    return results, errors
+
+
+def _plan_chunk(planner, specs: list, key, c: int, P: int, pad: bool, failed: Exception | None = None):
+    """Plan one chunk -> (results or None each, errors each, wall seconds, compiled flag). `failed`: the exception
+    of a plan_batch of this chunk that already failed (evaluate's pipelined path), so go straight to the fallback."""
     import jax
 
     key_c = jax.random.fold_in(key, c)
@@ -711,21 +764,18 @@ def _plan_chunk(planner, specs: list, key, c: int, P: int, pad: bool):
     t0 = time.perf_counter()
     results: list = [None] * len(specs)
     errors: list = [None] * len(specs)
-    batched = hasattr(planner, "plan_batch") and P > 1
-    if batched:
+    if failed is not None:
+        results, errors = _plan_after_failure(planner, specs, key_c, P, failed, c)
+    elif hasattr(planner, "plan_batch") and P > 1:
         # pad a short last chunk with copies so plan_batch keeps one compiled shape (P)
         batch = specs + [specs[-1]] * (P - len(specs)) if pad else specs
         try:
             results = list(planner.plan_batch(batch, key_c))[: len(specs)]
         except Exception as exc:  # noqa: BLE001  (one bad problem spoils the batch: plan them one by one below)
-            _warn_batch(c, exc)
-            batched = False
-    if not batched:
-        for j, s in enumerate(specs):
-            try:
-                results[j] = planner.plan(s, jax.random.fold_in(key_c, j))
-            except Exception as exc:  # noqa: BLE001  (recorded per problem, the run goes on)
-                errors[j] = f"{type(exc).__name__}: {exc}"
+            _warn_batch(c, exc, P)
+            results, errors = _plan_after_failure(planner, specs, key_c, P, exc, c)
+    else:
+        results, errors = _one_by_one(planner, specs, key_c)
     wall = time.perf_counter() - t0
     traces1 = getattr(planner, "trace_count", None)
     compiled = traces0 is not None and traces1 is not None and traces1 > traces0
@@ -917,23 +967,23 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
                         traces0 = getattr(planner, "trace_count", None)
                         try:
                             handle = planner.launch_batch(batch, jax.random.fold_in(key, c))
-                        except Exception as exc:  # noqa: BLE001  (planned one by one below, errors recorded)
-                            _warn_batch(c, exc)
-                            handle = None
+                        except Exception as exc:  # noqa: BLE001  (planned after the failure below, errors recorded)
+                            _warn_batch(c, exc, chunk)
+                            handle = exc
                         traces1 = getattr(planner, "trace_count", None)
                         nxt = (c, r, specs, handle, traces0 is not None and traces1 is not None and traces1 > traces0)
                 if pending is not None:
                     pc, pr, pspecs, phandle, pcompiled = pending
-                    results = None
-                    if phandle is not None:
+                    results, failed = None, phandle if isinstance(phandle, Exception) else None
+                    if failed is None:
                         try:
                             results = list(planner.finish_batch(phandle))[: len(pspecs)]
                             errors = [None] * len(pspecs)
                         except Exception as exc:  # noqa: BLE001
-                            _warn_batch(pc, exc)
-                            results = None
-                    if results is None:
-                        results, errors, _, _ = _plan_chunk(planner, pspecs, key, pc, 1, False)
+                            _warn_batch(pc, exc, chunk)
+                            failed = exc
+                    if results is None:  # in halves if it ran out of memory, else one by one
+                        results, errors, _, _ = _plan_chunk(planner, pspecs, key, pc, chunk, False, failed=failed)
                     now = time.perf_counter()
                     # steady-state wall time of a chunk: between consecutive finishes
                     _store(pc, pr, pspecs, results, errors, now - t_prev, pcompiled)

@@ -475,6 +475,43 @@ def test_planner_errors_are_recorded_per_problem(specs, tmp_path, planner_cls):
     assert s["overall"]["errors"] == 1 and s["overall"]["success_paper_pct"] == 50.0
 
 
+def _oom_fake(base):
+    class OomFake(base):
+        """Runs out of device memory (XLA's message) for batches of more than `fits` problems."""
+
+        def __init__(self, fits, **kw):
+            super().__init__(**kw)
+            self.fits = fits
+
+        def plan_batch(self, specs, key):
+            if len(specs) > self.fits:
+                self.calls.append(([s.extra["fake_id"] for s in specs], np.asarray(key)))
+                raise RuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate 28.57GiB")
+            return super().plan_batch(specs, key)
+
+    return OomFake
+
+
+@pytest.mark.parametrize("pipelined", [False, True])
+@pytest.mark.parametrize("fits, sizes", [(2, [4, 2, 2]), (1, [4, 2, 2])])
+def test_a_chunk_out_of_memory_is_planned_in_halves(specs, tmp_path, pipelined, fits, sizes):
+    planner = _oom_fake(PipelinedFake if pipelined else FakePlanner)(fits)  # launch / finish, or plan_batch only
+    with pytest.warns(UserWarning, match="ran out of device memory at 4 problems a batch; planning it in batches of 2"):
+        s = ev.evaluate(specs, planner, jax.random.PRNGKey(0), tmp_path, chunk=4, progress=False)
+    assert [len(ids) for ids, _ in planner.calls] == sizes  # 4 failed, then two halves (which fail too at fits=1)
+    assert s["complete"] and s["overall"]["errors"] == 0
+    assert [r["index"] for r in ev.read_results(tmp_path)] == [0, 1, 2, 3]
+    keys = [tuple(k) for _, k in planner.calls[1:]]
+    assert len(set(keys)) == 2  # each half its own key
+
+
+def test_a_failure_that_is_not_memory_still_plans_one_by_one(specs, tmp_path):
+    planner = FakePlanner(raise_on_call=1, exc=ValueError)
+    with pytest.warns(UserWarning, match="plan_batch failed on chunk 0"):
+        s = ev.evaluate(specs, planner, jax.random.PRNGKey(0), tmp_path, chunk=4, progress=False)
+    assert len(planner.calls) == 1 and s["complete"] and s["overall"]["errors"] == 0
+
+
 def _write_testset(path, rule):
     import h5py
 
