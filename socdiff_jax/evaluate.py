@@ -771,7 +771,7 @@ def _plan_chunk(planner, specs: list, key, c: int, P: int, pad: bool, failed: Ex
         batch = specs + [specs[-1]] * (P - len(specs)) if pad else specs
         try:
             results = list(planner.plan_batch(batch, key_c))[: len(specs)]
-        except Exception as exc:  # noqa: BLE001  (one bad problem spoils the batch: plan them one by one below)
+        except Exception as exc:  # noqa: BLE001  (out of memory: halves; a bad problem spoils the batch: one by one)
             _warn_batch(c, exc, P)
             results, errors = _plan_after_failure(planner, specs, key_c, P, exc, c)
     else:
