@@ -496,8 +496,12 @@ def _oom_fake(base):
 @pytest.mark.parametrize("fits, sizes", [(2, [4, 2, 2]), (1, [4, 2, 2])])
 def test_a_chunk_out_of_memory_is_planned_in_halves(specs, tmp_path, pipelined, fits, sizes):
     planner = _oom_fake(PipelinedFake if pipelined else FakePlanner)(fits)  # launch / finish, or plan_batch only
-    with pytest.warns(UserWarning, match="ran out of device memory at 4 problems a batch; planning it in batches of 2"):
+    with pytest.warns(UserWarning) as caught:
         s = ev.evaluate(specs, planner, jax.random.PRNGKey(0), tmp_path, chunk=4, progress=False)
+    said = [str(w.message) for w in caught]
+    assert any("plan_batch failed on chunk 0 (RuntimeError: RESOURCE_EXHAUSTED" in m for m in said)
+    assert any("ran out of device memory at 4 problems a batch; planning it in batches of 2" in m for m in said)
+    assert not any("one by one" in m for m in said)  # the batch of 4 went to halves, not one at a time
     assert [len(ids) for ids, _ in planner.calls] == sizes  # 4 failed, then two halves (which fail too at fits=1)
     assert s["complete"] and s["overall"]["errors"] == 0
     assert [r["index"] for r in ev.read_results(tmp_path)] == [0, 1, 2, 3]
