@@ -39,3 +39,8 @@ JAX_PLATFORMS=cpu "$py" experiments/replan_failures.py seed "experiments/results
 bash benchmarks/device/snapshot.sh
 tracked=$(git ls-files -z | xargs -0 stat -c %s | awk "{s += \$1} END {print s}")
 echo "carry: tree $(( tracked / 1048576 )) MiB + $(du -sm .whl_lite | cut -f1) (.whl_lite) + $(du -sm .devcarry | cut -f1) (.devcarry) MiB of 64 (+ $(du -sm .whl_ompl | cut -f1) with .whl_ompl)"
+total=$(( tracked / 1048576 + $(du -sm .whl_lite | cut -f1) + $(du -sm .devcarry | cut -f1) ))
+if [ "$total" -gt 60 ]; then
+  echo "that is about $total MiB: over the carry's 64 with the run's own files. Before the call: bash benchmarks/device/slim_tree.sh"
+  echo "(then git checkout -- experiments/results/<folder> for each SEED_FROM folder; after it: slim_tree.sh restore)"
+fi
