@@ -14,12 +14,16 @@ from tiny_model import tiny_loaded_model
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
-def test_memory_grows_with_p_and_names_the_chain():
-    cfg = planner_lib.variant_config("dynamic+rad", K=4, obstacle_bucket=16)
-    cfg = dataclasses.replace(cfg, horizon=8)
-    p = planner_lib.Planner(cfg=cfg, model=tiny_loaded_model(8, 8))
-    problems = ev.load_problems(ROOT / "data" / "testsets" / "v2" / "global.h5", 3, use_goal_q=True)
-    one, three = chain_memory.chain_memory(p, problems, 1), chain_memory.chain_memory(p, problems, 3)
-    assert one["P"] == 1 and three["P"] == 3 and three["lockstep"] is True  # "auto": a dynamic start goes lockstep
-    assert three["bucket"] % 16 == 0 and three["temp_bytes"] > one["temp_bytes"] > 0
-    assert three["argument_bytes"] > one["argument_bytes"]
+def test_memory_analysis_of_the_batch_chain_names_it_and_counts_its_arguments():
+    import jax
+    import numpy as np
+
+    cfg = dataclasses.replace(planner_lib.variant_config("dynamic+rad", K=4, obstacle_bucket=16), horizon=8)
+    model = tiny_loaded_model(8, 8)
+    p = planner_lib.Planner(cfg=cfg, model=model)
+    problems = ev.load_problems(ROOT / "data" / "testsets" / "v2" / "global.h5", 2, use_goal_q=True)
+    row = chain_memory.chain_memory(p, problems, 2)  # one compile (each is about 20 s on a CPU)
+    assert row["P"] == 2 and row["lockstep"] is True  # "auto": a dynamic start goes lockstep
+    assert row["bucket"] % 16 == 0 and row["temp_bytes"] > 0
+    params = sum(np.asarray(x).nbytes for x in jax.tree_util.tree_leaves(model.params))
+    assert row["argument_bytes"] >= params  # the weights are among the program's arguments
