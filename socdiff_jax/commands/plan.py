@@ -47,7 +47,8 @@ def register(parser) -> None:
     parser.add_argument("--on", choices=("x0", "xt"), default="x0", help="cost on x0_hat (paper) or on x_t")
     parser.add_argument("--variant", default=None, metavar="NAME",
                         help="a named planner variant instead of --start/--on, e.g. dynamic+rad, fixed:32+gclip:1, "
-                             "dynamic%%norm (planner.variant_config; --w and --lam still apply)")
+                             "dynamic%%norm, dynamic+rad%%obb (obstacles in their own frames) (planner.variant_config; "
+                             "--w and --lam still apply)")
     add_step_space_argument(parser)
     parser.add_argument("--w", type=float, default=None,
                         help="guidance scale (default 0.008333 = the paper's 0.1 / 12 guides, guidance.DEFAULT_W; "
