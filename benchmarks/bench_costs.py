@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from socdiff_jax.provenance import commit, machine
-from socdiff_jax import costs
+from socdiff_jax import costs, transforms
 from socdiff_jax.robot import geometry, kinematics, panda
 from timing import time_calls
 
@@ -32,12 +32,7 @@ def fixture(K: int, H: int, B: int, seed: int = 0):
     trajs = (1 - s) * a + s * b + 0.05 * rng.standard_normal((K, H, 7))
     c = rng.uniform([0.2, -0.6, 0.0], [0.8, 0.6, 0.8], (B, 3))
     d = rng.uniform(0.05, 0.3, (B, 3))
-    q = rng.standard_normal((B, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    rot = np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-                    np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-                    np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
+    rot = transforms.quat_to_rotmat(rng.standard_normal((B, 4)))  # normalised there (w, x, y, z)
     obs = costs.ObstacleBoxes(lo=jnp.asarray(c - d / 2, jnp.float32), hi=jnp.asarray(c + d / 2, jnp.float32),
                               mask=jnp.asarray(np.arange(B) < B - 2),  # two padded entries
                               rot=jnp.asarray(rot, jnp.float32), half=jnp.asarray(d / 2, jnp.float32))
@@ -68,9 +63,9 @@ def main(argv=None) -> int:
     p.add_argument("--repeats", type=int, default=5)
     args = p.parse_args(argv)
     frames = args.frames.split(",")
-    bad = [f for f in frames if f not in ("world", "oriented")]
+    bad = [f for f in frames if f not in costs.OBSTACLE_FRAMES]
     if bad:
-        p.error(f"--frames: unknown {bad} (world, oriented)")
+        p.error(f"--frames: unknown {bad} {costs.OBSTACLE_FRAMES}")
 
     robot = kinematics.load_robot(jnp.float32)
     boxes = geometry.link_boxes(robot)
