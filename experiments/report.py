@@ -523,13 +523,9 @@ def obb_overlap_section() -> list[str]:
     """The oriented costs against world boxes on the starts that overlap (experiments/obb_overlap_figure.py)."""
     out = []
     for f in sorted(RES.glob("*/obb_overlap.json")):
-        if not (f.parent / "obb_overlap.png").is_file() or not (f.parent / "obb_overlap.md").is_file():
-            continue
-        r = _load(f)
-        out += [f"### Obstacles in their own frames on starts inside the world boxes (`{f.parent.relative_to(ROOT)}`, "
-                f"commit {r['provenance']['commit']})", "",
-                f"![obstacle frames by start overlap]({(f.parent / 'obb_overlap.png').relative_to(ROOT)})",
-                *(f.parent / "obb_overlap.md").read_text().splitlines()[1:], ""]
+        out += _figure_section(f.parent, "obb_overlap", "### Obstacles in their own frames on starts inside the world "
+                               f"boxes ({{set}}; `{f.parent.relative_to(ROOT)}`, commit {{commit}})",
+                               "obstacle frames by start overlap")
     return out
 
 
