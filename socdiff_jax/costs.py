@@ -290,35 +290,28 @@ def _safe_quat(quat: jax.Array) -> jax.Array:
     return jnp.where(nonzero, quat, ident)
 
 
-def oriented_box_aabb(center: jax.Array, half: jax.Array, quat: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """AABB of oriented boxes: centre (N, 3), half sides (N, 3), quat wxyz (N, 4) -> lo, hi (N, 3)."""
-    R = transforms.quat_to_rotmat(_safe_quat(quat))
-    # max over the 8 corners of R (+-h) along world axis i is sum_j |R_ij| h_j.
-    reach = transforms.small_matvec(jnp.abs(R), half)
-    return center - reach, center + reach
-
-
 def obstacle_aabbs(scene: Scene, frames: bool = True) -> ObstacleBoxes:
     """Scene -> ObstacleBoxes (B = C + Y): cuboids, then cylinders as rotated (2r, 2r, h) boxes, with each
     box's own rotation and half sides (for CostConfig(obstacle_frame="oriented")) unless frames is False."""
     C = scene.cuboid_center.shape[0]
     Y = scene.cylinder_center.shape[0]
-    c_half = scene.cuboid_dims / 2
-    c_lo, c_hi = oriented_box_aabb(scene.cuboid_center, c_half, scene.cuboid_quat)
     r = scene.cylinder_radius
     # True bound of the cylinder: (2r, 2r, h); EDMP's (r, r, h) under-covers it.
     y_half = jnp.stack([r, r, scene.cylinder_height / 2], axis=-1)
-    y_lo, y_hi = oriented_box_aabb(scene.cylinder_center, y_half, scene.cylinder_quat)
+    center = jnp.concatenate([scene.cuboid_center, scene.cylinder_center])
+    half = jnp.concatenate([scene.cuboid_dims / 2, y_half])
+    # one rotation per box, for its AABB and (frames) as its own frame: max over the 8 corners of R (+-h) along
+    # world axis i is sum_j |R_ij| h_j
+    R = transforms.quat_to_rotmat(_safe_quat(jnp.concatenate([scene.cuboid_quat, scene.cylinder_quat])))
+    reach = transforms.small_matvec(jnp.abs(R), half)
     mask = jnp.concatenate([scene.cuboid_mask, scene.cylinder_mask]).astype(bool)
-    lo = jnp.where(mask[:, None], jnp.concatenate([c_lo, y_lo]), 0.0)
-    hi = jnp.where(mask[:, None], jnp.concatenate([c_hi, y_hi]), 0.0)
+    lo = jnp.where(mask[:, None], center - reach, 0.0)
+    hi = jnp.where(mask[:, None], center + reach, 0.0)
     assert lo.shape == (C + Y, 3) and mask.shape == (C + Y,), (lo.shape, mask.shape)
     if not frames:
         return ObstacleBoxes(lo=lo, hi=hi, mask=mask)
-    quat = jnp.concatenate([scene.cuboid_quat, scene.cylinder_quat])
-    rot = transforms.quat_to_rotmat(_safe_quat(jnp.where(mask[:, None], quat, 0.0)))
-    half = jnp.where(mask[:, None], jnp.concatenate([c_half, y_half]), 0.0)
-    return ObstacleBoxes(lo=lo, hi=hi, mask=mask, rot=rot, half=half)
+    rot = jnp.where(mask[:, None, None], R, jnp.eye(3, dtype=R.dtype))  # identity for padding
+    return ObstacleBoxes(lo=lo, hi=hi, mask=mask, rot=rot, half=jnp.where(mask[:, None], half, 0.0))
 
 
 def bucket_size(count: int, multiple: int = 8) -> int:
