@@ -37,16 +37,17 @@ from socdiff_jax.provenance import commit, machine
 def chain_memory(planner, problems: list, P: int) -> dict:
     """Compile the batch chain for the first P problems and read its memory analysis (bytes)."""
     batch = [planner._as_problem(p) for p in problems[:P]]  # scene.io.ProblemSpec -> the planner's Problem
-    keys = jax.vmap(jax.random.split)(jax.random.split(jax.random.PRNGKey(0), P))[:, 1]
+    keys = jax.random.split(jax.random.PRNGKey(0), P)  # one chain key a problem: only the shapes matter here
     obstacles = planner.obstacles([p.scene for p in batch])
     starts = jnp.stack([jnp.asarray(p.start, jnp.float32) for p in batch])
     goals = jnp.stack([jnp.asarray(p.goal_q, jnp.float32) for p in batch])  # the stored goal (no IK: shapes only)
-    fn = planner._chain_batch_jit[planner.cfg.lockstep_batch()]
+    lockstep = planner.cfg.lockstep_batch()
+    fn = planner._chain_batch_jit[lockstep]
     t0 = time.perf_counter()
     compiled = fn.lower(planner.model.params, starts, goals, obstacles, keys,
                         guidance.with_traced_start(planner.cfg.guidance)).compile()
     m = compiled.memory_analysis()
-    return {"P": P, "lockstep": planner.cfg.lockstep_batch(), "bucket": int(obstacles.mask.shape[-1]),
+    return {"P": P, "lockstep": lockstep, "bucket": int(obstacles.mask.shape[-1]),
             "compile_s": time.perf_counter() - t0, "temp_bytes": int(m.temp_size_in_bytes),
             "argument_bytes": int(m.argument_size_in_bytes), "output_bytes": int(m.output_size_in_bytes)}
 
