@@ -838,6 +838,25 @@ def parse_worker(value: str) -> tuple[int, int]:
     return i, n
 
 
+def _refuse_other_problems(out_dir: pathlib.Path, digests: Sequence[str], packed: dict[int, list[dict]]) -> None:
+    """Refuse a resume whose problem list is not the folder's: a record whose index names another problem now
+    (another test set, or another n of a spread selection) sits in a chunk that would be planned again and its file
+    overwritten, so its records would be lost. Session 28 lost a v2 folder's chunks 0-3 that way, to a call planning
+    the v2_overlap10 problems into it: run.json's meta names the set ("global"), not its file. Records that merely
+    miss (a chunk a re-plan thinned out) are planned again as before; indices past the list are left alone."""
+    recs = [r for c in sorted(packed) for r in packed[c]]
+    for path in sorted(out_dir.glob("results_*.jsonl")):
+        recs += read_chunk(path) or []
+    other = [r for r in recs if isinstance(r.get("index"), int) and 0 <= r["index"] < len(digests)
+             and r.get("digest") != digests[r["index"]]]
+    if other:
+        r = other[0]
+        raise ValueError(
+            f"{out_dir}: {len(other)} of its {len(recs)} records are of other problems than those given (problem "
+            f"{r['index']} has digest {r.get('digest')!r} there, {digests[r['index']]!r} now): another test set or "
+            "selection? Resuming would plan over them; use another --out, or no resume to start the folder again")
+
+
 def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resume: bool = True,
              progress: bool = True, time_limit: float | None = None, dt: float = metrics_lib.DT,
              save_trajectories: bool = False, meta: dict | None = None, pad_last_chunk: bool = True,
@@ -901,6 +920,8 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
     order = evaluation_order(problems, order_bucket, interleave, chunk=chunk)
     ranges = [order[c * chunk: min(N, (c + 1) * chunk)] for c in range(n_chunks)]
     packed = read_packed(out_dir) if resume else {}
+    if resume:
+        _refuse_other_problems(out_dir, digests, packed)
 
     def _finished(c, r) -> bool:  # its chunk file matches; with no chunk file, its packed records match
         want = [(i, digests[i]) for i in r]

@@ -249,15 +249,18 @@ def test_packed_folder_reads_and_resumes_like_chunk_files(reference_run, specs, 
     again = FakePlanner()
     s = ev.evaluate(specs, again, jax.random.PRNGKey(0), out, chunk=2, progress=False, meta={"set": "fake"})
     assert again.calls == [] and _strip(s) == _strip(ref)  # nothing replanned
-    # other problems: the packed chunk no longer matches, so it is planned again (and its file wins)
+    # other problems: the packed records are of other problems at the same indices, so the resume is refused
+    # (it would plan over them; session 28) and nothing is planned or written
     other = list(reversed(specs))
     again = FakePlanner()
-    ev.evaluate(other, again, jax.random.PRNGKey(0), out, chunk=2, progress=False, meta={"set": "fake"})
-    assert len(again.calls) == 2 and len(list(out.glob("results_[0-9]*.jsonl"))) == 2
-    # back to the first problems: the (now stale) chunk files win over the packed copy, so they are replanned
+    with pytest.raises(ValueError, match="other problems"):
+        ev.evaluate(other, again, jax.random.PRNGKey(0), out, chunk=2, progress=False, meta={"set": "fake"})
+    assert again.calls == [] and not list(out.glob("results_[0-9]*.jsonl")) and ev.read_results(out) == before
+    # a stale chunk file (one chunk's records lost, its file re-written short) wins over the packed copy: replanned
+    ev.write_chunk(out, 1, ev.read_packed(out)[1][:1])
     again = FakePlanner()
     s = ev.evaluate(specs, again, jax.random.PRNGKey(0), out, chunk=2, progress=False, meta={"set": "fake"})
-    assert len(again.calls) == 2 and _strip(s) == _strip(ref) and ev.read_results(out) == before
+    assert len(again.calls) == 1 and _strip(s) == _strip(ref) and ev.read_results(out) == before
     # a torn packed file reads as none: every chunk is planned again
     shutil.rmtree(out)
     shutil.copytree(ref_out, out)
@@ -322,6 +325,27 @@ def test_resume_with_other_settings_is_refused(specs, tmp_path):
                     meta={"k": 8})
     s = ev.evaluate(specs[:2], FakePlanner(), jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False,
                     meta={"k": 8}, resume=False)
+    assert s["complete"]
+
+
+def test_resume_with_other_problems_is_refused_and_loses_nothing(specs, tmp_path):
+    """Session 28: a v2 folder resumed with the v2_overlap10 problems (same meta, another file) planned them over its
+    first chunks. Now the resume is refused before anything is planned, chunk files and packed file alike."""
+    ev.evaluate(specs[:4], FakePlanner(), jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, meta={"set": "a"})
+    before = ev.read_results(tmp_path)
+    other = list(reversed(specs[:4]))  # the same meta, other problems at each index
+    assert [ev.problem_digest(s) for s in other] != [r["digest"] for r in before]
+    planner = FakePlanner()
+    with pytest.raises(ValueError, match="other problems"):
+        ev.evaluate(other, planner, jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, meta={"set": "a"})
+    assert planner.calls == [] and ev.read_results(tmp_path) == before
+    ev.pack_results(tmp_path)  # the packed form is checked the same way
+    with pytest.raises(ValueError, match="other problems"):
+        ev.evaluate(other, planner, jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, meta={"set": "a"})
+    # a thinned-out folder (a record dropped to be re-planned) and a longer list still resume
+    ev.evaluate(specs, FakePlanner(), jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, meta={"set": "a"})
+    s = ev.evaluate(other, FakePlanner(), jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, meta={"set": "a"},
+                    resume=False)
     assert s["complete"]
 
 

@@ -3,7 +3,8 @@
 # interleaved v2 set (VARIANT_SETS, default Both), all at once on one GPU (process i on cores 4i..4i+3 with 0.8/n of the GPU memory), so each
 # gets the whole budget and the compiles overlap (session 14: three processes plan 1.19-1.24x the problems per second
 # of one). Variant names are eval_sets.py's, with ~FIELD=VALUE for a guidance field (e.g. dynamic+rad~w=0.008333).
-# Folders: $W/ablate/<variant>/<set>; SEED_FROM (committed folders of <variant>/<set>, in the tree, space-separated:
+# Folders: $W/ablate/<variant>/<set> ($W/ablate_<TS_VERSION> for a version other than v2: session 28's second call on
+# a warm machine planned the v2_overlap10 problems into the first call's v2 folders, over its chunks 0-3); SEED_FROM (committed folders of <variant>/<set>, in the tree, space-separated:
 # the first that holds a pair seeds it) seeds a fresh
 # machine's so the call continues them (same bucket and settings, or evaluate() refuses the resume).
 # Plan times of processes sharing the GPU are throughput shares, not latency (the records say so: "worker" is unset,
@@ -25,6 +26,7 @@ for i in $(seq 0 $(( NV - 1 ))); do
 done
 [ "$NV" -le 4 ] || { echo "at most 4 variants (4 cores each)"; exit 2; }
 export TS_VERSION=${TS_VERSION:-v2}
+AB=ablate; [ "$TS_VERSION" = v2 ] || AB=ablate_$TS_VERSION
 DATAGEN_CORES=${DATAGEN_CORES:-$(( 4 * NV ))-15}; DATAGEN_WORKERS=${DATAGEN_WORKERS:-$(( 16 - 4 * NV ))}
 export DATAGEN_CORES DATAGEN_WORKERS
 # A generator a previous call started keeps its cores (session 18: 8 workers on 8-15 from a two-variant call, so a
@@ -37,7 +39,7 @@ if [ -n "${SEED_FROM:-}" ]; then
   for i in $(seq 0 $(( NV - 1 ))); do
     v=${VS[$i]}; s=${SS[$i]}
     for seed in $SEED_FROM; do  # several folders: the first that holds <variant>/<set> seeds it
-      [ -d "$W/ablate/$v/$s" ] || [ ! -d "$ROOT/$seed/$v/$s" ] || { mkdir -p "$W/ablate/$v"; cp -r "$ROOT/$seed/$v/$s" "$W/ablate/$v/$s"; rm -f "$W/ablate/$v/$s/.run.lock"; echo "seeded $v/$s from $seed"; }
+      [ -d "$W/$AB/$v/$s" ] || [ ! -d "$ROOT/$seed/$v/$s" ] || { mkdir -p "$W/$AB/$v"; cp -r "$ROOT/$seed/$v/$s" "$W/$AB/$v/$s"; rm -f "$W/$AB/$v/$s/.run.lock"; echo "seeded $v/$s from $seed"; }
     done
   done
 fi
@@ -48,7 +50,7 @@ for i in $(seq 0 $(( NV - 1 ))); do
   SOCDIFF_SETS=${SS[$i]} SOCDIFF_SET_S=${SET_S:-$LEFT} SOCDIFF_KERNEL=pallas SOCDIFF_KERNEL_SLICE=${KERNEL_SLICE:-0} SOCDIFF_BUCKET=${OBSTACLE_BUCKET:-48} \
     SOCDIFF_ORDER_BUCKET=16 SOCDIFF_INTERLEAVE=1 XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.8 / $NV, 3))") \
     taskset -c $(( 4 * i ))-$(( 4 * i + 3 )) timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $M $TS \
-    $W/ablate 1800 ${CHUNK:-1} $LEFT "${VS[$i]}" 2>&1 | grep '^{\|limit\|Error\|Traceback' | cut -c1-600 &
+    $W/$AB 1800 ${CHUNK:-1} $LEFT "${VS[$i]}" 2>&1 | grep '^{\|limit\|Error\|Traceback' | cut -c1-600 &
   EPIDS="$EPIDS $!"
 done
 finish_call variants trajectories_s18.npz
