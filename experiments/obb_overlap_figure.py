@@ -5,7 +5,9 @@ AABBs of the obstacles by more than 10 litres); each is placed by that overlap (
 bins of equal counts (by rank). Two evaluation folders (FOLDER/<set>/ with evaluate's records) are compared on the
 problems both scored, matched by digest, over the sets given: per bin the success of each (paper's criterion) with
 its 95% Wilson interval and the discordant pairs, and the same over all. Writes OUT/obb_overlap.png,
-OUT/obb_overlap.json and OUT/obb_overlap.md.
+OUT/obb_overlap.json and OUT/obb_overlap.md. With --rest, the problems both scored that are not in the manifest (a
+start overlapping by at most its threshold: clear, or nearly) are one more group, left of the bins (session 28: does
+the option lose anything where the start is clear?).
 
   python experiments/obb_overlap_figure.py --manifest data/testsets/v2_overlap10/manifest.json \
       --frames experiments/results/obb_overlap10_h100_s27/dynamic+rad%obb~w=0.008333 \
@@ -71,13 +73,33 @@ def collect(manifest: dict, frames: pathlib.Path, world: pathlib.Path, sets: lis
     return pairs
 
 
+def collect_rest(manifest: dict, frames: pathlib.Path, world: pathlib.Path, sets: list[str]) -> list[tuple[float, bool, bool]]:
+    """(nan, frames solved, world solved) of every problem both folders scored that the manifest does not list."""
+    pairs = []
+    for s in sets:
+        listed = {row["digest"] for row in manifest["sets"][s]["rows"]}
+        ra = paired_compare.records(frames / s) if (frames / s).is_dir() else {}
+        rb = paired_compare.records(world / s) if (world / s).is_dir() else {}
+        pairs += [(float("nan"), bool(ra[d][CRITERION]), bool(rb[d][CRITERION]))
+                  for d in sorted(ra) if d in rb and d not in listed]
+    return pairs
+
+
+def _groups(result: dict) -> list[tuple[str, dict]]:
+    """(label, counts) of the rest (if measured) and of each bin, left to right."""
+    rest = result.get("rest")
+    out = [(f"<= {result['above_litres']:g} (rest)", rest)] if rest else []
+    return out + [(f"{b['litres'][0]:.0f}-{b['litres'][1]:.0f}", b) for b in result["bins"]]
+
+
 def plot(result: dict, path: pathlib.Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    bins = result["bins"]
+    groups = _groups(result)
+    bins = [b for _, b in groups]
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     xs = list(range(len(bins)))
     for off, key, label, colour in ((-0.12, "world", "world AABBs (EDMP's, the default)", "tab:gray"),
@@ -88,13 +110,16 @@ def plot(result: dict, path: pathlib.Path) -> None:
         ax.errorbar([x + off for x in xs], ys, yerr=[lo, hi], fmt="o", capsize=3, color=colour, label=label)
     for x, b in zip(xs, bins):
         ax.annotate(f"n={b['n']}\n+{b['only_frames']} / -{b['only_world']}", (x, 2), ha="center", fontsize=8)
-    ax.set_xticks(xs, [f"{b['litres'][0]:.0f}-{b['litres'][1]:.0f}" for b in bins])
+    ax.set_xticks(xs, [label for label, _ in groups])
     ax.set_xlabel("overlap of the start's robot boxes with the world AABBs (litres)")
     ax.set_ylabel("success, paper's criterion (%)")
     ax.set_ylim(0, 105)
     a = result["all"]
     ax.set_title(f"Starts inside the world boxes, {result['set']}: {100 * a['frames'] / a['n']:.1f} vs "
-                 f"{100 * a['world'] / a['n']:.1f}% on {a['n']} paired problems (p = {a['mcnemar_p']:.2g})", fontsize=9)
+                 f"{100 * a['world'] / a['n']:.1f}% on {a['n']} paired problems (p = {a['mcnemar_p']:.2g})"
+                 + (f"\nthe rest: {_pct(result['rest'], 'frames')} vs {_pct(result['rest'], 'world')}% on "
+                    f"{result['rest']['n']} (p = {result['rest']['mcnemar_p']:.2g})" if result.get("rest") else ""),
+                 fontsize=9)
     ax.legend(loc="lower right", bbox_to_anchor=(1.0, 0.13), fontsize=8)  # above the per-bin counts
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -112,8 +137,12 @@ def markdown(result: dict) -> str:
             "alone; p: exact McNemar.")
     lines = [f"# Obstacle frames against world boxes by start overlap ({result['set']})", "", head, "",
              "| overlap (litres) | n | frames % | world % | only frames | only world | p |", "|---|---|---|---|---|---|---|"]
-    for b in result["bins"] + [{**result["all"], "litres": None}]:
-        what = "all" if b["litres"] is None else f"{b['litres'][0]:.1f}-{b['litres'][1]:.1f}"
+    rest = [{**result["rest"], "litres": "rest"}] if result.get("rest") else []
+    for b in rest + result["bins"] + [{**result["all"], "litres": None}]:
+        what = (f"all over {result.get('above_litres', 10):g}" if b["litres"] is None and rest else "all"
+                if b["litres"] is None
+                else f"<= {result.get('above_litres', 10):g} (the rest)" if b["litres"] == "rest"
+                else f"{b['litres'][0]:.1f}-{b['litres'][1]:.1f}")
         lines.append(f"| {what} | {b['n']} | {_pct(b, 'frames')} | {_pct(b, 'world')} | {b['only_frames']} | "
                      f"{b['only_world']} | {b['mcnemar_p']:.3g} |")
     return "\n".join(lines) + "\n"
@@ -127,6 +156,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sets", default="global,both,hybrid")
     ap.add_argument("--bins", type=int, default=4)
     ap.add_argument("--out", type=pathlib.Path, required=True)
+    ap.add_argument("--rest", action="store_true",
+                    help="also the problems both scored that the manifest does not list (whole-set folders)")
     a = ap.parse_args(argv)
     manifest = json.loads(a.manifest.read_text())
     sets = [s for s in a.sets.split(",") if s]
@@ -141,7 +172,13 @@ def main(argv=None) -> int:
     # the figure scripts' layout (w_sweep_figure, start_step_figure): "set" and provenance at the top, which
     # report.py's _figure_section reads
     result = {"set": "/".join(sets), "criterion": CRITERION, **provenance(), "manifest": str(a.manifest),
-              "frames": str(a.frames), "world": str(a.world), "bins": binned(pairs, a.bins), "all": summary(pairs)}
+              "frames": str(a.frames), "world": str(a.world), "above_litres": float(manifest.get("above_litres", 10.0)), "bins": binned(pairs, a.bins),
+              "all": summary(pairs)}
+    if a.rest:
+        rest = collect_rest(manifest, a.frames, a.world, sets)
+        if not rest:
+            raise SystemExit(f"error: --rest: {a.frames} and {a.world} share no problem outside {a.manifest}")
+        result["rest"] = summary(rest)
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "obb_overlap.json").write_text(json.dumps(result, indent=1) + "\n")
     (a.out / "obb_overlap.md").write_text(markdown(result))

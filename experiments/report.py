@@ -523,8 +523,10 @@ def obb_overlap_section() -> list[str]:
     """The oriented costs against world boxes on the starts that overlap (experiments/obb_overlap_figure.py)."""
     out = []
     for f in sorted(RES.glob("*/obb_overlap.json")):
-        out += _figure_section(f.parent, "obb_overlap", "### Obstacles in their own frames on starts inside the world "
-                               f"boxes ({{set}}; `{f.parent.relative_to(ROOT)}`, commit {{commit}})",
+        where = ("a spread sample of the whole sets, by the start's overlap" if "rest" in _load(f)
+                 else "starts inside the world boxes")  # --rest: the problems outside the manifest too
+        out += _figure_section(f.parent, "obb_overlap", f"### Obstacles in their own frames on {where} "
+                               f"({{set}}; `{f.parent.relative_to(ROOT)}`, commit {{commit}})",
                                "obstacle frames by start overlap")
     return out
 

@@ -47,3 +47,32 @@ def test_main_pairs_by_digest_over_the_manifest(tmp_path):
     with pytest.raises(SystemExit):
         fig.main(["--manifest", str(tmp_path / "m.json"), "--frames", str(tmp_path / "frames"), "--world",
                   str(tmp_path / "world"), "--sets", "both", "--out", str(out)])
+
+
+def test_rest_pairs_the_problems_outside_the_manifest(tmp_path):
+    """--rest: the problems both folders scored that the manifest does not list form one more group (whole-set
+    folders), counted apart from the bins and from "all" (the manifest's problems)."""
+    from socdiff_jax import evaluate as ev
+
+    manifest = {"above_litres": 10.0, "sets": {"global": {"rows": [{"digest": d, "world_litres": w} for d, w in
+                                                                   (("a", 11.0), ("b", 40.0))]}}}
+    (tmp_path / "m.json").write_text(json.dumps(manifest))
+    solved = {"frames": {"a": True, "b": True, "x": True, "y": True, "z": False},
+              "world": {"a": False, "b": True, "x": True, "y": False, "z": False, "w": True}}
+    for name, rows in solved.items():
+        folder = tmp_path / name / "global"
+        folder.mkdir(parents=True)
+        (folder / "results_0000.jsonl").write_text("".join(
+            json.dumps({"format": ev.RESULT_FORMAT, "index": i, "digest": d, "error": None, "success_paper": ok}) + "\n"
+            for i, (d, ok) in enumerate(rows.items())))
+    out = tmp_path / "out"
+    args = ["--manifest", str(tmp_path / "m.json"), "--frames", str(tmp_path / "frames"), "--world",
+            str(tmp_path / "world"), "--sets", "global", "--bins", "2", "--out", str(out)]
+    assert fig.main(args + ["--rest"]) == 0
+    r = json.loads((out / "obb_overlap.json").read_text())
+    assert (r["all"]["n"], r["all"]["only_frames"]) == (2, 1)
+    rest = r["rest"]  # x, y, z (w: frames lacks it)
+    assert (rest["n"], rest["frames"], rest["world"], rest["only_frames"], rest["only_world"]) == (3, 2, 1, 1, 0)
+    md = (out / "obb_overlap.md").read_text()
+    assert "| <= 10 (the rest) | 3 | 66.7 | 33.3 | 1 | 0 |" in md and "| all over 10 | 2 |" in md
+    assert fig.main(args) == 0 and "rest" not in json.loads((out / "obb_overlap.json").read_text())
