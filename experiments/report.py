@@ -531,6 +531,20 @@ def obb_overlap_section() -> list[str]:
     return out
 
 
+def agreement_section() -> list[str]:
+    """Two evaluations of the same problems with the same keys, record by record (experiments/record_agreement.py):
+    how far the results move with the card, the build or a rewrite meant to compute the same."""
+    out = []
+    for md in sorted(set(RES.glob("*/agreement.md")) | set(RES.glob("*/*/agreement.md"))):
+        lines = md.read_text().splitlines()
+        table = [line for line in lines if line.startswith("|")]
+        r = _load(md.with_suffix(".json"))
+        out += [f"### Record agreement: `{md.parent.relative_to(ROOT)}` (commit {r.get('commit', 'unknown')}; its "
+                "PROVENANCE.md, or its parent's, says what was compared)", "",
+                f"A = `{r['a']}`, B = `{r['b']}`.", "", *table, ""]
+    return out
+
+
 def literal_rule_section() -> list[str]:
     """M-pi-nets' literal rule (collisions at the waypoints only) from re-planned failures
     (experiments/replan_failures.py compare) and the first segment of the re-plans (experiments/first_segment.py)."""
@@ -767,7 +781,7 @@ def main() -> int:
              "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
              "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
              "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
-    lines += eval_section() + paired_section() + tables_section() + start_step_section() + w_sweep_section() + figure1_section() + failure_anatomy_section() + start_overlap_section() + obb_overlap_section() + literal_rule_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
+    lines += eval_section() + paired_section() + tables_section() + start_step_section() + w_sweep_section() + figure1_section() + failure_anatomy_section() + start_overlap_section() + obb_overlap_section() + agreement_section() + literal_rule_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
     text = "\n".join(lines).rstrip() + "\n"
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"

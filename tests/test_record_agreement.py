@@ -20,6 +20,7 @@ def test_agreement_counts_by_hand():
     r = agr.agreement(a, b)
     assert (r["n"], r["other_chunk"], r["same_start_step"], r["same_verdict"], r["same_candidate"],
             r["same_cost_bits"]) == (3, 1, 2, 2, 1, 1)
+    assert (r["start_step_abs_diff_median"], r["start_step_abs_diff_p90"]) == (0, 0)  # 0, 1, 0: p90 of 3 is the 2nd
     assert r["cost_rel_diff_median"] == pytest.approx(1 / 3) and r["cost_rel_diff_max"] == pytest.approx(1.0)
     assert (r["success_a"], r["success_b"], r["only_a"], r["only_b"]) == (2, 1, 1, 0)
 
@@ -34,7 +35,7 @@ def test_main_writes_both_files_and_refuses_disjoint_runs(tmp_path):
             {"format": ev.RESULT_FORMAT, "index": 0, "error": None, **_rec("x", 0, True, 200, 1, cost)}) + "\n")
     assert agr.main([str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "o")]) == 0
     r = json.loads((tmp_path / "o" / "agreement.json").read_text())
-    assert r["all"]["n"] == 1 and r["all"]["same_cost_bits"] == 0 and "| all | 1 | 1 | 1 | 1 | 0 |" in (
+    assert r["all"]["n"] == 1 and r["all"]["same_cost_bits"] == 0 and "| all | 1 | 1 | 0 / 0 | 1 | 1 | 0 |" in (
         tmp_path / "o" / "agreement.md").read_text()
     with pytest.raises(SystemExit):
         agr.main([str(tmp_path / "a"), str(tmp_path / "nothing"), "--out", str(tmp_path / "o2")])

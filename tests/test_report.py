@@ -37,3 +37,19 @@ def test_glance_takes_the_newest_default_folder(tmp_path, monkeypatch):
                                  "GLANCE_PLACEHOLDER")
     assert report._replace_block(body, report.GLANCE_START, report.GLANCE_END, "y\n", "GLANCE_PLACEHOLDER") == \
         f"a {report.GLANCE_START}\ny\n{report.GLANCE_END} b"
+
+
+def test_agreement_section_shows_each_record_agreement_table(tmp_path, monkeypatch):
+    import json
+
+    res = tmp_path / "experiments" / "results"
+    for sub in ("one", "two/pair"):
+        d = res / sub
+        d.mkdir(parents=True)
+        (d / "agreement.json").write_text(json.dumps({"commit": "abc1234", "a": f"A-{sub}", "b": "B"}))
+        (d / "agreement.md").write_text(f"# title\n\ntext\n\n| set | n |\n|---|---|\n| all | {len(sub)} |\n")
+    monkeypatch.setattr(report, "RES", res)
+    monkeypatch.setattr(report, "ROOT", tmp_path)
+    text = "\n".join(report.agreement_section())
+    assert "`experiments/results/one` (commit abc1234" in text and "`experiments/results/two/pair`" in text
+    assert "| all | 3 |" in text and "| all | 8 |" in text and "A = `A-two/pair`" in text and "# title" not in text
