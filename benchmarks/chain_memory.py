@@ -4,7 +4,8 @@ For each variant and P the planner's batch chain (`Planner._chain_batch_jit`, th
 lowered and compiled for P problems of a test set (their scenes packed at the planner's obstacle bucket) and XLA's
 memory analysis read: temporary bytes (what the allocator must find at once, beside arguments and outputs),
 argument and output bytes. Nothing is planned, so a CPU gives a GPU's order of magnitude in minutes (each backend
-fuses its own way: compare variants within one run and backend, not across).
+fuses its own way: compare variants within one run and backend, not across). With --repeats N each compiled chain
+also runs (warm, N times timed): the chain's time alone in one process, beside its memory.
 
   python benchmarks/chain_memory.py --set data/testsets/v2/global.h5 --k 500 --P 1,16 \
       --variants "dynamic+rad~w=0.008333,dynamic+rad%obb~w=0.008333" --out benchmarks/results/chain_memory_....json
@@ -15,6 +16,7 @@ import argparse
 import datetime
 import json
 import pathlib
+import statistics
 import sys
 import time
 
@@ -34,8 +36,10 @@ from socdiff_jax import planner as planner_lib
 from socdiff_jax.provenance import commit, machine
 
 
-def chain_memory(planner, problems: list, P: int) -> dict:
-    """Compile the batch chain for the first P problems and read its memory analysis (bytes)."""
+def chain_memory(planner, problems: list, P: int, repeats: int = 0) -> dict:
+    """Compile the batch chain for the first P problems and read its memory analysis (bytes); with repeats > 0, also
+    run the compiled chain once to warm it and then `repeats` times (its median wall time: the chain alone, one
+    process, no IK or check; session 28 asked whether the oriented costs' chain is slower than their bench says)."""
     batch = [planner._as_problem(p) for p in problems[:P]]  # scene.io.ProblemSpec -> the planner's Problem
     keys = jax.random.split(jax.random.PRNGKey(0), P)  # one chain key a problem: only the shapes matter here
     obstacles = planner.obstacles([p.scene for p in batch])
@@ -44,12 +48,23 @@ def chain_memory(planner, problems: list, P: int) -> dict:
     lockstep = planner.cfg.lockstep_batch()
     fn = planner._chain_batch_jit[lockstep]
     t0 = time.perf_counter()
-    compiled = fn.lower(planner.model.params, starts, goals, obstacles, keys,
-                        guidance.with_traced_start(planner.cfg.guidance)).compile()
+    args = (planner.model.params, starts, goals, obstacles, keys, guidance.with_traced_start(planner.cfg.guidance))
+    compiled = fn.lower(*args).compile()
+    compile_s = time.perf_counter() - t0
     m = compiled.memory_analysis()
-    return {"P": P, "lockstep": lockstep, "bucket": int(obstacles.mask.shape[-1]),
-            "compile_s": time.perf_counter() - t0, "temp_bytes": int(m.temp_size_in_bytes),
-            "argument_bytes": int(m.argument_size_in_bytes), "output_bytes": int(m.output_size_in_bytes)}
+    row = {"P": P, "lockstep": lockstep, "bucket": int(obstacles.mask.shape[-1]), "compile_s": compile_s,
+           "temp_bytes": int(m.temp_size_in_bytes), "argument_bytes": int(m.argument_size_in_bytes),
+           "output_bytes": int(m.output_size_in_bytes)}
+    if repeats > 0:
+        jax.block_until_ready(compiled(*args))  # the first run (allocation, autotuned kernels) is not timed
+        times = []
+        for _ in range(repeats):
+            t1 = time.perf_counter()
+            jax.block_until_ready(compiled(*args))
+            times.append(time.perf_counter() - t1)
+        run_s = statistics.median(times)
+        row.update(repeats=repeats, run_s_median=run_s, run_s_min=min(times), run_s_per_problem=run_s / P)
+    return row
 
 
 def main(argv=None) -> int:
@@ -61,12 +76,14 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", default="dynamic+rad~w=0.008333", help="comma list of evaluate variants")
     ap.add_argument("--bucket", type=int, default=16, help="PlannerConfig.obstacle_bucket")
     ap.add_argument("--kernel", default="xla", help="CostConfig.kernel (xla on a CPU; pallas on a GPU)")
+    ap.add_argument("--repeats", type=int, default=0,
+                    help="also run each compiled chain (once warm, then this many times timed); 0: compile only")
     ap.add_argument("--tag", default="", help="a label kept in the output (e.g. which form of the code ran)")
     ap.add_argument("--out", type=pathlib.Path, required=True)
     a = ap.parse_args(argv)
     Ps = [int(x) for x in a.P.split(",") if x]
-    if not Ps or min(Ps) < 1 or a.k < 1:
-        ap.error("--P needs positive integers and --k must be >= 1")
+    if not Ps or min(Ps) < 1 or a.k < 1 or a.repeats < 0:
+        ap.error("--P needs positive integers, --k must be >= 1 and --repeats >= 0")
     problems = ev.load_problems(a.set, max(Ps), use_goal_q=True)
     if len(problems) < max(Ps):
         ap.error(f"{a.set}: {len(problems)} problems, fewer than P = {max(Ps)}")
@@ -76,10 +93,11 @@ def main(argv=None) -> int:
         cfg = planner_lib.variant_config(named, K=a.k, obstacle_bucket=a.bucket, kernel=a.kernel, **fields)
         planner = planner_lib.Planner(model_dir=a.model, cfg=cfg)
         for P in Ps:
-            row = {"variant": variant, **chain_memory(planner, problems, P)}
+            row = {"variant": variant, **chain_memory(planner, problems, P, a.repeats)}
             rows.append(row)
+            ran = f", runs in {row['run_s_median']:.3f} s" if a.repeats else ""
             print(f"chain_memory {variant} P={P}: temp {row['temp_bytes'] / 2**30:.2f} GiB "
-                  f"(compiled in {row['compile_s']:.0f} s)", flush=True)
+                  f"(compiled in {row['compile_s']:.0f} s{ran})", flush=True)
     out = {"machine": machine(), "backend": jax.default_backend(), "jax": jax.__version__, "commit": commit(),
            "socdiff_jax": str(pathlib.Path(planner_lib.__file__).parent), "tag": a.tag,
            "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"), "set": str(a.set),

@@ -12,6 +12,9 @@
 # 0. With BENCH_COSTS=1 (session 27), first: bench_costs.py's value and gradient of the world boxes (XLA and the
 #    Pallas kernel) and of the obstacles' frames (XLA) at K = 500 and 8,000 (P = 16), 16 obstacle slots, with each
 #    compiled program's temporary memory -> bench/costs_frames.json.
+# 0b. With CHAIN_TIME=1 (session 28): chain_memory.py --repeats 3 on CHAIN_P (default 16) Global problems, the default
+#    and the oriented costs, with the Pallas kernel and with XLA's path (the oriented always take XLA's): each chain's
+#    memory and its time alone in one process -> bench/chain_time_{pallas,xla}.json.
 # Carry: .whl_lite .devcarry/src .devcarry/franka_panda .devcarry/COMMIT .devcarry/jcc
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
 source benchmarks/device/common.sh
@@ -21,6 +24,15 @@ if [ -n "${BENCH_COSTS:-}" ]; then
   taskset -c 0-3 timeout ${BENCH_COSTS_S:-150} python3 benchmarks/bench_costs.py --K 500,8000 --B 16 --kernels xla,pallas \
     --frames world,oriented --repeats 5 --tag s27_frames --out $W/bench/costs_frames.json 2>&1 | grep '^bench_costs\|^checks\|Error\|Traceback' | cut -c1-1500
   echo "bench_costs done at $(elapsed) s"
+fi
+if [ -n "${CHAIN_TIME:-}" ]; then  # session 28: the chain alone, one process, world boxes (kernel, XLA) and frames
+  for kern in pallas xla; do
+    taskset -c 0-3 timeout ${CHAIN_TIME_S:-200} python3 benchmarks/chain_memory.py --set $ROOT/data/testsets/v2/global.h5 \
+      --model $MODEL --k 500 --P ${CHAIN_P:-16} --variants "dynamic+rad~w=0.008333,dynamic+rad%obb~w=0.008333" \
+      --kernel $kern --repeats 3 --tag s28_chain_time_$kern --out $W/bench/chain_time_$kern.json 2>&1 \
+      | grep '^chain_memory\|Error\|Traceback' | cut -c1-600
+  done
+  echo "chain time done at $(elapsed) s"
 fi
 BP=${BENCH_P-1,8:while,8:lockstep,16:lockstep}
 if [ -n "$BP" ]; then
