@@ -25,19 +25,25 @@ def test_summary_counts_discordant_pairs():
     assert s["frames_ci"][0] < 75.0 < s["frames_ci"][1]  # in percent, around 3 of 4
 
 
-def test_main_pairs_by_digest_over_the_manifest(tmp_path):
+def _write_runs(root, manifest_rows, solved, **manifest_fields):
+    """root/m.json (one Global set of (digest, world litres) rows) and root/<name>/global/ records of each
+    {name: {digest: solved}}."""
     from socdiff_jax import evaluate as ev
 
-    manifest = {"sets": {"global": {"rows": [{"digest": d, "world_litres": w} for d, w in
-                                             (("a", 11.0), ("b", 12.0), ("c", 40.0), ("d", 50.0))]}}}
-    (tmp_path / "m.json").write_text(json.dumps(manifest))
-    for name, solved in (("frames", {"a": True, "b": True, "c": True}), ("world", {"a": True, "b": False, "c": False,
-                                                                                     "d": True})):
-        folder = tmp_path / name / "global"
+    manifest = {**manifest_fields, "sets": {"global": {"rows": [{"digest": d, "world_litres": w}
+                                                                for d, w in manifest_rows]}}}
+    (root / "m.json").write_text(json.dumps(manifest))
+    for name, rows in solved.items():
+        folder = root / name / "global"
         folder.mkdir(parents=True)
         (folder / "results_0000.jsonl").write_text("".join(
             json.dumps({"format": ev.RESULT_FORMAT, "index": i, "digest": d, "error": None, "success_paper": ok}) + "\n"
-            for i, (d, ok) in enumerate(solved.items())))
+            for i, (d, ok) in enumerate(rows.items())))
+
+
+def test_main_pairs_by_digest_over_the_manifest(tmp_path):
+    _write_runs(tmp_path, (("a", 11.0), ("b", 12.0), ("c", 40.0), ("d", 50.0)),
+                {"frames": {"a": True, "b": True, "c": True}, "world": {"a": True, "b": False, "c": False, "d": True}})
     out = tmp_path / "out"
     assert fig.main(["--manifest", str(tmp_path / "m.json"), "--frames", str(tmp_path / "frames"), "--world",
                      str(tmp_path / "world"), "--sets", "global", "--bins", "2", "--out", str(out)]) == 0
@@ -52,19 +58,9 @@ def test_main_pairs_by_digest_over_the_manifest(tmp_path):
 def test_rest_pairs_the_problems_outside_the_manifest(tmp_path):
     """--rest: the problems both folders scored that the manifest does not list form one more group (whole-set
     folders), counted apart from the bins and from "all" (the manifest's problems)."""
-    from socdiff_jax import evaluate as ev
-
-    manifest = {"above_litres": 10.0, "sets": {"global": {"rows": [{"digest": d, "world_litres": w} for d, w in
-                                                                   (("a", 11.0), ("b", 40.0))]}}}
-    (tmp_path / "m.json").write_text(json.dumps(manifest))
-    solved = {"frames": {"a": True, "b": True, "x": True, "y": True, "z": False},
-              "world": {"a": False, "b": True, "x": True, "y": False, "z": False, "w": True}}
-    for name, rows in solved.items():
-        folder = tmp_path / name / "global"
-        folder.mkdir(parents=True)
-        (folder / "results_0000.jsonl").write_text("".join(
-            json.dumps({"format": ev.RESULT_FORMAT, "index": i, "digest": d, "error": None, "success_paper": ok}) + "\n"
-            for i, (d, ok) in enumerate(rows.items())))
+    _write_runs(tmp_path, (("a", 11.0), ("b", 40.0)),
+                {"frames": {"a": True, "b": True, "x": True, "y": True, "z": False},
+                 "world": {"a": False, "b": True, "x": True, "y": False, "z": False, "w": True}}, above_litres=10.0)
     out = tmp_path / "out"
     args = ["--manifest", str(tmp_path / "m.json"), "--frames", str(tmp_path / "frames"), "--world",
             str(tmp_path / "world"), "--sets", "global", "--bins", "2", "--out", str(out)]
