@@ -458,9 +458,11 @@ def w_sweep_section() -> list[str]:
 def start_step_section() -> list[str]:
     """Table 2 as a figure: success against the guidance start step (experiments/start_step_figure.py), with its
     tables (each reading's paired rows, the paper's numbers apart)."""
-    return _figure_section(RES / "start_step", "start_step", "### Table 2 as a figure: success against the guidance "
-                           "start step ({set}; `experiments/results/start_step/COMMAND.sh`, commit {commit})",
-                           "start step")
+    out = []
+    for d in (RES / "start_step", RES / "start_step_global"):  # Both (the paper's set), then Global as far as planned
+        out += _figure_section(d, "start_step", "### Table 2 as a figure: success against the guidance start step "
+                               f"({{set}}; `{d.relative_to(ROOT)}/COMMAND.sh`, commit {{commit}})", "start step")
+    return out
 
 
 def _table_under(path: pathlib.Path, heading: str) -> tuple[str, list[str]] | None:

@@ -88,7 +88,9 @@ def readings(points: list[tuple[str, str, str]], set_name: str) -> dict:
     return out
 
 
-def plot(result: dict, path: pathlib.Path, title: str) -> None:
+def plot(result: dict, path: pathlib.Path, title: str, paper_lines: bool = True) -> None:
+    """The readings against the start step; paper_lines: the paper's Table 2 beside them (its numbers are on Both,
+    so only a Both figure draws them)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -111,10 +113,11 @@ def plot(result: dict, path: pathlib.Path, title: str) -> None:
         if e["unguided"] is not None:
             ax.axhline(e["unguided"]["pct"], color=c, linestyle=":", linewidth=1,
                        label=f"{name}: unguided {e['unguided']['pct']:.1f}%")
-    paper = paper_tables.PAPER_TABLE2_BOTH
+    paper = paper_tables.PAPER_TABLE2_BOTH if paper_lines else {}
     ps = sorted(int(k) for k in paper if k.isdigit())
-    ax.plot(ps, [paper[str(s)] for s in ps], color="0.5", marker="s", linestyle="--", linewidth=1,
-            label="paper's reported (not ours): fixed start")
+    if ps:
+        ax.plot(ps, [paper[str(s)] for s in ps], color="0.5", marker="s", linestyle="--", linewidth=1,
+                label="paper's reported (not ours): fixed start")
     dyn = next((v for k, v in paper.items() if not k.isdigit()), None)
     if dyn is not None:
         ax.axhline(dyn, color="0.5", linestyle="-.", linewidth=1, label=f"paper's reported (not ours): dynamic {dyn:.2f}%")
@@ -177,7 +180,7 @@ def main(argv=None) -> int:
             ap.error(f"--point: STEP {step!r} is neither a start step >= 1 nor one of {', '.join(SPECIAL)}")
     result = readings([tuple(p) for p in a.point], a.set)
     a.out.mkdir(parents=True, exist_ok=True)
-    plot(result, a.out / "start_step.png", a.title)
+    plot(result, a.out / "start_step.png", a.title, paper_lines=a.set == "both")
     (a.out / "start_step.md").write_text(markdown(result, a.set))
     command = shlex.join(["python", "experiments/start_step_figure.py", *(sys.argv[1:] if argv is None else argv)])
     doc = {"set": a.set, "criterion": CRITERION, **provenance(), "command": command, "readings": result,
