@@ -4,8 +4,8 @@
 # gets the whole budget and the compiles overlap (session 14: three processes plan 1.19-1.24x the problems per second
 # of one). Variant names are eval_sets.py's, with ~FIELD=VALUE for a guidance field (e.g. dynamic+rad~w=0.008333).
 # Folders: $W/ablate/<variant>/<set> ($W/ablate_<TS_VERSION> for a version other than v2: session 28's second call on
-# a warm machine planned the v2_overlap10 problems into the first call's v2 folders, over its chunks 0-3); SEED_FROM (committed folders of <variant>/<set>, in the tree, space-separated:
-# the first that holds a pair seeds it) seeds a fresh
+# a warm machine planned the v2_overlap10 problems into the first call's v2 folders, over its chunks 0-3); SEED_FROM
+# (committed folders of <variant>/<set>, in the tree, space-separated: the first that holds a pair seeds it) seeds a fresh
 # machine's so the call continues them (same bucket and settings, or evaluate() refuses the resume).
 # Plan times of processes sharing the GPU are throughput shares, not latency (the records say so: "worker" is unset,
 # so record it here in logs/parallel.txt).
