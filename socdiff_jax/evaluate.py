@@ -842,8 +842,9 @@ def _refuse_other_problems(out_dir: pathlib.Path, digests: Sequence[str], packed
     """Refuse a resume whose problem list is not the folder's: a record whose index names another problem now
     (another test set, or another n of a spread selection) sits in a chunk that would be planned again and its file
     overwritten, so its records would be lost. In session 28 a call planning the v2_overlap10 problems into a v2 folder
-    planned over its chunks 0-3 that way (a copy taken before saved them): run.json's meta names the set ("global"), not its file. Records that merely
-    miss (a chunk a re-plan thinned out) are planned again as before; indices past the list are left alone."""
+    planned over its chunks 0-3 that way (a copy taken before saved them): run.json's meta names the set ("global"),
+    not its file. Records that merely miss (a chunk a re-plan thinned out) are planned again as before; indices past
+    the list are left alone."""
     recs = [r for c in sorted(packed) for r in packed[c]]
     for path in sorted(out_dir.glob("results_*.jsonl")):
         recs += read_chunk(path) or []
