@@ -538,10 +538,12 @@ def _chunk_files(out_dir) -> dict[int, tuple[pathlib.Path, list[dict]]]:
     return out
 
 
-def _chunk_records(out_dir, files=None) -> dict[int, list[dict]]:
-    """Every readable chunk's records: the packed file's, then each chunk file's (a chunk file wins)."""
+def _chunk_records(out_dir, files=None, packed=None) -> dict[int, list[dict]]:
+    """Every readable chunk's records: the packed file's, then each chunk file's (a chunk file wins). files, packed:
+    `_chunk_files` / `read_packed` of out_dir when the caller has read them already."""
     files = _chunk_files(out_dir) if files is None else files
-    return {**read_packed(out_dir), **{c: recs for c, (_, recs) in files.items()}}
+    packed = read_packed(out_dir) if packed is None else packed
+    return {**packed, **{c: recs for c, (_, recs) in files.items()}}
 
 
 def read_results(out_dir) -> list[dict]:
@@ -695,10 +697,11 @@ def _clear(out_dir: pathlib.Path) -> None:
             p.unlink()
 
 
-def _warn_batch(c: int, exc: Exception, P: int) -> None:
+def _warn_batch(c: int, exc: Exception, halves: bool) -> None:
+    """Say that chunk c's batch failed; unless it goes to halves (`_halves`: then `_plan_after_failure` says the
+    batch size it takes), that its problems are planned one by one."""
     import warnings
 
-    halves = _out_of_memory(exc) and P // 2 >= 2  # then _plan_after_failure says the batch size it takes
     then = "" if halves else "; planning its problems one by one"
     warnings.warn(f"evaluate: plan_batch failed on chunk {c} ({type(exc).__name__}: {exc}){then}", stacklevel=3)
 
@@ -707,6 +710,12 @@ def _out_of_memory(exc: Exception) -> bool:
     """Whether a failed plan_batch ran out of device memory (XLA's RESOURCE_EXHAUSTED), not on a bad problem."""
     text = f"{type(exc).__name__}: {exc}"
     return "RESOURCE_EXHAUSTED" in text or "out of memory" in text.lower()
+
+
+def _halves(planner, exc: Exception, P: int, n: int) -> bool:
+    """Whether `_plan_after_failure` plans a chunk of n problems whose batch of P failed with exc in batches of P // 2
+    (out of device memory, P // 2 >= 2, more than one problem, a planner with plan_batch), not one by one."""
+    return _out_of_memory(exc) and P // 2 >= 2 and n > 1 and hasattr(planner, "plan_batch")
 
 
 def _one_by_one(planner, specs: list, key_c) -> tuple[list, list]:
@@ -736,7 +745,7 @@ def _plan_after_failure(planner, specs: list, key_c, P: int, exc: Exception, c: 
     import jax
 
     half = P // 2
-    if not (_out_of_memory(exc) and half >= 2 and len(specs) > 1 and hasattr(planner, "plan_batch")):
+    if not _halves(planner, exc, P, len(specs)):
         return _one_by_one(planner, specs, key_c)
     warnings.warn(f"evaluate: chunk {c} ran out of device memory at {P} problems a batch; planning it in batches "
                   f"of {half}", stacklevel=3)
@@ -772,7 +781,7 @@ def _plan_chunk(planner, specs: list, key, c: int, P: int, pad: bool, failed: Ex
         try:
             results = list(planner.plan_batch(batch, key_c))[: len(specs)]
         except Exception as exc:  # noqa: BLE001  (out of memory: halves; a bad problem spoils the batch: one by one)
-            _warn_batch(c, exc, P)
+            _warn_batch(c, exc, _halves(planner, exc, P, len(specs)))
             results, errors = _plan_after_failure(planner, specs, key_c, P, exc, c)
     else:
         results, errors = _one_by_one(planner, specs, key_c)
@@ -845,9 +854,7 @@ def _refuse_other_problems(out_dir: pathlib.Path, digests: Sequence[str], packed
     planned over its chunks 0-3 that way (a copy taken before saved them): run.json's meta names the set ("global"),
     not its file. Records that merely miss (a chunk a re-plan thinned out) are planned again as before; indices past
     the list are left alone."""
-    recs = [r for c in sorted(packed) for r in packed[c]]
-    for path in sorted(out_dir.glob("results_*.jsonl")):
-        recs += read_chunk(path) or []
+    recs = [r for c, chunk in sorted(_chunk_records(out_dir, packed=packed).items()) for r in chunk]
     other = [r for r in recs if isinstance(r.get("index"), int) and 0 <= r["index"] < len(digests)
              and r.get("digest") != digests[r["index"]]]
     if other:
@@ -990,7 +997,7 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
                         try:
                             handle = planner.launch_batch(batch, jax.random.fold_in(key, c))
                         except Exception as exc:  # noqa: BLE001  (planned after the failure below, errors recorded)
-                            _warn_batch(c, exc, chunk)
+                            _warn_batch(c, exc, _halves(planner, exc, chunk, len(specs)))
                             handle = exc
                         traces1 = getattr(planner, "trace_count", None)
                         nxt = (c, r, specs, handle, traces0 is not None and traces1 is not None and traces1 > traces0)
@@ -1002,7 +1009,7 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
                             results = list(planner.finish_batch(phandle))[: len(pspecs)]
                             errors = [None] * len(pspecs)
                         except Exception as exc:  # noqa: BLE001
-                            _warn_batch(pc, exc, chunk)
+                            _warn_batch(pc, exc, _halves(planner, exc, chunk, len(pspecs)))
                             failed = exc
                     if results is None:  # in halves if it ran out of memory, else one by one
                         results, errors, _, _ = _plan_chunk(planner, pspecs, key, pc, chunk, False, failed=failed)
