@@ -59,9 +59,14 @@ def summary(pairs: list[tuple[float, bool, bool]]) -> dict:
             "only_world": only_b, "mcnemar_p": paired_compare.mcnemar_p(only_a, only_b)}
 
 
-def collect(manifest: dict, frames: pathlib.Path, world: pathlib.Path, sets: list[str]) -> list[tuple[float, bool, bool]]:
-    """(world litres, frames solved, world solved) of every manifest problem both folders scored, over `sets`."""
-    pairs = []
+Pair = tuple[float, bool, bool]
+
+
+def collect(manifest: dict, frames: pathlib.Path, world: pathlib.Path, sets: list[str]) -> tuple[list[Pair], list[Pair]]:
+    """Over `sets`, from one read of each folder: (world litres, frames solved, world solved) of every manifest
+    problem both folders scored, and (nan, frames solved, world solved) of every problem both scored that the
+    manifest does not list (--rest)."""
+    listed, rest = [], []
     for s in sets:
         rows = manifest["sets"][s]["rows"]
         ra = paired_compare.records(frames / s) if (frames / s).is_dir() else {}
@@ -69,20 +74,11 @@ def collect(manifest: dict, frames: pathlib.Path, world: pathlib.Path, sets: lis
         for row in rows:
             d = row["digest"]
             if d in ra and d in rb:
-                pairs.append((float(row["world_litres"]), bool(ra[d][CRITERION]), bool(rb[d][CRITERION])))
-    return pairs
-
-
-def collect_rest(manifest: dict, frames: pathlib.Path, world: pathlib.Path, sets: list[str]) -> list[tuple[float, bool, bool]]:
-    """(nan, frames solved, world solved) of every problem both folders scored that the manifest does not list."""
-    pairs = []
-    for s in sets:
-        listed = {row["digest"] for row in manifest["sets"][s]["rows"]}
-        ra = paired_compare.records(frames / s) if (frames / s).is_dir() else {}
-        rb = paired_compare.records(world / s) if (world / s).is_dir() else {}
-        pairs += [(float("nan"), bool(ra[d][CRITERION]), bool(rb[d][CRITERION]))
-                  for d in sorted(ra) if d in rb and d not in listed]
-    return pairs
+                listed.append((float(row["world_litres"]), bool(ra[d][CRITERION]), bool(rb[d][CRITERION])))
+        in_manifest = {row["digest"] for row in rows}
+        rest += [(float("nan"), bool(ra[d][CRITERION]), bool(rb[d][CRITERION]))
+                 for d in sorted(ra) if d in rb and d not in in_manifest]
+    return listed, rest
 
 
 def _groups(result: dict) -> list[tuple[str, dict]]:
@@ -137,12 +133,11 @@ def markdown(result: dict) -> str:
             "alone; p: exact McNemar.")
     lines = [f"# Obstacle frames against world boxes by start overlap ({result['set']})", "", head, "",
              "| overlap (litres) | n | frames % | world % | only frames | only world | p |", "|---|---|---|---|---|---|---|"]
-    rest = [{**result["rest"], "litres": "rest"}] if result.get("rest") else []
-    for b in rest + result["bins"] + [{**result["all"], "litres": None}]:
-        what = (f"all over {result.get('above_litres', 10):g}" if b["litres"] is None and rest else "all"
-                if b["litres"] is None
-                else f"<= {result.get('above_litres', 10):g} (the rest)" if b["litres"] == "rest"
-                else f"{b['litres'][0]:.1f}-{b['litres'][1]:.1f}")
+    above, has_rest = result["above_litres"], "rest" in result
+    rows = [(f"<= {above:g} (the rest)", result["rest"])] if has_rest else []
+    rows += [(f"{b['litres'][0]:.1f}-{b['litres'][1]:.1f}", b) for b in result["bins"]]
+    rows.append((f"all over {above:g}" if has_rest else "all", result["all"]))
+    for what, b in rows:
         lines.append(f"| {what} | {b['n']} | {_pct(b, 'frames')} | {_pct(b, 'world')} | {b['only_frames']} | "
                      f"{b['only_world']} | {b['mcnemar_p']:.3g} |")
     return "\n".join(lines) + "\n"
@@ -164,7 +159,7 @@ def main(argv=None) -> int:
     missing = [s for s in sets if s not in manifest.get("sets", {})]
     if missing:
         ap.error(f"--sets: {missing} not in {a.manifest}")
-    pairs = collect(manifest, a.frames, a.world, sets)
+    pairs, rest = collect(manifest, a.frames, a.world, sets)
     if not pairs:
         raise SystemExit(f"error: {a.frames} and {a.world} share no problem of {a.manifest}")
     if len(pairs) < a.bins:
@@ -172,10 +167,9 @@ def main(argv=None) -> int:
     # the figure scripts' layout (w_sweep_figure, start_step_figure): "set" and provenance at the top, which
     # report.py's _figure_section reads
     result = {"set": "/".join(sets), "criterion": CRITERION, **provenance(), "manifest": str(a.manifest),
-              "frames": str(a.frames), "world": str(a.world), "above_litres": float(manifest.get("above_litres", 10.0)), "bins": binned(pairs, a.bins),
-              "all": summary(pairs)}
+              "frames": str(a.frames), "world": str(a.world), "above_litres": float(manifest.get("above_litres", 10.0)),
+              "bins": binned(pairs, a.bins), "all": summary(pairs)}
     if a.rest:
-        rest = collect_rest(manifest, a.frames, a.world, sets)
         if not rest:
             raise SystemExit(f"error: --rest: {a.frames} and {a.world} share no problem outside {a.manifest}")
         result["rest"] = summary(rest)
