@@ -38,10 +38,7 @@ def agreement(ra: dict, rb: dict) -> dict:
            if ra[d].get("cost") is not None and rb[d].get("cost") is not None]
     steps = sorted(abs(ra[d]["start_step"] - rb[d]["start_step"]) for d in common
                    if isinstance(ra[d].get("start_step"), int) and isinstance(rb[d].get("start_step"), int))
-    a = sum(bool(ra[d][CRITERION]) for d in common)
-    b = sum(bool(rb[d][CRITERION]) for d in common)
-    only_a = sum(bool(ra[d][CRITERION]) and not rb[d][CRITERION] for d in common)
-    only_b = sum(bool(rb[d][CRITERION]) and not ra[d][CRITERION] for d in common)
+    paired = paired_compare.compare({d: ra[d] for d in common}, {d: rb[d] for d in common}, CRITERION)
     return {"n": len(common),
             "other_chunk": len(set(ra) & set(rb)) - len(common),
             "same_start_step": sum(ra[d].get("start_step") == rb[d].get("start_step") for d in common),
@@ -52,8 +49,9 @@ def agreement(ra: dict, rb: dict) -> dict:
             "same_cost_bits": sum(ra[d].get("cost") == rb[d].get("cost") for d in common),
             "cost_rel_diff_median": statistics.median(rel) if rel else None,
             "cost_rel_diff_max": max(rel) if rel else None,
-            "success_a": a, "success_b": b, "only_a": only_a, "only_b": only_b,
-            "mcnemar_p": paired_compare.mcnemar_p(only_a, only_b)}
+            "success_a": sum(bool(ra[d][CRITERION]) for d in common),
+            "success_b": sum(bool(rb[d][CRITERION]) for d in common),
+            **{k: paired[k] for k in ("only_a", "only_b", "mcnemar_p")}}
 
 
 def markdown(result: dict) -> str:
