@@ -16,7 +16,6 @@ import argparse
 import datetime
 import json
 import pathlib
-import statistics
 import sys
 import time
 
@@ -28,6 +27,9 @@ sys.path.insert(0, str(ROOT / "benchmarks" / "device"))
 
 from eval_sets import (
     split_fields,  # "dynamic+rad~w=0.008333" -> ("dynamic+rad", {"w": 0.008333})
+)
+from timing import (
+    time_calls,  # benchmarks/timing.py, beside this script (as bench_costs imports it)
 )
 
 from socdiff_jax import evaluate as ev
@@ -55,15 +57,9 @@ def chain_memory(planner, problems: list, P: int, repeats: int = 0) -> dict:
     row = {"P": P, "lockstep": lockstep, "bucket": int(obstacles.mask.shape[-1]), "compile_s": compile_s,
            "temp_bytes": int(m.temp_size_in_bytes), "argument_bytes": int(m.argument_size_in_bytes),
            "output_bytes": int(m.output_size_in_bytes)}
-    if repeats > 0:
-        jax.block_until_ready(compiled(*args))  # the first run (allocation, autotuned kernels) is not timed
-        times = []
-        for _ in range(repeats):
-            t1 = time.perf_counter()
-            jax.block_until_ready(compiled(*args))
-            times.append(time.perf_counter() - t1)
-        run_s = statistics.median(times)
-        row.update(repeats=repeats, run_s_median=run_s, run_s_min=min(times), run_s_per_problem=run_s / P)
+    if repeats > 0:  # the first run (allocation, autotuned kernels) is not timed
+        t = time_calls(lambda: jax.block_until_ready(compiled(*args)), repeats, warmup=1)
+        row.update(repeats=repeats, run_s_median=t.median_s, run_s_min=t.min_s, run_s_per_problem=t.median_s / P)
     return row
 
 
