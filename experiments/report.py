@@ -459,7 +459,8 @@ def start_step_section() -> list[str]:
     """Table 2 as a figure: success against the guidance start step (experiments/start_step_figure.py), with its
     tables (each reading's paired rows, the paper's numbers apart)."""
     out = []
-    for d in (RES / "start_step", RES / "start_step_global"):  # Both (the paper's set), then Global as far as planned
+    # Both (the paper's set), then Global and Hybrid as far as planned
+    for d in (RES / "start_step", RES / "start_step_global", RES / "start_step_hybrid"):
         out += _figure_section(d, "start_step", "### Table 2 as a figure: success against the guidance start step "
                                f"({{set}}; `{d.relative_to(ROOT)}/COMMAND.sh`, commit {{commit}})", "start step")
     return out
