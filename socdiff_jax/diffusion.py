@@ -107,7 +107,12 @@ def make_betas(T: int, kind: str = "linear", beta_start: float = 1e-4, beta_end:
 def make_schedule(T: int = 256, kind: str = "linear", beta_start: float = 1e-4, beta_end: float = 0.02,
                   dtype=jnp.float32) -> Schedule:
     """DDPM coefficients (computed in float64, stored in dtype)."""
-    betas = make_betas(T, kind, beta_start, beta_end)
+    return _schedule_from_betas(make_betas(T, kind, beta_start, beta_end), dtype)
+
+
+def _schedule_from_betas(betas: np.ndarray, dtype=jnp.float32) -> Schedule:
+    """The Schedule of (T,) float64 betas."""
+    T = betas.shape[0]
     alphas = 1.0 - betas
     abar = np.cumprod(alphas)
     abar_prev = np.concatenate([[1.0], abar[:-1]])
@@ -133,6 +138,27 @@ def make_schedule(T: int = 256, kind: str = "linear", beta_start: float = 1e-4, 
 def schedule_from_config(cfg: DiffusionConfig) -> Schedule:
     """make_schedule(**cfg)."""
     return make_schedule(cfg.T, cfg.kind, cfg.beta_start, cfg.beta_end)
+
+
+def respace(cfg: DiffusionConfig, steps: int, dtype=jnp.float32) -> tuple[Schedule, np.ndarray]:
+    """A chain of `steps` denoising steps over a model trained with cfg's T (DDPM respacing, Nichol & Dhariwal
+    2021, section 4): model timesteps tau_1 < ... < tau_S evenly spread over 1..T (tau_1 = 1, tau_S = T) and
+    betas that keep the model's noise levels there, abar'_i = abar_{tau_i}, beta'_i = 1 - abar'_i / abar'_{i-1}
+    (abar'_0 = 1), so the posterior between two kept steps is exact for the trained marginals.
+
+    Returns (the S-step Schedule, whose entry [i-1] belongs to chain step i, and (S,) int32 tau: chain step i
+    asks the model at timestep tau[i-1]). steps == T gives make_schedule's arrays bit for bit and tau = 1..T.
+    """
+    T = int(cfg.T)
+    if not (isinstance(steps, (int, np.integer)) and 2 <= steps <= T):
+        raise ValueError(f"sampling steps must be an int in [2, T = {T}] (the model's training steps), got {steps!r}")
+    betas = make_betas(T, cfg.kind, cfg.beta_start, cfg.beta_end)
+    if steps == T:
+        return _schedule_from_betas(betas, dtype), np.arange(1, T + 1, dtype=np.int32)
+    tau = np.round(np.linspace(1, T, steps)).astype(np.int32)  # spacing >= 1, so distinct
+    abar = np.cumprod(1.0 - betas)[tau - 1]
+    kept = 1.0 - abar / np.concatenate([[1.0], abar[:-1]])
+    return _schedule_from_betas(kept, dtype), tau
 
 
 def _coef(schedule: Schedule, name: str, t: jax.Array, x: jax.Array) -> jax.Array:

@@ -146,6 +146,13 @@ class GuidanceConfig:
         the results are bit-identical to N = 1, but with the U-Net XLA compiles the N copies
         into a different program, and its rounding (about 1e-7) can move a sensitive U_t and so
         the start step (CPU, K = 4: U_t equal to the start, then 0.4% apart two steps later).
+      sample_steps: denoising steps of the chain (static; default 0: the model's T, the paper's chain). S in
+        [2, T] runs S steps over the trained noise levels (`diffusion.respace`): fewer U-Net calls, a
+        different chain (not the paper's; success must be measured). Every step count of this config is then
+        in chain steps 1..S: a fixed start s guides the last s of the S steps, min_start_step and
+        min_detect_steps count chain steps, the EMA's gamma weighs chain steps, and a plan's start_step and
+        U_t curve are over S steps. The planner builds the S-step schedule; the chain functions check that
+        the schedule they are given has S steps.
     """
 
     w: float = DEFAULT_W
@@ -172,6 +179,7 @@ class GuidanceConfig:
     min_start_step: int = struct.field(pytree_node=False, default=0)
     soft_tau_rel: float = struct.field(pytree_node=False, default=0.1)
     steps_per_iteration: int = struct.field(pytree_node=False, default=1)
+    sample_steps: int = struct.field(pytree_node=False, default=0)
 
     def __post_init__(self):
         if not (self.start in ("dynamic", "off", "fixed") or (isinstance(self.start, int) and self.start >= 0)):
@@ -195,6 +203,10 @@ class GuidanceConfig:
                              f"got {self.min_uniformity_rel!r}")
         if not (isinstance(self.steps_per_iteration, int) and self.steps_per_iteration >= 1):
             raise ValueError(f"GuidanceConfig.steps_per_iteration must be an int >= 1, got {self.steps_per_iteration!r}")
+        if not (isinstance(self.sample_steps, int) and not isinstance(self.sample_steps, bool)
+                and (self.sample_steps == 0 or self.sample_steps >= 2)):
+            raise ValueError(f"GuidanceConfig.sample_steps must be 0 (the model's T) or an int >= 2, "
+                             f"got {self.sample_steps!r}")
 
     @property
     def epsilon(self):
@@ -426,6 +438,15 @@ def with_traced_start(cfg: GuidanceConfig) -> GuidanceConfig:
     return cfg
 
 
+def _chain_steps(schedule, cfg: GuidanceConfig) -> int:
+    """The schedule's step count T, checked against cfg.sample_steps (0: any)."""
+    T = int(jnp.shape(schedule.betas)[0])
+    if cfg.sample_steps and cfg.sample_steps != T:
+        raise ValueError(f"GuidanceConfig.sample_steps = {cfg.sample_steps} needs a schedule of that many steps "
+                         f"(diffusion.respace; the planner builds it), got one of {T}")
+    return T
+
+
 def _steps(body, active, n: int):
     """A while-loop body doing n steps of `body`; a step taken while `active(state)` is False
     leaves the state as it was (so n steps per iteration give the same loop as one)."""
@@ -556,7 +577,7 @@ def sample_chain(
     """
     D = start.shape[-1]
     assert start.shape == (D,) and goal.shape == (D,), (start.shape, goal.shape)
-    T = int(jnp.shape(schedule.betas)[0])
+    T = _chain_steps(schedule, cfg)
     chain = _Chain(eps_fn, cost_fn, schedule, cfg, guide_cost_fn, unnormalize, T, value_and_grad_fn, guide_cost_total)
     key_init, key_noise = jax.random.split(key)
     x_T = _initial_x(key_init, cfg.K, H, D, start, goal, start.dtype)
@@ -612,7 +633,7 @@ def sample_chain_soft(
     loops run until the slowest member of each is done. guide_cost_total: as in `sample_chain`.
     """
     D = start.shape[-1]
-    T = int(jnp.shape(schedule.betas)[0])
+    T = _chain_steps(schedule, cfg)
     chain = _Chain(eps_fn, cost_fn, schedule, cfg, guide_cost_fn, unnormalize, T, value_and_grad_fn, guide_cost_total)
     key_init, key_noise = jax.random.split(key)
     x_T = _initial_x(key_init, cfg.K, H, D, start, goal, start.dtype)
@@ -730,7 +751,8 @@ def variant(name: str, K: int = 500) -> GuidanceConfig:
     gradient taken at x_t clipped to the joint box, EDMP's convention), "rad" (the step in radians:
     `step_space="radians"`), "peak:X" (the dynamic detector fires only once U~_t >= X K:
     `min_uniformity_rel=X`, a flat point that is a peak, not the one-hot warm-up), "w:X" (guidance scale
-    X). E.g. "dynamic+clip", "fixed:64+gclip:1", "xt+xtclip", "dynamic+rad", "dynamic+rad+peak:0.05",
+    X), "steps:N" (a chain of N denoising steps over the model's T: `sample_steps=N`, not the paper's).
+    E.g. "dynamic+clip", "fixed:64+gclip:1", "xt+xtclip", "dynamic+rad", "dynamic+rad+peak:0.05",
     "dynamic+rad+w:0.008333".
 
     The names keep the meaning they had when the committed evaluation folders were named by them: the
@@ -768,6 +790,11 @@ def variant(name: str, K: int = 500) -> GuidanceConfig:
             cfg = cfg.replace(step_space="radians")
         elif m.startswith("peak:"):
             cfg = cfg.replace(min_uniformity_rel=float(m.split(":", 1)[1]))
+        elif m.startswith("steps:"):
+            n = m.split(":", 1)[1]
+            if not n.isdigit():
+                raise ValueError(f"variant modifier {m!r} in {name!r}: steps:N needs an integer N")
+            cfg = cfg.replace(sample_steps=int(n))
         elif m.startswith("w:"):
             try:
                 w = float(m.split(":", 1)[1])
@@ -777,5 +804,6 @@ def variant(name: str, K: int = 500) -> GuidanceConfig:
                 raise ValueError(f"variant modifier {m!r} in {name!r}: the guidance scale must be finite")
             cfg = cfg.replace(w=w)
         else:
-            raise ValueError(f"unknown variant modifier {m!r} in {name!r} (clip, xtclip, gclip:X, rad, peak:X, w:X)")
+            raise ValueError(f"unknown variant modifier {m!r} in {name!r} (clip, xtclip, gclip:X, rad, peak:X, w:X, "
+                             "steps:N)")
     return cfg

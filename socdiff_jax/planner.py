@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from socdiff_jax import costs as costs_lib
+from socdiff_jax import diffusion
 from socdiff_jax import guidance
 from socdiff_jax import transforms
 
@@ -358,9 +359,18 @@ class Planner(PlanningHost):
 
         from socdiff_jax import model as model_lib
 
+        schedule, model_t = self.schedule, None  # model_t[i]: the model's timestep at chain step i (0 at 0)
+        T = int(schedule.T)
+        tau = np.arange(1, T + 1, dtype=np.int32)
+        if gcfg.sample_steps:
+            schedule, tau = diffusion.respace(m.diffusion_cfg, gcfg.sample_steps)
+            model_t = jnp.asarray(np.concatenate([[0], tau]).astype(np.int32))
+
+        def model_step(t):  # chain step -> the model's timestep; the costs take it too (their t = 0 is the end)
+            return t if model_t is None else model_t[t]
+
         if self.cfg.time_table:
-            T = int(self.schedule.T)
-            table = model_lib.time_projections(params, m.model_cfg, jnp.arange(1, T + 1, dtype=jnp.int32))
+            table = model_lib.time_projections(params, m.model_cfg, jnp.asarray(tau))
 
             def eps_fn(x, t):
                 # the chain gives every sample the same step: one row of the table per block
@@ -368,26 +378,26 @@ class Planner(PlanningHost):
                 return model_lib.apply(params, m.model_cfg, x, t, time_proj=row)
         else:
             def eps_fn(x, t):
-                return model_lib.apply(params, m.model_cfg, x, t)
+                return model_lib.apply(params, m.model_cfg, x, model_step(t))
 
         def cost_fn(q, t):
-            return costs_lib.sum_of_costs(q, obstacles, t, ccfg, robot, boxes)
+            return costs_lib.sum_of_costs(q, obstacles, model_step(t), ccfg, robot, boxes)
 
         def value_and_grad_fn(q, t):
-            return costs_lib.value_and_guidance_gradient(q, obstacles, t, ccfg, robot, boxes)
+            return costs_lib.value_and_guidance_gradient(q, obstacles, model_step(t), ccfg, robot, boxes)
 
         def guide_cost_fn(q, t, i):
             # every guide's raw volume shares one FK; the traced index picks one (a one-hot dot,
             # not an index: an index's transpose is a scatter-add, not bit-reproducible on GPUs).
             # The same volumes give J (cost_fn's sum, XLA's float order) as an aux output, so a guided
             # step's U_t needs no second pass of the costs (no gradient flows through an aux output).
-            vals = costs_lib.all_costs(q, obstacles, t, ccfg, robot, boxes)
+            vals = costs_lib.all_costs(q, obstacles, model_step(t), ccfg, robot, boxes)
             picked = transforms.mm(jax.nn.one_hot(i, vals.shape[0], dtype=vals.dtype), vals)
-            return picked, costs_lib.combine_costs(vals, t, ccfg)
+            return picked, costs_lib.combine_costs(vals, model_step(t), ccfg)
 
         sample = guidance.sample_chain_lockstep if lockstep else guidance.sample_chain
         return sample(
-            eps_fn, cost_fn, self.schedule, m.to_model_space(start_q), m.to_model_space(goal_q), key, gcfg,
+            eps_fn, cost_fn, schedule, m.to_model_space(start_q), m.to_model_space(goal_q), key, gcfg,
             H=self.cfg.horizon, guide_cost_fn=None if gcfg.mode == "sum" else guide_cost_fn,
             unnormalize=m.from_model_space, value_and_grad_fn=value_and_grad_fn, guide_cost_total=True)
 

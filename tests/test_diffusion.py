@@ -136,3 +136,40 @@ def test_inpaint_endpoints_only():
     np.testing.assert_array_equal(y[:, 1:-1], 0)
     y1 = diffusion.inpaint(x[0], start, goal)
     np.testing.assert_array_equal(y1, y[0])
+
+
+@pytest.mark.parametrize("kind", diffusion.SCHEDULE_KINDS)
+def test_respaced_schedule_keeps_the_trained_noise_levels(kind):
+    """diffusion.respace against the DDPM algebra written out here in float64: the kept steps are evenly spread
+    over 1..T with both ends, abar' is the full schedule's abar there, and the posterior between two kept steps
+    is the Gaussian conditioning of q(x_{tau_{i-1}} | x0) on x_{tau_i}."""
+    cfg = diffusion.DiffusionConfig(T=256, kind=kind)
+    betas = diffusion.make_betas(cfg.T, kind)
+    abar_full = np.cumprod(1.0 - betas)
+    for S in (2, 17, 64, 255):
+        sched, tau = diffusion.respace(cfg, S)
+        assert sched.T == S and tau.shape == (S,) and tau.dtype == np.int32
+        assert tau[0] == 1 and tau[-1] == cfg.T and np.all(np.diff(tau) >= 1)
+        np.testing.assert_allclose(np.diff(tau), (cfg.T - 1) / (S - 1), atol=1.0)
+        a = abar_full[tau - 1]
+        a_prev = np.concatenate([[1.0], a[:-1]])
+        np.testing.assert_allclose(np.asarray(sched.alphas_cumprod), a, rtol=1e-6)
+        var = (1.0 - a_prev) / (1.0 - a) * (1.0 - a / a_prev)
+        np.testing.assert_allclose(np.asarray(sched.posterior_variance), var, rtol=1e-5, atol=1e-12)
+        c1 = np.sqrt(a_prev) * (1.0 - a / a_prev) / (1.0 - a)
+        c2 = np.sqrt(a / a_prev) * (1.0 - a_prev) / (1.0 - a)
+        np.testing.assert_allclose(np.asarray(sched.posterior_mean_coef1), c1, rtol=1e-5)
+        np.testing.assert_allclose(np.asarray(sched.posterior_mean_coef2), c2, rtol=1e-5)
+        assert float(sched.posterior_variance[0]) == 0.0  # the last chain step (model t = 1) adds no noise
+
+
+def test_respace_to_T_is_the_schedule_and_bad_steps_are_refused():
+    cfg = diffusion.DiffusionConfig(T=64)
+    sched, tau = diffusion.respace(cfg, 64)
+    full = diffusion.schedule_from_config(cfg)
+    for name in ("betas", "alphas_cumprod", "posterior_variance", "posterior_mean_coef1", "posterior_mean_coef2"):
+        np.testing.assert_array_equal(np.asarray(getattr(sched, name)), np.asarray(getattr(full, name)))
+    np.testing.assert_array_equal(tau, np.arange(1, 65))
+    for bad in (0, 1, 65, 8.0, True):
+        with pytest.raises(ValueError, match=r"\[2, T = 64\]"):
+            diffusion.respace(cfg, bad)

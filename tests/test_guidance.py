@@ -367,6 +367,27 @@ def test_config_validation():
     assert G.ema_warmup_steps(0.5, 1.0, 0.01) == 1 + int(np.ceil(np.log(0.02) / np.log(0.5)))
 
 
+def test_sample_steps_is_checked_and_named_by_its_variant_modifier():
+    """GuidanceConfig.sample_steps: 0 or an int >= 2; "+steps:N" sets it; a chain given a schedule of another
+    length refuses before tracing anything (the planner builds the respaced one, diffusion.respace)."""
+    for bad in (1, -3, 2.5, True):
+        with pytest.raises(ValueError, match="sample_steps"):
+            G.GuidanceConfig(sample_steps=bad)
+    assert G.variant("dynamic+rad+w:0.008333+steps:64").sample_steps == 64
+    assert G.variant("dynamic+rad").sample_steps == 0
+    with pytest.raises(ValueError, match="steps:N needs an integer"):
+        G.variant("dynamic+steps:many")
+    cfg = G.GuidanceConfig(K=K, sample_steps=T // 2)
+    for chain in (G.sample_chain, G.sample_chain_lockstep):
+        with pytest.raises(ValueError, match=f"sample_steps = {T // 2} needs a schedule of that many steps"):
+            chain(_pinned_eps, _scaled_cost(jnp.ones(T + 1)), SCHED, jnp.zeros(D), jnp.zeros(D),
+                  jax.random.PRNGKey(0), cfg, H=H)
+    half, _ = diffusion.respace(diffusion.DiffusionConfig(T=T, beta_start=1e-3, beta_end=0.35), T // 2)
+    r = G.sample_chain(_pinned_eps, _scaled_cost(jnp.ones(T + 1)), half, jnp.zeros(D), jnp.zeros(D),
+                       jax.random.PRNGKey(0), cfg.replace(w=0.0), H=H)
+    assert r.u_curve.shape == (T // 2,)
+
+
 def test_relative_threshold_waits_for_the_ema_when_u_is_near_one():
     # Costs spread widely (scale large): softmax nearly one-hot, U ~ 1 at every step. A threshold
     # scaled by K fires at the first allowed step; one scaled by U~ waits for the EMA to settle.

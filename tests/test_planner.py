@@ -360,3 +360,39 @@ def test_oriented_obstacle_costs_plan_an_axis_aligned_scene_as_world_boxes(tiny_
 
 def P_variant_frame(name):
     return planner.variant_config(name, K=K).costs.obstacle_frame
+
+
+def test_sample_steps_respace_the_chain_the_model_and_the_costs_see(tiny_model, plan_and_planner, monkeypatch):
+    """GuidanceConfig.sample_steps: at T it plans what the default chain plans; at S < T the chain runs S steps
+    (U_t over S, the start step among them) and asks the U-Net at the respaced timesteps, by the time table or
+    by the network's own time path alike."""
+    from socdiff_jax import diffusion
+    from socdiff_jax import model as model_lib
+
+    p, spec, r = plan_and_planner
+    same = planner.Planner(cfg=_cfg(w=0.5, start=T, sample_steps=T), model=tiny_model).plan(spec, jax.random.PRNGKey(3))
+    assert same.start_step == r.start_step and same.index == r.index
+    np.testing.assert_allclose(same.trajectory, r.trajectory, atol=1e-6)
+    np.testing.assert_allclose(same.costs, r.costs, rtol=1e-6, atol=1e-9)
+
+    S = 4
+    _, tau = diffusion.respace(tiny_model.diffusion_cfg, S)
+    assert tau.tolist() == [1, 3, 6, 8]
+    asked = []
+    real = model_lib.time_projections
+
+    def spy(params, cfg, t):
+        jax.debug.callback(lambda v: asked.append(np.asarray(v).tolist()), t)  # the steps the chain runs with
+        return real(params, cfg, t)
+
+    monkeypatch.setattr(model_lib, "time_projections", spy)
+    out = {}
+    for table in (True, False):
+        cfg = dataclasses.replace(_cfg(start="off", sample_steps=S), time_table=table)
+        out[table] = planner.Planner(cfg=cfg, model=tiny_model).plan(spec, jax.random.PRNGKey(5))
+    assert asked == [tau.tolist()]
+    a, b = out[True], out[False]
+    assert a.u_curve.shape == (S,) and a.start_step == 0 and a.candidates.shape == (K, H, 7)
+    np.testing.assert_allclose(a.candidates, b.candidates, atol=1e-4)
+    with pytest.raises(ValueError, match=r"\[2, T = 8\]"):
+        planner.Planner(cfg=_cfg(start="off", sample_steps=T + 1), model=tiny_model).plan(spec, jax.random.PRNGKey(5))

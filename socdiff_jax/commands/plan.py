@@ -41,7 +41,9 @@ def register(parser) -> None:
     parser.add_argument("--out", required=True, help="trajectory JSON to write (socdiff.trajectory/1)")
     parser.add_argument("--k", type=int, default=500, help="parallel samples K (default 500)")
     parser.add_argument("--steps", type=int, default=None,
-                        help="diffusion steps T; must equal the model's (default: the model's)")
+                        help="denoising steps of the chain (default: the model's T, the paper's chain); fewer, "
+                             "from 2, respace the chain over the model's noise levels (faster, not the paper's; "
+                             "--start then counts these steps)")
     parser.add_argument("--start", type=_start, default="dynamic",
                         help="guidance start: dynamic, off, or a fixed step s (guidance at t <= s)")
     parser.add_argument("--on", choices=("x0", "xt"), default="x0", help="cost on x0_hat (paper) or on x_t")
@@ -81,8 +83,8 @@ def _check_options(args, cli) -> None:
         raise cli.InputError(f"--lam: {args.lam} must be finite and > 0 (it divides the costs)")
     if not 0 <= args.seed < 2**32:
         raise cli.InputError(f"--seed: {args.seed} must be in [0, 2^32)")
-    if args.steps is not None and args.steps < 1:
-        raise cli.InputError(f"--steps: {args.steps} must be >= 1")
+    if args.steps is not None and args.steps < 2:
+        raise cli.InputError(f"--steps: {args.steps} must be >= 2")
     if pathlib.Path(args.out).is_dir():
         raise cli.InputError(f"--out: {args.out} is a folder; give a file name")
 
@@ -142,6 +144,7 @@ class _elapsed_bar:
 
 
 def run(args) -> int:
+    import dataclasses
     import sys
 
     import jax
@@ -167,10 +170,19 @@ def run(args) -> int:
     except FileNotFoundError as exc:
         raise cli.InputError(str(exc)) from exc
     T = int(p.schedule.T)
-    if args.steps is not None and args.steps != T:
-        raise cli.InputError(f"--steps: {args.steps} differs from the model's T={T} (file {args.model})")
+    if args.steps is not None:
+        if args.steps > T:
+            raise cli.InputError(f"--steps: {args.steps} exceeds the model's T={T} (file {args.model})")
+        if pcfg.guidance.sample_steps not in (0, args.steps):
+            raise cli.InputError(f"--steps {args.steps} and the variant's steps:{pcfg.guidance.sample_steps} differ")
+        if args.steps < T:  # T itself is the default chain
+            pcfg = dataclasses.replace(pcfg, guidance=pcfg.guidance.replace(sample_steps=args.steps))
+            p = planner.Planner(cfg=pcfg, model=p.model)  # the loaded model again, with the respaced chain
+    if pcfg.guidance.sample_steps > T:
+        raise cli.InputError(f"--variant: steps:{pcfg.guidance.sample_steps} exceeds the model's T={T}")
+    T = pcfg.guidance.sample_steps or T  # the chain's steps from here on
     if isinstance(args.start, int) and args.start > T:
-        raise cli.InputError(f"--start: {args.start} > T={T}")
+        raise cli.InputError(f"--start: {args.start} > the chain's {T} steps")
     key = jax.random.PRNGKey(args.seed)
     if not args.no_feasibility_check:
         _check_feasible(p, spec, key, args.problem)
@@ -189,7 +201,7 @@ def run(args) -> int:
             cost=float(r.costs[r.index]) if np.isfinite(r.costs[r.index]) else None, start_step=r.start_step,
             num_checked=r.num_checked, seed=args.seed, k=args.k, guidance_start=str(args.start), on=args.on,
             step_space=pcfg.guidance.step_space, w=float(pcfg.guidance.w), variant=args.variant,
-            timings=r.timings, problem=str(args.problem))
+            chain_steps=T, model_steps=int(p.schedule.T), timings=r.timings, problem=str(args.problem))
     except OSError as exc:
         raise cli.InputError(f"--out: cannot write {args.out} ({exc})") from None
     print(f"plan {args.problem}: {'success' if r.success else 'FAILED'}; {r.message}")

@@ -18,7 +18,7 @@ import pytest
 from socdiff_jax import cli
 from socdiff_jax.robot import panda
 
-from .conftest import EXAMPLE, run_cli, straight_line, write_json
+from .conftest import EXAMPLE, TINY_T, run_cli, straight_line, write_json
 from json_edit import DELETE as _DELETE, set_path as _set  # shared by the input tests
 
 
@@ -242,6 +242,20 @@ def test_plan_with_a_variant_writes_its_trajectory(tmp_path, problem_dict, tiny_
     d = json.loads(written.read_text())
     assert d["format"] == "socdiff.trajectory/1"
     assert (d["variant"], d["step_space"]) == ("fixed:3+rad%norm", "radians")
+
+
+def test_plan_steps_respace_the_chain_and_refuse_more_than_the_model_has(tmp_path, problem_dict, tiny_model_dir):
+    """--steps S < T plans an S-step chain (the file says so); more than the model's T, fewer than 2, or a
+    variant's own steps:N that differs are bad input."""
+    (rc, out, err), written = _plan(tmp_path, problem_dict, tiny_model_dir, "--steps", "4", "--start", "off")
+    assert rc in (cli.EXIT_OK, 1), (rc, out, err)
+    d = json.loads(written.read_text())
+    assert (d["chain_steps"], d["model_steps"], d["start_step"]) == (4, TINY_T, 0)
+    for args, needle in ((["--steps", str(TINY_T + 1)], "exceeds the model's T"), (["--steps", "1"], ">= 2"),
+                         (["--steps", "4", "--variant", "off+steps:2"], "differ"),
+                         (["--steps", "4", "--start", "5"], "the chain's 4 steps")):
+        (rc, out, err), written = _plan(tmp_path, problem_dict, tiny_model_dir, *args)
+        _assert_bad_input(rc, out, err, needle)
 
 
 def test_plan_step_space_is_radians_unless_asked_and_the_file_says_which(tmp_path, problem_dict, tiny_model_dir):
