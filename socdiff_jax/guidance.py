@@ -151,8 +151,9 @@ class GuidanceConfig:
         different chain (not the paper's; success must be measured). Every step count of this config is then
         in chain steps 1..S: a fixed start s guides the last s of the S steps, min_start_step and
         min_detect_steps count chain steps, the EMA's gamma weighs chain steps, and a plan's start_step and
-        U_t curve are over S steps. The planner builds the S-step schedule; the chain functions check that
-        the schedule they are given has S steps.
+        U_t curve are over S steps; `with_sample_steps` also keeps the detector on the same noise levels. The
+        planner builds the S-step schedule; the chain functions check that the schedule they are given has S
+        steps.
     """
 
     w: float = DEFAULT_W
@@ -207,6 +208,19 @@ class GuidanceConfig:
                 and (self.sample_steps == 0 or self.sample_steps >= 2)):
             raise ValueError(f"GuidanceConfig.sample_steps must be 0 (the model's T) or an int >= 2, "
                              f"got {self.sample_steps!r}")
+
+    def with_sample_steps(self, steps: int, T: int) -> "GuidanceConfig":
+        """This config on a chain of `steps` respaced steps of a T-step model, its detector kept on the same noise
+        levels: one chain step spans r = T / steps model steps, so gamma becomes gamma^r (the EMA forgets as much
+        per noise level) and epsilon_rel becomes r epsilon_rel (U~ moves about r times as far in a step). Without
+        it a 32-step chain at gamma 0.9 is still warming its EMA at the end and never starts guidance (CPU probe,
+        session 29: tabletop example, K = 64: start step 0 of 32; with it 28 of 32, against 235 of 256 at T).
+        Fixed starts and min_start_step are left in chain steps. steps == T gives this config with sample_steps 0."""
+        if steps == T:
+            return self.replace(sample_steps=0)
+        r = T / steps
+        return self.replace(sample_steps=int(steps), gamma=float(self.gamma) ** r,
+                            epsilon_rel=float(self.epsilon_rel) * r)
 
     @property
     def epsilon(self):

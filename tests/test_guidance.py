@@ -382,6 +382,10 @@ def test_sample_steps_is_checked_and_named_by_its_variant_modifier():
         with pytest.raises(ValueError, match=f"sample_steps = {T // 2} needs a schedule of that many steps"):
             chain(_pinned_eps, _scaled_cost(jnp.ones(T + 1)), SCHED, jnp.zeros(D), jnp.zeros(D),
                   jax.random.PRNGKey(0), cfg, H=H)
+    base = G.GuidanceConfig(K=K, gamma=0.9, epsilon_rel=5e-3)
+    kept = base.with_sample_steps(32, 256)  # one chain step spans 8 model steps
+    assert kept.sample_steps == 32 and kept.gamma == pytest.approx(0.9 ** 8) and kept.epsilon_rel == pytest.approx(0.04)
+    assert base.with_sample_steps(256, 256) == base
     half, _ = diffusion.respace(diffusion.DiffusionConfig(T=T, beta_start=1e-3, beta_end=0.35), T // 2)
     r = G.sample_chain(_pinned_eps, _scaled_cost(jnp.ones(T + 1)), half, jnp.zeros(D), jnp.zeros(D),
                        jax.random.PRNGKey(0), cfg.replace(w=0.0), H=H)

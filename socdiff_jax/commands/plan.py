@@ -42,8 +42,8 @@ def register(parser) -> None:
     parser.add_argument("--k", type=int, default=500, help="parallel samples K (default 500)")
     parser.add_argument("--steps", type=int, default=None,
                         help="denoising steps of the chain (default: the model's T, the paper's chain); fewer, "
-                             "from 2, respace the chain over the model's noise levels (faster, not the paper's; "
-                             "--start then counts these steps)")
+                             "from 2, respace the chain over the model's noise levels, the detector's EMA and "
+                             "threshold scaled to match (faster, not the paper's; --start then counts these steps)")
     parser.add_argument("--start", type=_start, default="dynamic",
                         help="guidance start: dynamic, off, or a fixed step s (guidance at t <= s)")
     parser.add_argument("--on", choices=("x0", "xt"), default="x0", help="cost on x0_hat (paper) or on x_t")
@@ -176,7 +176,7 @@ def run(args) -> int:
         if pcfg.guidance.sample_steps not in (0, args.steps):
             raise cli.InputError(f"--steps {args.steps} and the variant's steps:{pcfg.guidance.sample_steps} differ")
         if args.steps < T:  # T itself is the default chain
-            pcfg = dataclasses.replace(pcfg, guidance=pcfg.guidance.replace(sample_steps=args.steps))
+            pcfg = dataclasses.replace(pcfg, guidance=pcfg.guidance.with_sample_steps(args.steps, T))
             p = planner.Planner(cfg=pcfg, model=p.model)  # the loaded model again, with the respaced chain
     if pcfg.guidance.sample_steps > T:
         raise cli.InputError(f"--variant: steps:{pcfg.guidance.sample_steps} exceeds the model's T={T}")
