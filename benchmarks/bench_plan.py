@@ -4,7 +4,7 @@ Usage:
   python benchmarks/bench_plan.py --set data/testsets/v1/global.h5 --out benchmarks/results/plan_X.json
       [--model DIR] [--k 500] [--sections latency,floor,throughput,flops,peak]
       [--buckets 0,8] [--P 8,16] [--n-latency 4] [--n-throughput 32] [--repeats 3] [--tag NAME]
-      [--kernel xla|pallas] [--order-bucket 8] [--steps-per-iteration 1,4]
+      [--kernel xla|pallas] [--order-bucket 8] [--steps-per-iteration 1,4] [--sample-steps 0,64,32]
 
 What each section measures (K samples, T = the model's steps, the full planner unless said):
   latency    Planner.plan on n problems spread over the set (so every scene family is in), once
@@ -18,12 +18,15 @@ What each section measures (K samples, T = the model's steps, the full planner u
              gradient) at the measured bucket, combined into the FLOPs of one plan.
   peak       measured bf16 and fp32 matmul rates of this device (8192^3), for the fraction of peak.
 Peak device memory (bytes in use, from the allocator) is read after every section.
+--sample-steps S1,S2 (latency and throughput): each value a variant on a chain of S respaced steps
+(GuidanceConfig.with_sample_steps(S, T), the detector scaled to it; 0 = the model's T, the default chain).
 XLA_FLAGS in the environment are recorded, so variants (command buffers, deterministic ops) are
 separate runs of this script on the same machine.
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import pathlib
@@ -59,13 +62,25 @@ def _median(xs):
     return float(statistics.median(xs)) if xs else None
 
 
+def _planner(model_dir, cfg, sample_steps: int):
+    """A Planner on cfg; with sample_steps S (0 < S < T) the same model again on cfg's chain respaced to S steps."""
+    p = planner_lib.Planner(model_dir=model_dir, cfg=cfg)
+    T = int(p.schedule.T)
+    if sample_steps and sample_steps > T:
+        raise SystemExit(f"--sample-steps: {sample_steps} exceeds the model's T={T}")
+    if sample_steps and sample_steps < T:
+        cfg = dataclasses.replace(cfg, guidance=cfg.guidance.with_sample_steps(sample_steps, T))
+        p = planner_lib.Planner(cfg=cfg, model=p.model)
+    return p, cfg
+
+
 def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynamic", kernel: str = "xla",
-            spi: int = 1, time_table: bool = True) -> dict:
+            spi: int = 1, time_table: bool = True, sample_steps: int = 0, kernel_slice: int = 0) -> dict:
     """Cold and warm Planner.plan on each problem; medians over problems x repeats."""
     gcfg = guidance.GuidanceConfig(K=k, start=start, steps_per_iteration=spi)
     cfg = planner_lib.PlannerConfig(guidance=gcfg, obstacle_bucket=bucket, time_table=time_table,
-                                    costs=costs_lib.CostConfig(kernel=kernel))
-    p = planner_lib.Planner(model_dir=model_dir, cfg=cfg)
+                                    costs=costs_lib.CostConfig(kernel=kernel, kernel_slice=kernel_slice))
+    p, cfg = _planner(model_dir, cfg, sample_steps)
     rows = []
     for i, spec in enumerate(problems):
         key = jax.random.PRNGKey(100 + i)
@@ -84,7 +99,11 @@ def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynam
             "u_curve": np.asarray(r0.u_curve).tolist(), "u_ema_curve": np.asarray(r0.u_ema_curve).tolist(),
         })
     flat = [t for r in rows for t in r["warm"]]
-    out = {"bucket": bucket, "start": start, "k": k, "steps_per_iteration": spi, "time_table": time_table, "rows": rows, "compiles": p.trace_count,
+    out = {"bucket": bucket, "start": start, "k": k, "kernel": kernel, "kernel_slice": kernel_slice,
+           "steps_per_iteration": spi, "time_table": time_table,
+           "sample_steps": sample_steps, "chain_steps": int(cfg.guidance.sample_steps or p.schedule.T),
+           "gamma": float(cfg.guidance.gamma), "epsilon_rel": float(cfg.guidance.epsilon_rel),
+           "rows": rows, "compiles": p.trace_count,
            "median_total_s": _median([t["total"] for t in flat]),
            "median_chain_s": _median([t["chain"] for t in flat]),
            "median_ik_s": _median([t["ik"] for t in flat]),
@@ -96,7 +115,8 @@ def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynam
 
 
 def throughput(model_dir, problems, k: int, P: int, bucket: int, order_bucket: int = 0, kernel: str = "xla",
-               kernel_slice: int = 0, batch_chain: str = "auto", cold_pass: bool = True) -> dict:
+               kernel_slice: int = 0, batch_chain: str = "auto", cold_pass: bool = True,
+               sample_steps: int = 0) -> dict:
     """evaluate()'s pipelined batch loop over the problems twice: the second pass is all warm.
 
     cold_pass False: instead of a whole first pass, one chunk of each bucket present is planned first (the
@@ -107,7 +127,7 @@ def throughput(model_dir, problems, k: int, P: int, bucket: int, order_bucket: i
     cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=k), obstacle_bucket=bucket,
                                     costs=costs_lib.CostConfig(kernel=kernel, kernel_slice=kernel_slice),
                                     batch_chain=batch_chain)
-    p = planner_lib.Planner(model_dir=model_dir, cfg=cfg)
+    p, cfg = _planner(model_dir, cfg, sample_steps)
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
         if cold_pass:
@@ -136,6 +156,7 @@ def throughput(model_dir, problems, k: int, P: int, bucket: int, order_bucket: i
     o = s["overall"]
     return {"P": P, "bucket": bucket, "order_bucket": order_bucket, "k": k, "kernel": kernel,
             "kernel_slice": kernel_slice, "batch_chain": batch_chain, "lockstep": cfg.lockstep_batch() and P > 1,
+            "sample_steps": sample_steps,
             "problems": len(problems), "cold_pass": cold_pass, "cold_pass_s": cold, "warm_pass_s": warm,
             "problems_per_s": len(problems) / warm, "compiles": compiles,
             "success_paper_pct": o.get("success_paper_pct"), "peak_bytes": _peak_bytes(),
@@ -150,10 +171,11 @@ def agreement(rows: list[dict]) -> list[dict]:
     rounding may move them; rows of different P draw other samples and are compared by their success alone."""
     out = []
     for r in rows:
-        first = next(q for q in rows if q["P"] == r["P"])
+        first = next(q for q in rows if q["P"] == r["P"] and q.get("sample_steps", 0) == r.get("sample_steps", 0))
         ref = {o["index"]: o for o in first["outcomes"]}
         both = [(ref[o["index"]], o) for o in r["outcomes"] if o["index"] in ref]
         out.append({"P": r["P"], "batch_chain": r["batch_chain"], "against": first["batch_chain"],
+                    "sample_steps": r.get("sample_steps", 0),
                     "problems": len(both),
                     "same_start_step": sum(a["start_step"] == b["start_step"] for a, b in both),
                     "start_step_max_abs_diff": max((abs((a["start_step"] or 0) - (b["start_step"] or 0))
@@ -232,6 +254,8 @@ def main(argv=None) -> int:
                     help="throughput: PlannerConfig.batch_chain unless a --P item names one (8:lockstep)")
     ap.add_argument("--warmup-only", action="store_true",
                     help="throughput: compile with one chunk per bucket instead of a whole cold pass")
+    ap.add_argument("--sample-steps", default="0",
+                    help="latency and throughput: chain lengths S, each a variant (0 = the model's T), e.g. 0,64,32")
     ap.add_argument("--only-bucket", type=int, default=0,
                     help="throughput: only problems whose obstacles fill this bucket (e.g. 16), spread over the set")
     a = ap.parse_args(argv)
@@ -250,15 +274,19 @@ def main(argv=None) -> int:
     start_step = None
     if "latency" in sections:
         res["latency"] = []
-        variants = [(int(x), int(n), tt == "1") for x in a.buckets.split(",") for n in a.steps_per_iteration.split(",")
-                    for tt in a.time_table.split(",")]
-        for b, spi, tt in variants:
-            r = latency(a.model, lat_problems, a.k, b, a.repeats, kernel=a.kernel, spi=spi, time_table=tt)
+        variants = [(int(x), int(n), tt == "1", int(S)) for x in a.buckets.split(",")
+                    for n in a.steps_per_iteration.split(",") for tt in a.time_table.split(",")
+                    for S in a.sample_steps.split(",")]
+        for b, spi, tt, S in variants:
+            r = latency(a.model, lat_problems, a.k, b, a.repeats, kernel=a.kernel, spi=spi, time_table=tt,
+                        sample_steps=S, kernel_slice=a.kernel_slice)
             res["latency"].append(r)
-            start_step = r["median_start_step"]
-            print(json.dumps({"section": "latency", "bucket": b, "spi": spi, "time_table": tt, "total_s": r["median_total_s"],
+            if not S:
+                start_step = r["median_start_step"]
+            print(json.dumps({"section": "latency", "bucket": b, "spi": spi, "time_table": tt, "steps": r["chain_steps"],
+                              "total_s": r["median_total_s"],
                               "chain_s": r["median_chain_s"], "ik_s": r["median_ik_s"], "check_s": r["median_check_s"],
-                              "deterministic": r["deterministic"], "start": start_step}), flush=True)
+                              "deterministic": r["deterministic"], "start": r["median_start_step"]}), flush=True)
             save()
     if "floor" in sections:
         b = int(a.buckets.split(",")[-1])
@@ -276,13 +304,16 @@ def main(argv=None) -> int:
         else:
             tp_problems = ev.load_problems(a.set, a.n_throughput, select="spread")
         b = int(a.buckets.split(",")[-1]) or 8
-        for item in a.P.split(","):  # "8" or "8:lockstep" (PlannerConfig.batch_chain, default --batch-chain)
+        items = [(item, int(S)) for S in a.sample_steps.split(",") for item in a.P.split(",")]
+        for item, S in items:  # "8" or "8:lockstep" (PlannerConfig.batch_chain, default --batch-chain)
             P, _, chain = item.partition(":")
             r = throughput(a.model, tp_problems, a.k, int(P), b, a.order_bucket, kernel=a.kernel,
-                           kernel_slice=a.kernel_slice, batch_chain=chain or a.batch_chain, cold_pass=not a.warmup_only)
+                           kernel_slice=a.kernel_slice, batch_chain=chain or a.batch_chain, cold_pass=not a.warmup_only,
+                           sample_steps=S)
             res["throughput"].append(r)
             res["throughput_agreement"] = agreement(res["throughput"])
-            print(json.dumps({"section": "throughput", **{k: r[k] for k in ("P", "batch_chain", "lockstep", "bucket",
+            print(json.dumps({"section": "throughput", **{k: r[k] for k in ("P", "batch_chain", "lockstep", "sample_steps",
+                                                                                 "bucket",
                                                                                  "problems_per_s", "cold_pass_s",
                                                                                  "warm_pass_s", "compiles",
                                                                                  "success_paper_pct")},
