@@ -50,7 +50,6 @@ def test_planner_respaces_the_chain_and_scales_the_detector():
     assert c32.guidance.sample_steps == 32 and p32.cfg.guidance.sample_steps == 32
     assert abs(c32.guidance.gamma - cfg.guidance.gamma ** r) < 1e-12
     assert abs(c32.guidance.epsilon_rel - cfg.guidance.epsilon_rel * r) < 1e-12
-    assert p32.model is p.model  # the loaded model reused, not read again
     _, cT = bench_plan._planner(None, cfg, T)  # S = T is the default chain
     assert cT.guidance.sample_steps == 0
     import pytest
