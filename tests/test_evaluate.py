@@ -681,6 +681,43 @@ def test_cli_variant_names_the_planner_config(specs, tmp_path, monkeypatch):
     assert cli.main(base + ["--out", str(tmp_path / "y"), "--variant", "dynamic", "--mode", "off"]) == cli.EXIT_BAD_INPUT
 
 
+def test_cli_steps_respaces_the_chain_with_the_detector_scaled(specs, tmp_path, monkeypatch):
+    from socdiff_jax import cli, planner
+
+    io.save_problem_set(specs, tmp_path / "set.jsonl")
+    seen = []
+
+    class CliFake(FakePlanner):
+        def __init__(self, model_dir=None, cfg=None, model=None, **kw):
+            super().__init__()
+            self.schedule = type("S", (), {"T": 256})()
+            self.cfg, self.model = cfg, model if model is not None else object()
+            seen.append(self)
+
+    monkeypatch.setattr(planner, "Planner", CliFake)
+    base = ["evaluate", "--set", str(tmp_path / "set.jsonl"), "--chunk", "2", "--k", "4", "--no-progress"]
+    assert cli.main(base + ["--out", str(tmp_path / "s32"), "--steps", "32"]) == 0
+    g0, g = seen[-2].cfg.guidance, seen[-1].cfg.guidance
+    assert g0.sample_steps == 0 and g.sample_steps == 32
+    assert seen[-1].model is seen[-2].model  # the loaded model reused for the respaced chain
+    assert g.gamma == pytest.approx(g0.gamma ** 8) and g.epsilon_rel == pytest.approx(g0.epsilon_rel * 8)
+    meta = json.loads((tmp_path / "s32" / "summary.json").read_text())["meta"]
+    assert (meta["T"], meta["chain_steps"]) == (256, 32) and meta["gamma"] == pytest.approx(g0.gamma ** 8)
+    # another chain length does not resume the folder; the model's T is the default chain
+    assert cli.main(base + ["--out", str(tmp_path / "s32"), "--steps", "64"]) == cli.EXIT_BAD_INPUT
+    assert cli.main(base + ["--out", str(tmp_path / "s256"), "--steps", "256"]) == 0
+    assert seen[-1].cfg.guidance.sample_steps == 0
+    assert "chain_steps" not in json.loads((tmp_path / "s256" / "summary.json").read_text())["meta"]
+    n = len(seen)
+    for bad in (["--steps", "1"], ["--steps", "257"], ["--steps", "32", "--start", "40"],
+                ["--steps", "32", "--variant", "dynamic+steps:64"]):
+        assert cli.main(base + ["--out", str(tmp_path / "bad")] + bad) == cli.EXIT_BAD_INPUT, bad
+    assert not (tmp_path / "bad").exists() and len(seen) - n <= 4  # refused before any chunk was planned
+    # a fixed start within the chain's steps is fine
+    assert cli.main(base + ["--out", str(tmp_path / "f"), "--steps", "32", "--start", "20"]) == 0
+    assert seen[-1].cfg.guidance.start == 20 and seen[-1].cfg.guidance.sample_steps == 32
+
+
 @pytest.mark.slow  # ~75 s on 2 loaded cores: compiling the vmapped chain dominates
 def test_real_planner_tiny_model(tmp_path):
     from tiny_model import tiny_loaded_model

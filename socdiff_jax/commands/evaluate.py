@@ -51,6 +51,10 @@ def register(parser) -> None:
     parser.add_argument("--time-limit", type=float, default=None,
                         help="seconds; stop before a chunk that would end later (rerun to resume)")
     parser.add_argument("--k", type=int, default=500, help="parallel samples K (default 500)")
+    parser.add_argument("--steps", type=int, default=None,
+                        help="denoising steps of the chain (default: the model's T, the paper's chain); fewer, "
+                             "from 2, respace it with the detector scaled, as `socdiff plan --steps` (not the "
+                             "paper's chain; a folder resumes only with the same steps)")
     parser.add_argument("--start", type=_start, default="dynamic",
                         help="guidance start: dynamic, off, or a fixed step s (guidance at t <= s)")
     parser.add_argument("--on", choices=("x0", "xt"), default="x0", help="cost on x0_hat (paper) or on x_t")
@@ -98,7 +102,7 @@ def run(args) -> int:
 
     from socdiff_jax import cli
     from socdiff_jax import evaluate as ev
-    from socdiff_jax.commands.plan import given
+    from socdiff_jax.commands.plan import given, respaced
 
     if args.chunk < 1:
         raise cli.InputError(f"--chunk: {args.chunk} must be >= 1")
@@ -106,6 +110,8 @@ def run(args) -> int:
         raise cli.InputError(f"--k: {args.k} must be >= 1")
     if args.n is not None and args.n < 1:
         raise cli.InputError(f"--n: {args.n} must be >= 1")
+    if args.steps is not None and args.steps < 2:
+        raise cli.InputError(f"--steps: {args.steps} must be >= 2")
     cfg = ev.EvaluateConfig(set=args.set, n=args.n, select=args.select, chunk=args.chunk, testsets_dir=args.testsets_dir,
                             time_limit=args.time_limit, k=args.k, start=args.start, on=args.on, mode=args.mode,
                             w=args.w, lam=args.lam,
@@ -133,9 +139,13 @@ def run(args) -> int:
     except FileNotFoundError as exc:
         raise cli.InputError(str(exc)) from exc
     T = int(p.schedule.T)
-    if isinstance(cfg.start, int) and cfg.start > T:
-        raise cli.InputError(f"--start: {cfg.start} > T={T} of the model")
+    p, pcfg = respaced(p, pcfg, args.steps, cfg.model_dir, cli)
+    S = pcfg.guidance.sample_steps or T  # the chain's steps
+    if isinstance(cfg.start, int) and cfg.start > S:
+        raise cli.InputError(f"--start: {cfg.start} > the chain's {S} steps" + ("" if S == T else f" (--steps {S})"))
     meta = {"set": name, "set_file": str(path), **cfg.planner_meta(), "T": T}
+    if S != T:  # the respaced chain and its scaled detector (the folder's planner record holds them too)
+        meta.update(chain_steps=S, gamma=float(pcfg.guidance.gamma), epsilon_rel=float(pcfg.guidance.epsilon_rel))
     left = None if cfg.time_limit is None else cfg.time_limit - (time.perf_counter() - t_call)
     try:
         summary = ev.evaluate(problems, p, jax.random.PRNGKey(cfg.seed), out, chunk=cfg.chunk,

@@ -70,6 +70,30 @@ def given(**fields) -> dict:
     return {k: v for k, v in fields.items() if v is not None}
 
 
+def respaced(p, pcfg, steps: int | None, model_flag, cli):
+    """(planner, config) on a chain of `steps` respaced steps (--steps; None or the model's T: the default chain),
+    the detector scaled by GuidanceConfig.with_sample_steps and the loaded model reused. InputError when steps
+    exceeds the model's T or disagrees with a variant's own steps:N. Shared by `socdiff plan` and `socdiff evaluate`."""
+    import dataclasses
+
+    from socdiff_jax import planner
+
+    T = int(p.schedule.T)
+    if steps is not None:
+        if steps < 2:
+            raise cli.InputError(f"--steps: {steps} must be >= 2")
+        if steps > T:
+            raise cli.InputError(f"--steps: {steps} exceeds the model's T={T} (file {model_flag})")
+        if pcfg.guidance.sample_steps not in (0, steps):
+            raise cli.InputError(f"--steps {steps} and the variant's steps:{pcfg.guidance.sample_steps} differ")
+        if steps < T:  # T itself is the default chain
+            pcfg = dataclasses.replace(pcfg, guidance=pcfg.guidance.with_sample_steps(steps, T))
+            p = planner.Planner(cfg=pcfg, model=p.model)  # the loaded model again, with the respaced chain
+    if pcfg.guidance.sample_steps > T:
+        raise cli.InputError(f"--variant: steps:{pcfg.guidance.sample_steps} exceeds the model's T={T}")
+    return p, pcfg
+
+
 def _check_options(args, cli) -> None:
     """InputError naming the option when a value cannot give a meaningful plan."""
     import math
@@ -144,7 +168,6 @@ class _elapsed_bar:
 
 
 def run(args) -> int:
-    import dataclasses
     import sys
 
     import jax
@@ -169,18 +192,8 @@ def run(args) -> int:
         p = planner.Planner(model_dir=args.model, cfg=pcfg)
     except FileNotFoundError as exc:
         raise cli.InputError(str(exc)) from exc
-    T = int(p.schedule.T)
-    if args.steps is not None:
-        if args.steps > T:
-            raise cli.InputError(f"--steps: {args.steps} exceeds the model's T={T} (file {args.model})")
-        if pcfg.guidance.sample_steps not in (0, args.steps):
-            raise cli.InputError(f"--steps {args.steps} and the variant's steps:{pcfg.guidance.sample_steps} differ")
-        if args.steps < T:  # T itself is the default chain
-            pcfg = dataclasses.replace(pcfg, guidance=pcfg.guidance.with_sample_steps(args.steps, T))
-            p = planner.Planner(cfg=pcfg, model=p.model)  # the loaded model again, with the respaced chain
-    if pcfg.guidance.sample_steps > T:
-        raise cli.InputError(f"--variant: steps:{pcfg.guidance.sample_steps} exceeds the model's T={T}")
-    T = pcfg.guidance.sample_steps or T  # the chain's steps from here on
+    p, pcfg = respaced(p, pcfg, args.steps, args.model, cli)
+    T = pcfg.guidance.sample_steps or int(p.schedule.T)  # the chain's steps from here on
     if isinstance(args.start, int) and args.start > T:
         raise cli.InputError(f"--start: {args.start} > the chain's {T} steps")
     key = jax.random.PRNGKey(args.seed)
