@@ -268,8 +268,13 @@ def speed_section() -> list[str]:
             if "command_buffer" in d.get("xla_flags", ""):
                 what += ", XLA command buffers (" + d["xla_flags"].split("=", 1)[1].split()[0] + ")"
             det = {True: "; warm reruns bit-identical", False: "; warm reruns DIFFER"}.get(lat.get("deterministic"), "")
-            out.append(f"| one plan, K={d['k']}, T=256, shipped model (IK + chain + check), {what}, warm | median "
-                       f"{lat['median_total_s']:.3f} s (chain {lat['median_chain_s']:.3f} s) over {len(lat['rows'])} problems "
+            steps = lat.get("chain_steps", 256)  # bench_plan --sample-steps (session 30): a respaced chain
+            chain = "T=256" if steps == 256 else f"{steps} of T=256 steps (respaced, detector scaled)"
+            parts = f"chain {lat['median_chain_s']:.3f} s"
+            if "chain_steps" in lat:  # session 30 on: the other parts too
+                parts += f", IK {lat['median_ik_s']:.3f} s, check {lat['median_check_s']:.3f} s"
+            out.append(f"| one plan, K={d['k']}, {chain}, shipped model (IK + chain + check), {what}, warm | median "
+                       f"{lat['median_total_s']:.3f} s ({parts}) over {len(lat['rows'])} problems "
                        f"x {len(lat['rows'][0]['warm'])}{det} | {d['card']} | `{p.name}` |")
         for th in d.get("throughput", []):  # bench_plan.py --sections throughput: P problems per chain
             loop = ""
@@ -277,6 +282,8 @@ def speed_section() -> list[str]:
                 loop = ", lockstep scan" if th["lockstep"] else ", vmapped while loops"
             kern = f", kernel {th['kernel']} (slices of {th['kernel_slice']})" if th.get("kernel_slice") else ""
             cold = ("cold pass" if th.get("cold_pass", True) else "one chunk a bucket first")
+            if th.get("sample_steps"):
+                loop += f", {th['sample_steps']} of 256 steps (respaced)"
             out.append(f"| throughput, K={th['k']}, {th['P']} problems per chain{loop}, bucket {th['bucket']}{kern}, "
                        f"{th['problems']} problems of {_set_name(str(d.get('set', '?')))}, warm pass | "
                        f"{th['problems_per_s']:.2f} problems/s ({th['warm_pass_s']:.1f} s; {cold} "
