@@ -204,3 +204,28 @@ def test_env_clearance_moves_with_a_wall_and_agrees_with_pybullet():
     near = (mine < cap) | (ref < cap)
     assert near.sum() >= 10  # the fixture has configurations near the boxes
     assert np.all(np.abs(mine - ref)[near] < 0.002), np.c_[mine, ref][near]  # within 1 mm here (35 near)
+
+
+@pytest.mark.parametrize("stride", [1, 3, 8])
+def test_trajectory_valid_is_check_trajectorys_verdict(stride):
+    """The planner's final check reads trajectory_valid: the same configurations in another order, so the same
+    verdict as check_trajectory(...).valid on free, colliding, self-colliding and out-of-limit paths."""
+    rng = np.random.default_rng(7)
+    q0, q1, qm, post = _sweep_and_post()
+    assert not post.trajectory_valid(np.stack([q0, q1]), stride=stride)  # only the segment's middle collides
+    assert post.trajectory_valid(np.stack([q0, q1]), resolution_rad=10.0, stride=stride)  # too coarse to see it
+    verdicts = []
+    for s in range(3):
+        checker = MeshChecker(random_scene(np.random.default_rng(s)))
+        for _ in range(25):
+            a, b = random_configs(rng, 2)
+            w = np.linspace(a, b, int(rng.integers(2, 12)))
+            if rng.random() < 0.2:  # a waypoint pushed past a joint limit
+                w[int(rng.integers(len(w))), int(rng.integers(7))] += 4.0
+            want = checker.check_trajectory(w, resolution_rad=0.1).valid
+            assert checker.trajectory_valid(w, resolution_rad=0.1, stride=stride) == want
+            verdicts.append(want)
+    assert 0 < sum(verdicts) < len(verdicts)  # both answers were exercised
+    w = np.stack([panda.NEUTRAL, panda.NEUTRAL])
+    w[1, 0] = np.nan
+    assert not MeshChecker(None).trajectory_valid(w)  # fails the limits first (check_trajectory cannot densify it)

@@ -217,6 +217,33 @@ class MeshChecker:
                  and (m.geom_contype[g] or m.geom_conaffinity[g])]
         return [(a, b) for a in robot for b in obstacles]
 
+    def trajectory_valid(self, waypoints: np.ndarray, *, resolution_rad: float = DEFAULT_RESOLUTION_RAD,
+                         stride: int = 8) -> bool:
+        """`check_trajectory(waypoints, resolution_rad=...).valid` without the report, sooner when it is False.
+
+        The same configurations are tested with the same test, so the answer is the same; only their order
+        differs: the joint limits at the waypoints first (the interpolated configurations lie between them),
+        then every `stride`-th configuration of the densified path, then the rest, returning at the first
+        penetrating contact. A colliding candidate usually collides over a run of neighbouring configurations,
+        which the coarse pass meets after a few tests instead of somewhere along the whole path (the planner's
+        final check reads only this verdict, over up to K candidates of a problem that has no valid one).
+        """
+        waypoints = np.asarray(waypoints, dtype=np.float64)
+        if not np.all(within_limits(waypoints)):
+            return False
+        configs, _ = interpolate(waypoints, resolution_rad)
+        stride = max(1, int(stride))
+        order = np.concatenate([np.arange(0, len(configs), stride),
+                                np.delete(np.arange(len(configs)), np.s_[::stride])]) if stride > 1 else None
+        m, d, qpos = self.model, self.data, self._qpos
+        for q in (configs if order is None else configs[order]):
+            qpos[:] = q
+            _kinematics(m, d)
+            _collision(m, d)
+            if d.ncon and np.any(d.contact.dist < 0.0):
+                return False
+        return True
+
     def check_trajectory(self, waypoints: np.ndarray, *, resolution_rad: float = DEFAULT_RESOLUTION_RAD,
                          stop_at_first: bool = False) -> TrajectoryReport:
         """Check waypoints (H, 7) and the linear segments between them at `resolution_rad`."""

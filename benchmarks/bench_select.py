@@ -1,0 +1,94 @@
+"""The planner's final check (`Planner._select`) on a chain's real candidates: the report-building check against the
+verdict-only one (`MeshChecker.trajectory_valid`, session 30), on the same candidates, with their answers compared.
+
+Usage: python benchmarks/bench_select.py --set data/testsets/v2/global.h5 --out benchmarks/results/select_X.json
+    [--n 8] [--k 500] [--steps 16] [--repeats 3]
+
+Plans n problems spread over the set (K samples, a respaced chain of --steps steps so that a CPU can run it), then
+times the selection over each problem's candidates both ways: the old loop (check_trajectory(...).valid over every
+configuration of each candidate, in ascending J order, until one passes) and the new one (the limits first, a
+coarse pass, return at the first collision). The two must pick the same candidate with the same verdict and count;
+the speed-up is largest where no candidate passes and all K are checked.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import pathlib
+import sys
+import time
+
+import jax
+import numpy as np
+
+from socdiff_jax import evaluate as ev
+from socdiff_jax import guidance
+from socdiff_jax import planner as planner_lib
+from socdiff_jax.provenance import provenance
+
+
+class _ReportChecker:
+    """The old path: a MeshChecker seen through check_trajectory only (the planner then builds every report)."""
+
+    def __init__(self, checker):
+        self._c = checker
+
+    def check_trajectory(self, w, resolution_rad):
+        return self._c.check_trajectory(w, resolution_rad=resolution_rad)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--set", required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--model", default=None)
+    ap.add_argument("--n", type=int, default=8)
+    ap.add_argument("--k", type=int, default=500)
+    ap.add_argument("--steps", type=int, default=16, help="chain steps (respaced; 0 = the model's T)")
+    ap.add_argument("--repeats", type=int, default=3)
+    a = ap.parse_args(argv)
+    cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=a.k), obstacle_bucket=16)
+    p = planner_lib.Planner(model_dir=a.model, cfg=cfg)
+    T = int(p.schedule.T)
+    if a.steps and a.steps < T:
+        cfg = dataclasses.replace(cfg, guidance=cfg.guidance.with_sample_steps(a.steps, T))
+        p = planner_lib.Planner(cfg=cfg, model=p.model)
+    from socdiff_jax.check import MeshChecker
+
+    rows = []
+    for i, spec in enumerate(ev.load_problems(a.set, a.n, select="spread")):
+        r = p.plan(spec, jax.random.PRNGKey(i))
+        scene = p._as_problem(spec).scene
+        trajs, cost = np.asarray(r.candidates, np.float64), np.asarray(r.costs)
+        row = {"scene": ev._scene_label(spec), "success": bool(r.success), "num_checked": int(r.num_checked)}
+        for name, wrap in (("report", _ReportChecker), ("verdict", None)):
+            times, answers = [], set()
+            for _ in range(a.repeats):
+                checker = MeshChecker(scene)
+                p._checkers = {id(scene): (scene, checker if wrap is None else wrap(checker))}
+                t0 = time.perf_counter()
+                answers.add(p._select(scene, trajs, cost))
+                times.append(time.perf_counter() - t0)
+            row[name] = {"median_s": float(np.median(times)), "answer": list(answers.pop()), "same_each_repeat":
+                         not answers}
+        row["same_answer"] = row["report"]["answer"] == row["verdict"]["answer"]
+        row["speedup"] = row["report"]["median_s"] / max(row["verdict"]["median_s"], 1e-12)
+        rows.append(row)
+        print(json.dumps({k: row[k] for k in ("scene", "success", "num_checked", "same_answer", "speedup")}
+                         | {"report_s": row["report"]["median_s"], "verdict_s": row["verdict"]["median_s"]}), flush=True)
+    res = dict(provenance(), set=a.set, k=a.k, chain_steps=a.steps or T, repeats=a.repeats, rows=rows,
+               cores=os.cpu_count(), all_same=all(r["same_answer"] for r in rows),
+               total_report_s=sum(r["report"]["median_s"] for r in rows),
+               total_verdict_s=sum(r["verdict"]["median_s"] for r in rows))
+    out = pathlib.Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(res, indent=1, default=str))
+    print(json.dumps({"all_same": res["all_same"], "total_report_s": res["total_report_s"],
+                      "total_verdict_s": res["total_verdict_s"]}))
+    return 0 if res["all_same"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
