@@ -5,6 +5,7 @@ Usage:
       [--model DIR] [--k 500] [--sections latency,floor,throughput,flops,peak]
       [--buckets 0,8] [--P 8,16] [--n-latency 4] [--n-throughput 32] [--repeats 3] [--tag NAME]
       [--kernel xla|pallas] [--order-bucket 8] [--steps-per-iteration 1,4] [--sample-steps 0,64,32]
+      [--ik-device default,cpu]
 
 What each section measures (K samples, T = the model's steps, the full planner unless said):
   latency    Planner.plan on n problems spread over the set (so every scene family is in), once
@@ -75,11 +76,13 @@ def _planner(model_dir, cfg, sample_steps: int):
 
 
 def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynamic", kernel: str = "xla",
-            spi: int = 1, time_table: bool = True, sample_steps: int = 0, kernel_slice: int = 0) -> dict:
+            spi: int = 1, time_table: bool = True, sample_steps: int = 0, kernel_slice: int = 0,
+            ik_device: str = "default") -> dict:
     """Cold and warm Planner.plan on each problem; medians over problems x repeats."""
     gcfg = guidance.GuidanceConfig(K=k, start=start, steps_per_iteration=spi)
     cfg = planner_lib.PlannerConfig(guidance=gcfg, obstacle_bucket=bucket, time_table=time_table,
-                                    costs=costs_lib.CostConfig(kernel=kernel, kernel_slice=kernel_slice))
+                                    costs=costs_lib.CostConfig(kernel=kernel, kernel_slice=kernel_slice),
+                                    ik_device=ik_device)
     p, cfg = _planner(model_dir, cfg, sample_steps)
     rows = []
     for i, spec in enumerate(problems):
@@ -102,6 +105,7 @@ def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynam
     out = {"bucket": bucket, "start": start, "k": k, "kernel": kernel, "kernel_slice": kernel_slice,
            "steps_per_iteration": spi, "time_table": time_table,
            "sample_steps": sample_steps, "chain_steps": int(cfg.guidance.sample_steps or p.schedule.T),
+           "ik_device": ik_device,
            "gamma": float(cfg.guidance.gamma), "epsilon_rel": float(cfg.guidance.epsilon_rel),
            "rows": rows, "compiles": p.trace_count,
            "median_total_s": _median([t["total"] for t in flat]),
@@ -116,7 +120,7 @@ def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynam
 
 def throughput(model_dir, problems, k: int, P: int, bucket: int, order_bucket: int = 0, kernel: str = "xla",
                kernel_slice: int = 0, batch_chain: str = "auto", cold_pass: bool = True,
-               sample_steps: int = 0) -> dict:
+               sample_steps: int = 0, ik_device: str = "default") -> dict:
     """evaluate()'s pipelined batch loop over the problems twice: the second pass is all warm.
 
     cold_pass False: instead of a whole first pass, one chunk of each bucket present is planned first (the
@@ -126,7 +130,7 @@ def throughput(model_dir, problems, k: int, P: int, bucket: int, order_bucket: i
 
     cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=k), obstacle_bucket=bucket,
                                     costs=costs_lib.CostConfig(kernel=kernel, kernel_slice=kernel_slice),
-                                    batch_chain=batch_chain)
+                                    batch_chain=batch_chain, ik_device=ik_device)
     p, cfg = _planner(model_dir, cfg, sample_steps)
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
@@ -156,7 +160,7 @@ def throughput(model_dir, problems, k: int, P: int, bucket: int, order_bucket: i
     o = s["overall"]
     return {"P": P, "bucket": bucket, "order_bucket": order_bucket, "k": k, "kernel": kernel,
             "kernel_slice": kernel_slice, "batch_chain": batch_chain, "lockstep": cfg.lockstep_batch() and P > 1,
-            "sample_steps": sample_steps,
+            "sample_steps": sample_steps, "ik_device": ik_device,
             "problems": len(problems), "cold_pass": cold_pass, "cold_pass_s": cold, "warm_pass_s": warm,
             "problems_per_s": len(problems) / warm, "compiles": compiles,
             "success_paper_pct": o.get("success_paper_pct"), "peak_bytes": _peak_bytes(),
@@ -256,6 +260,8 @@ def main(argv=None) -> int:
                     help="throughput: compile with one chunk per bucket instead of a whole cold pass")
     ap.add_argument("--sample-steps", default="0",
                     help="latency and throughput: chain lengths S, each a variant (0 = the model's T), e.g. 0,64,32")
+    ap.add_argument("--ik-device", default="default",
+                    help="PlannerConfig.ik_device values (default, cpu): latency, each a variant; throughput, the first")
     ap.add_argument("--only-bucket", type=int, default=0,
                     help="throughput: only problems whose obstacles fill this bucket (e.g. 16), spread over the set")
     a = ap.parse_args(argv)
@@ -274,16 +280,17 @@ def main(argv=None) -> int:
     start_step = None
     if "latency" in sections:
         res["latency"] = []
-        variants = [(int(x), int(n), tt == "1", int(S)) for x in a.buckets.split(",")
+        variants = [(int(x), int(n), tt == "1", int(S), dev) for x in a.buckets.split(",")
                     for n in a.steps_per_iteration.split(",") for tt in a.time_table.split(",")
-                    for S in a.sample_steps.split(",")]
-        for b, spi, tt, S in variants:
+                    for S in a.sample_steps.split(",") for dev in a.ik_device.split(",")]
+        for b, spi, tt, S, dev in variants:
             r = latency(a.model, lat_problems, a.k, b, a.repeats, kernel=a.kernel, spi=spi, time_table=tt,
-                        sample_steps=S, kernel_slice=a.kernel_slice)
+                        sample_steps=S, kernel_slice=a.kernel_slice, ik_device=dev)
             res["latency"].append(r)
             if not S:
                 start_step = r["median_start_step"]
             print(json.dumps({"section": "latency", "bucket": b, "spi": spi, "time_table": tt, "steps": r["chain_steps"],
+                              "ik_device": dev,
                               "total_s": r["median_total_s"],
                               "chain_s": r["median_chain_s"], "ik_s": r["median_ik_s"], "check_s": r["median_check_s"],
                               "deterministic": r["deterministic"], "start": r["median_start_step"]}), flush=True)
@@ -309,7 +316,7 @@ def main(argv=None) -> int:
             P, _, chain = item.partition(":")
             r = throughput(a.model, tp_problems, a.k, int(P), b, a.order_bucket, kernel=a.kernel,
                            kernel_slice=a.kernel_slice, batch_chain=chain or a.batch_chain, cold_pass=not a.warmup_only,
-                           sample_steps=S)
+                           sample_steps=S, ik_device=a.ik_device.split(",")[0])
             res["throughput"].append(r)
             res["throughput_agreement"] = agreement(res["throughput"])
             print(json.dumps({"section": "throughput", **{k: r[k] for k in ("P", "batch_chain", "lockstep", "sample_steps",

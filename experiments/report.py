@@ -271,6 +271,8 @@ def speed_section() -> list[str]:
             steps = lat.get("chain_steps", 256)  # bench_plan --sample-steps (session 30): a respaced chain
             chain = "T=256" if steps == 256 else f"{steps} of T=256 steps (respaced, detector scaled)"
             parts = f"chain {lat['median_chain_s']:.3f} s"
+            if lat.get("ik_device", "default") != "default":
+                what += f", IK on the {lat['ik_device']} device"
             if "chain_steps" in lat:  # session 30 on: the other parts too
                 parts += f", IK {lat['median_ik_s']:.3f} s, check {lat['median_check_s']:.3f} s"
             out.append(f"| one plan, K={d['k']}, {chain}, shipped model (IK + chain + check), {what}, warm | median "

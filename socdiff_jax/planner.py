@@ -10,7 +10,7 @@ Stages of `Planner.plan` (timed separately):
      costs `costs.sum_of_costs` as J, its gradient from `costs.value_and_guidance_gradient`
      (exact dJ/dq under the paper default cost config), in the model's space.
   3. check: candidates sorted by J at t = 0 (raw obstacles) are mesh-checked
-     (`check.MeshChecker.check_trajectory`) in order; the first valid one (env- and
+     (`check.MeshChecker.trajectory_valid`, check_trajectory's verdict) in order; the first valid one (env- and
      self-collision-free, within joint limits) is returned. When none of the K passes (or
      `max_checks` run out), the lowest-J candidate is returned with success False.
 Determinism: the key is split into (ik, chain) keys by name; same key, same plan.
@@ -65,6 +65,10 @@ class PlannerConfig:
         whose start steps differ per problem, while for fixed starts and "off" (every member starts at
         the same step, so the while loops already move together and skip the gradient before it).
         The same chain either way (same start step; trajectories to float rounding).
+      ik_device: where the goal's IK and its IV filter run. "default": the default device (the GPU on a GPU
+        machine). "cpu": the host's CPU device, beside a GPU chain: the IK's 30 LM iterations over 64 seeds are
+        a while loop of tiny kernels, 54 ms of a 132 ms 32-step plan on an H200 (session 30) against about 5 ms
+        on a loaded 2-core CPU. The same solver and filters (goals to float rounding across backends).
     """
 
     guidance: guidance.GuidanceConfig = dataclasses.field(default_factory=guidance.GuidanceConfig)
@@ -79,10 +83,13 @@ class PlannerConfig:
     obstacle_bucket: int = 8
     time_table: bool = True
     batch_chain: str = "auto"
+    ik_device: str = "default"
 
     def __post_init__(self):
         if self.batch_chain not in BATCH_CHAINS:
             raise ValueError(f"PlannerConfig.batch_chain must be one of {BATCH_CHAINS}, got {self.batch_chain!r}")
+        if self.ik_device not in IK_DEVICES:
+            raise ValueError(f"PlannerConfig.ik_device must be one of {IK_DEVICES}, got {self.ik_device!r}")
 
     def lockstep_batch(self) -> bool:
         """Does plan_batch run the lockstep chain (batch_chain, with "auto" resolved by the guidance start)."""
@@ -93,6 +100,8 @@ class PlannerConfig:
 
 #: PlannerConfig.batch_chain's values.
 BATCH_CHAINS = ("auto", "while", "lockstep")
+#: PlannerConfig.ik_device's values.
+IK_DEVICES = ("default", "cpu")
 
 
 @dataclasses.dataclass
@@ -216,6 +225,16 @@ class PlanningHost:
 
         self._ik_batch = jax.jit(ik_batch, static_argnames="num_seeds")
 
+    def _ik_placement(self):
+        """(device or None, robot there) of the goal's IK: None and self.robot for ik_device "default"; the first
+        CPU device and a copy of the robot on it (made once) for "cpu"."""
+        if getattr(self.cfg, "ik_device", "default") == "default":
+            return None, self.robot
+        if getattr(self, "_robot_cpu", None) is None:
+            cpu = jax.devices("cpu")[0]
+            self._robot_cpu = (cpu, jax.device_put(self.robot, cpu))
+        return self._robot_cpu
+
     def _as_problem(self, problem):
         from socdiff_jax.scene import io
 
@@ -261,12 +280,15 @@ class PlanningHost:
             return np.asarray(problem.goal_q, np.float64), False, True
         from socdiff_jax.robot import ik
 
-        R = transforms.quat_to_rotmat(jnp.asarray(problem.goal_quat))
-        T_target = transforms.make_transform(R, jnp.asarray(problem.goal_position))
-        res = ik.solve_ik_jit(self.robot, T_target, key, num_seeds=self.cfg.ik_seeds)
         if obstacles is None:
             obstacles = self.obstacles(problem.scene)
-        iv = self._ik_iv(jnp.asarray(res.q), obstacles)
+        dev, robot = self._ik_placement()
+        with _on_device(dev):
+            key, obstacles = _put((key, obstacles), dev)
+            R = transforms.quat_to_rotmat(jnp.asarray(problem.goal_quat))
+            T_target = transforms.make_transform(R, jnp.asarray(problem.goal_position))
+            res = ik.solve_ik_jit(robot, T_target, key, num_seeds=self.cfg.ik_seeds)
+            iv = self._ik_iv(jnp.asarray(res.q), obstacles)
         return self._pick_goal(problem, np.asarray(res.q, np.float64), np.asarray(res.success & res.distinct),
                                np.asarray(iv, np.float64))
 
@@ -298,8 +320,11 @@ class PlanningHost:
         ref = problems[pose.index(True)]  # stands in for goal_q problems' unused rows
         quats = np.stack([np.asarray((p if f else ref).goal_quat, np.float64) for p, f in zip(problems, pose)])
         pos = np.stack([np.asarray((p if f else ref).goal_position, np.float64) for p, f in zip(problems, pose)])
-        res = self._ik_batch(jnp.asarray(quats), jnp.asarray(pos), jnp.asarray(keys), self.cfg.ik_seeds)
-        iv_all = np.asarray(self._ik_iv_batch(res.q, obstacles), np.float64)
+        dev, _ = self._ik_placement()
+        with _on_device(dev):
+            keys, obstacles = _put((keys, obstacles), dev)
+            res = self._ik_batch(jnp.asarray(quats), jnp.asarray(pos), jnp.asarray(keys), self.cfg.ik_seeds)
+            iv_all = np.asarray(self._ik_iv_batch(res.q, obstacles), np.float64)
         q_all, ok_all = np.asarray(res.q, np.float64), np.asarray(res.success & res.distinct)
         return [self._pick_goal(p, q_all[i], ok_all[i], iv_all[i]) if pose[i]
                 else (np.asarray(p.goal_q, np.float64), False, True) for i, p in enumerate(problems)]
@@ -319,9 +344,31 @@ class PlanningHost:
             if not in_limits[int(i)]:
                 continue
             checker = checker or self._checker(scene)
-            if checker.check_trajectory(trajs[i], resolution_rad=self.cfg.check_resolution_rad).valid:
+            if _trajectory_valid(checker, trajs[i], self.cfg.check_resolution_rad):
                 return int(i), True, n
         return int(order[0]), False, min(limit, len(finite))
+
+
+def _on_device(dev):
+    """jax.default_device(dev), or no change for None."""
+    import contextlib
+
+    return contextlib.nullcontext() if dev is None else jax.default_device(dev)
+
+
+def _put(tree, dev):
+    """tree on dev (None: as it is)."""
+    return tree if dev is None else jax.device_put(tree, dev)
+
+
+def _trajectory_valid(checker, waypoints: np.ndarray, resolution_rad: float) -> bool:
+    """checker.check_trajectory(...).valid; MeshChecker.trajectory_valid gives the same verdict and returns at
+    the first collision (a coarse pass first: a problem with no valid candidate checks all K of them, so its
+    check took 1-2.5 s on the H200's host, session 30). A checker_factory's checker needs only check_trajectory."""
+    fast = getattr(checker, "trajectory_valid", None)
+    if fast is not None:
+        return bool(fast(waypoints, resolution_rad=resolution_rad))
+    return bool(checker.check_trajectory(waypoints, resolution_rad=resolution_rad).valid)
 
 
 class Planner(PlanningHost):

@@ -211,7 +211,7 @@ def test_trajectory_valid_is_check_trajectorys_verdict(stride):
     """The planner's final check reads trajectory_valid: the same configurations in another order, so the same
     verdict as check_trajectory(...).valid on free, colliding, self-colliding and out-of-limit paths."""
     rng = np.random.default_rng(7)
-    q0, q1, qm, post = _sweep_and_post()
+    q0, q1, _, post = _sweep_and_post()
     assert not post.trajectory_valid(np.stack([q0, q1]), stride=stride)  # only the segment's middle collides
     assert post.trajectory_valid(np.stack([q0, q1]), resolution_rad=10.0, stride=stride)  # too coarse to see it
     verdicts = []

@@ -178,6 +178,41 @@ def test_batched_goals_equal_one_by_one(plan_and_planner):
     assert all(b[1] and b[2] for i, b in enumerate(batched) if i != 1)
 
 
+def test_ik_on_the_cpu_device_gives_the_same_goals(plan_and_planner):
+    """PlannerConfig.ik_device "cpu" runs the goal's IK and IV filter on the host's CPU device (beside a GPU
+    chain); here, where the CPU is the default device, the goals are the default's bit for bit, one by one and
+    batched, and the robot copy the IK reads lives on the CPU device."""
+    import dataclasses
+
+    from socdiff_jax.scene.io import right_gripper_pose
+
+    p, _, _ = plan_and_planner
+    q = planner.Planner(cfg=dataclasses.replace(p.cfg, ik_device="cpu"), model=p.model)
+    dev, robot = q._ik_placement()
+    assert dev.platform == "cpu" and q._ik_placement()[1] is robot  # made once
+    assert {d.platform for leaf in jax.tree_util.tree_leaves(robot) for d in leaf.devices()} == {"cpu"}
+    assert p._ik_placement() == (None, p.robot)
+    specs = []
+    for off, box_x in ((0.6, 0.45), (-0.5, 0.9)):
+        s = _spec(box_x, off)
+        pos, quat = right_gripper_pose(s.goal_q)
+        specs.append(s.replace(goal_q=None, goal_position=pos, goal_quat_wxyz=quat))
+    problems = [io.to_problem(s) for s in specs]
+    keys = jax.random.split(jax.random.PRNGKey(7), len(problems))
+    for h in (p, q):
+        h._checkers = {}
+    obstacles = p.obstacles([x.scene for x in problems])
+    for a, b in zip(p.goals(problems, keys, obstacles), q.goals(problems, keys, obstacles)):
+        np.testing.assert_array_equal(a[0], b[0])
+        assert a[1:] == b[1:]
+    for prob, k in zip(problems, keys):
+        a, b = p.goal(prob, k), q.goal(prob, k)
+        np.testing.assert_array_equal(a[0], b[0])
+        assert a[1:] == b[1:] and a[2]
+    with pytest.raises(ValueError, match="ik_device"):
+        planner.PlannerConfig(ik_device="gpu")
+
+
 @pytest.mark.slow
 def test_goal_pose_through_ik(tiny_model):
     from socdiff_jax.scene.io import right_gripper_pose
