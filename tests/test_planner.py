@@ -102,6 +102,42 @@ def test_none_pass_returns_lowest_cost(plan_and_planner):
     assert r.index == int(np.argmin(r.costs)) and "success False" in r.message
 
 
+class _ReportOnly:
+    """A MeshChecker seen through check_trajectory alone: the planner's path before trajectory_valid."""
+
+    def __init__(self, scene):
+        self._c = MeshChecker(scene)
+
+    def check_trajectory(self, w, resolution_rad=None):
+        return self._c.check_trajectory(w, resolution_rad=resolution_rad)
+
+
+def test_selection_is_the_same_with_the_verdict_only_check(plan_and_planner):
+    """The final selection through MeshChecker.trajectory_valid (the planner's default) picks the candidate,
+    verdict and count that check_trajectory(...).valid picks, over candidate sets that pass early, late and never."""
+    p, _, _ = plan_and_planner
+    free = io.to_problem(_spec(box_x=0.5)).scene
+    walled = io.to_problem(_spec().replace(cuboid_centers=np.array([[0.45, 0.0, 0.45]]),  # the whole reach blocked
+                                           cuboid_dims=np.array([[0.5, 1.2, 0.5]]))).scene
+    rng = np.random.default_rng(3)
+    base = np.linspace(panda.NEUTRAL, panda.NEUTRAL + np.array([1.2, 0.4, 0, -0.3, 0, 0.3, 0]), 12)
+    answers = []
+    for scene, spread in ((free, 0.05), (free, 0.6), (free, 1.5), (walled, 0.3)):
+        trajs = base + rng.normal(0, spread, (40, 1, 7)) * np.sin(np.linspace(0, np.pi, 12))[None, :, None]
+        cost = rng.random(40)
+        got = []
+        for factory in (None, _ReportOnly):
+            p._checker_factory, p._checkers = factory, {}
+            try:
+                got.append(p._select(scene, trajs, cost))
+            finally:
+                p._checker_factory, p._checkers = None, {}
+        assert got[0] == got[1], spread
+        answers.append(got[0])
+    assert any(a[1] for a in answers) and any(a[1] and a[2] > 1 for a in answers)  # passes, after rejecting some
+    assert answers[-1][1:] == (False, 40)  # none passes: all checked, the lowest J returned
+
+
 def test_guidance_lowers_real_cost(tiny_model, plan_and_planner):
     p, spec, _ = plan_and_planner
     prob = io.to_problem(spec)
