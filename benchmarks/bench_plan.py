@@ -176,6 +176,7 @@ def agreement(rows: list[dict]) -> list[dict]:
     out = []
     for r in rows:
         first = next(q for q in rows if q["P"] == r["P"] and q.get("sample_steps", 0) == r.get("sample_steps", 0))
+        # (an ik_device row is compared with the first of its P and S: the same chains, goals to rounding)
         ref = {o["index"]: o for o in first["outcomes"]}
         both = [(ref[o["index"]], o) for o in r["outcomes"] if o["index"] in ref]
         out.append({"P": r["P"], "batch_chain": r["batch_chain"], "against": first["batch_chain"],
@@ -261,7 +262,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sample-steps", default="0",
                     help="latency and throughput: chain lengths S, each a variant (0 = the model's T), e.g. 0,64,32")
     ap.add_argument("--ik-device", default="default",
-                    help="PlannerConfig.ik_device values (default, cpu): latency, each a variant; throughput, the first")
+                    help="PlannerConfig.ik_device values (default, cpu), each a variant of latency and throughput")
     ap.add_argument("--only-bucket", type=int, default=0,
                     help="throughput: only problems whose obstacles fill this bucket (e.g. 16), spread over the set")
     a = ap.parse_args(argv)
@@ -311,15 +312,17 @@ def main(argv=None) -> int:
         else:
             tp_problems = ev.load_problems(a.set, a.n_throughput, select="spread")
         b = int(a.buckets.split(",")[-1]) or 8
-        items = [(item, int(S)) for S in a.sample_steps.split(",") for item in a.P.split(",")]
-        for item, S in items:  # "8" or "8:lockstep" (PlannerConfig.batch_chain, default --batch-chain)
+        items = [(item, int(S), dev) for dev in a.ik_device.split(",") for S in a.sample_steps.split(",")
+                 for item in a.P.split(",")]
+        for item, S, dev in items:  # "8" or "8:lockstep" (PlannerConfig.batch_chain, default --batch-chain)
             P, _, chain = item.partition(":")
             r = throughput(a.model, tp_problems, a.k, int(P), b, a.order_bucket, kernel=a.kernel,
                            kernel_slice=a.kernel_slice, batch_chain=chain or a.batch_chain, cold_pass=not a.warmup_only,
-                           sample_steps=S, ik_device=a.ik_device.split(",")[0])
+                           sample_steps=S, ik_device=dev)
             res["throughput"].append(r)
             res["throughput_agreement"] = agreement(res["throughput"])
             print(json.dumps({"section": "throughput", **{k: r[k] for k in ("P", "batch_chain", "lockstep", "sample_steps",
+                                                                                 "ik_device",
                                                                                  "bucket",
                                                                                  "problems_per_s", "cold_pass_s",
                                                                                  "warm_pass_s", "compiles",

@@ -286,6 +286,8 @@ def speed_section() -> list[str]:
             cold = ("cold pass" if th.get("cold_pass", True) else "one chunk a bucket first")
             if th.get("sample_steps"):
                 loop += f", {th['sample_steps']} of 256 steps (respaced)"
+            if th.get("ik_device", "default") != "default":
+                loop += f", IK on the {th['ik_device']} device"
             out.append(f"| throughput, K={th['k']}, {th['P']} problems per chain{loop}, bucket {th['bucket']}{kern}, "
                        f"{th['problems']} problems of {_set_name(str(d.get('set', '?')))}, warm pass | "
                        f"{th['problems_per_s']:.2f} problems/s ({th['warm_pass_s']:.1f} s; {cold} "

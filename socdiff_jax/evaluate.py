@@ -628,6 +628,15 @@ def _planner_record(planner) -> dict[str, Any] | None:
     return json.loads(json.dumps(rec))
 
 
+def _planner_how(planner) -> dict[str, Any] | None:
+    """The uncompared fields of planner.cfg (how it computed, not what: bucket, kernel, IK device, ...), which each
+    call's entry in run.json's "calls" keeps, or None for a planner without a dataclass cfg."""
+    cfg = getattr(planner, "cfg", None)
+    if cfg is None or not dataclasses.is_dataclass(cfg):
+        return None
+    return json.loads(json.dumps({k: v for k, v in config_record(cfg).items() if k in _UNCOMPARED_PLANNER}))
+
+
 def _planner_differences(have: dict, want: dict) -> list[str]:
     """The fields stored in both records whose values differ ("name: stored -> now"). A field only one side
     has is not compared: folders written before the record existed, or before a field was added, still resume."""
@@ -651,16 +660,16 @@ def _folder_lock(out_dir: pathlib.Path):
 
 
 def _run_manifest(out_dir: pathlib.Path, chunk: int, meta: dict, resume: bool,
-                  planner_record: dict | None = None) -> None:
+                  planner_record: dict | None = None, how: dict | None = None) -> None:
     """Check a resume against run.json's chunk, meta and planner record, then write run.json with this call added
     to its "calls" (not compared: a folder may be resumed on another machine). Workers sharing a folder hold a lock
     on it while they read and rewrite run.json, so every worker's entry survives."""
     with _folder_lock(out_dir):
-        _run_manifest_locked(out_dir, chunk, meta, resume, planner_record)
+        _run_manifest_locked(out_dir, chunk, meta, resume, planner_record, how)
 
 
 def _run_manifest_locked(out_dir: pathlib.Path, chunk: int, meta: dict, resume: bool,
-                         planner_record: dict | None = None) -> None:
+                         planner_record: dict | None = None, how: dict | None = None) -> None:
     path = out_dir / "run.json"
     want = {"format": RUN_FORMAT, "chunk": chunk,
             "meta": _jsonable({k: v for k, v in meta.items() if k not in _UNCOMPARED_META})}
@@ -686,7 +695,10 @@ def _run_manifest_locked(out_dir: pathlib.Path, chunk: int, meta: dict, resume: 
     elif have is not None and isinstance(have.get("planner"), dict):
         want["planner"] = have["planner"]
     info = device_info()
-    want["calls"] = list((have or {}).get("calls", [])) + [{k: info[k] for k in _CALL_FIELDS}]
+    call = {k: info[k] for k in _CALL_FIELDS}
+    if how:
+        call["how"] = how
+    want["calls"] = list((have or {}).get("calls", [])) + [call]
     _atomic_write_text(path, json.dumps(want, indent=1) + "\n")
 
 
@@ -921,7 +933,7 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
     step_space = getattr(getattr(getattr(planner, "cfg", None), "guidance", None), "step_space", "model")
     if step_space != "model":
         meta.setdefault("step_space", step_space)
-    _run_manifest(out_dir, chunk, meta, resume, _planner_record(planner))
+    _run_manifest(out_dir, chunk, meta, resume, _planner_record(planner), _planner_how(planner))
     N = len(problems)
     digests = [problem_digest(s) for s in problems]
     n_chunks = (N + chunk - 1) // chunk

@@ -468,6 +468,10 @@ def test_resume_is_checked_on_every_planner_setting(specs, tmp_path):
     with pytest.raises(ValueError, match=r"max_checks: 0 -> 5"):
         run(fake(max_checks=5))
     assert run(fake(obstacle_bucket=48, shard_problems=False, time_table=False))["complete"]  # how, not what
+    how = json.loads((tmp_path / "run.json").read_text())["calls"][-1]["how"]  # each call keeps its own how
+    assert (how["obstacle_bucket"], how["time_table"], how["ik_device"]) == (48, False, "default")
+    assert run(fake(ik_device="cpu"))["complete"]
+    assert json.loads((tmp_path / "run.json").read_text())["calls"][-1]["how"]["ik_device"] == "cpu"
     assert run(fake(grad_clip=1.0), resume=False)["complete"]
     # a folder from before the record: its run.json has no "planner"; it resumes and then records one
     path = tmp_path / "run.json"

@@ -10,7 +10,7 @@ unchanged, edmp = its scales too; e.g. dynamic%norm) picks how the guides' gradi
 a suffix @DTYPE (e.g. dynamic@float32) runs the U-Net in that compute dtype instead of the model's, and
 suffixes ~FIELD=VALUE (e.g. dynamic+rad~w=0.008333) replace GuidanceConfig fields (floats), as `socdiff evaluate --w`.
 N problems are spread evenly over each set (its scene mix kept). Env: SOCDIFF_EVAL_K, SOCDIFF_BUCKET,
-SOCDIFF_SETS (comma list, default both,global,hybrid), SOCDIFF_KERNEL (CostConfig.kernel), SOCDIFF_KERNEL_SLICE (CostConfig.kernel_slice), SOCDIFF_ORDER_BUCKET, SOCDIFF_INTERLEAVE (1: evaluate(interleave=True)), SOCDIFF_SET_S (seconds per set),
+SOCDIFF_SETS (comma list, default both,global,hybrid), SOCDIFF_KERNEL (CostConfig.kernel), SOCDIFF_KERNEL_SLICE (CostConfig.kernel_slice), SOCDIFF_IK_DEVICE (PlannerConfig.ik_device), SOCDIFF_ORDER_BUCKET, SOCDIFF_INTERLEAVE (1: evaluate(interleave=True)), SOCDIFF_SET_S (seconds per set),
 SOCDIFF_WORKER ("i/n": this process is worker i of n sharing the folders, evaluate(worker=(i, n))), SOCDIFF_SAVE_TRAJ
 (1: each record keeps its chosen trajectory, evaluate(save_trajectories=True); not a resume setting).
 Each variant runs on every set (global, both, hybrid) that exists in TESTSETS_DIR, as far as the
@@ -30,6 +30,7 @@ from socdiff_jax import planner as planner_lib
 K = int(os.environ.get("SOCDIFF_EVAL_K", "500"))  # smaller only for CPU dry runs
 BUCKET = int(os.environ.get("SOCDIFF_BUCKET", "16"))  # obstacle bucket (PlannerConfig.obstacle_bucket)
 KERNEL_SLICE = int(os.environ.get("SOCDIFF_KERNEL_SLICE", "0"))  # CostConfig.kernel_slice (16: same bits at any bucket)
+IK_DEVICE = os.environ.get("SOCDIFF_IK_DEVICE", "default")  # PlannerConfig.ik_device ("cpu": the goal's IK on the host)
 SETS = os.environ.get("SOCDIFF_SETS", "both,global,hybrid").split(",")
 ORDER_BUCKET = int(os.environ.get("SOCDIFF_ORDER_BUCKET", "0"))  # evaluate(order_bucket=...)
 KERNEL = os.environ.get("SOCDIFF_KERNEL", "xla")  # costs.CostConfig.kernel
@@ -70,9 +71,13 @@ def main() -> int:
 
             m = checkpoint.load_model(model_dir)
             model = dataclasses.replace(m, model_cfg=dataclasses.replace(m.model_cfg, dtype=unet_dtype))
-        p = planner_lib.Planner(model_dir=model_dir, model=model,
-                                cfg=planner_lib.variant_config(base, K=K, obstacle_bucket=BUCKET, kernel=KERNEL,
-                                                               kernel_slice=KERNEL_SLICE, **fields))
+        cfg = planner_lib.variant_config(base, K=K, obstacle_bucket=BUCKET, kernel=KERNEL, kernel_slice=KERNEL_SLICE,
+                                         **fields)
+        if IK_DEVICE != "default":
+            import dataclasses
+
+            cfg = dataclasses.replace(cfg, ik_device=IK_DEVICE)
+        p = planner_lib.Planner(model_dir=model_dir, model=model, cfg=cfg)
         for si, name in enumerate(SETS):
             path = ts_dir / f"{name}.h5"
             if not path.is_file():
@@ -85,6 +90,7 @@ def main() -> int:
             meta = {"set": name, "set_file": str(path), "variant": variant, "model_dir": model_dir, "k": K,
                     "select": "spread", "obstacle_bucket": BUCKET, "cost_kernel": KERNEL,
                     "order_bucket": ORDER_BUCKET, **({"kernel_slice": KERNEL_SLICE} if KERNEL_SLICE else {})}
+            # ik_device is not in meta (compared on resume): run.json's planner record holds it, uncompared
             s = ev.evaluate(problems, p, jax.random.PRNGKey(0), out_dir / variant / name, chunk=chunk,
                             progress=False, time_limit=left, meta=meta, order_bucket=ORDER_BUCKET,
                             interleave=INTERLEAVE, worker=WORKER, save_trajectories=SAVE_TRAJ)

@@ -8,7 +8,7 @@
 #    BENCH_P="" skips it. Session 30: BENCH_SECTIONS (default throughput; e.g. latency,throughput: the lone plan's
 #    latency on BENCH_NLAT (default 4) spread problems at bucket 16 first) and BENCH_STEPS (bench_plan --sample-steps,
 #    default 0: chain lengths, each a variant with the detector scaled, e.g. 0,64,32), BENCH_IK (bench_plan
-#    --ik-device, default "default"; "default,cpu": the goal's IK on the GPU and on the host's CPU, latency variants).
+#    --ik-device, default "default"; "default,cpu": the goal's IK on the GPU and on the host's CPU, each a variant of both sections).
 # 2. With VARIANTS set: s18_call_variants.sh for the rest of BUDGET, each variant's folders planned in chunks of CHUNK
 #    (default 16; new folders: a folder resumes only at its own chunk), on TS_VERSION's sets (default v2; e.g.
 #    v2_overlap10, experiments/overlap_subset.py's problems whose start overlaps the world boxes by over 10 litres).
