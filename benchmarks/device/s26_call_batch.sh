@@ -18,6 +18,8 @@
 # 0b. With CHAIN_TIME=1 (session 28): chain_memory.py --repeats 3 on CHAIN_P (default 16) Global problems, the default
 #    and the oriented costs, with the Pallas kernel and with XLA's path (the oriented always take XLA's): each chain's
 #    memory and its time alone in one process -> bench/chain_time_{pallas,xla}.json.
+# 0c. With SELECT_BENCH=1 (session 30): bench_select.py, the final check with and without its report on the
+#    candidates of SELECT_N (default 16) spread Global problems planned at 32 steps -> bench/select.json.
 # Carry: .whl_lite .devcarry/src .devcarry/franka_panda .devcarry/COMMIT .devcarry/jcc
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
 source benchmarks/device/common.sh
@@ -36,6 +38,12 @@ if [ -n "${CHAIN_TIME:-}" ]; then  # session 28: the chain alone, one process, w
       | grep '^chain_memory\|Error\|Traceback' | cut -c1-600
   done
   echo "chain time done at $(elapsed) s"
+fi
+if [ -n "${SELECT_BENCH:-}" ]; then  # session 30: the final check's two forms on a chain's real candidates (host CPU)
+  taskset -c 0-3 timeout ${SELECT_S:-150} python3 benchmarks/bench_select.py --set $ROOT/data/testsets/v2/global.h5 \
+    --model $MODEL --n ${SELECT_N:-16} --k 500 --steps 32 --repeats 3 --out $W/bench/select.json 2>&1 \
+    | grep '^{\|Error\|Traceback' | cut -c1-400 | tail -4
+  echo "select bench done at $(elapsed) s"
 fi
 BP=${BENCH_P-1,8:while,8:lockstep,16:lockstep}
 if [ -n "$BP" ]; then
