@@ -55,3 +55,25 @@ def test_planner_respaces_the_chain_and_scales_the_detector():
     import pytest
     with pytest.raises(SystemExit, match="exceeds"):
         bench_plan._planner(None, cfg, T + 1)
+
+
+def test_latency_parts_figure_reads_each_latency_entry(tmp_path):
+    import json
+
+    import plot_latency_parts
+
+    lat = {"median_ik_s": 0.05, "median_chain_s": 0.5, "median_check_s": 0.02, "median_total_s": 0.571}
+    res = {"card": "gpu: X", "date": "2026-12-24T00:00", "commit": "abc", "k": 500,
+           "latency": [dict(lat), dict(lat, chain_steps=32, median_chain_s=0.06, ik_device="cpu")]}
+    rows = plot_latency_parts.bars(res)
+    assert [r["label"] for r in rows] == ["256 steps", "32 steps\nIK on cpu"]
+    assert rows[1]["chain"] == 0.06 and rows[0]["total"] == 0.571
+    f = tmp_path / "r.json"
+    f.write_text(json.dumps(res))
+    assert plot_latency_parts.main([str(f), "--out", str(tmp_path / "r.png")]) == 0
+    assert (tmp_path / "r.png").stat().st_size > 1000
+    import pytest
+
+    f.write_text(json.dumps({"throughput": []}))
+    with pytest.raises(SystemExit, match="no latency"):
+        plot_latency_parts.main([str(f)])
