@@ -720,6 +720,16 @@ def test_cli_steps_respaces_the_chain_with_the_detector_scaled(specs, tmp_path, 
     # a fixed start within the chain's steps is fine
     assert cli.main(base + ["--out", str(tmp_path / "f"), "--steps", "32", "--start", "20"]) == 0
     assert seen[-1].cfg.guidance.start == 20 and seen[-1].cfg.guidance.sample_steps == 32
+    # --ik-device: the config field, kept through the respacing, and recorded in the call's "how"
+    from socdiff_jax.commands import plan as plan_cmd
+
+    assert plan_cmd.IK_DEVICES == planner.IK_DEVICES
+    assert cli.main(base + ["--out", str(tmp_path / "ik"), "--steps", "32", "--ik-device", "cpu"]) == 0
+    assert seen[-1].cfg.ik_device == "cpu" and seen[-1].cfg.guidance.sample_steps == 32
+    assert json.loads((tmp_path / "ik" / "run.json").read_text())["calls"][-1]["how"]["ik_device"] == "cpu"
+    assert cli.main(base + ["--out", str(tmp_path / "ik"), "--steps", "32"]) == 0  # resumes with the IK elsewhere
+    with pytest.raises(SystemExit):
+        cli.main(base + ["--out", str(tmp_path / "ik"), "--ik-device", "gpu"])
 
 
 @pytest.mark.slow  # ~75 s on 2 loaded cores: compiling the vmapped chain dominates

@@ -55,6 +55,9 @@ def register(parser) -> None:
                         help="denoising steps of the chain (default: the model's T, the paper's chain); fewer, "
                              "from 2, respace it with the detector scaled, as `socdiff plan --steps` (not the "
                              "paper's chain; a folder resumes only with the same steps)")
+    parser.add_argument("--ik-device", choices=("default", "cpu"), default="default",
+                        help="where the goals' IK runs: the default device, or the host's cpu beside a GPU chain "
+                             "(PlannerConfig.ik_device; not compared on resume, each call's run.json entry keeps it)")
     parser.add_argument("--start", type=_start, default="dynamic",
                         help="guidance start: dynamic, off, or a fixed step s (guidance at t <= s)")
     parser.add_argument("--on", choices=("x0", "xt"), default="x0", help="cost on x0_hat (paper) or on x_t")
@@ -102,7 +105,7 @@ def run(args) -> int:
 
     from socdiff_jax import cli
     from socdiff_jax import evaluate as ev
-    from socdiff_jax.commands.plan import given, respaced
+    from socdiff_jax.commands.plan import given, respaced, with_ik_device
 
     if args.chunk < 1:
         raise cli.InputError(f"--chunk: {args.chunk} must be >= 1")
@@ -134,6 +137,7 @@ def run(args) -> int:
         pcfg = cfg.planner_config()
     except ValueError as exc:
         raise cli.InputError(f"--{'variant' if args.variant else 'start/--on/--mode'}: {exc}") from exc
+    pcfg = with_ik_device(pcfg, args.ik_device)
     try:
         p = planner_lib.Planner(model_dir=cfg.model_dir, cfg=pcfg)
     except FileNotFoundError as exc:

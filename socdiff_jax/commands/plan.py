@@ -44,6 +44,9 @@ def register(parser) -> None:
                         help="denoising steps of the chain (default: the model's T, the paper's chain); fewer, "
                              "from 2, respace the chain over the model's noise levels, the detector's EMA and "
                              "threshold scaled to match (faster, not the paper's; --start then counts these steps)")
+    parser.add_argument("--ik-device", choices=IK_DEVICES, default="default",
+                        help="where the goal pose's IK runs: the default device, or the host's cpu beside a GPU "
+                             "chain (PlannerConfig.ik_device; the same solver)")
     parser.add_argument("--start", type=_start, default="dynamic",
                         help="guidance start: dynamic, off, or a fixed step s (guidance at t <= s)")
     parser.add_argument("--on", choices=("x0", "xt"), default="x0", help="cost on x0_hat (paper) or on x_t")
@@ -62,6 +65,17 @@ def register(parser) -> None:
     parser.add_argument("--no-feasibility-check", action="store_true",
                         help="plan even if the start / goal collide or IK finds no exact goal")
     parser.set_defaults(func=run)
+
+
+#: PlannerConfig.ik_device's values (planner.IK_DEVICES, kept here so the parser need not import jax).
+IK_DEVICES = ("default", "cpu")
+
+
+def with_ik_device(pcfg, ik_device: str):
+    """pcfg with PlannerConfig.ik_device set (--ik-device of `socdiff plan` and `socdiff evaluate`)."""
+    import dataclasses
+
+    return pcfg if ik_device == pcfg.ik_device else dataclasses.replace(pcfg, ik_device=ik_device)
 
 
 def given(**fields) -> dict:
@@ -188,6 +202,7 @@ def run(args) -> int:
             pcfg = planner.variant_config(args.variant, K=args.k, lam=args.lam, **given(w=args.w))
         except ValueError as exc:
             raise cli.InputError(f"--variant: {exc}") from exc
+    pcfg = with_ik_device(pcfg, args.ik_device)
     try:
         p = planner.Planner(model_dir=args.model, cfg=pcfg)
     except FileNotFoundError as exc:

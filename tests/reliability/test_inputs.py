@@ -251,6 +251,9 @@ def test_plan_steps_respace_the_chain_and_refuse_more_than_the_model_has(tmp_pat
     assert rc in (cli.EXIT_OK, 1), (rc, out, err)
     d = json.loads(written.read_text())
     assert (d["chain_steps"], d["model_steps"], d["start_step"]) == (4, TINY_T, 0)
+    (rc2, out, err), again = _plan(tmp_path, problem_dict, tiny_model_dir, "--steps", "4", "--start", "off",
+                                   "--ik-device", "cpu")  # on this machine the CPU is the default device: the same
+    assert rc2 == rc and json.loads(again.read_text())["waypoints"] == d["waypoints"], (rc2, out, err)
     for args, needle in ((["--steps", str(TINY_T + 1)], "exceeds the model's T"), (["--steps", "1"], ">= 2"),
                          (["--steps", "4", "--variant", "off+steps:2"], "differ"),
                          (["--steps", "4", "--start", "5"], "the chain's 4 steps")):
