@@ -27,7 +27,6 @@ separate runs of this script on the same machine.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import pathlib
@@ -66,13 +65,12 @@ def _median(xs):
 def _planner(model_dir, cfg, sample_steps: int):
     """A Planner on cfg; with sample_steps S (0 < S < T) the same model again on cfg's chain respaced to S steps."""
     p = planner_lib.Planner(model_dir=model_dir, cfg=cfg)
-    T = int(p.schedule.T)
-    if sample_steps and sample_steps > T:
-        raise SystemExit(f"--sample-steps: {sample_steps} exceeds the model's T={T}")
-    if sample_steps and sample_steps < T:
-        cfg = dataclasses.replace(cfg, guidance=cfg.guidance.with_sample_steps(sample_steps, T))
-        p = planner_lib.Planner(cfg=cfg, model=p.model)
-    return p, cfg
+    if sample_steps:
+        try:
+            p = p.respaced(sample_steps)
+        except ValueError as exc:
+            raise SystemExit(f"--sample-steps: {exc}") from exc
+    return p, p.cfg
 
 
 def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynamic", kernel: str = "xla",

@@ -13,7 +13,6 @@ the speed-up is largest where no candidate passes and all K are checked.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import pathlib
@@ -52,9 +51,8 @@ def main(argv=None) -> int:
     cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=a.k), obstacle_bucket=16)
     p = planner_lib.Planner(model_dir=a.model, cfg=cfg)
     T = int(p.schedule.T)
-    if a.steps and a.steps < T:
-        cfg = dataclasses.replace(cfg, guidance=cfg.guidance.with_sample_steps(a.steps, T))
-        p = planner_lib.Planner(cfg=cfg, model=p.model)
+    if a.steps:
+        p = p.respaced(a.steps)
     from socdiff_jax.check import MeshChecker
 
     rows = []

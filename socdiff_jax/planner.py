@@ -397,6 +397,20 @@ class Planner(PlanningHost):
             True: jax.jit(jax.vmap(lockstep, in_axes=(None, 0, 0, 0, 0, None))),
         }
 
+    def respaced(self, steps: int) -> Planner:
+        """This planner's model and checker on a chain of `steps` denoising steps respaced over the model's T, the
+        detector kept on the same noise levels (`GuidanceConfig.with_sample_steps`). steps == T on the default
+        chain is this planner itself. ValueError for fewer than 2 steps or more than the model's T."""
+        T = int(self.schedule.T)
+        if steps > T:
+            raise ValueError(f"{steps} chain steps exceeds the model's T={T}")
+        if steps < 2:
+            raise ValueError(f"{steps} chain steps: must be >= 2")
+        if steps == T and not self.cfg.guidance.sample_steps:
+            return self
+        cfg = dataclasses.replace(self.cfg, guidance=self.cfg.guidance.with_sample_steps(steps, T))
+        return Planner(cfg=cfg, model=self.model, checker_factory=self._checker_factory)
+
     # ------------------------------------------------------------------ traced
     def _chain(self, params, start_q, goal_q, obstacles, key, gcfg: guidance.GuidanceConfig, lockstep: bool = False):
         """One problem's chain: start_q, goal_q (7,) radians -> ChainResult (lockstep: one scan of T steps,

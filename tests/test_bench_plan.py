@@ -55,6 +55,8 @@ def test_planner_respaces_the_chain_and_scales_the_detector():
     import pytest
     with pytest.raises(SystemExit, match="exceeds"):
         bench_plan._planner(None, cfg, T + 1)
+    with pytest.raises(SystemExit, match=">= 2"):
+        bench_plan._planner(None, cfg, 1)
 
 
 def test_latency_parts_figure_reads_each_latency_entry(tmp_path):

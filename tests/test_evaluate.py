@@ -692,6 +692,9 @@ def test_cli_steps_respaces_the_chain_with_the_detector_scaled(specs, tmp_path, 
     seen = []
 
     class CliFake(FakePlanner):
+        respaced = planner.Planner.respaced  # the real respacing, building this fake again
+        _checker_factory = None
+
         def __init__(self, model_dir=None, cfg=None, model=None, **kw):
             super().__init__()
             self.schedule = type("S", (), {"T": 256})()

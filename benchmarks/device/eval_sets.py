@@ -26,6 +26,7 @@ import jax
 
 from socdiff_jax import evaluate as ev
 from socdiff_jax import planner as planner_lib
+from socdiff_jax.commands.plan import with_ik_device
 
 K = int(os.environ.get("SOCDIFF_EVAL_K", "500"))  # smaller only for CPU dry runs
 BUCKET = int(os.environ.get("SOCDIFF_BUCKET", "16"))  # obstacle bucket (PlannerConfig.obstacle_bucket)
@@ -71,12 +72,8 @@ def main() -> int:
 
             m = checkpoint.load_model(model_dir)
             model = dataclasses.replace(m, model_cfg=dataclasses.replace(m.model_cfg, dtype=unet_dtype))
-        cfg = planner_lib.variant_config(base, K=K, obstacle_bucket=BUCKET, kernel=KERNEL, kernel_slice=KERNEL_SLICE,
-                                         **fields)
-        if IK_DEVICE != "default":
-            import dataclasses
-
-            cfg = dataclasses.replace(cfg, ik_device=IK_DEVICE)
+        cfg = with_ik_device(planner_lib.variant_config(base, K=K, obstacle_bucket=BUCKET, kernel=KERNEL,
+                                                        kernel_slice=KERNEL_SLICE, **fields), IK_DEVICE)
         p = planner_lib.Planner(model_dir=model_dir, model=model, cfg=cfg)
         for si, name in enumerate(SETS):
             path = ts_dir / f"{name}.h5"

@@ -86,23 +86,18 @@ def given(**fields) -> dict:
 
 def respaced(p, pcfg, steps: int | None, model_flag, cli):
     """(planner, config) on a chain of `steps` respaced steps (--steps; None or the model's T: the default chain),
-    the detector scaled by GuidanceConfig.with_sample_steps and the loaded model reused. InputError when steps
-    exceeds the model's T or disagrees with a variant's own steps:N. Shared by `socdiff plan` and `socdiff evaluate`."""
-    import dataclasses
-
-    from socdiff_jax import planner
-
+    the detector scaled by GuidanceConfig.with_sample_steps and the loaded model reused (`Planner.respaced`).
+    InputError when steps exceeds the model's T or disagrees with a variant's own steps:N. Shared by `socdiff plan`
+    and `socdiff evaluate`, which refuse steps < 2 first."""
     T = int(p.schedule.T)
     if steps is not None:
-        if steps < 2:
-            raise cli.InputError(f"--steps: {steps} must be >= 2")
         if steps > T:
             raise cli.InputError(f"--steps: {steps} exceeds the model's T={T} (file {model_flag})")
         if pcfg.guidance.sample_steps not in (0, steps):
             raise cli.InputError(f"--steps {steps} and the variant's steps:{pcfg.guidance.sample_steps} differ")
-        if steps < T:  # T itself is the default chain
-            pcfg = dataclasses.replace(pcfg, guidance=pcfg.guidance.with_sample_steps(steps, T))
-            p = planner.Planner(cfg=pcfg, model=p.model)  # the loaded model again, with the respaced chain
+        if steps < T:  # T itself is the default chain; callers refuse steps < 2 before loading the model
+            p = p.respaced(steps)
+            pcfg = p.cfg
     if pcfg.guidance.sample_steps > T:
         raise cli.InputError(f"--variant: steps:{pcfg.guidance.sample_steps} exceeds the model's T={T}")
     return p, pcfg
