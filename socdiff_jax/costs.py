@@ -282,36 +282,51 @@ class ObstacleBoxes:
 
 
 def _safe_quat(quat: jax.Array) -> jax.Array:
-    """(…, 4) quaternions with all-zero (padding) entries replaced by the identity."""
+    """(…, 4) quaternions with all-zero (padding) entries replaced by the identity (numpy in, numpy out)."""
     # quat_to_rotmat divides by the norm: a zero padding quaternion would give NaN
     # (and NaN gradients through where), so swap it out before the division.
-    nonzero = jnp.sum(quat * quat, axis=-1, keepdims=True) > 0
-    ident = jnp.zeros_like(quat).at[..., 0].set(1.0)
-    return jnp.where(nonzero, quat, ident)
+    xp = transforms._xp(quat)
+    nonzero = xp.sum(quat * quat, axis=-1, keepdims=True) > 0
+    ident = xp.zeros_like(quat)
+    ident = ident.at[..., 0].set(1.0) if xp is jnp else _set_first(ident, 1.0)
+    return xp.where(nonzero, quat, ident)
+
+
+def _set_first(a: np.ndarray, value: float) -> np.ndarray:
+    a[..., 0] = value
+    return a
 
 
 def obstacle_aabbs(scene: Scene, frames: bool = True) -> ObstacleBoxes:
     """Scene -> ObstacleBoxes (B = C + Y): cuboids, then cylinders as rotated (2r, 2r, h) boxes, with each
-    box's own rotation and half sides (for CostConfig(obstacle_frame="oriented")) unless frames is False."""
+    box's own rotation and half sides (for CostConfig(obstacle_frame="oriented")) unless frames is False.
+
+    A Scene of numpy leaves gives numpy boxes, computed on the host with the same operations (the planner's host
+    stage: the eager jax form dispatched about 75 small ops a scene; NOTES row 25); jax leaves give jax boxes.
+    The two agree to the last bits: numpy's float32 division rounds correctly, XLA:CPU's eager one not always.
+    """
+    xp = transforms._xp(scene.cuboid_center)
     C = scene.cuboid_center.shape[0]
     Y = scene.cylinder_center.shape[0]
     r = scene.cylinder_radius
     # True bound of the cylinder: (2r, 2r, h); EDMP's (r, r, h) under-covers it.
-    y_half = jnp.stack([r, r, scene.cylinder_height / 2], axis=-1)
-    center = jnp.concatenate([scene.cuboid_center, scene.cylinder_center])
-    half = jnp.concatenate([scene.cuboid_dims / 2, y_half])
+    y_half = xp.stack([r, r, scene.cylinder_height / 2], axis=-1)
+    center = xp.concatenate([scene.cuboid_center, scene.cylinder_center])
+    half = xp.concatenate([scene.cuboid_dims / 2, y_half])
     # one rotation per box, for its AABB and (frames) as its own frame: max over the 8 corners of R (+-h) along
     # world axis i is sum_j |R_ij| h_j
-    R = transforms.quat_to_rotmat(_safe_quat(jnp.concatenate([scene.cuboid_quat, scene.cylinder_quat])))
-    reach = transforms.small_matvec(jnp.abs(R), half)
-    mask = jnp.concatenate([scene.cuboid_mask, scene.cylinder_mask]).astype(bool)
-    lo = jnp.where(mask[:, None], center - reach, 0.0)
-    hi = jnp.where(mask[:, None], center + reach, 0.0)
+    R = transforms.quat_to_rotmat(_safe_quat(xp.concatenate([scene.cuboid_quat, scene.cylinder_quat])))
+    absR = xp.abs(R)
+    reach = transforms.small_matvec(absR, half) if xp is jnp else np.sum(absR * half[..., None, :], axis=-1)
+    mask = xp.concatenate([scene.cuboid_mask, scene.cylinder_mask]).astype(bool)
+    zero = R.dtype.type(0) if xp is np else 0.0
+    lo = xp.where(mask[:, None], center - reach, zero)
+    hi = xp.where(mask[:, None], center + reach, zero)
     assert lo.shape == (C + Y, 3) and mask.shape == (C + Y,), (lo.shape, mask.shape)
     if not frames:
         return ObstacleBoxes(lo=lo, hi=hi, mask=mask)
-    rot = jnp.where(mask[:, None, None], R, jnp.eye(3, dtype=R.dtype))  # identity for padding
-    return ObstacleBoxes(lo=lo, hi=hi, mask=mask, rot=rot, half=jnp.where(mask[:, None], half, 0.0))
+    rot = xp.where(mask[:, None, None], R, xp.eye(3, dtype=R.dtype))  # identity for padding
+    return ObstacleBoxes(lo=lo, hi=hi, mask=mask, rot=rot, half=xp.where(mask[:, None], half, zero))
 
 
 def bucket_size(count: int, multiple: int = 8) -> int:
@@ -347,8 +362,7 @@ def compact_obstacles(obstacles: ObstacleBoxes, size: int | None = None, multipl
         rot = np.broadcast_to(np.eye(3, dtype=lo.dtype), (B, 3, 3)).copy()
         half = np.zeros((B, 3), lo.dtype)
         rot[: idx.size], half[: idx.size] = np.asarray(obstacles.rot)[idx], np.asarray(obstacles.half)[idx]
-        rot, half = jnp.asarray(rot), jnp.asarray(half)
-    return ObstacleBoxes(lo=jnp.asarray(lo), hi=jnp.asarray(hi), mask=jnp.asarray(m), rot=rot, half=half)
+    return jax.device_put(ObstacleBoxes(lo=lo, hi=hi, mask=m, rot=rot, half=half))  # one transfer
 
 
 def inflate(obstacles: ObstacleBoxes, clearance: jax.Array, expansion: jax.Array) -> ObstacleBoxes:

@@ -67,8 +67,9 @@ class PlannerConfig:
         The same chain either way (same start step; trajectories to float rounding).
       ik_device: where the goal's IK and its IV filter run. "default": the default device (the GPU on a GPU
         machine). "cpu": the host's CPU device, beside a GPU chain: the IK's 30 LM iterations over 64 seeds are
-        a while loop of tiny kernels, 54 ms of a 132 ms 32-step plan on an H200 (session 30) against about 5 ms
-        on a loaded 2-core CPU. The same solver and filters (goals to float rounding across backends).
+        a while loop of tiny kernels. On an H200 (session 31, NOTES row 24) a lone plan was no faster (the plan's
+        "ik" stage is mostly host work around the solve) and P = 16 batches 1.17x faster. The same solver and
+        filters (goals to float rounding across backends, so other draws).
     """
 
     guidance: guidance.GuidanceConfig = dataclasses.field(default_factory=guidance.GuidanceConfig)
@@ -238,10 +239,12 @@ class PlanningHost:
     def _as_problem(self, problem):
         from socdiff_jax.scene import io
 
-        return io.to_problem(problem) if isinstance(problem, io.ProblemSpec) else problem
+        # a spec's arrays stay on the host (numpy leaves): the planner reads them there, and each compiled call
+        # takes what it needs (NOTES row 25)
+        return io.problem_arrays(problem) if isinstance(problem, io.ProblemSpec) else problem
 
     def _checker(self, scene):
-        # One MuJoCo model per scene and plan call (building one costs ~0.1 s): the goal's IK
+        # One MuJoCo model per scene and plan call (building one costs 4-9 ms on a CPU, NOTES row 25): the goal's IK
         # filter and the final selection share it. The cache holds the scene itself, so an id
         # is never reused while cached; plan() / plan_batch() empty it on entry.
         hit = self._checkers.get(id(scene))
@@ -262,11 +265,14 @@ class PlanningHost:
         # the obstacles' own frames only for costs that read them: otherwise the chain's compiled program (and its
         # cache entries) stay those of world-frame costs
         frames = self.cfg.costs.obstacle_frame == "oriented"
-        boxes = [costs_lib.obstacle_aabbs(sc, frames) for sc in ([scenes] if one else scenes)]
+        # on the host, from the scene's numpy arrays (a Problem given with device arrays is fetched once)
+        boxes = [costs_lib.obstacle_aabbs(jax.device_get(sc), frames) for sc in ([scenes] if one else scenes)]
         if self.cfg.obstacle_bucket:
             count = max(int(np.sum(np.asarray(b.mask))) for b in boxes)
             size = costs_lib.bucket_size(count, self.cfg.obstacle_bucket)
             boxes = [costs_lib.compact_obstacles(b, size) for b in boxes]
+        else:
+            boxes = [jax.device_put(b) for b in boxes]
         if one:
             return boxes[0]
         return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *boxes)
@@ -289,6 +295,9 @@ class PlanningHost:
             T_target = transforms.make_transform(R, jnp.asarray(problem.goal_position))
             res = ik.solve_ik_jit(robot, T_target, key, num_seeds=self.cfg.ik_seeds)
             iv = self._ik_iv(jnp.asarray(res.q), obstacles)
+        # the scene's MuJoCo model (the mesh filter's and the final check's), built on the host while the device
+        # solves
+        self._checker(problem.scene)
         return self._pick_goal(problem, np.asarray(res.q, np.float64), np.asarray(res.success & res.distinct),
                                np.asarray(iv, np.float64))
 
@@ -324,7 +333,10 @@ class PlanningHost:
         with _on_device(dev):
             keys, obstacles = _put((keys, obstacles), dev)
             res = self._ik_batch(jnp.asarray(quats), jnp.asarray(pos), jnp.asarray(keys), self.cfg.ik_seeds)
-            iv_all = np.asarray(self._ik_iv_batch(res.q, obstacles), np.float64)
+            iv_all = self._ik_iv_batch(res.q, obstacles)
+        for p in problems:  # the scenes' MuJoCo models (mesh filter, final check), built while the device solves
+            self._checker(p.scene)
+        iv_all = np.asarray(iv_all, np.float64)
         q_all, ok_all = np.asarray(res.q, np.float64), np.asarray(res.success & res.distinct)
         return [self._pick_goal(p, q_all[i], ok_all[i], iv_all[i]) if pose[i]
                 else (np.asarray(p.goal_q, np.float64), False, True) for i, p in enumerate(problems)]
@@ -543,8 +555,9 @@ class Planner(PlanningHost):
         goals = self.goals(problems, split[:, 0], obstacles)
         t1 = time.perf_counter()
         chain_keys = split[:, 1]
-        starts = jnp.stack([jnp.asarray(p.start, jnp.float32) for p in problems])
-        goal_qs = jnp.stack([jnp.asarray(g[0], jnp.float32) for g in goals])
+        # stacked on the host, one transfer each (not P small ones and a device-side stack)
+        starts = jnp.asarray(np.stack([np.asarray(p.start, np.float32) for p in problems]))
+        goal_qs = jnp.asarray(np.stack([np.asarray(g[0], np.float32) for g in goals]))
         starts, goal_qs, obstacles, chain_keys = self._shard_problems((starts, goal_qs, obstacles, chain_keys), P)
         r = self._chain_batch_jit[self.cfg.lockstep_batch()](self.model.params, starts, goal_qs, obstacles, chain_keys,
                                  guidance.with_traced_start(self.cfg.guidance))

@@ -229,3 +229,31 @@ def test_trajectory_valid_is_check_trajectorys_verdict(stride):
     w = np.stack([panda.NEUTRAL, panda.NEUTRAL])
     w[1, 0] = np.nan
     assert not MeshChecker(None).trajectory_valid(w)  # fails the limits first (check_trajectory cannot densify it)
+
+
+def test_scene_models_from_the_cached_robot_spec_are_fresh_builds():
+    # build_spec copies one parsed robot spec: each scene's model must equal one built from a fresh parse, and
+    # no scene's obstacles may leak into the next
+    import mujoco
+
+    from socdiff_jax.check import mujoco_model
+    from socdiff_jax.check.random_scenes import random_scene
+
+    rng = np.random.default_rng(3)
+    robot_geoms = mujoco_model.build_model(None).ngeom
+    for n_cub, n_cyl in ((6, 3), (2, 0), (0, 1)):
+        scene = random_scene(rng, num_cuboids=n_cub, num_cylinders=n_cyl)
+        spec = mujoco_model._robot_spec(False)
+        obs = mujoco_model.obstacle_arrays(scene)
+        for i, (c, dm, qt) in enumerate(obs["cuboids"]):
+            spec.worldbody.add_geom(name=f"cuboid{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=dm / 2, pos=c, quat=qt,
+                                    contype=mujoco_model.OBSTACLE_BIT, conaffinity=0, margin=0.0, gap=0.0)
+        for i, (c, r, h, qt) in enumerate(obs["cylinders"]):
+            spec.worldbody.add_geom(name=f"cylinder{i}", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[r, h / 2, 0.0],
+                                    pos=c, quat=qt, contype=mujoco_model.OBSTACLE_BIT, conaffinity=0, margin=0.0,
+                                    gap=0.0)
+        ref, got = spec.compile(), mujoco_model.build_model(scene)
+        assert got.ngeom == robot_geoms + len(obs["cuboids"]) + len(obs["cylinders"])
+        for name in ("geom_size", "geom_pos", "geom_quat", "geom_type", "geom_contype", "geom_conaffinity",
+                     "body_pos", "body_quat", "mesh_vert", "mesh_face", "jnt_range", "exclude_signature"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)

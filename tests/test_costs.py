@@ -220,6 +220,28 @@ def test_obstacle_aabbs_match_corner_enumeration():
     assert np.all(lo[~mask] == 0) and np.all(hi[~mask] == 0)
 
 
+def test_obstacle_aabbs_on_the_host_match_jax_to_the_last_bits():
+    # the planner computes the boxes from numpy leaves (its host stage); numpy's float32 division rounds
+    # correctly where XLA's CPU division may not, so the two agree to the last bits
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        scene = random_scene(rng, C=12, Y=6, n_cub=int(rng.integers(0, 13)), n_cyl=int(rng.integers(0, 7)))
+        scene = jax.tree_util.tree_map(lambda a: a.astype(jnp.float32) if a.dtype == jnp.float64 else a, scene)
+        host = jax.tree_util.tree_map(np.asarray, scene)
+        for frames in (False, True):
+            a, b = costs.obstacle_aabbs(host, frames), costs.obstacle_aabbs(scene, frames)
+            for name in ("lo", "hi", "mask") + (("rot", "half") if frames else ()):
+                x, y = getattr(a, name), np.asarray(getattr(b, name))
+                assert isinstance(x, np.ndarray) and x.dtype == y.dtype and x.shape == y.shape, name
+                if name == "mask":
+                    np.testing.assert_array_equal(x, y)
+                else:  # a few units in the last place of the array's largest entry (rotations near 0 differ more
+                    # in relative terms: their rounding errors are those of the unit entries they came from)
+                    np.testing.assert_allclose(x, y, rtol=0, atol=4 * float(np.spacing(np.abs(y).max())))
+            if not frames:
+                assert a.rot is None and a.half is None
+
+
 def test_obstacle_aabbs_padding_has_zero_gradient():
     rng = np.random.default_rng(2)
     scene = random_scene(rng)

@@ -81,6 +81,19 @@ def test_plan_deterministic(plan_and_planner):
     np.testing.assert_array_equal(r.costs, r2.costs)
 
 
+def test_plan_of_a_spec_equals_the_plan_of_its_device_problem(plan_and_planner):
+    # a spec's arrays stay on the host (io.problem_arrays); a Problem of device arrays is fetched for the host
+    # stage: both give the same boxes, goal and plan
+    p, spec, r = plan_and_planner
+    host, dev = io.problem_arrays(spec), io.to_problem(spec)
+    for a, b in zip(jax.tree_util.tree_leaves(p.obstacles(host.scene)), jax.tree_util.tree_leaves(p.obstacles(dev.scene))):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    r2 = p.plan(dev, jax.random.PRNGKey(3))
+    np.testing.assert_array_equal(r.trajectory, r2.trajectory)
+    np.testing.assert_array_equal(r.costs, r2.costs)
+    assert (r.index, r.success, r.num_checked) == (r2.index, r2.success, r2.num_checked)
+
+
 class _NeverValid:
     def __init__(self, scene):
         self.calls = 0

@@ -202,6 +202,24 @@ def test_to_problem_masks_zero_volume_and_pads():
     assert np.asarray(stacked.has_goal_q).tolist() == [True, False]
 
 
+def test_problem_arrays_are_to_problems_leaves_on_the_host():
+    import jax
+
+    rng = np.random.default_rng(11)
+    for goal_q in (True, False):
+        spec = random_spec(rng, goal_q=goal_q)
+        host, dev = io.problem_arrays(spec), io.to_problem(spec)
+        leaves_h, tree_h = jax.tree_util.tree_flatten(host)
+        leaves_d, tree_d = jax.tree_util.tree_flatten(dev)
+        assert tree_h == tree_d
+        for a, b in zip(leaves_h, leaves_d):
+            assert isinstance(a, np.ndarray) and isinstance(b, jax.Array)
+            assert a.dtype == b.dtype and a.shape == b.shape
+            np.testing.assert_array_equal(a, np.asarray(b))
+    # the cast is the one jnp.asarray made before (float64 spec -> float32, rounded to nearest)
+    np.testing.assert_array_equal(io.problem_arrays(spec).start, np.float32(spec.start))
+
+
 def test_to_problem_rejects_too_many_primitives():
     rng = np.random.default_rng(5)
     spec = random_spec(rng, n_cub=MAX_CUBOIDS + 1, zero_volume=False)

@@ -20,6 +20,9 @@
 #    memory and its time alone in one process -> bench/chain_time_{pallas,xla}.json.
 # 0c. With SELECT_BENCH=1 (session 30): bench_select.py, the final check with and without its report on the
 #    candidates of SELECT_N (default 16) spread Global problems planned at 32 steps -> bench/select.json.
+# 0d. With GOAL_BENCH=1 (session 31): bench_goal.py, a plan's stage before the chain (the Problem, the boxes, the IK
+#    solve, the IV filter, the MuJoCo model, the mesh filter) part by part, IK on the GPU and on the CPU, on GOAL_N
+#    (default 8) spread Global problems -> bench/goal.json.
 # Carry: .whl_lite .devcarry/src .devcarry/franka_panda .devcarry/COMMIT .devcarry/jcc
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
 source benchmarks/device/common.sh
@@ -44,6 +47,12 @@ if [ -n "${SELECT_BENCH:-}" ]; then  # session 30: the final check's two forms o
     --model $MODEL --n ${SELECT_N:-16} --k 500 --steps 32 --repeats 3 --out $W/bench/select.json 2>&1 \
     | grep '^{\|Error\|Traceback' | cut -c1-400 | tail -4
   echo "select bench done at $(elapsed) s"
+fi
+if [ -n "${GOAL_BENCH:-}" ]; then  # session 31: a plan's stage before the chain, part by part (NOTES row 25)
+  taskset -c 0-3 timeout ${GOAL_S:-150} python3 benchmarks/bench_goal.py --set $ROOT/data/testsets/v2/global.h5 \
+    --model $MODEL --n ${GOAL_N:-8} --repeats 9 --ik-device default,cpu --out $W/bench/goal.json 2>&1 \
+    | grep '^{"median\|Error\|Traceback' | cut -c1-600 | tail -3
+  echo "goal bench done at $(elapsed) s"
 fi
 BP=${BENCH_P-1,8:while,8:lockstep,16:lockstep}
 if [ -n "$BP" ]; then

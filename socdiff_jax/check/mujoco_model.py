@@ -87,6 +87,12 @@ def _robot_spec(simplified: bool, self_pairs: str = "mpinets") -> mujoco.MjSpec:
     return spec
 
 
+@functools.lru_cache(maxsize=6)
+def _robot_spec_template(simplified: bool, self_pairs: str) -> mujoco.MjSpec:
+    """`_robot_spec`, parsed once: `build_spec` edits a copy (parsing the URDF took most of a scene spec's 1.5 ms)."""
+    return _robot_spec(simplified, self_pairs)
+
+
 def obstacle_arrays(scene) -> dict:
     """Masked-in obstacles of a Scene (or None) as numpy arrays (zero-volume dropped)."""
     out = {"cuboids": [], "cylinders": []}
@@ -111,7 +117,7 @@ def build_spec(scene=None, *, simplified: bool = False, self_pairs: str = "mpine
     self_pairs: "mpinets" (every pair M-pi-nets checks, the default), "touching" (without
     NEVER_TOUCHING_SELF_PAIRS) or "none" (robot vs obstacles only).
     """
-    spec = _robot_spec(simplified, self_pairs)
+    spec = _robot_spec_template(simplified, self_pairs).copy()
     obs = obstacle_arrays(scene)
     world = spec.worldbody
     for i, (c, dm, qt) in enumerate(obs["cuboids"]):

@@ -771,10 +771,8 @@ def _pad(a: np.ndarray, n: int, fill=0.0) -> np.ndarray:
     return out
 
 
-def scene_from_spec(spec: ProblemSpec, dtype=np.float32):
-    """The padded `Scene` pytree of a spec's obstacles (zero-volume primitives masked out)."""
-    import jax.numpy as jnp
-
+def _scene_arrays(spec: ProblemSpec, dtype=np.float32):
+    """`scene_from_spec`'s Scene with numpy leaves (the host side of one transfer)."""
     from socdiff_jax.scene.types import Scene
 
     ob = filtered_obstacles(spec)
@@ -784,31 +782,49 @@ def scene_from_spec(spec: ProblemSpec, dtype=np.float32):
     if m > MAX_CYLINDERS:
         raise InputError(f"field 'obstacles.cylinders': {m} cylinders of positive volume, more than MAX_CYLINDERS={MAX_CYLINDERS}")
     quat_pad = lambda q, k: np.concatenate([q, np.tile(_IDENTITY_QUAT, (k - q.shape[0], 1))])
-    j = lambda a: jnp.asarray(a, dtype=dtype)
+    j = lambda a: np.asarray(a, dtype=dtype)
     return Scene(
         cuboid_center=j(_pad(ob["cuboid_centers"], MAX_CUBOIDS)),
         cuboid_dims=j(_pad(ob["cuboid_dims"], MAX_CUBOIDS)),
         cuboid_quat=j(quat_pad(ob["cuboid_quats"], MAX_CUBOIDS)),
-        cuboid_mask=jnp.asarray(np.arange(MAX_CUBOIDS) < n),
+        cuboid_mask=np.arange(MAX_CUBOIDS) < n,
         cylinder_center=j(_pad(ob["cylinder_centers"], MAX_CYLINDERS)),
         cylinder_radius=j(_pad(ob["cylinder_radii"], MAX_CYLINDERS)),
         cylinder_height=j(_pad(ob["cylinder_heights"], MAX_CYLINDERS)),
         cylinder_quat=j(quat_pad(ob["cylinder_quats"], MAX_CYLINDERS)),
-        cylinder_mask=jnp.asarray(np.arange(MAX_CYLINDERS) < m),
+        cylinder_mask=np.arange(MAX_CYLINDERS) < m,
     )
 
 
-def to_problem(spec: ProblemSpec, dtype=np.float32):
-    """The padded `Problem` pytree of a spec (InputError if it exceeds the padding)."""
-    import jax.numpy as jnp
+def scene_from_spec(spec: ProblemSpec, dtype=np.float32):
+    """The padded `Scene` pytree of a spec's obstacles (zero-volume primitives masked out).
 
+    The leaves are cast on the host and sent in one `jax.device_put`: `jnp.asarray(a, dtype)` per leaf dispatched
+    a conversion on the device each (about 2 ms of a plan's host work on a CPU, more behind a GPU's launches).
+    """
+    import jax
+
+    return jax.device_put(_scene_arrays(spec, dtype))
+
+
+def to_problem(spec: ProblemSpec, dtype=np.float32):
+    """The padded `Problem` pytree of a spec (InputError if it exceeds the padding), its leaves cast on the host
+    and sent in one `jax.device_put` (as `scene_from_spec`)."""
+    import jax
+
+    return jax.device_put(problem_arrays(spec, dtype))
+
+
+def problem_arrays(spec: ProblemSpec, dtype=np.float32):
+    """`to_problem`'s Problem with numpy leaves, on the host: what the planner reads there (the obstacles' boxes,
+    the MuJoCo scene, the IK target), so that a plan sends to the device only what its compiled programs take."""
     from socdiff_jax.scene.types import Problem, Volume
 
     spec = validate_spec(spec)
     k = len(spec.negative_volumes)
     if k > MAX_NEGATIVE_VOLUMES:
         raise InputError(f"field 'negative_volumes': {k} volumes, more than MAX_NEGATIVE_VOLUMES={MAX_NEGATIVE_VOLUMES}")
-    j = lambda a: jnp.asarray(a, dtype=dtype)
+    j = lambda a: np.asarray(a, dtype=dtype)
     neg_c = np.zeros((MAX_NEGATIVE_VOLUMES, 3))
     neg_d = np.zeros((MAX_NEGATIVE_VOLUMES, 3))
     neg_q = np.tile(_IDENTITY_QUAT, (MAX_NEGATIVE_VOLUMES, 1))
@@ -816,18 +832,18 @@ def to_problem(spec: ProblemSpec, dtype=np.float32):
         neg_c[i], neg_d[i], neg_q[i] = b.center, b.dims, b.quat_wxyz
     tv = spec.target_volume
     return Problem(
-        scene=scene_from_spec(spec, dtype),
+        scene=_scene_arrays(spec, dtype),
         start=j(spec.start),
         goal_q=j(spec.goal_q if spec.goal_q is not None else np.zeros(7)),
-        has_goal_q=jnp.asarray(spec.goal_q is not None),
+        has_goal_q=np.asarray(spec.goal_q is not None),
         goal_position=j(spec.goal_position),
         goal_quat=j(spec.goal_quat_wxyz),
-        target_volume=Volume(center=j(tv.center), dims=j(tv.dims), quat=j(tv.quat_wxyz), mask=jnp.asarray(True)),
+        target_volume=Volume(center=j(tv.center), dims=j(tv.dims), quat=j(tv.quat_wxyz), mask=np.asarray(True)),
         negative_volumes=Volume(
-            center=j(neg_c), dims=j(neg_d), quat=j(neg_q), mask=jnp.asarray(np.arange(MAX_NEGATIVE_VOLUMES) < k)
+            center=j(neg_c), dims=j(neg_d), quat=j(neg_q), mask=np.arange(MAX_NEGATIVE_VOLUMES) < k
         ),
-        scene_type=jnp.asarray(SCENE_TYPES.index(spec.scene_type), dtype=jnp.int32),
-        problem_type=jnp.asarray(PROBLEM_TYPES.index(spec.problem_type), dtype=jnp.int32),
+        scene_type=np.asarray(SCENE_TYPES.index(spec.scene_type), dtype=np.int32),
+        problem_type=np.asarray(PROBLEM_TYPES.index(spec.problem_type), dtype=np.int32),
     )
 
 
