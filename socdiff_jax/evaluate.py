@@ -618,23 +618,19 @@ def config_record(cfg: Any, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _planner_record(planner) -> dict[str, Any] | None:
-    """config_record of planner.cfg (JSON round-tripped, so it compares equal to a stored one), or None for a
-    planner without a dataclass cfg (a duck-typed planner: its resume is checked on meta alone)."""
+def _planner_records(planner) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
+    """(record, how) of planner.cfg from one `config_record`, each JSON round-tripped (so it compares equal to a
+    stored one): the record holds the compared fields (a resume is checked on them), `how` the uncompared ones
+    (how it computed, not what: bucket, kernel, IK device, ...), which each call's entry in run.json's "calls"
+    keeps. (None, None) for a planner without a dataclass cfg (a duck-typed planner: its resume is checked on
+    meta alone)."""
     cfg = getattr(planner, "cfg", None)
     if cfg is None or not dataclasses.is_dataclass(cfg):
-        return None
-    rec = {k: v for k, v in config_record(cfg).items() if k not in _UNCOMPARED_PLANNER}
-    return json.loads(json.dumps(rec))
-
-
-def _planner_how(planner) -> dict[str, Any] | None:
-    """The uncompared fields of planner.cfg (how it computed, not what: bucket, kernel, IK device, ...), which each
-    call's entry in run.json's "calls" keeps, or None for a planner without a dataclass cfg."""
-    cfg = getattr(planner, "cfg", None)
-    if cfg is None or not dataclasses.is_dataclass(cfg):
-        return None
-    return json.loads(json.dumps({k: v for k, v in config_record(cfg).items() if k in _UNCOMPARED_PLANNER}))
+        return None, None
+    fields = config_record(cfg)
+    record = {k: v for k, v in fields.items() if k not in _UNCOMPARED_PLANNER}
+    how = {k: v for k, v in fields.items() if k in _UNCOMPARED_PLANNER}
+    return json.loads(json.dumps(record)), json.loads(json.dumps(how))
 
 
 def _planner_differences(have: dict, want: dict) -> list[str]:
@@ -933,7 +929,7 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
     step_space = getattr(getattr(getattr(planner, "cfg", None), "guidance", None), "step_space", "model")
     if step_space != "model":
         meta.setdefault("step_space", step_space)
-    _run_manifest(out_dir, chunk, meta, resume, _planner_record(planner), _planner_how(planner))
+    _run_manifest(out_dir, chunk, meta, resume, *_planner_records(planner))
     N = len(problems)
     digests = [problem_digest(s) for s in problems]
     n_chunks = (N + chunk - 1) // chunk

@@ -91,12 +91,13 @@ def respaced(p, pcfg, steps: int | None, model_flag, cli):
     and `socdiff evaluate`, which refuse steps < 2 first."""
     T = int(p.schedule.T)
     if steps is not None:
-        if steps > T:
-            raise cli.InputError(f"--steps: {steps} exceeds the model's T={T} (file {model_flag})")
         if pcfg.guidance.sample_steps not in (0, steps):
             raise cli.InputError(f"--steps {steps} and the variant's steps:{pcfg.guidance.sample_steps} differ")
-        if steps < T:  # T itself is the default chain; callers refuse steps < 2 before loading the model
-            p = p.respaced(steps)
+        if steps != T:  # T itself is the default chain; callers refuse steps < 2 before loading the model
+            try:
+                p = p.respaced(steps)
+            except ValueError as exc:  # more steps than the model's T (Planner.respaced's bound)
+                raise cli.InputError(f"--steps: {exc} (file {model_flag})") from exc
             pcfg = p.cfg
     if pcfg.guidance.sample_steps > T:
         raise cli.InputError(f"--variant: steps:{pcfg.guidance.sample_steps} exceeds the model's T={T}")
