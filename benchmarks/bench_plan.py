@@ -5,7 +5,7 @@ Usage:
       [--model DIR] [--k 500] [--sections latency,floor,throughput,flops,peak]
       [--buckets 0,8] [--P 8,16] [--n-latency 4] [--n-throughput 32] [--repeats 3] [--tag NAME]
       [--kernel xla|pallas] [--order-bucket 8] [--steps-per-iteration 1,4] [--sample-steps 0,64,32]
-      [--ik-device default,cpu]
+      [--ik-device default,cpu] [--check-workers 0,8]
 
 What each section measures (K samples, T = the model's steps, the full planner unless said):
   latency    Planner.plan on n problems spread over the set (so every scene family is in), once
@@ -21,12 +21,16 @@ What each section measures (K samples, T = the model's steps, the full planner u
 Peak device memory (bytes in use, from the allocator) is read after every section.
 --sample-steps S1,S2 (latency and throughput): each value a variant on a chain of S respaced steps
 (GuidanceConfig.with_sample_steps(S, T), the detector scaled to it; 0 = the model's T, the default chain).
+--check-workers N1,N2 (throughput): each value a variant whose chunks' final checks run in N worker processes
+(PlannerConfig.check_workers; 0 = in this process); the rows' mean per-problem stage times (IK, chain, check,
+from the records' timings) show where a chunk's time goes.
 XLA_FLAGS in the environment are recorded, so variants (command buffers, deterministic ops) are
 separate runs of this script on the same machine.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import pathlib
@@ -118,7 +122,7 @@ def latency(model_dir, problems, k: int, bucket: int, repeats: int, start="dynam
 
 def throughput(model_dir, problems, k: int, P: int, bucket: int, order_bucket: int = 0, kernel: str = "xla",
                kernel_slice: int = 0, batch_chain: str = "auto", cold_pass: bool = True,
-               sample_steps: int = 0, ik_device: str = "default") -> dict:
+               sample_steps: int = 0, ik_device: str = "default", check_workers: int = 0) -> dict:
     """evaluate()'s pipelined batch loop over the problems twice: the second pass is all warm.
 
     cold_pass False: instead of a whole first pass, one chunk of each bucket present is planned first (the
@@ -128,9 +132,9 @@ def throughput(model_dir, problems, k: int, P: int, bucket: int, order_bucket: i
 
     cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=k), obstacle_bucket=bucket,
                                     costs=costs_lib.CostConfig(kernel=kernel, kernel_slice=kernel_slice),
-                                    batch_chain=batch_chain, ik_device=ik_device)
+                                    batch_chain=batch_chain, ik_device=ik_device, check_workers=check_workers)
     p, cfg = _planner(model_dir, cfg, sample_steps)
-    with tempfile.TemporaryDirectory() as d:
+    with tempfile.TemporaryDirectory() as d, contextlib.closing(p):  # the check workers stop at the end
         t0 = time.perf_counter()
         if cold_pass:
             ev.evaluate(problems, p, jax.random.PRNGKey(0), pathlib.Path(d) / "cold", chunk=P, progress=False,
@@ -158,7 +162,9 @@ def throughput(model_dir, problems, k: int, P: int, bucket: int, order_bucket: i
     o = s["overall"]
     return {"P": P, "bucket": bucket, "order_bucket": order_bucket, "k": k, "kernel": kernel,
             "kernel_slice": kernel_slice, "batch_chain": batch_chain, "lockstep": cfg.lockstep_batch() and P > 1,
-            "sample_steps": sample_steps, "ik_device": ik_device,
+            "sample_steps": sample_steps, "ik_device": ik_device, "check_workers": check_workers,
+            "stage_mean_s": {k: float(np.mean([r["timings"][k] for r in records if k in r.get("timings", {})]))
+                             for k in ("ik", "chain", "check") if any(k in r.get("timings", {}) for r in records)},
             "problems": len(problems), "cold_pass": cold_pass, "cold_pass_s": cold, "warm_pass_s": warm,
             "problems_per_s": len(problems) / warm, "compiles": compiles,
             "success_paper_pct": o.get("success_paper_pct"), "peak_bytes": _peak_bytes(),
@@ -174,11 +180,12 @@ def agreement(rows: list[dict]) -> list[dict]:
     out = []
     for r in rows:
         first = next(q for q in rows if q["P"] == r["P"] and q.get("sample_steps", 0) == r.get("sample_steps", 0))
-        # (an ik_device row is compared with the first of its P and S: the same chains, goals to rounding)
+        # (an ik_device row is compared with the first of its P and S: the same chains, goals to rounding; a
+        # check_workers row too: the same chains and checks, so the same outcomes)
         ref = {o["index"]: o for o in first["outcomes"]}
         both = [(ref[o["index"]], o) for o in r["outcomes"] if o["index"] in ref]
         out.append({"P": r["P"], "batch_chain": r["batch_chain"], "against": first["batch_chain"],
-                    "sample_steps": r.get("sample_steps", 0),
+                    "sample_steps": r.get("sample_steps", 0), "check_workers": r.get("check_workers", 0),
                     "problems": len(both),
                     "same_start_step": sum(a["start_step"] == b["start_step"] for a, b in both),
                     "start_step_max_abs_diff": max((abs((a["start_step"] or 0) - (b["start_step"] or 0))
@@ -261,6 +268,8 @@ def main(argv=None) -> int:
                     help="latency and throughput: chain lengths S, each a variant (0 = the model's T), e.g. 0,64,32")
     ap.add_argument("--ik-device", default="default",
                     help="PlannerConfig.ik_device values (default, cpu), each a variant of latency and throughput")
+    ap.add_argument("--check-workers", default="0",
+                    help="throughput: PlannerConfig.check_workers values, each a variant (e.g. 0,8)")
     ap.add_argument("--only-bucket", type=int, default=0,
                     help="throughput: only problems whose obstacles fill this bucket (e.g. 16), spread over the set")
     a = ap.parse_args(argv)
@@ -310,18 +319,18 @@ def main(argv=None) -> int:
         else:
             tp_problems = ev.load_problems(a.set, a.n_throughput, select="spread")
         b = int(a.buckets.split(",")[-1]) or 8
-        items = [(item, int(S), dev) for dev in a.ik_device.split(",") for S in a.sample_steps.split(",")
-                 for item in a.P.split(",")]
-        for item, S, dev in items:  # "8" or "8:lockstep" (PlannerConfig.batch_chain, default --batch-chain)
+        items = [(item, int(S), dev, int(cw)) for cw in a.check_workers.split(",") for dev in a.ik_device.split(",")
+                 for S in a.sample_steps.split(",") for item in a.P.split(",")]
+        for item, S, dev, cw in items:  # "8" or "8:lockstep" (PlannerConfig.batch_chain, default --batch-chain)
             P, _, chain = item.partition(":")
             r = throughput(a.model, tp_problems, a.k, int(P), b, a.order_bucket, kernel=a.kernel,
                            kernel_slice=a.kernel_slice, batch_chain=chain or a.batch_chain, cold_pass=not a.warmup_only,
-                           sample_steps=S, ik_device=dev)
+                           sample_steps=S, ik_device=dev, check_workers=cw)
             res["throughput"].append(r)
             res["throughput_agreement"] = agreement(res["throughput"])
             print(json.dumps({"section": "throughput", **{k: r[k] for k in ("P", "batch_chain", "lockstep", "sample_steps",
-                                                                                 "ik_device",
-                                                                                 "bucket",
+                                                                                 "ik_device", "check_workers",
+                                                                                 "stage_mean_s", "bucket",
                                                                                  "problems_per_s", "cold_pass_s",
                                                                                  "warm_pass_s", "compiles",
                                                                                  "success_paper_pct")},

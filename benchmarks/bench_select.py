@@ -2,13 +2,17 @@
 verdict-only one (`MeshChecker.trajectory_valid`, session 30), on the same candidates, with their answers compared.
 
 Usage: python benchmarks/bench_select.py --set data/testsets/v2/global.h5 --out benchmarks/results/select_X.json
-    [--n 8] [--k 500] [--steps 16] [--repeats 3]
+    [--n 8] [--k 500] [--steps 16] [--repeats 3] [--workers 2,8]
 
 Plans n problems spread over the set (K samples, a respaced chain of --steps steps so that a CPU can run it), then
 times the selection over each problem's candidates both ways: the old loop (check_trajectory(...).valid over every
 configuration of each candidate, in ascending J order, until one passes) and the new one (the limits first, a
 coarse pass, return at the first collision). The two must pick the same candidate with the same verdict and count;
 the speed-up is largest where no candidate passes and all K are checked.
+
+--workers W1,W2: the n problems' selections as one batch (what `Planner.finish_batch` runs for a chunk of n),
+in this process one after another, against `check.select.SelectPool(W)` (PlannerConfig.check_workers = W; the
+pool started and warmed by one batch first, its start-up timed apart); the answers must be the same.
 """
 from __future__ import annotations
 
@@ -38,6 +42,36 @@ class _ReportChecker:
         return self._c.check_trajectory(w, resolution_rad=resolution_rad)
 
 
+def batch(p, jobs, workers, repeats: int) -> dict:
+    """The jobs' selections as one batch: here, one after another (each with a fresh checker, as a chunk builds
+    its scenes' models), then through SelectPool(w) for each w; medians of `repeats` and the answers compared."""
+    from socdiff_jax.check import MeshChecker
+    from socdiff_jax.check import select as check_select
+
+    kw = {"max_checks": p.cfg.max_checks, "resolution_rad": p.cfg.check_resolution_rad}
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        here = [check_select.select_candidate(lambda s=s: MeshChecker(s), t, c, **kw) for s, t, c in jobs]
+        times.append(time.perf_counter() - t0)
+    out = {"problems": len(jobs), "cores": os.cpu_count(), "here_s": float(np.median(times)), "pools": [],
+           "answers": [list(x) for x in here]}
+    for w in workers:
+        with check_select.SelectPool(w) as pool:
+            t0 = time.perf_counter()
+            first = pool.select(jobs, **kw)  # starts the workers (spawned: Python, numpy, MuJoCo, jax imported)
+            start_s = time.perf_counter() - t0
+            times, same = [], first == here
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                same &= pool.select(jobs, **kw) == here
+                times.append(time.perf_counter() - t0)
+        out["pools"].append({"workers": w, "first_batch_s": start_s, "median_s": float(np.median(times)),
+                             "speedup": out["here_s"] / max(float(np.median(times)), 1e-12), "same_answers": same})
+    out["all_same"] = all(q["same_answers"] for q in out["pools"])
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--set", required=True)
@@ -47,7 +81,11 @@ def main(argv=None) -> int:
     ap.add_argument("--k", type=int, default=500)
     ap.add_argument("--steps", type=int, default=16, help="chain steps (respaced; 0 = the model's T)")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--workers", default="", help="SelectPool sizes to time against this process (e.g. 2,8)")
     a = ap.parse_args(argv)
+    workers = [int(w) for w in a.workers.split(",") if w]
+    if any(w < 1 for w in workers):
+        ap.error(f"--workers: each value must be >= 1, got {a.workers}")
     cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=a.k), obstacle_bucket=16)
     p = planner_lib.Planner(model_dir=a.model, cfg=cfg)
     T = int(p.schedule.T)
@@ -55,11 +93,12 @@ def main(argv=None) -> int:
         p = p.respaced(a.steps)
     from socdiff_jax.check import MeshChecker
 
-    rows = []
+    rows, jobs = [], []
     for i, spec in enumerate(ev.load_problems(a.set, a.n, select="spread")):
         r = p.plan(spec, jax.random.PRNGKey(i))
         scene = p._as_problem(spec).scene
         trajs, cost = np.asarray(r.candidates, np.float64), np.asarray(r.costs)
+        jobs.append((scene, trajs, cost))
         row = {"scene": ev._scene_label(spec), "success": bool(r.success), "num_checked": int(r.num_checked)}
         for name, wrap in (("report", _ReportChecker), ("verdict", None)):
             times, answers = [], set()
@@ -80,6 +119,10 @@ def main(argv=None) -> int:
                cores=os.cpu_count(), all_same=all(r["same_answer"] for r in rows),
                total_report_s=sum(r["report"]["median_s"] for r in rows),
                total_verdict_s=sum(r["verdict"]["median_s"] for r in rows))
+    if workers:
+        res["batch"] = batch(p, jobs, workers, a.repeats)
+        print(json.dumps({k: v for k, v in res["batch"].items() if k != "answers"}), flush=True)
+        res["all_same"] = res["all_same"] and res["batch"]["all_same"]
     out = pathlib.Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=1, default=str))

@@ -70,6 +70,9 @@ class PlannerConfig:
         a while loop of tiny kernels. On an H200 (session 31, NOTES row 24) a lone plan was no faster (the plan's
         "ik" stage is mostly host work around the solve) and P = 16 batches 1.17x faster. The same solver and
         filters (goals to float rounding across backends, so other draws).
+      check_workers: worker processes for a batch's final checks (`check.select.SelectPool`, one problem a
+        job; 0, the default: in this process). The same checks and answers; plan() (one problem) always
+        checks here. Needs the default MeshChecker (no checker_factory).
     """
 
     guidance: guidance.GuidanceConfig = dataclasses.field(default_factory=guidance.GuidanceConfig)
@@ -85,12 +88,15 @@ class PlannerConfig:
     time_table: bool = True
     batch_chain: str = "auto"
     ik_device: str = "default"
+    check_workers: int = 0
 
     def __post_init__(self):
         if self.batch_chain not in BATCH_CHAINS:
             raise ValueError(f"PlannerConfig.batch_chain must be one of {BATCH_CHAINS}, got {self.batch_chain!r}")
         if self.ik_device not in IK_DEVICES:
             raise ValueError(f"PlannerConfig.ik_device must be one of {IK_DEVICES}, got {self.ik_device!r}")
+        if isinstance(self.check_workers, bool) or not isinstance(self.check_workers, int) or self.check_workers < 0:
+            raise ValueError(f"PlannerConfig.check_workers must be an int >= 0, got {self.check_workers!r}")
 
     def lockstep_batch(self) -> bool:
         """Does plan_batch run the lockstep chain (batch_chain, with "auto" resolved by the guidance start)."""
@@ -208,8 +214,12 @@ class PlanningHost:
         self.cfg = cfg
         self.robot = load_robot()
         self.boxes = geometry.link_boxes(self.robot)
+        if checker_factory is not None and getattr(cfg, "check_workers", 0):
+            raise ValueError("PlannerConfig.check_workers: the worker processes build MuJoCo MeshCheckers; "
+                             "a checker_factory's checkers cannot go with them (set check_workers=0)")
         self._checker_factory = checker_factory
         self._checkers: dict = {}
+        self._pool = None
         iv = jax.vmap(lambda q, ob: config_intersection_volume(self.robot, self.boxes, q, ob), in_axes=(0, None))
         self._ik_iv = jax.jit(iv)  # (S, 7), (B',) -> (S,)
         self._ik_iv_batch = jax.jit(jax.vmap(iv))  # (P, S, 7), (P, B') -> (P, S)
@@ -342,23 +352,31 @@ class PlanningHost:
                 else (np.asarray(p.goal_q, np.float64), False, True) for i, p in enumerate(problems)]
 
     def _select(self, scene, trajs: np.ndarray, cost: np.ndarray) -> tuple[int, bool, int]:
-        """(index, success, number checked): first mesh-valid candidate in ascending J order."""
-        order = np.argsort(np.where(np.isfinite(cost), cost, np.inf), kind="stable")
-        finite = [i for i in order if np.all(np.isfinite(trajs[i]))]
-        limit = self.cfg.max_checks or len(finite)
-        from socdiff_jax.check import within_limits
+        """(index, success, number checked): first mesh-valid candidate in ascending J order
+        (`check.select.select_candidate` with this scene's checker)."""
+        from socdiff_jax.check import select as check_select
 
-        # a waypoint outside the joint limits fails the mesh check's limit test anyway; skipping
-        # those saves interpolating (and colliding) long out-of-range segments
-        in_limits = {int(i): bool(np.all(within_limits(trajs[i]))) for i in finite[:limit]}
-        checker = None
-        for n, i in enumerate(finite[:limit], start=1):
-            if not in_limits[int(i)]:
-                continue
-            checker = checker or self._checker(scene)
-            if _trajectory_valid(checker, trajs[i], self.cfg.check_resolution_rad):
-                return int(i), True, n
-        return int(order[0]), False, min(limit, len(finite))
+        return check_select.select_candidate(lambda: self._checker(scene), trajs, cost, max_checks=self.cfg.max_checks,
+                                             resolution_rad=self.cfg.check_resolution_rad)
+
+    def _select_pool(self):
+        """The worker pool of a batch's final checks (`check.select.SelectPool`, made once), or None when
+        cfg.check_workers is 0."""
+        workers = getattr(self.cfg, "check_workers", 0)
+        if not workers:
+            return None
+        if getattr(self, "_pool", None) is None:
+            from socdiff_jax.check import select as check_select
+
+            self._pool = check_select.SelectPool(workers)
+        return self._pool
+
+    def close(self) -> None:
+        """Stop the final checks' worker processes, if any (a later batch starts them again)."""
+        pool = getattr(self, "_pool", None)
+        if pool is not None:
+            pool.close()
+            self._pool = None
 
 
 def _on_device(dev):
@@ -371,16 +389,6 @@ def _on_device(dev):
 def _put(tree, dev):
     """tree on dev (None: as it is)."""
     return tree if dev is None else jax.device_put(tree, dev)
-
-
-def _trajectory_valid(checker, waypoints: np.ndarray, resolution_rad: float) -> bool:
-    """checker.check_trajectory(...).valid; MeshChecker.trajectory_valid gives the same verdict and returns at
-    the first collision (a coarse pass first: a problem with no valid candidate checks all K of them, so its
-    check took 1-2.5 s on the H200's host, session 30). A checker_factory's checker needs only check_trajectory."""
-    fast = getattr(checker, "trajectory_valid", None)
-    if fast is not None:
-        return bool(fast(waypoints, resolution_rad=resolution_rad))
-    return bool(checker.check_trajectory(waypoints, resolution_rad=resolution_rad).valid)
 
 
 class Planner(PlanningHost):
@@ -568,7 +576,8 @@ class Planner(PlanningHost):
         """Second half of plan_batch: wait for the chain, then mesh-check and select per problem.
 
         timings["chain"] is the batch's wall time from launch to the results being ready, shared
-        out evenly (it includes any host work the caller did in between).
+        out evenly (it includes any host work the caller did in between). With cfg.check_workers the P
+        selections run at once in worker processes and timings["check"] is their wall time shared out evenly.
         """
         problems, goals = handle["problems"], handle["goals"]
         P = len(problems)
@@ -577,12 +586,23 @@ class Planner(PlanningHost):
         self._checkers = handle["checkers"]
         host = jax.tree_util.tree_map(np.asarray, r)  # one transfer of the whole batch
         t0, t1 = handle["t0"], handle["t1"]
-        out = []
-        for i, p in enumerate(problems):
-            ri = jax.tree_util.tree_map(lambda a: a[i], host)
+        per = [jax.tree_util.tree_map(lambda a, i=i: a[i], host) for i in range(P)]
+        pool = self._select_pool() if P > 1 else None
+        if pool is not None:  # all P selections at once in the workers, their wall time shared out evenly
             tc = time.perf_counter()
-            idx, ok, n = self._select(p.scene, np.asarray(ri.trajectories, np.float64), np.asarray(ri.cost))
-            timings = {"ik": (t1 - t0) / P, "chain": (t2 - t1) / P, "check": time.perf_counter() - tc}
+            answers = pool.select([(p.scene, ri.trajectories, ri.cost) for p, ri in zip(problems, per)],
+                                  max_checks=self.cfg.max_checks, resolution_rad=self.cfg.check_resolution_rad)
+            check_s = [(time.perf_counter() - tc) / P] * P
+        else:
+            answers, check_s = [], []
+            for p, ri in zip(problems, per):
+                tc = time.perf_counter()
+                answers.append(self._select(p.scene, np.asarray(ri.trajectories, np.float64), np.asarray(ri.cost)))
+                check_s.append(time.perf_counter() - tc)
+        out = []
+        for i, ri in enumerate(per):
+            idx, ok, n = answers[i]
+            timings = {"ik": (t1 - t0) / P, "chain": (t2 - t1) / P, "check": check_s[i]}
             timings["total"] = sum(timings.values())
             g = goals[i]
             out.append(self._result(ri, idx, ok, n, g[0], g[1], g[2], timings))

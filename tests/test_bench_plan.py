@@ -18,9 +18,9 @@ def test_agreement_counts_problem_by_problem_against_the_first_row_of_the_same_p
     a = bench_plan.agreement([ref, single, other])
     assert a[1]["problems"] == 1 and a[1]["against"] == "auto" and a[1]["same_verdict"] == 1
     a = [a[0], a[2]]
-    assert a[0] == {"P": 8, "batch_chain": "while", "against": "while", "sample_steps": 0, "problems": 3, "same_start_step": 3, "start_step_max_abs_diff": 0,
+    assert a[0] == {"P": 8, "batch_chain": "while", "against": "while", "sample_steps": 0, "check_workers": 0, "problems": 3, "same_start_step": 3, "start_step_max_abs_diff": 0,
                     "same_verdict": 3, "same_chosen": 3, "successes": 2, "successes_ref": 2}
-    assert a[1] == {"P": 8, "batch_chain": "lockstep", "against": "while", "sample_steps": 0, "problems": 2, "same_start_step": 1,
+    assert a[1] == {"P": 8, "batch_chain": "lockstep", "against": "while", "sample_steps": 0, "check_workers": 0, "problems": 2, "same_start_step": 1,
                     "start_step_max_abs_diff": 1, "same_verdict": 2, "same_chosen": 1, "successes": 2,
                     "successes_ref": 2}
     assert bench_plan.agreement([]) == []

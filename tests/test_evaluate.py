@@ -733,6 +733,12 @@ def test_cli_steps_respaces_the_chain_with_the_detector_scaled(specs, tmp_path, 
     assert cli.main(base + ["--out", str(tmp_path / "ik"), "--steps", "32"]) == 0  # resumes with the IK elsewhere
     with pytest.raises(SystemExit):
         cli.main(base + ["--out", str(tmp_path / "ik"), "--ik-device", "gpu"])
+    # --check-workers: the config field (how, not what: the folder resumes across it)
+    assert cli.main(base + ["--out", str(tmp_path / "ik"), "--steps", "32", "--check-workers", "2"]) == 0
+    assert seen[-1].cfg.check_workers == 2 and seen[-1].cfg.ik_device == "default"
+    assert json.loads((tmp_path / "ik" / "run.json").read_text())["calls"][-1]["how"]["check_workers"] == 2
+    assert cli.main(base + ["--out", str(tmp_path / "bad"), "--check-workers", "-1"]) == cli.EXIT_BAD_INPUT
+    assert not (tmp_path / "bad").exists()
 
 
 @pytest.mark.slow  # ~75 s on 2 loaded cores: compiling the vmapped chain dominates

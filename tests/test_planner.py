@@ -480,3 +480,31 @@ def test_sample_steps_respace_the_chain_the_model_and_the_costs_see(tiny_model, 
     np.testing.assert_allclose(a.candidates, b.candidates, atol=1e-4)
     with pytest.raises(ValueError, match=r"\[2, T = 8\]"):
         planner.Planner(cfg=_cfg(start="off", sample_steps=T + 1), model=tiny_model).plan(spec, jax.random.PRNGKey(5))
+
+
+def test_batch_checks_in_worker_processes_give_the_same_plans(tiny_model):
+    # PlannerConfig.check_workers: a batch's selections in spawned processes, each building its scene's model
+    # from the obstacle arrays; the same candidates, order and test, so the same answers
+    specs = [_spec(box_x=x, goal_offset=g) for x, g in ((0.45, 0.6), (0.35, -0.5), (0.6, 0.9))]
+    here = planner.Planner(cfg=_cfg(w=0.5, start=T), model=tiny_model)
+    pooled = planner.Planner(cfg=dataclasses.replace(_cfg(w=0.5, start=T), check_workers=2), model=tiny_model)
+    try:
+        want = here.plan_batch(specs, jax.random.PRNGKey(5))
+        got = pooled.plan_batch(specs, jax.random.PRNGKey(5))
+        assert pooled._pool is not None and pooled._pool._executor is not None  # the workers did the checks
+        for a, b in zip(want, got):
+            assert (a.index, a.success, a.num_checked) == (b.index, b.success, b.num_checked)
+            np.testing.assert_array_equal(a.trajectory, b.trajectory)
+            assert b.timings["check"] > 0
+        one = pooled.plan(specs[0], jax.random.PRNGKey(3))  # a lone plan checks in this process
+        ref = here.plan(specs[0], jax.random.PRNGKey(3))
+        assert (one.index, one.success) == (ref.index, ref.success)
+    finally:
+        pooled.close()
+    assert pooled._pool is None
+    with pytest.raises(ValueError, match="check_workers"):
+        planner.PlannerConfig(check_workers=-1)
+    with pytest.raises(ValueError, match="check_workers"):
+        planner.PlannerConfig(check_workers=True)
+    with pytest.raises(ValueError, match="checker_factory"):
+        planner.Planner(cfg=dataclasses.replace(_cfg(), check_workers=1), model=tiny_model, checker_factory=MeshChecker)

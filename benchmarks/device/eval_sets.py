@@ -10,12 +10,13 @@ unchanged, edmp = its scales too; e.g. dynamic%norm) picks how the guides' gradi
 a suffix @DTYPE (e.g. dynamic@float32) runs the U-Net in that compute dtype instead of the model's, and
 suffixes ~FIELD=VALUE (e.g. dynamic+rad~w=0.008333) replace GuidanceConfig fields (floats), as `socdiff evaluate --w`.
 N problems are spread evenly over each set (its scene mix kept). Env: SOCDIFF_EVAL_K, SOCDIFF_BUCKET,
-SOCDIFF_SETS (comma list, default both,global,hybrid), SOCDIFF_KERNEL (CostConfig.kernel), SOCDIFF_KERNEL_SLICE (CostConfig.kernel_slice), SOCDIFF_IK_DEVICE (PlannerConfig.ik_device), SOCDIFF_ORDER_BUCKET, SOCDIFF_INTERLEAVE (1: evaluate(interleave=True)), SOCDIFF_SET_S (seconds per set),
+SOCDIFF_SETS (comma list, default both,global,hybrid), SOCDIFF_KERNEL (CostConfig.kernel), SOCDIFF_KERNEL_SLICE (CostConfig.kernel_slice), SOCDIFF_IK_DEVICE (PlannerConfig.ik_device), SOCDIFF_CHECK_WORKERS (PlannerConfig.check_workers), SOCDIFF_ORDER_BUCKET, SOCDIFF_INTERLEAVE (1: evaluate(interleave=True)), SOCDIFF_SET_S (seconds per set),
 SOCDIFF_WORKER ("i/n": this process is worker i of n sharing the folders, evaluate(worker=(i, n))), SOCDIFF_SAVE_TRAJ
 (1: each record keeps its chosen trajectory, evaluate(save_trajectories=True); not a resume setting).
 Each variant runs on every set (global, both, hybrid) that exists in TESTSETS_DIR, as far as the
 time limit allows; summaries go to OUT_DIR/<variant>/<set>/summary.{json,md}.
 """
+import dataclasses
 import json
 import os
 import pathlib
@@ -32,6 +33,7 @@ K = int(os.environ.get("SOCDIFF_EVAL_K", "500"))  # smaller only for CPU dry run
 BUCKET = int(os.environ.get("SOCDIFF_BUCKET", "16"))  # obstacle bucket (PlannerConfig.obstacle_bucket)
 KERNEL_SLICE = int(os.environ.get("SOCDIFF_KERNEL_SLICE", "0"))  # CostConfig.kernel_slice (16: same bits at any bucket)
 IK_DEVICE = os.environ.get("SOCDIFF_IK_DEVICE", "default")  # PlannerConfig.ik_device ("cpu": the goal's IK on the host)
+CHECK_WORKERS = int(os.environ.get("SOCDIFF_CHECK_WORKERS", "0"))  # PlannerConfig.check_workers (0: checks here)
 SETS = os.environ.get("SOCDIFF_SETS", "both,global,hybrid").split(",")
 ORDER_BUCKET = int(os.environ.get("SOCDIFF_ORDER_BUCKET", "0"))  # evaluate(order_bucket=...)
 KERNEL = os.environ.get("SOCDIFF_KERNEL", "xla")  # costs.CostConfig.kernel
@@ -66,14 +68,13 @@ def main() -> int:
         base, _, unet_dtype = named.partition("@")  # e.g. dynamic@float32: the U-Net computes in fp32
         model = None
         if unet_dtype:
-            import dataclasses
-
             from socdiff_jax import checkpoint
 
             m = checkpoint.load_model(model_dir)
             model = dataclasses.replace(m, model_cfg=dataclasses.replace(m.model_cfg, dtype=unet_dtype))
         cfg = with_ik_device(planner_lib.variant_config(base, K=K, obstacle_bucket=BUCKET, kernel=KERNEL,
                                                         kernel_slice=KERNEL_SLICE, **fields), IK_DEVICE)
+        cfg = dataclasses.replace(cfg, check_workers=CHECK_WORKERS)
         p = planner_lib.Planner(model_dir=model_dir, model=model, cfg=cfg)
         for si, name in enumerate(SETS):
             path = ts_dir / f"{name}.h5"
@@ -87,7 +88,8 @@ def main() -> int:
             meta = {"set": name, "set_file": str(path), "variant": variant, "model_dir": model_dir, "k": K,
                     "select": "spread", "obstacle_bucket": BUCKET, "cost_kernel": KERNEL,
                     "order_bucket": ORDER_BUCKET, **({"kernel_slice": KERNEL_SLICE} if KERNEL_SLICE else {})}
-            # ik_device is not in meta (compared on resume): run.json's planner record holds it, uncompared
+            # ik_device and check_workers are not in meta (compared on resume): run.json's planner record holds
+            # them, uncompared
             s = ev.evaluate(problems, p, jax.random.PRNGKey(0), out_dir / variant / name, chunk=chunk,
                             progress=False, time_limit=left, meta=meta, order_bucket=ORDER_BUCKET,
                             interleave=INTERLEAVE, worker=WORKER, save_trajectories=SAVE_TRAJ)
@@ -96,6 +98,7 @@ def main() -> int:
                               "success_paper_pct": o.get("success_paper_pct"), "success_mpinets_pct": o.get("success_mpinets_pct"),
                               "plan_time": o.get("plan_time_s"), "start_step": o.get("start_step"),
                               "elapsed_s": round(time.perf_counter() - t0, 1)}, default=str)[:600])
+        p.close()  # its check workers, if any
     return 0
 
 

@@ -16,6 +16,8 @@
 # 16 with OBSTACLE_BUCKET=16 plans each scene at its own bucket with the same bits, as session 20's folders), TS_VERSION (default v2),
 # CHUNK (problems per plan_batch call, default 1; a folder resumes only at the chunk it was begun with: session 26).
 # IK_DEVICE (PlannerConfig.ik_device, default "default"; "cpu": the goal's IK on the host, session 30).
+# CHECK_WORKERS (PlannerConfig.check_workers, default 0; session 32: e.g. 3, the final checks in worker processes on
+# the process's own 4 cores, which they inherit from its taskset).
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
 read -r -a VS <<< "${VARIANTS:?VARIANTS is required}"
 NV=${#VS[@]}
@@ -48,7 +50,7 @@ BUDGET=${BUDGET:-560}; LEFT=$(( BUDGET - 45 - $(elapsed) )); echo "model $M, $NV
 echo "$NV variants in parallel on one GPU: ${VS[*]} on ${SS[*]} (datagen: ${GEN_BEFORE:-${NO_DATAGEN:+off}${NO_DATAGEN:-$DATAGEN_WORKERS workers on $DATAGEN_CORES}})" > $W/logs/parallel.txt
 EPIDS=""
 for i in $(seq 0 $(( NV - 1 ))); do
-  SOCDIFF_IK_DEVICE=${IK_DEVICE:-default} SOCDIFF_SETS=${SS[$i]} SOCDIFF_SET_S=${SET_S:-$LEFT} SOCDIFF_KERNEL=pallas SOCDIFF_KERNEL_SLICE=${KERNEL_SLICE:-0} SOCDIFF_BUCKET=${OBSTACLE_BUCKET:-48} \
+  SOCDIFF_IK_DEVICE=${IK_DEVICE:-default} SOCDIFF_CHECK_WORKERS=${CHECK_WORKERS:-0} SOCDIFF_SETS=${SS[$i]} SOCDIFF_SET_S=${SET_S:-$LEFT} SOCDIFF_KERNEL=pallas SOCDIFF_KERNEL_SLICE=${KERNEL_SLICE:-0} SOCDIFF_BUCKET=${OBSTACLE_BUCKET:-48} \
     SOCDIFF_ORDER_BUCKET=16 SOCDIFF_INTERLEAVE=1 XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.8 / $NV, 3))") \
     taskset -c $(( 4 * i ))-$(( 4 * i + 3 )) timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $M $TS \
     $W/$AB 1800 ${CHUNK:-1} $LEFT "${VS[$i]}" 2>&1 | grep '^{\|limit\|Error\|Traceback' | cut -c1-600 &

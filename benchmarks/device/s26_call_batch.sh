@@ -9,6 +9,9 @@
 #    latency on BENCH_NLAT (default 4) spread problems at bucket 16 first) and BENCH_STEPS (bench_plan --sample-steps,
 #    default 0: chain lengths, each a variant with the detector scaled, e.g. 0,64,32), BENCH_IK (bench_plan
 #    --ik-device, default "default"; "default,cpu": the goal's IK on the GPU and on the host's CPU, each a variant of both sections).
+#    Session 32: BENCH_CW (bench_plan --check-workers, default 0; e.g. 0,8: the chunks' final checks in 8 worker
+#    processes, a variant of throughput) and BENCH_CPUS (the bench's taskset, default 0-3; the workers inherit it, so
+#    e.g. 0-11 for BENCH_CW=0,8).
 # 2. With VARIANTS set: s18_call_variants.sh for the rest of BUDGET, each variant's folders planned in chunks of CHUNK
 #    (default 16; new folders: a folder resumes only at its own chunk), on TS_VERSION's sets (default v2; e.g.
 #    v2_overlap10, experiments/overlap_subset.py's problems whose start overlaps the world boxes by over 10 litres).
@@ -56,10 +59,10 @@ if [ -n "${GOAL_BENCH:-}" ]; then  # session 31: a plan's stage before the chain
 fi
 BP=${BENCH_P-1,8:while,8:lockstep,16:lockstep}
 if [ -n "$BP" ]; then
-  taskset -c 0-3 timeout ${BENCH_S:-330} python3 benchmarks/bench_plan.py --set $ROOT/data/testsets/v2/${BENCH_SET:-global}.h5 --model $MODEL \
+  taskset -c ${BENCH_CPUS:-0-3} timeout ${BENCH_S:-330} python3 benchmarks/bench_plan.py --set $ROOT/data/testsets/v2/${BENCH_SET:-global}.h5 --model $MODEL \
     --k 500 --sections ${BENCH_SECTIONS:-throughput} --buckets 16 --kernel pallas --kernel-slice 16 --order-bucket 16 --only-bucket 16 \
     --warmup-only --n-throughput ${BENCH_N:-48} --P "$BP" --sample-steps ${BENCH_STEPS:-0} --n-latency ${BENCH_NLAT:-4} \
-    --ik-device ${BENCH_IK:-default} \
+    --ik-device ${BENCH_IK:-default} --check-workers ${BENCH_CW:-0} \
     --out $W/bench/batch_s26${BENCH_TAG:-}.json \
     --tag s26_batch${BENCH_TAG:-} 2>&1 | grep '^{\|Error\|Traceback' | cut -c1-1500
   echo "bench done at $(elapsed) s"; pack > /dev/null

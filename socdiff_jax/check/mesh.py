@@ -98,11 +98,12 @@ def interpolate(waypoints: np.ndarray, resolution_rad: float) -> tuple[np.ndarra
 class MeshChecker:
     """MuJoCo CPU mesh collision checker for one scene (None: self-collision only).
 
-    Not thread-safe (one MjData); make one checker per thread.
+    Not thread-safe (one MjData); make one checker per thread. `obstacles` (instead of a scene): the scene's
+    `mujoco_model.obstacle_arrays`, plain numpy (a worker process's checker, `check.select.SelectPool`).
     """
 
-    def __init__(self, scene=None, *, simplified: bool = False):
-        self.model = mujoco_model.build_model(scene, simplified=simplified)
+    def __init__(self, scene=None, *, simplified: bool = False, obstacles: dict | None = None):
+        self.model = mujoco_model.build_model(scene, simplified=simplified, obstacles=obstacles)
         self.data = mujoco.MjData(self.model)
         self.simplified = simplified
         self.geom_names = mujoco_model.geom_names(self.model)

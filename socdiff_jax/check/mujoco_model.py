@@ -111,14 +111,18 @@ def obstacle_arrays(scene) -> dict:
     return out
 
 
-def build_spec(scene=None, *, simplified: bool = False, self_pairs: str = "mpinets") -> mujoco.MjSpec:
+def build_spec(scene=None, *, simplified: bool = False, self_pairs: str = "mpinets",
+               obstacles: dict | None = None) -> mujoco.MjSpec:
     """MjSpec of the Panda at the origin plus the scene's masked-in cuboids and cylinders.
 
     self_pairs: "mpinets" (every pair M-pi-nets checks, the default), "touching" (without
     NEVER_TOUCHING_SELF_PAIRS) or "none" (robot vs obstacles only).
+    obstacles: instead of a scene, its `obstacle_arrays` (what a check worker process receives).
     """
+    if scene is not None and obstacles is not None:
+        raise ValueError("build_spec: give a scene or its obstacle arrays, not both")
     spec = _robot_spec_template(simplified, self_pairs).copy()
-    obs = obstacle_arrays(scene)
+    obs = obstacle_arrays(scene) if obstacles is None else obstacles
     world = spec.worldbody
     for i, (c, dm, qt) in enumerate(obs["cuboids"]):
         world.add_geom(name=f"cuboid{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=dm / 2, pos=c, quat=qt,
@@ -130,9 +134,10 @@ def build_spec(scene=None, *, simplified: bool = False, self_pairs: str = "mpine
     return spec
 
 
-def build_model(scene=None, *, simplified: bool = False) -> mujoco.MjModel:
-    """Compiled MjModel (7 hinge joints, qpos = arm angles) for a scene (None: robot only)."""
-    model = build_spec(scene, simplified=simplified).compile()
+def build_model(scene=None, *, simplified: bool = False, obstacles: dict | None = None) -> mujoco.MjModel:
+    """Compiled MjModel (7 hinge joints, qpos = arm angles) for a scene (None: robot only) or its
+    `obstacle_arrays`."""
+    model = build_spec(scene, simplified=simplified, obstacles=obstacles).compile()
     assert model.nq == panda.DOF, model.nq
     return model
 

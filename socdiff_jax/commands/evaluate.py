@@ -9,6 +9,7 @@ read summary.json "complete"), 3 for bad input.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 
 def _start(value: str):
@@ -58,6 +59,9 @@ def register(parser) -> None:
     parser.add_argument("--ik-device", choices=("default", "cpu"), default="default",
                         help="where the goals' IK runs: the default device, or the host's cpu beside a GPU chain "
                              "(PlannerConfig.ik_device; not compared on resume, each call's run.json entry keeps it)")
+    parser.add_argument("--check-workers", type=int, default=0, metavar="N",
+                        help="worker processes for each chunk's final mesh checks, one problem a job (default 0: in "
+                             "this process; PlannerConfig.check_workers; the same answers, not compared on resume)")
     parser.add_argument("--start", type=_start, default="dynamic",
                         help="guidance start: dynamic, off, or a fixed step s (guidance at t <= s)")
     parser.add_argument("--on", choices=("x0", "xt"), default="x0", help="cost on x0_hat (paper) or on x_t")
@@ -115,6 +119,8 @@ def run(args) -> int:
         raise cli.InputError(f"--n: {args.n} must be >= 1")
     if args.steps is not None and args.steps < 2:
         raise cli.InputError(f"--steps: {args.steps} must be >= 2")
+    if args.check_workers < 0:
+        raise cli.InputError(f"--check-workers: {args.check_workers} must be >= 0")
     cfg = ev.EvaluateConfig(set=args.set, n=args.n, select=args.select, chunk=args.chunk, testsets_dir=args.testsets_dir,
                             time_limit=args.time_limit, k=args.k, start=args.start, on=args.on, mode=args.mode,
                             w=args.w, lam=args.lam,
@@ -138,6 +144,8 @@ def run(args) -> int:
     except ValueError as exc:
         raise cli.InputError(f"--{'variant' if args.variant else 'start/--on/--mode'}: {exc}") from exc
     pcfg = with_ik_device(pcfg, args.ik_device)
+    if args.check_workers:
+        pcfg = dataclasses.replace(pcfg, check_workers=args.check_workers)
     try:
         p = planner_lib.Planner(model_dir=cfg.model_dir, cfg=pcfg)
     except FileNotFoundError as exc:
@@ -159,6 +167,10 @@ def run(args) -> int:
                               worker=args.worker)
     except ValueError as exc:  # a resume that does not match the folder's run
         raise cli.InputError(str(exc)) from exc
+    finally:
+        close = getattr(p, "close", None)  # the check workers, if any (a duck-typed planner may have none)
+        if close is not None:
+            close()
     print(ev.print_table(summary))
     if summary["overall"]["errors"]:
         print(f"socdiff evaluate: {summary['overall']['errors']} problems raised errors (see 'error' in {out}/results_*.jsonl)")

@@ -1,0 +1,109 @@
+"""The final selection (`check.select`): against a brute-force reference, and in worker processes (SelectPool)
+against this process, on random scenes whose candidates pass, collide, leave the joint limits or are not finite."""
+import os
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+import numpy as np
+import pytest
+
+from socdiff_jax.check import MeshChecker
+from socdiff_jax.check import select as check_select
+from socdiff_jax.check.random_scenes import random_configs, random_scene
+
+RES = 0.1  # coarser than the planner's 0.05 rad: fewer configurations, the same logic
+
+
+def _job(rng, K=10, H=5):
+    """(scene, (K, H, 7) candidates, (K,) costs): straight-ish paths between random configurations, a few
+    pushed out of the limits, one not finite, costs with ties, a NaN and an inf."""
+    scene = random_scene(rng, num_cuboids=int(rng.integers(2, 9)), num_cylinders=int(rng.integers(0, 4)))
+    a, b = random_configs(rng, K), random_configs(rng, K)
+    trajs = np.linspace(a, b, H, axis=1) + rng.normal(0, 0.02, (K, H, 7))
+    out = rng.random(K) < 0.2
+    trajs[out, int(rng.integers(H)), int(rng.integers(7))] += 4.0
+    trajs[int(rng.integers(K)), 1, 2] = np.nan
+    cost = np.round(rng.random(K), 1)  # ties: the stable order must hold
+    cost[int(rng.integers(K))] = np.nan
+    cost[int(rng.integers(K))] = np.inf
+    return scene, trajs, cost
+
+
+def _reference(scene, trajs, cost, max_checks=0):
+    """What the planner's selection means, written plainly: candidates by ascending cost (NaN as +inf, ties in
+    index order), non-finite paths dropped, the first whose full report is valid."""
+    keys = [(c if np.isfinite(c) else np.inf, i) for i, c in enumerate(cost)]
+    order = [i for _, i in sorted(keys)]
+    finite = [i for i in order if np.all(np.isfinite(trajs[i]))]
+    looked = finite[: max_checks or len(finite)]
+    checker = MeshChecker(scene)
+    for n, i in enumerate(looked, start=1):
+        if checker.check_trajectory(trajs[i], resolution_rad=RES).valid:
+            return i, True, n
+    return order[0], False, len(looked)
+
+
+@pytest.fixture(scope="module")
+def jobs():
+    rng = np.random.default_rng(21)
+    return [_job(rng) for _ in range(8)]
+
+
+def test_select_candidate_matches_the_reference(jobs):
+    answers = []
+    for scene, trajs, cost in jobs:
+        for max_checks in (0, 3):
+            want = _reference(scene, trajs, cost, max_checks)
+            made = []
+
+            def checker(scene=scene, made=made):
+                made.append(MeshChecker(scene))
+                return made[-1]
+
+            got = check_select.select_candidate(checker, trajs, cost, max_checks=max_checks, resolution_rad=RES)
+            assert got == want
+            assert len(made) <= 1  # the model is built once, and only when a candidate needs the mesh test
+            answers.append(got[1])
+    assert 0 < sum(answers) < len(answers)  # both verdicts exercised
+
+
+def test_select_candidate_skips_the_model_when_nothing_is_in_limits():
+    trajs = np.zeros((3, 4, 7))
+    trajs[:, 2, 0] = 9.0  # every candidate leaves joint 1's range
+    called = []
+    got = check_select.select_candidate(lambda: called.append(1), trajs, np.array([0.3, 0.1, 0.2]))
+    assert got == (1, False, 3) and not called
+    with pytest.raises(ValueError, match=r"\(K, H, 7\)"):
+        check_select.select_candidate(lambda: None, trajs, np.zeros(2))
+
+
+def test_pool_answers_equal_this_processs(jobs):
+    want = [check_select.select_candidate(lambda s=s: MeshChecker(s), t, c, resolution_rad=RES) for s, t, c in jobs]
+    with check_select.SelectPool(2) as pool:
+        assert pool.select(jobs, resolution_rad=RES) == want
+        assert pool.select(jobs[:3], max_checks=2, resolution_rad=RES) == [
+            check_select.select_candidate(lambda s=s: MeshChecker(s), t, c, max_checks=2, resolution_rad=RES)
+            for s, t, c in jobs[:3]]
+        # a killed worker breaks the pool: the batch is checked here instead, with a warning, and not lost
+        for proc in list(pool._pool()._processes.values()):
+            proc.kill()
+            proc.join()
+        with pytest.warns(RuntimeWarning, match="worker pool broke"):
+            assert pool.select(jobs, resolution_rad=RES) == want
+        assert pool.select(jobs[:2], resolution_rad=RES) == want[:2]  # and the next batch starts new workers
+    with pytest.raises(ValueError, match="workers"):
+        check_select.SelectPool(0)
+
+
+def test_checker_from_obstacle_arrays_is_the_scenes():
+    from socdiff_jax.check import mujoco_model
+
+    rng = np.random.default_rng(4)
+    scene = random_scene(rng)
+    a, b = MeshChecker(scene), MeshChecker(obstacles=mujoco_model.obstacle_arrays(scene))
+    for name in ("geom_size", "geom_pos", "geom_quat", "geom_type"):
+        np.testing.assert_array_equal(getattr(a.model, name), getattr(b.model, name))
+    qs = random_configs(rng, 30)
+    np.testing.assert_array_equal(a.configs_valid(qs), b.configs_valid(qs))
+    with pytest.raises(ValueError, match="not both"):
+        mujoco_model.build_spec(scene, obstacles=mujoco_model.obstacle_arrays(scene))
