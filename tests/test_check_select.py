@@ -107,3 +107,29 @@ def test_checker_from_obstacle_arrays_is_the_scenes():
     np.testing.assert_array_equal(a.configs_valid(qs), b.configs_valid(qs))
     with pytest.raises(ValueError, match="not both"):
         mujoco_model.build_spec(scene, obstacles=mujoco_model.obstacle_arrays(scene))
+
+
+def test_an_unguarded_script_loses_no_answer(tmp_path):
+    # spawned workers import the parent's main module: an unguarded script's workers rerun it and die on start;
+    # its batch is then checked in the script's own process, after a warning that says what to do
+    import json
+    import subprocess
+    import sys
+
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        "import json\nimport numpy as np\n"
+        "from socdiff_jax.check import MeshChecker\nfrom socdiff_jax.check import select as cs\n"
+        "from socdiff_jax.check.random_scenes import random_configs, random_scene\n"
+        "rng = np.random.default_rng(2)\n"
+        "jobs = [(random_scene(rng), np.linspace(*random_configs(rng, 2), 4)[None].repeat(3, 0) + "
+        "rng.normal(0, 0.3, (3, 4, 7)), rng.random(3)) for _ in range(3)]\n"
+        "want = [cs.select_candidate(lambda s=s: MeshChecker(s), t, c, resolution_rad=0.1) for s, t, c in jobs]\n"
+        "got = cs.SelectPool(1).select(jobs, resolution_rad=0.1)\n"
+        "print(json.dumps({'same': got == want, 'got': got}))\n")
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["same"] and len(out["got"]) == 3
+    assert "worker pool broke" in r.stderr and "__main__" in r.stderr

@@ -86,6 +86,11 @@ class SelectPool:
     `close()` (or the interpreter's exit). A job ships the scene's obstacle arrays and the (K, H, 7)
     candidates (1.4 MB at K = 500, H = 50) and builds the scene's MuJoCo model in the worker. If the pool
     breaks (a worker killed), `select` warns and runs the remaining jobs here, so an answer is never lost.
+
+    Spawned workers import the parent's main module first, as any multiprocessing code's do: a script that
+    plans with check workers keeps its work under `if __name__ == "__main__":` (the `socdiff` commands, the
+    benchmarks and notebooks need nothing). An unguarded script's workers die on start, and its batches are
+    checked here after the warning.
     """
 
     def __init__(self, workers: int, *, simplified: bool = False):
@@ -113,7 +118,9 @@ class SelectPool:
             futures = [self._pool().submit(_select_job, *a) for a in args]
             return [f.result() for f in futures]
         except concurrent.futures.process.BrokenProcessPool as exc:
-            warnings.warn(f"SelectPool: the worker pool broke ({exc}); checking this batch in this process",
+            warnings.warn(f"SelectPool: the worker pool broke ({exc}); checking this batch in this process. "
+                          "(A script that starts check workers must keep its work under "
+                          "`if __name__ == '__main__':`, or the spawned workers rerun it and die.)",
                           RuntimeWarning, stacklevel=2)
             self.close()
             return [_select_job(*a) for a in args]
