@@ -102,13 +102,14 @@ def _fmt(x, nd=1) -> str:
 
 
 def markdown(res: dict) -> str:
-    out = ["# Guidance start on respaced chains against the 256-step chain (paired by digest)", "",
-           f"Default: `{res['default']}`. Start steps as model timesteps (T = {res['T']}); diff = respaced - default "
-           "(positive: guidance from a noisier level). Success: the paper's criterion. Shift groups: the respaced "
-           "start earlier / within one of its steps / later.", ""]
-    out += ["| chain | set | scene | n | median start default | median start respaced | median diff | success "
-            "default % | success respaced % | discordant (default / respaced) | p | earlier: n, default %, respaced % "
-            "| same | later |", "|" + "---|" * 15]
+    intro = (f"Default: `{res['default']}`. Start steps as model timesteps (T = {res['T']}); diff = respaced - "
+             "default (positive: guidance from a noisier level). Success: the paper's criterion. Shift groups: the "
+             "respaced start earlier / within one of its steps / later.")
+    header = ("| chain | set | scene | n | median start default | median start respaced | median diff | success "
+              "default % | success respaced % | discordant (default / respaced) | p | earlier: n, default %, "
+              "respaced % | same | later |")
+    out = ["# Guidance start on respaced chains against the 256-step chain (paired by digest)", "", intro, ""]
+    out += [header, "|" + "---|" * 15]
     for c in res["chains"]:
         for set_name, r in c["sets"].items():
             for label, s in [("all", r["overall"])] + list(r["scenes"].items()):

@@ -128,7 +128,8 @@ def test_an_unguarded_script_loses_no_answer(tmp_path):
         "got = cs.SelectPool(1).select(jobs, resolution_rad=0.1)\n"
         "print(json.dumps({'same': got == want, 'got': got}))\n")
     env = dict(os.environ, JAX_PLATFORMS="cpu")
-    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, env=env)
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, env=env,
+                       check=False)
     assert r.returncode == 0, r.stderr[-2000:]
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out["same"] and len(out["got"]) == 3

@@ -131,7 +131,7 @@ class SelectPool:
             self._executor.shutdown(wait=True, cancel_futures=True)
             self._executor = None
 
-    def __enter__(self) -> SelectPool:
+    def __enter__(self):
         return self
 
     def __exit__(self, *exc) -> None:
