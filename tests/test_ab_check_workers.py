@@ -1,0 +1,48 @@
+"""benchmarks/ab_check_workers.py: one compiled planner, checks here and in workers, alternated, same choices."""
+import dataclasses
+import os
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+import copy
+
+import numpy as np
+from script_module import load
+from tiny_model import tiny_loaded_model
+
+from socdiff_jax import guidance, planner
+from socdiff_jax.robot import panda
+from socdiff_jax.scene import io
+
+ab = load("benchmarks/ab_check_workers.py")
+
+
+def _spec(box_x, goal_offset):
+    goal = panda.NEUTRAL.copy()
+    goal[0] += goal_offset
+    return io.ProblemSpec(
+        scene_type="tabletop", problem_type="neutral_start", start=panda.NEUTRAL.copy(),
+        goal_position=np.array([0.5, 0.0, 0.4]), goal_quat_wxyz=np.array([0.0, 1.0, 0.0, 0.0]), goal_q=goal,
+        target_volume=io.default_target_volume(np.array([0.5, 0.0, 0.4])),
+        cuboid_centers=np.array([[box_x, 0.3, 0.45]]), cuboid_dims=np.array([[0.15, 0.15, 0.15]]),
+        cuboid_quats=np.array([[1.0, 0.0, 0.0, 0.0]]))
+
+
+def test_alternated_passes_share_the_compiled_chain_and_choose_alike():
+    cfg = planner.PlannerConfig(guidance=guidance.GuidanceConfig(K=4, clip_x0=True, w=0.5, start=8), horizon=8,
+                                check_workers=1)
+    p = planner.Planner(cfg=cfg, model=tiny_loaded_model(8, 8))
+    q = copy.copy(p)
+    q.cfg, q._pool, q._checkers = dataclasses.replace(p.cfg, check_workers=0), None, {}
+    specs = [_spec(x, g) for x, g in ((0.45, 0.6), (0.35, -0.5), (0.6, 0.9), (0.5, 0.3))]
+    try:
+        rows = ab.passes(p, q, specs, P=2, repeats=1, bucket=8)
+        assert p._pool is not None and q._pool is None  # the pool variant used workers, the other none
+    finally:
+        p.close()
+    assert [r["variant"] for r in rows] == ["cold", "workers", "here"]
+    # one compile in all: the copy's chain is the original's jitted function (whose trace counter is p's)
+    assert p.trace_count == 1 and q.trace_count == 0
+    warm = rows[1:]
+    assert warm[0]["chosen"] == warm[1]["chosen"] and len(warm[0]["chosen"]) == 4
+    assert all(r["wall_s"] > 0 and r["check_s_sum"] > 0 for r in warm)
