@@ -2,6 +2,7 @@
 
 Usage: python benchmarks/ab_check_workers.py --set data/testsets/v2/global.h5 --out benchmarks/results/ab_X.json
     [--model DIR] [--n 16] [--k 500] [--steps 32] [--P 8] [--workers 2] [--repeats 3] [--bucket 16]
+    [--kernel xla|pallas] [--kernel-slice 16] [--ik-device default|cpu]
 
 One Planner with PlannerConfig.check_workers = W and a copy of it with check_workers = 0 share their compiled
 chain, so the two differ in where the checks run and in nothing else. After one cold pass (the compiles and the
@@ -24,6 +25,7 @@ import time
 import jax
 import numpy as np
 
+from socdiff_jax import costs as costs_lib
 from socdiff_jax import evaluate as ev
 from socdiff_jax import guidance
 from socdiff_jax import planner as planner_lib
@@ -65,11 +67,15 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2, help="PlannerConfig.check_workers of the pool variant")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--bucket", type=int, default=16, help="PlannerConfig.obstacle_bucket and evaluate's order bucket")
+    ap.add_argument("--kernel", default="xla", help="CostConfig.kernel (pallas: the device runs')")
+    ap.add_argument("--kernel-slice", type=int, default=0, help="CostConfig.kernel_slice (16: the device runs')")
+    ap.add_argument("--ik-device", default="default", choices=planner_lib.IK_DEVICES, help="PlannerConfig.ik_device")
     a = ap.parse_args(argv)
     if a.workers < 1 or a.P < 2 or a.repeats < 1:
         ap.error("--workers must be >= 1, --P >= 2 (a lone plan checks here) and --repeats >= 1")
     cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=a.k), obstacle_bucket=a.bucket,
-                                    check_workers=a.workers)
+                                    costs=costs_lib.CostConfig(kernel=a.kernel, kernel_slice=a.kernel_slice),
+                                    ik_device=a.ik_device, check_workers=a.workers)
     p_pool = planner_lib.Planner(model_dir=a.model, cfg=cfg)
     if a.steps:
         p_pool = p_pool.respaced(a.steps)
@@ -84,7 +90,8 @@ def main(argv=None) -> int:
     same = len({json.dumps(r["chosen"]) for r in warm}) == 1
     med = {v: float(np.median([r["wall_s"] for r in warm if r["variant"] == v])) for v in ("workers", "here")}
     res = dict(provenance(), set=a.set, n=len(problems), k=a.k, chain_steps=a.steps or int(p_pool.schedule.T), P=a.P,
-               workers=a.workers, repeats=a.repeats, bucket=a.bucket, cores=os.cpu_count(), rows=rows,
+               workers=a.workers, repeats=a.repeats, bucket=a.bucket, kernel=a.kernel, kernel_slice=a.kernel_slice,
+               ik_device=a.ik_device, cores=os.cpu_count(), affinity=sorted(os.sched_getaffinity(0)), rows=rows,
                same_chosen_every_pass=same, median_wall_s=med, speedup_workers=med["here"] / med["workers"])
     out = pathlib.Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -26,6 +26,9 @@
 # 0d. With GOAL_BENCH=1 (session 31): bench_goal.py, a plan's stage before the chain (the Problem, the boxes, the IK
 #    solve, the IV filter, the MuJoCo model, the mesh filter) part by part, IK on the GPU and on the CPU, on GOAL_N
 #    (default 8) spread Global problems -> bench/goal.json.
+# 0e. With AB_CW=W (session 32): ab_check_workers.py, evaluate's batch loop (P = 16, AB_STEPS default 32 steps, IK on
+#    AB_IK, default cpu) over AB_N (default 32) spread Global problems with the checks here and in W workers, one
+#    compiled planner, alternated twice, on cores AB_CPUS (default 0-11) -> bench/ab_cw.json.
 # Carry: .whl_lite .devcarry/src .devcarry/franka_panda .devcarry/COMMIT .devcarry/jcc
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
 source benchmarks/device/common.sh
@@ -50,6 +53,12 @@ if [ -n "${SELECT_BENCH:-}" ]; then  # session 30: the final check's two forms o
     --model $MODEL --n ${SELECT_N:-16} --k 500 --steps 32 --repeats 3 --out $W/bench/select.json 2>&1 \
     | grep '^{\|Error\|Traceback' | cut -c1-400 | tail -4
   echo "select bench done at $(elapsed) s"
+fi
+if [ -n "${AB_CW:-}" ]; then  # session 32: the checks here against AB_CW worker processes on one compiled planner
+  taskset -c ${AB_CPUS:-0-11} timeout ${AB_S:-200} python3 benchmarks/ab_check_workers.py --set $ROOT/data/testsets/v2/global.h5 \
+    --model $MODEL --n ${AB_N:-32} --k 500 --steps ${AB_STEPS:-32} --P 16 --workers $AB_CW --repeats 2 --bucket 16 \
+    --kernel pallas --kernel-slice 16 --ik-device ${AB_IK:-cpu} --out $W/bench/ab_cw.json 2>&1 | grep '^{\|Error\|Traceback' | cut -c1-400 | tail -6
+  echo "check-workers A/B done at $(elapsed) s"
 fi
 if [ -n "${GOAL_BENCH:-}" ]; then  # session 31: a plan's stage before the chain, part by part (NOTES row 25)
   taskset -c 0-3 timeout ${GOAL_S:-150} python3 benchmarks/bench_goal.py --set $ROOT/data/testsets/v2/global.h5 \
