@@ -46,3 +46,21 @@ def test_alternated_passes_share_the_compiled_chain_and_choose_alike():
     warm = rows[1:]
     assert warm[0]["chosen"] == warm[1]["chosen"] and len(warm[0]["chosen"]) == 4
     assert all(r["wall_s"] > 0 and r["check_s_sum"] > 0 for r in warm)
+
+
+def test_report_fk_passes_agree_and_restore_the_host_fk():
+    from socdiff_jax.check import report
+
+    fk = load("benchmarks/ab_report_fk.py")
+    host = report.right_gripper_pose
+    cfg = planner.PlannerConfig(guidance=guidance.GuidanceConfig(K=4, clip_x0=True, w=0.5, start=8), horizon=8)
+    p = planner.Planner(cfg=cfg, model=tiny_loaded_model(8, 8))
+    specs = [_spec(x, g) for x, g in ((0.45, 0.6), (0.35, -0.5), (0.6, 0.9), (0.5, 0.3))]
+    rows = fk.passes(p, specs, P=2, repeats=1, bucket=8)
+    assert report.right_gripper_pose is host  # put back
+    assert [r["variant"] for r in rows] == ["cold", "device_fk", "host_fk"]
+    a, b = rows[1], rows[2]
+    assert a["verdicts"] == b["verdicts"] and len(a["verdicts"]) == 4
+    np.testing.assert_allclose(a["position_error_m"], b["position_error_m"], atol=2e-6)
+    q = panda.NEUTRAL.copy()
+    np.testing.assert_allclose(fk.jax_right_gripper_pose()(q), host(q), atol=2e-6)  # the old FK, rebuilt

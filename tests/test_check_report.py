@@ -122,3 +122,30 @@ def test_cli_check(tmp_path, capsys):
     assert cli.main(["check", str(tmp_path / "p.json"), str(tmp_path / "t.json")]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["success_mpinets"] and out["collision_free"]
+
+
+def test_right_gripper_pose_is_host_fk_without_device_work():
+    # the report's FK runs on the host in float64: evaluate scores a chunk while the next chunk's chain runs,
+    # and a JAX call here would wait behind that chain (NOTES row 28). It agrees with JAX's FK and MuJoCo's.
+    import jax
+
+    from socdiff_jax.check import report
+    from socdiff_jax.check.random_scenes import random_configs
+    from socdiff_jax.robot import kinematics
+
+    robot = kinematics.load_robot()
+    for q in random_configs(np.random.default_rng(1), 6):
+        with jax.transfer_guard("disallow"):  # no host-to-device transfer, so no JAX computation on the input
+            T = report.right_gripper_pose(q)
+        assert T.dtype == np.float64 and T.shape == (4, 4)
+        np.testing.assert_allclose(T, np.asarray(kinematics.frame_pose(robot, q.astype(np.float32))), atol=2e-6)
+        np.testing.assert_allclose(T, _mujoco_right_gripper(q), atol=1e-6)
+    traj = _traj()
+    p, quat = _goal(traj)
+    with jax.transfer_guard("disallow"):  # the whole report: mesh check, FK and volumes on the host
+        rep = check_problem_arrays(traj, goal_position=p, goal_quat=quat)
+    assert rep["success_mpinets"] and rep["position_error_m"] < 1e-6
+    import pytest
+
+    with pytest.raises(ValueError, match="shape"):
+        report.right_gripper_pose(np.zeros(6))

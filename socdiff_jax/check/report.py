@@ -8,8 +8,6 @@ Success criteria (docs: /work/shared/reference/mpinets_benchmark.md):
 """
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 
 from socdiff_jax import transforms
@@ -20,21 +18,20 @@ POSITION_TOLERANCE_M = 0.01
 ORIENTATION_TOLERANCE_DEG = 15.0
 
 
-@functools.lru_cache(maxsize=1)
-def _fk_fn():
-    import jax
-
-    from socdiff_jax.robot import kinematics
-
-    robot = kinematics.load_robot()
-    return jax.jit(lambda q: kinematics.frame_pose(robot, q, "right_gripper"))
-
-
 def right_gripper_pose(q: np.ndarray) -> np.ndarray:
-    """(7,) -> (4, 4) world pose of the right_gripper frame (JAX forward kinematics)."""
-    q = np.asarray(q, dtype=np.float32)
-    assert q.shape == (panda.DOF,), q.shape
-    return np.asarray(_fk_fn()(q), dtype=np.float64)
+    """(7,) -> (4, 4) world pose of the right_gripper frame, by the host's float64 numpy forward kinematics
+    (`metrics.right_gripper_poses`, the FK of the records' metrics).
+
+    Not JAX: a JAX call here would be queued on the default device behind whatever the caller had dispatched,
+    and `evaluate` scores a chunk's records while the next chunk's chain runs, so each chunk's records waited for
+    that whole chain (session 32, NOTES row 28). The two FKs agree to about 1e-6 m (test).
+    """
+    from socdiff_jax import metrics
+
+    q = np.asarray(q, dtype=np.float64)
+    if q.shape != (panda.DOF,):
+        raise ValueError(f"right_gripper_pose: q must have shape ({panda.DOF},), got {q.shape}")
+    return metrics.right_gripper_poses(q[None])[0]
 
 
 def point_in_box(p: np.ndarray, center, dims, quat_wxyz, tol: float = 0.0) -> bool:
