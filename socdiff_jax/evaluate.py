@@ -990,6 +990,10 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
             pending = None  # (c, r, specs, handle, compiled)
             t_prev = time.perf_counter()
             todo = [c for c in range(n_chunks) if not done[c] and mine[c]]
+            # every chunk's key folded now, before any chain is dispatched: folded later on the device, a chunk's
+            # key would queue behind the chain still running there, and a planner that derives its IK keys on
+            # the host's CPU (PlannerConfig.ik_device="cpu") would wait for that chain (NOTES row 28)
+            chunk_keys = jax.block_until_ready({c: jax.random.fold_in(key, c) for c in todo})
             for pos in range(len(todo) + 1):
                 nxt = None
                 if pos < len(todo):
@@ -1003,7 +1007,7 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
                         batch = specs + [specs[-1]] * (chunk - len(specs)) if pad_last_chunk else specs
                         traces0 = getattr(planner, "trace_count", None)
                         try:
-                            handle = planner.launch_batch(batch, jax.random.fold_in(key, c))
+                            handle = planner.launch_batch(batch, chunk_keys[c])
                         except Exception as exc:  # noqa: BLE001  (planned after the failure below, errors recorded)
                             _warn_batch(c, exc, _halves(planner, exc, chunk, len(specs)))
                             handle = exc

@@ -387,6 +387,14 @@ def _on_device(dev):
     return contextlib.nullcontext() if dev is None else jax.default_device(dev)
 
 
+def _default_device():
+    """The device an uncommitted computation runs on: jax.default_device's, else the first device."""
+    d = jax.config.jax_default_device
+    if d is None:
+        return jax.devices()[0]
+    return jax.devices(d)[0] if isinstance(d, str) else d
+
+
 def _put(tree, dev):
     """tree on dev (None: as it is)."""
     return tree if dev is None else jax.device_put(tree, dev)
@@ -556,14 +564,12 @@ class Planner(PlanningHost):
         P = len(problems)
         if P == 0:
             raise ValueError("plan_batch: no problems")
-        keys = jax.random.split(key, P)
         checkers: dict = {}
         self._checkers = checkers
-        split = jax.vmap(jax.random.split)(keys)  # (P, 2, 2): (ik, chain) keys by name, as plan's
+        ik_keys, chain_keys = self._batch_keys(key, P)
         obstacles = self.obstacles([p.scene for p in problems])
-        goals = self.goals(problems, split[:, 0], obstacles)
+        goals = self.goals(problems, ik_keys, obstacles)
         t1 = time.perf_counter()
-        chain_keys = split[:, 1]
         # stacked on the host, one transfer each (not P small ones and a device-side stack)
         starts = jnp.asarray(np.stack([np.asarray(p.start, np.float32) for p in problems]))
         goal_qs = jnp.asarray(np.stack([np.asarray(g[0], np.float32) for g in goals]))
@@ -572,6 +578,22 @@ class Planner(PlanningHost):
                                  guidance.with_traced_start(self.cfg.guidance))
         return {"problems": problems, "goals": goals, "result": r, "checkers": checkers,
                 "t0": t0, "t1": t1, "t_launch": time.perf_counter()}
+
+    def _batch_keys(self, key, P: int) -> tuple[jax.Array, jax.Array]:
+        """(P,) IK keys and (P,) chain keys of a batch, each problem's (ik, chain) pair split by name as plan's.
+
+        With the IK on the host's CPU (ik_device "cpu") they are split there and the chain keys sent to the
+        default device: split on the default device, the keys would queue behind the chain the previous launch
+        left running there, and the CPU IK would wait for that chain instead of overlapping it (NOTES row 28).
+        The keys are the same bits on every backend (threefry is integer arithmetic)."""
+        dev, _ = self._ik_placement()
+        if dev is not None:
+            key = jax.device_put(key, dev)
+        split = jax.vmap(jax.random.split)(jax.random.split(key, P))  # (P, 2, ...): (ik, chain) keys by name
+        ik_keys, chain_keys = split[:, 0], split[:, 1]
+        if dev is not None:
+            chain_keys = jax.device_put(chain_keys, _default_device())
+        return ik_keys, chain_keys
 
     def finish_batch(self, handle: dict) -> list[PlanResult]:
         """Second half of plan_batch: wait for the chain, then mesh-check and select per problem.

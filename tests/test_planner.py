@@ -258,6 +258,16 @@ def test_ik_on_the_cpu_device_gives_the_same_goals(plan_and_planner):
         a, b = p.goal(prob, k), q.goal(prob, k)
         np.testing.assert_array_equal(a[0], b[0])
         assert a[1:] == b[1:] and a[2]
+    # a batch's keys: split on the CPU device for the CPU IK, the chain's sent to the default device; the same
+    # bits as the default's split, and the whole batch plans the same
+    key = jax.random.PRNGKey(11)
+    (ik_p, ch_p), (ik_q, ch_q) = p._batch_keys(key, 3), q._batch_keys(key, 3)
+    np.testing.assert_array_equal(np.asarray(ik_p), np.asarray(ik_q))
+    np.testing.assert_array_equal(np.asarray(ch_p), np.asarray(ch_q))
+    assert {d.platform for d in ik_q.devices()} == {"cpu"} and ch_q.devices() == {planner._default_device()}
+    for a, b in zip(p.plan_batch(specs, key), q.plan_batch(specs, key)):
+        np.testing.assert_array_equal(a.trajectory, b.trajectory)
+        assert (a.index, a.success, a.start_step) == (b.index, b.success, b.start_step)
     with pytest.raises(ValueError, match="ik_device"):
         planner.PlannerConfig(ik_device="gpu")
 
