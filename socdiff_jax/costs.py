@@ -336,8 +336,10 @@ def bucket_size(count: int, multiple: int = 8) -> int:
     return max(multiple, -(-int(count) // multiple) * multiple)
 
 
-def compact_obstacles(obstacles: ObstacleBoxes, size: int | None = None, multiple: int = 8) -> ObstacleBoxes:
-    """Real boxes first, padded to `size` (default: bucket_size of their count): host-side, numpy.
+def compact_obstacles(obstacles: ObstacleBoxes, size: int | None = None, multiple: int = 8, *,
+                      on_device: bool = True) -> ObstacleBoxes:
+    """Real boxes first, padded to `size` (default: bucket_size of their count): host-side, numpy, then sent
+    to the default device in one transfer (on_device False: the numpy boxes, for a caller that stacks several).
 
     The costs loop over every padded box (masked ones add exactly 0), so a scene padded to
     40 cuboids + 40 cylinders costs 80 boxes whatever it holds; M-pi-nets scenes hold 5 to 35.
@@ -362,7 +364,8 @@ def compact_obstacles(obstacles: ObstacleBoxes, size: int | None = None, multipl
         rot = np.broadcast_to(np.eye(3, dtype=lo.dtype), (B, 3, 3)).copy()
         half = np.zeros((B, 3), lo.dtype)
         rot[: idx.size], half[: idx.size] = np.asarray(obstacles.rot)[idx], np.asarray(obstacles.half)[idx]
-    return jax.device_put(ObstacleBoxes(lo=lo, hi=hi, mask=m, rot=rot, half=half))  # one transfer
+    boxes = ObstacleBoxes(lo=lo, hi=hi, mask=m, rot=rot, half=half)
+    return jax.device_put(boxes) if on_device else boxes  # one transfer
 
 
 def inflate(obstacles: ObstacleBoxes, clearance: jax.Array, expansion: jax.Array) -> ObstacleBoxes:

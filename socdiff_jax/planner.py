@@ -281,12 +281,12 @@ class PlanningHost:
         if self.cfg.obstacle_bucket:
             count = max(int(np.sum(np.asarray(b.mask))) for b in boxes)
             size = costs_lib.bucket_size(count, self.cfg.obstacle_bucket)
-            boxes = [costs_lib.compact_obstacles(b, size) for b in boxes]
-        else:
-            boxes = [jax.device_put(b) for b in boxes]
+            boxes = [costs_lib.compact_obstacles(b, size, on_device=False) for b in boxes]
         if one:
-            return boxes[0]
-        return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *boxes)
+            return jax.device_put(boxes[0])
+        # stacked on the host and sent in one transfer: a stack on the device would queue behind the chain a
+        # previous launch left running, and the CPU IK, which reads these boxes, would wait for it (NOTES row 28)
+        return jax.device_put(jax.tree_util.tree_map(lambda *xs: np.stack(xs), *boxes))
 
     def goal(self, problem, key, obstacles: costs_lib.ObstacleBoxes | None = None) -> tuple[np.ndarray, bool, bool]:
         """Goal configuration (7,) of a Problem, whether IK made it, whether IK succeeded.
