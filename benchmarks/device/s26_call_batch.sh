@@ -29,6 +29,8 @@
 # 0e. With AB_CW=W (session 32): ab_check_workers.py, evaluate's batch loop (P = 16, AB_STEPS default 32 steps, IK on
 #    AB_IK, default cpu) over AB_N (default 32) spread Global problems with the checks here and in W workers, one
 #    compiled planner, alternated twice, on cores AB_CPUS (default 0-11) -> bench/ab_cw.json.
+# 0f. With AB_FK=1 (session 32): ab_report_fk.py, the same loop and problems with the report's final-pose FK as a
+#    jitted JAX FK on the GPU (before session 32) and on the host, alternated twice -> bench/ab_fk.json.
 # Carry: .whl_lite .devcarry/src .devcarry/franka_panda .devcarry/COMMIT .devcarry/jcc
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
 source benchmarks/device/common.sh
@@ -59,6 +61,12 @@ if [ -n "${AB_CW:-}" ]; then  # session 32: the checks here against AB_CW worker
     --model $MODEL --n ${AB_N:-32} --k 500 --steps ${AB_STEPS:-32} --P 16 --workers $AB_CW --repeats 2 --bucket 16 \
     --kernel pallas --kernel-slice 16 --ik-device ${AB_IK:-cpu} --out $W/bench/ab_cw.json 2>&1 | grep '^{\|Error\|Traceback' | cut -c1-400 | tail -6
   echo "check-workers A/B done at $(elapsed) s"
+fi
+if [ -n "${AB_FK:-}" ]; then  # session 32: the report's FK on the device (as before) against the host's, one planner
+  taskset -c ${AB_CPUS:-0-11} timeout ${AB_S:-200} python3 benchmarks/ab_report_fk.py --set $ROOT/data/testsets/v2/global.h5 \
+    --model $MODEL --n ${AB_N:-32} --k 500 --steps ${AB_STEPS:-32} --P 16 --repeats 2 --bucket 16 \
+    --kernel pallas --kernel-slice 16 --ik-device ${AB_IK:-cpu} --out $W/bench/ab_fk.json 2>&1 | grep '^{\|Error\|Traceback' | cut -c1-400 | tail -6
+  echo "report-FK A/B done at $(elapsed) s"
 fi
 if [ -n "${GOAL_BENCH:-}" ]; then  # session 31: a plan's stage before the chain, part by part (NOTES row 25)
   taskset -c 0-3 timeout ${GOAL_S:-150} python3 benchmarks/bench_goal.py --set $ROOT/data/testsets/v2/global.h5 \
