@@ -25,11 +25,11 @@ import time
 import jax
 import numpy as np
 
-from socdiff_jax import costs as costs_lib
 from socdiff_jax import evaluate as ev
-from socdiff_jax import guidance
-from socdiff_jax import planner as planner_lib
 from socdiff_jax.provenance import provenance
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import ab_common  # benchmarks/, beside this script
 
 
 def passes(p_pool, p_here, problems, P: int, repeats: int, bucket: int) -> list[dict]:
@@ -57,28 +57,12 @@ def passes(p_pool, p_here, problems, P: int, repeats: int, bucket: int) -> list[
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--set", required=True)
-    ap.add_argument("--out", required=True)
-    ap.add_argument("--model", default=None)
-    ap.add_argument("--n", type=int, default=16)
-    ap.add_argument("--k", type=int, default=500)
-    ap.add_argument("--steps", type=int, default=32, help="chain steps (respaced; 0 = the model's T)")
-    ap.add_argument("--P", type=int, default=8, help="problems per plan_batch call (evaluate's chunk)")
+    ab_common.add_batch_args(ap, repeats=3)
     ap.add_argument("--workers", type=int, default=2, help="PlannerConfig.check_workers of the pool variant")
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--bucket", type=int, default=16, help="PlannerConfig.obstacle_bucket and evaluate's order bucket")
-    ap.add_argument("--kernel", default="xla", help="CostConfig.kernel (pallas: the device runs')")
-    ap.add_argument("--kernel-slice", type=int, default=0, help="CostConfig.kernel_slice (16: the device runs')")
-    ap.add_argument("--ik-device", default="default", choices=planner_lib.IK_DEVICES, help="PlannerConfig.ik_device")
     a = ap.parse_args(argv)
     if a.workers < 1 or a.P < 2 or a.repeats < 1:
         ap.error("--workers must be >= 1, --P >= 2 (a lone plan checks here) and --repeats >= 1")
-    cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=a.k), obstacle_bucket=a.bucket,
-                                    costs=costs_lib.CostConfig(kernel=a.kernel, kernel_slice=a.kernel_slice),
-                                    ik_device=a.ik_device, check_workers=a.workers)
-    p_pool = planner_lib.Planner(model_dir=a.model, cfg=cfg)
-    if a.steps:
-        p_pool = p_pool.respaced(a.steps)
+    p_pool = ab_common.batch_planner(a, check_workers=a.workers)
     p_here = copy.copy(p_pool)  # the same compiled programs, its own (empty) checker cache and no pool
     p_here.cfg, p_here._pool, p_here._checkers = dataclasses.replace(p_pool.cfg, check_workers=0), None, {}
     problems = ev.load_problems(a.set, a.n, select="spread")

@@ -24,10 +24,11 @@ import jax
 import numpy as np
 
 from socdiff_jax import evaluate as ev
-from socdiff_jax import guidance
-from socdiff_jax import planner as planner_lib
 from socdiff_jax.check import report
 from socdiff_jax.provenance import provenance
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import ab_common  # benchmarks/, beside this script
 
 VERDICTS = ("success_paper", "success_mpinets", "in_target_volume", "within_1cm", "within_15deg", "collision_free")
 
@@ -72,29 +73,11 @@ def passes(p, problems, P: int, repeats: int, bucket: int) -> list[dict]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--set", required=True)
-    ap.add_argument("--out", required=True)
-    ap.add_argument("--model", default=None)
-    ap.add_argument("--n", type=int, default=16)
-    ap.add_argument("--k", type=int, default=500)
-    ap.add_argument("--steps", type=int, default=32, help="chain steps (respaced; 0 = the model's T)")
-    ap.add_argument("--P", type=int, default=8, help="problems per plan_batch call (evaluate's chunk)")
-    ap.add_argument("--repeats", type=int, default=2)
-    ap.add_argument("--bucket", type=int, default=16)
-    ap.add_argument("--kernel", default="xla")
-    ap.add_argument("--kernel-slice", type=int, default=0)
-    ap.add_argument("--ik-device", default="default", choices=planner_lib.IK_DEVICES)
+    ab_common.add_batch_args(ap, repeats=2)
     a = ap.parse_args(argv)
     if a.P < 2 or a.repeats < 1:
         ap.error("--P must be >= 2 (evaluate pipelines chunks of several problems) and --repeats >= 1")
-    from socdiff_jax import costs as costs_lib
-
-    cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=a.k), obstacle_bucket=a.bucket,
-                                    costs=costs_lib.CostConfig(kernel=a.kernel, kernel_slice=a.kernel_slice),
-                                    ik_device=a.ik_device)
-    p = planner_lib.Planner(model_dir=a.model, cfg=cfg)
-    if a.steps:
-        p = p.respaced(a.steps)
+    p = ab_common.batch_planner(a)
     problems = ev.load_problems(a.set, a.n, select="spread")
     rows = passes(p, problems, a.P, a.repeats, a.bucket)
     warm = [r for r in rows if r["variant"] != "cold"]

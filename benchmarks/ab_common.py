@@ -1,0 +1,36 @@
+"""What the A/B benchmarks of the batch loop share (`ab_check_workers.py`, `ab_report_fk.py`): their planner and
+problem arguments, and the planner they build from them."""
+from __future__ import annotations
+
+import argparse
+
+
+def add_batch_args(ap: argparse.ArgumentParser, *, repeats: int) -> None:
+    """--set, --out, --model, --n, --k, --steps, --P, --repeats, --bucket, --kernel, --kernel-slice, --ik-device."""
+    from socdiff_jax import planner as planner_lib
+
+    ap.add_argument("--set", required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--model", default=None)
+    ap.add_argument("--n", type=int, default=16)
+    ap.add_argument("--k", type=int, default=500)
+    ap.add_argument("--steps", type=int, default=32, help="chain steps (respaced; 0 = the model's T)")
+    ap.add_argument("--P", type=int, default=8, help="problems per plan_batch call (evaluate's chunk)")
+    ap.add_argument("--repeats", type=int, default=repeats)
+    ap.add_argument("--bucket", type=int, default=16, help="PlannerConfig.obstacle_bucket and evaluate's order bucket")
+    ap.add_argument("--kernel", default="xla", help="CostConfig.kernel (pallas: the device runs')")
+    ap.add_argument("--kernel-slice", type=int, default=0, help="CostConfig.kernel_slice (16: the device runs')")
+    ap.add_argument("--ik-device", default="default", choices=planner_lib.IK_DEVICES, help="PlannerConfig.ik_device")
+
+
+def batch_planner(a: argparse.Namespace, **fields):
+    """The Planner of the parsed arguments (PlannerConfig fields beside them in `fields`), respaced to --steps."""
+    from socdiff_jax import costs as costs_lib
+    from socdiff_jax import guidance
+    from socdiff_jax import planner as planner_lib
+
+    cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=a.k), obstacle_bucket=a.bucket,
+                                    costs=costs_lib.CostConfig(kernel=a.kernel, kernel_slice=a.kernel_slice),
+                                    ik_device=a.ik_device, **fields)
+    p = planner_lib.Planner(model_dir=a.model, cfg=cfg)
+    return p.respaced(a.steps) if a.steps else p
