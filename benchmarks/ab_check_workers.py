@@ -20,9 +20,7 @@ import os
 import pathlib
 import sys
 import tempfile
-import time
 
-import jax
 import numpy as np
 
 from socdiff_jax import evaluate as ev
@@ -36,17 +34,11 @@ def passes(p_pool, p_here, problems, P: int, repeats: int, bucket: int) -> list[
     """Alternated warm passes of the two planners over the problems (after one cold pass of p_pool)."""
     rows = []
     with tempfile.TemporaryDirectory() as d:
-        t0 = time.perf_counter()
-        ev.evaluate(problems, p_pool, jax.random.PRNGKey(0), pathlib.Path(d) / "cold", chunk=P, progress=False,
-                    order_bucket=bucket)
-        rows.append({"variant": "cold", "wall_s": time.perf_counter() - t0})
+        rows.append({"variant": "cold", "wall_s": ab_common.timed_pass(p_pool, problems, pathlib.Path(d) / "cold", P,
+                                                                       bucket)[0]})
         for rep in range(repeats):
             for name, p in (("workers", p_pool), ("here", p_here)):
-                folder = pathlib.Path(d) / f"{name}{rep}"
-                t0 = time.perf_counter()
-                ev.evaluate(problems, p, jax.random.PRNGKey(0), folder, chunk=P, progress=False, order_bucket=bucket)
-                wall = time.perf_counter() - t0
-                recs = sorted(ev.read_results(folder), key=lambda r: r["index"])
+                wall, recs = ab_common.timed_pass(p, problems, pathlib.Path(d) / f"{name}{rep}", P, bucket)
                 rows.append({"variant": name, "rep": rep, "wall_s": wall, "problems_per_s": len(problems) / wall,
                              "check_s_sum": float(sum(r["timings"]["check"] for r in recs)),
                              "chosen": [r["candidate_index"] for r in recs],

@@ -34,3 +34,18 @@ def batch_planner(a: argparse.Namespace, **fields):
                                     ik_device=a.ik_device, **fields)
     p = planner_lib.Planner(model_dir=a.model, cfg=cfg)
     return p.respaced(a.steps) if a.steps else p
+
+
+def timed_pass(p, problems, folder, P: int, bucket: int) -> tuple[float, list[dict]]:
+    """One `evaluate` pass (the pipelined batch loop, the same key every pass) into folder: (wall seconds, its
+    records in problem order)."""
+    import time
+
+    import jax
+
+    from socdiff_jax import evaluate as ev
+
+    t0 = time.perf_counter()
+    ev.evaluate(problems, p, jax.random.PRNGKey(0), folder, chunk=P, progress=False, order_bucket=bucket)
+    wall = time.perf_counter() - t0
+    return wall, sorted(ev.read_results(folder), key=lambda r: r["index"])

@@ -18,7 +18,6 @@ import os
 import pathlib
 import sys
 import tempfile
-import time
 
 import jax
 import numpy as np
@@ -48,19 +47,12 @@ def passes(p, problems, P: int, repeats: int, bucket: int) -> list[dict]:
     rows = []
     try:
         with tempfile.TemporaryDirectory() as d:
-            t0 = time.perf_counter()
-            ev.evaluate(problems, p, jax.random.PRNGKey(0), pathlib.Path(d) / "cold", chunk=P, progress=False,
-                        order_bucket=bucket)
-            rows.append({"variant": "cold", "wall_s": time.perf_counter() - t0})
+            rows.append({"variant": "cold", "wall_s": ab_common.timed_pass(p, problems, pathlib.Path(d) / "cold", P,
+                                                                           bucket)[0]})
             for rep in range(repeats):
                 for name, fk in forms.items():
                     report.right_gripper_pose = fk
-                    folder = pathlib.Path(d) / f"{name}{rep}"
-                    t0 = time.perf_counter()
-                    ev.evaluate(problems, p, jax.random.PRNGKey(0), folder, chunk=P, progress=False,
-                                order_bucket=bucket)
-                    wall = time.perf_counter() - t0
-                    recs = sorted(ev.read_results(folder), key=lambda r: r["index"])
+                    wall, recs = ab_common.timed_pass(p, problems, pathlib.Path(d) / f"{name}{rep}", P, bucket)
                     rows.append({"variant": name, "rep": rep, "wall_s": wall, "problems_per_s": len(problems) / wall,
                                  "verdicts": [[bool(r[k]) for k in VERDICTS] for r in recs],
                                  "position_error_m": [r["position_error_m"] for r in recs]})
