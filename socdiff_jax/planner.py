@@ -389,7 +389,7 @@ def _on_device(dev):
 
 def _default_device():
     """The device an uncommitted computation runs on: jax.default_device's, else the first device."""
-    d = jax.config.jax_default_device
+    d = getattr(jax.config, "jax_default_device", None)  # the option jax.default_device sets
     if d is None:
         return jax.devices()[0]
     return jax.devices(d)[0] if isinstance(d, str) else d
