@@ -287,14 +287,8 @@ def _safe_quat(quat: jax.Array) -> jax.Array:
     # (and NaN gradients through where), so swap it out before the division.
     xp = transforms._xp(quat)
     nonzero = xp.sum(quat * quat, axis=-1, keepdims=True) > 0
-    ident = xp.zeros_like(quat)
-    ident = ident.at[..., 0].set(1.0) if xp is jnp else _set_first(ident, 1.0)
+    ident = xp.broadcast_to(xp.asarray([1.0, 0.0, 0.0, 0.0], quat.dtype), quat.shape)
     return xp.where(nonzero, quat, ident)
-
-
-def _set_first(a: np.ndarray, value: float) -> np.ndarray:
-    a[..., 0] = value
-    return a
 
 
 def obstacle_aabbs(scene: Scene, frames: bool = True) -> ObstacleBoxes:
@@ -316,17 +310,15 @@ def obstacle_aabbs(scene: Scene, frames: bool = True) -> ObstacleBoxes:
     # one rotation per box, for its AABB and (frames) as its own frame: max over the 8 corners of R (+-h) along
     # world axis i is sum_j |R_ij| h_j
     R = transforms.quat_to_rotmat(_safe_quat(xp.concatenate([scene.cuboid_quat, scene.cylinder_quat])))
-    absR = xp.abs(R)
-    reach = transforms.small_matvec(absR, half) if xp is jnp else np.sum(absR * half[..., None, :], axis=-1)
+    reach = transforms.small_matvec(xp.abs(R), half)
     mask = xp.concatenate([scene.cuboid_mask, scene.cylinder_mask]).astype(bool)
-    zero = R.dtype.type(0) if xp is np else 0.0
-    lo = xp.where(mask[:, None], center - reach, zero)
-    hi = xp.where(mask[:, None], center + reach, zero)
+    lo = xp.where(mask[:, None], center - reach, 0.0)  # a Python float keeps the float32 dtype (NumPy >= 2)
+    hi = xp.where(mask[:, None], center + reach, 0.0)
     assert lo.shape == (C + Y, 3) and mask.shape == (C + Y,), (lo.shape, mask.shape)
     if not frames:
         return ObstacleBoxes(lo=lo, hi=hi, mask=mask)
     rot = xp.where(mask[:, None, None], R, xp.eye(3, dtype=R.dtype))  # identity for padding
-    return ObstacleBoxes(lo=lo, hi=hi, mask=mask, rot=rot, half=xp.where(mask[:, None], half, zero))
+    return ObstacleBoxes(lo=lo, hi=hi, mask=mask, rot=rot, half=xp.where(mask[:, None], half, 0.0))
 
 
 def bucket_size(count: int, multiple: int = 8) -> int:

@@ -130,7 +130,5 @@ def small_mm(a, b):
 
 
 def small_matvec(A, v):
-    """A v for small matrices (..., n, k), (..., k) -> (..., n) as multiply-adds (no dot)."""
-    import jax.numpy as jnp
-
-    return jnp.sum(A * v[..., None, :], axis=-1)
+    """A v for small matrices (..., n, k), (..., k) -> (..., n) as multiply-adds (no dot); numpy in, numpy out."""
+    return _xp(A, v).sum(A * v[..., None, :], axis=-1)
