@@ -366,7 +366,7 @@ class PlanningHost:
         workers = getattr(self.cfg, "check_workers", 0)
         if not workers:
             return None
-        if getattr(self, "_pool", None) is None:
+        if self._pool is None:
             from socdiff_jax.check import select as check_select
 
             self._pool = check_select.SelectPool(workers)
@@ -374,9 +374,8 @@ class PlanningHost:
 
     def close(self) -> None:
         """Stop the final checks' worker processes, if any (a later batch starts them again)."""
-        pool = getattr(self, "_pool", None)
-        if pool is not None:
-            pool.close()
+        if self._pool is not None:
+            self._pool.close()
             self._pool = None
 
 
