@@ -172,6 +172,13 @@ def throughput(model_dir, problems, k: int, P: int, bucket: int, order_bucket: i
                           "chosen": r.get("candidate_index")} for r in records]}
 
 
+def filling_problems(set_path, bucket: int, n: int) -> list:
+    """n problems spread over those of the set whose obstacles fill `bucket` (one compiled program for all)."""
+    fill = [q for q in ev.load_problems(set_path)
+            if costs_lib.bucket_size(q.num_cuboids + q.num_cylinders, bucket) == bucket]
+    return [fill[i] for i in ev.spread_indices(len(fill), n)]
+
+
 def agreement(rows: list[dict]) -> list[dict]:
     """Each throughput row's outcomes against the first row of the same P, problem by problem: how many share the
     start step, the verdict and the chosen candidate. Rows of one P draw the same keys (evaluate folds the chunk
@@ -313,9 +320,7 @@ def main(argv=None) -> int:
     if "throughput" in sections:
         res["throughput"] = []
         if a.only_bucket:
-            fill = [q for q in ev.load_problems(a.set)
-                    if costs_lib.bucket_size(q.num_cuboids + q.num_cylinders, a.only_bucket) == a.only_bucket]
-            tp_problems = [fill[i] for i in ev.spread_indices(len(fill), a.n_throughput)]
+            tp_problems = filling_problems(a.set, a.only_bucket, a.n_throughput)
         else:
             tp_problems = ev.load_problems(a.set, a.n_throughput, select="spread")
         b = int(a.buckets.split(",")[-1]) or 8

@@ -26,6 +26,9 @@ from socdiff_jax import planner as planner_lib
 from socdiff_jax.check import report
 from socdiff_jax.provenance import provenance
 
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import bench_plan  # benchmarks/, beside this script: its set of problems filling one bucket
+
 
 def top_functions(stats: pstats.Stats, n: int, root: str) -> list[dict]:
     """The n functions of `stats` with the largest cumulative time, paths shown from `root` on."""
@@ -50,7 +53,6 @@ def main(argv=None) -> int:
     ap.add_argument("--report-fk", choices=("host", "device"), default="host")
     a = ap.parse_args(argv)
     if a.report_fk == "device":
-        sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
         import ab_report_fk
 
         report.right_gripper_pose = ab_report_fk.jax_right_gripper_pose()
@@ -58,11 +60,7 @@ def main(argv=None) -> int:
     p = planner_lib.Planner(model_dir=a.model, cfg=cfg)
     if a.steps:
         p = p.respaced(a.steps)
-    from socdiff_jax import costs as costs_lib
-
-    pool = [q for q in ev.load_problems(a.set)
-            if costs_lib.bucket_size(q.num_cuboids + q.num_cylinders, a.bucket) == a.bucket]
-    problems = [pool[i] for i in ev.spread_indices(len(pool), a.n)]
+    problems = bench_plan.filling_problems(a.set, a.bucket, a.n)
     with tempfile.TemporaryDirectory() as d:
         ev.evaluate(problems, p, jax.random.PRNGKey(0), pathlib.Path(d) / "cold", chunk=a.P, progress=False)
         compiles = p.trace_count
