@@ -59,7 +59,7 @@ def batch(p, jobs, workers, repeats: int) -> dict:
     for w in workers:
         with check_select.SelectPool(w) as pool:
             t0 = time.perf_counter()
-            first = pool.select(jobs, **kw)  # starts the workers (spawned: Python, numpy, MuJoCo, jax imported)
+            first = pool.select(jobs, **kw)  # starts the workers (Python, numpy, MuJoCo, jax imported)
             start_s = time.perf_counter() - t0
             times, same = [], first == here
             for _ in range(repeats):

@@ -72,8 +72,8 @@ class PlannerConfig:
         filters (goals to float rounding across backends, so other draws).
       check_workers: worker processes for a batch's final checks (`check.select.SelectPool`, one problem a
         job; 0, the default: in this process). The same checks and answers; plan() (one problem) always
-        checks here. Needs the default MeshChecker (no checker_factory). The workers are spawned processes:
-        a script using them keeps its work under `if __name__ == "__main__":` (`check.select.SelectPool`).
+        checks here. Needs the default MeshChecker (no checker_factory). The workers are plain `python -c`
+        processes importing only the check (`check.select.SelectPool`), so scripts need no main guard.
     """
 
     guidance: guidance.GuidanceConfig = dataclasses.field(default_factory=guidance.GuidanceConfig)

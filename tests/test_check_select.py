@@ -84,13 +84,24 @@ def test_pool_answers_equal_this_processs(jobs):
         assert pool.select(jobs[:3], max_checks=2, resolution_rad=RES) == [
             check_select.select_candidate(lambda s=s: MeshChecker(s), t, c, max_checks=2, resolution_rad=RES)
             for s, t, c in jobs[:3]]
-        # a killed worker breaks the pool: the batch is checked here instead, with a warning, and not lost
-        for proc in list(pool._pool()._processes.values()):
-            proc.kill()
-            proc.join()
-        with pytest.warns(RuntimeWarning, match="worker pool broke"):
+        assert pool.fallbacks == 0
+        # workers found dead at a batch's start are replaced without a word
+        pool._procs[0].proc.kill()
+        pool._procs[0].proc.wait()
+        assert pool.select(jobs, resolution_rad=RES) == want and pool.fallbacks == 0
+        # workers dying in a batch: their jobs are checked here, with a warning, and not lost
+        for w in pool._procs:
+            w.proc.kill()
+            w.proc.wait()
+        ready = pool._ready
+        pool._ready = lambda: pool._procs  # as if they died after the batch's start
+        with pytest.warns(RuntimeWarning, match="died"):
             assert pool.select(jobs, resolution_rad=RES) == want
+        assert pool.fallbacks == len(jobs)
+        pool._ready = ready
         assert pool.select(jobs[:2], resolution_rad=RES) == want[:2]  # and the next batch starts new workers
+        assert pool.fallbacks == 0 and all(w.alive() for w in pool._procs)
+    assert not pool._procs  # closed
     with pytest.raises(ValueError, match="workers"):
         check_select.SelectPool(0)
 
@@ -109,9 +120,9 @@ def test_checker_from_obstacle_arrays_is_the_scenes():
         mujoco_model.build_spec(scene, obstacles=mujoco_model.obstacle_arrays(scene))
 
 
-def test_an_unguarded_script_loses_no_answer(tmp_path):
-    # spawned workers import the parent's main module: an unguarded script's workers rerun it and die on start;
-    # its batch is then checked in the script's own process, after a warning that says what to do
+def test_an_unguarded_script_uses_its_workers(tmp_path):
+    # the workers import only check.select, never the parent's main module, so a script without the
+    # `if __name__ == "__main__":` guard gets its answers from them (multiprocessing's spawn reran such a script)
     import json
     import subprocess
     import sys
@@ -121,16 +132,26 @@ def test_an_unguarded_script_loses_no_answer(tmp_path):
         "import json\nimport numpy as np\n"
         "from socdiff_jax.check import MeshChecker\nfrom socdiff_jax.check import select as cs\n"
         "from socdiff_jax.check.random_scenes import random_configs, random_scene\n"
+        "print('the script ran')\n"
         "rng = np.random.default_rng(2)\n"
         "jobs = [(random_scene(rng), np.linspace(*random_configs(rng, 2), 4)[None].repeat(3, 0) + "
         "rng.normal(0, 0.3, (3, 4, 7)), rng.random(3)) for _ in range(3)]\n"
         "want = [cs.select_candidate(lambda s=s: MeshChecker(s), t, c, resolution_rad=0.1) for s, t, c in jobs]\n"
-        "got = cs.SelectPool(1).select(jobs, resolution_rad=0.1)\n"
-        "print(json.dumps({'same': got == want, 'got': got}))\n")
+        "pool = cs.SelectPool(2)\n"
+        "got = pool.select(jobs, resolution_rad=0.1)\n"
+        "print(json.dumps({'same': got == want, 'got': got, 'fallbacks': pool.fallbacks}))\n")
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, env=env,
                        check=False)
     assert r.returncode == 0, r.stderr[-2000:]
-    out = json.loads(r.stdout.strip().splitlines()[-1])
-    assert out["same"] and len(out["got"]) == 3
-    assert "worker pool broke" in r.stderr and "__main__" in r.stderr
+    lines = r.stdout.strip().splitlines()
+    out = json.loads(lines[-1])
+    assert out["same"] and len(out["got"]) == 3 and out["fallbacks"] == 0
+    assert lines.count("the script ran") == 1 and "died" not in r.stderr
+
+
+def test_a_workers_error_is_raised_with_its_traceback(jobs):
+    with check_select.SelectPool(1) as pool:
+        bad = (jobs[0][0], np.zeros((2, 3, 7)), np.zeros(3))  # costs of the wrong length: a ValueError there
+        with pytest.raises(Exception, match=r"\(K, H, 7\)"):
+            pool.select([bad])

@@ -493,7 +493,7 @@ def test_sample_steps_respace_the_chain_the_model_and_the_costs_see(tiny_model, 
 
 
 def test_batch_checks_in_worker_processes_give_the_same_plans(tiny_model):
-    # PlannerConfig.check_workers: a batch's selections in spawned processes, each building its scene's model
+    # PlannerConfig.check_workers: a batch's selections in worker processes, each building its scene's model
     # from the obstacle arrays; the same candidates, order and test, so the same answers
     specs = [_spec(box_x=x, goal_offset=g) for x, g in ((0.45, 0.6), (0.35, -0.5), (0.6, 0.9))]
     here = planner.Planner(cfg=_cfg(w=0.5, start=T), model=tiny_model)
@@ -501,7 +501,7 @@ def test_batch_checks_in_worker_processes_give_the_same_plans(tiny_model):
     try:
         want = here.plan_batch(specs, jax.random.PRNGKey(5))
         got = pooled.plan_batch(specs, jax.random.PRNGKey(5))
-        assert pooled._pool is not None and pooled._pool._executor is not None  # the workers did the checks
+        assert pooled._pool is not None and pooled._pool._procs and pooled._pool.fallbacks == 0  # workers checked
         for a, b in zip(want, got):
             assert (a.index, a.success, a.num_checked) == (b.index, b.success, b.num_checked)
             np.testing.assert_array_equal(a.trajectory, b.trajectory)
