@@ -67,9 +67,11 @@ class PlannerConfig:
         The same chain either way (same start step; trajectories to float rounding).
       ik_device: where the goal's IK and its IV filter run. "default": the default device (the GPU on a GPU
         machine). "cpu": the host's CPU device, beside a GPU chain: the IK's 30 LM iterations over 64 seeds are
-        a while loop of tiny kernels. On an H200 (session 31, NOTES row 24) a lone plan was no faster (the plan's
-        "ik" stage is mostly host work around the solve) and P = 16 batches 1.17x faster. The same solver and
-        filters (goals to float rounding across backends, so other draws).
+        a while loop of tiny kernels. "auto" (the default): "cpu" where the default backend is an accelerator,
+        "default" on a CPU-only machine (where both are the same device). On an H200 (session 33, NOTES row 28)
+        P = 16 batches at 32 steps planned 11.5 problems/s with the IK on the CPU against 9.2 on the GPU
+        (1.26x), and a lone 32-step plan took 91 against 100 ms. The same solver and filters (goals to float
+        rounding across backends, so other draws than "default" on a GPU).
       check_workers: worker processes for a batch's final checks (`check.select.SelectPool`, one problem a
         job; 0, the default: in this process). The same checks and answers; plan() (one problem) always
         checks here. Needs the default MeshChecker (no checker_factory). The workers are plain `python -c`
@@ -88,7 +90,7 @@ class PlannerConfig:
     obstacle_bucket: int = 8
     time_table: bool = True
     batch_chain: str = "auto"
-    ik_device: str = "default"
+    ik_device: str = "auto"
     check_workers: int = 0
 
     def __post_init__(self):
@@ -109,7 +111,7 @@ class PlannerConfig:
 #: PlannerConfig.batch_chain's values.
 BATCH_CHAINS = ("auto", "while", "lockstep")
 #: PlannerConfig.ik_device's values.
-IK_DEVICES = ("default", "cpu")
+IK_DEVICES = ("auto", "default", "cpu")
 
 
 @dataclasses.dataclass
@@ -238,9 +240,13 @@ class PlanningHost:
         self._ik_batch = jax.jit(ik_batch, static_argnames="num_seeds")
 
     def _ik_placement(self):
-        """(device or None, robot there) of the goal's IK: None and self.robot for ik_device "default"; the first
-        CPU device and a copy of the robot on it (made once) for "cpu"."""
-        if getattr(self.cfg, "ik_device", "default") == "default":
+        """(device or None, robot there) of the goal's IK: None and self.robot for ik_device "default" (and for
+        "auto" on a CPU-only machine); the first CPU device and a copy of the robot on it (made once) for "cpu"
+        (and "auto" beside an accelerator)."""
+        where = getattr(self.cfg, "ik_device", "default")
+        if where == "auto":
+            where = "default" if _default_device().platform == "cpu" else "cpu"
+        if where == "default":
             return None, self.robot
         if getattr(self, "_robot_cpu", None) is None:
             cpu = jax.devices("cpu")[0]

@@ -469,7 +469,7 @@ def test_resume_is_checked_on_every_planner_setting(specs, tmp_path):
         run(fake(max_checks=5))
     assert run(fake(obstacle_bucket=48, shard_problems=False, time_table=False))["complete"]  # how, not what
     how = json.loads((tmp_path / "run.json").read_text())["calls"][-1]["how"]  # each call keeps its own how
-    assert (how["obstacle_bucket"], how["time_table"], how["ik_device"]) == (48, False, "default")
+    assert (how["obstacle_bucket"], how["time_table"], how["ik_device"]) == (48, False, "auto")
     assert run(fake(ik_device="cpu"))["complete"]
     assert json.loads((tmp_path / "run.json").read_text())["calls"][-1]["how"]["ik_device"] == "cpu"
     assert run(fake(grad_clip=1.0), resume=False)["complete"]
@@ -735,7 +735,7 @@ def test_cli_steps_respaces_the_chain_with_the_detector_scaled(specs, tmp_path, 
         cli.main(base + ["--out", str(tmp_path / "ik"), "--ik-device", "gpu"])
     # --check-workers: the config field (how, not what: the folder resumes across it)
     assert cli.main(base + ["--out", str(tmp_path / "ik"), "--steps", "32", "--check-workers", "2"]) == 0
-    assert seen[-1].cfg.check_workers == 2 and seen[-1].cfg.ik_device == "default"
+    assert seen[-1].cfg.check_workers == 2 and seen[-1].cfg.ik_device == "auto"
     assert json.loads((tmp_path / "ik" / "run.json").read_text())["calls"][-1]["how"]["check_workers"] == 2
     assert cli.main(base + ["--out", str(tmp_path / "bad"), "--check-workers", "-1"]) == cli.EXIT_BAD_INPUT
     assert not (tmp_path / "bad").exists()

@@ -272,6 +272,24 @@ def test_ik_on_the_cpu_device_gives_the_same_goals(plan_and_planner):
         planner.PlannerConfig(ik_device="gpu")
 
 
+def test_ik_device_auto_takes_the_cpu_beside_an_accelerator(plan_and_planner, monkeypatch):
+    # "auto", the default: the default device on a CPU-only machine (no robot copy), the CPU device where the
+    # default device is an accelerator
+    import dataclasses
+    import types
+
+    p, _, _ = plan_and_planner
+    assert planner.PlannerConfig().ik_device == "auto"
+    auto = planner.Planner(cfg=dataclasses.replace(p.cfg, ik_device="auto"), model=p.model)
+    assert auto._ik_placement() == (None, auto.robot)
+    monkeypatch.setattr(planner, "_default_device", lambda: types.SimpleNamespace(platform="gpu"))
+    beside = planner.Planner(cfg=dataclasses.replace(p.cfg, ik_device="auto"), model=p.model)
+    dev, robot = beside._ik_placement()
+    assert dev.platform == "cpu" and robot is not beside.robot
+    default = planner.Planner(cfg=dataclasses.replace(p.cfg, ik_device="default"), model=p.model)
+    assert default._ik_placement() == (None, default.robot)
+
+
 @pytest.mark.slow
 def test_goal_pose_through_ik(tiny_model):
     from socdiff_jax.scene.io import right_gripper_pose

@@ -56,9 +56,10 @@ def register(parser) -> None:
                         help="denoising steps of the chain (default: the model's T, the paper's chain); fewer, "
                              "from 2, respace it with the detector scaled, as `socdiff plan --steps` (not the "
                              "paper's chain; a folder resumes only with the same steps)")
-    parser.add_argument("--ik-device", choices=("default", "cpu"), default="default",
-                        help="where the goals' IK runs: the default device, or the host's cpu beside a GPU chain "
-                             "(PlannerConfig.ik_device; not compared on resume, each call's run.json entry keeps it)")
+    parser.add_argument("--ik-device", choices=("auto", "default", "cpu"), default="auto",
+                        help="where the goals' IK runs: auto (default: the host's cpu beside a GPU chain, else the "
+                             "default device), default or cpu (PlannerConfig.ik_device; not compared on resume, "
+                             "each call's run.json entry keeps it)")
     parser.add_argument("--check-workers", type=int, default=0, metavar="N",
                         help="worker processes for each chunk's final mesh checks, one problem a job (default 0: in "
                              "this process; PlannerConfig.check_workers; the same answers, not compared on resume)")

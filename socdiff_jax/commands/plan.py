@@ -44,9 +44,10 @@ def register(parser) -> None:
                         help="denoising steps of the chain (default: the model's T, the paper's chain); fewer, "
                              "from 2, respace the chain over the model's noise levels, the detector's EMA and "
                              "threshold scaled to match (faster, not the paper's; --start then counts these steps)")
-    parser.add_argument("--ik-device", choices=IK_DEVICES, default="default",
-                        help="where the goal pose's IK runs: the default device, or the host's cpu beside a GPU "
-                             "chain (PlannerConfig.ik_device; the same solver)")
+    parser.add_argument("--ik-device", choices=IK_DEVICES, default="auto",
+                        help="where the goal pose's IK runs: auto (default: the host's cpu beside a GPU chain, "
+                             "else the default device), default (the default device) or cpu "
+                             "(PlannerConfig.ik_device; the same solver)")
     parser.add_argument("--start", type=_start, default="dynamic",
                         help="guidance start: dynamic, off, or a fixed step s (guidance at t <= s)")
     parser.add_argument("--on", choices=("x0", "xt"), default="x0", help="cost on x0_hat (paper) or on x_t")
@@ -68,7 +69,7 @@ def register(parser) -> None:
 
 
 #: PlannerConfig.ik_device's values (planner.IK_DEVICES, kept here so the parser need not import jax).
-IK_DEVICES = ("default", "cpu")
+IK_DEVICES = ("auto", "default", "cpu")
 
 
 def with_ik_device(pcfg, ik_device: str):
