@@ -1,0 +1,104 @@
+"""A/B of two `check.select.SelectPool` implementations: this tree's against the one at another commit, on the
+same jobs, alternated, with their answers compared to this process's.
+
+Usage: python benchmarks/ab_select_pool.py --out benchmarks/results/ab_select_pool_X.json [--old-commit 70b211f]
+    [--workers 2] [--jobs 8] [--k 500] [--rounds 4]
+
+The old `socdiff_jax/check/select.py` is taken from git (`git show COMMIT:...`) into a temporary folder and
+imported as its own module beside this tree's package; both pools run `select_candidate` over the same random
+scenes and (K, 50, 7) candidates (a third of the jobs far from a straight line, so that most of their candidates
+collide and the check looks at all K). Each round times one batch through each pool in turn, so that a slow
+moment of the machine falls on both. The answers of every batch must equal this process's.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import pathlib
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from socdiff_jax.check import MeshChecker
+from socdiff_jax.check import select as check_select
+from socdiff_jax.check.random_scenes import random_configs, random_scene
+from socdiff_jax.provenance import provenance
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def old_module(commit: str, folder: pathlib.Path):
+    """check/select.py at `commit`, imported as the module `old_select` from `folder` (on sys.path, so that a
+    spawned worker of that implementation can import it too)."""
+    src = subprocess.run(["git", "-C", str(ROOT), "show", f"{commit}:socdiff_jax/check/select.py"],
+                         capture_output=True, text=True, check=True).stdout
+    (folder / "old_select.py").write_text(src)
+    sys.path.insert(0, str(folder))
+    spec = importlib.util.spec_from_file_location("old_select", folder / "old_select.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["old_select"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def make_jobs(n: int, k: int, seed: int = 0) -> list:
+    rng = np.random.default_rng(seed)
+    jobs = []
+    for j in range(n):
+        scene = random_scene(rng)
+        a, b = random_configs(rng, 2)
+        noise = 0.4 if j % 3 == 2 else 0.05
+        jobs.append((scene, np.linspace(a, b, 50)[None] + rng.normal(0, noise, (k, 50, 7)), rng.random(k)))
+    return jobs
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--old-commit", default="70b211f", help="the other implementation's commit (default: "
+                    "session 32's multiprocessing pool)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--jobs", type=int, default=8)
+    ap.add_argument("--k", type=int, default=500)
+    ap.add_argument("--rounds", type=int, default=4)
+    a = ap.parse_args(argv)
+    if a.workers < 1 or a.jobs < 1 or a.k < 1 or a.rounds < 1:
+        ap.error("--workers, --jobs, --k and --rounds must be >= 1")
+    jobs = make_jobs(a.jobs, a.k)
+    here_s = []
+    for _ in range(2):
+        t0 = time.perf_counter()
+        want = [check_select.select_candidate(lambda s=s: MeshChecker(s), t, c) for s, t, c in jobs]
+        here_s.append(time.perf_counter() - t0)
+    with tempfile.TemporaryDirectory() as tmp:
+        old = old_module(a.old_commit, pathlib.Path(tmp))
+        pools = {"old": old.SelectPool(a.workers), "new": check_select.SelectPool(a.workers)}
+        times: dict = {name: [] for name in pools}
+        same = True
+        try:
+            for pool in pools.values():
+                same &= pool.select(jobs) == want  # starts the workers
+            for _ in range(a.rounds):
+                for name, pool in pools.items():
+                    t0 = time.perf_counter()
+                    same &= pool.select(jobs) == want
+                    times[name].append(time.perf_counter() - t0)
+        finally:
+            for pool in pools.values():
+                pool.close()
+    res = dict(provenance(), old_commit=a.old_commit, workers=a.workers, jobs=a.jobs, k=a.k, rounds=a.rounds,
+               here_s=min(here_s), seconds=times, median_s={n: float(np.median(t)) for n, t in times.items()},
+               checked=[w[2] for w in want], same_answers=bool(same))
+    res["new_over_old"] = res["median_s"]["old"] / res["median_s"]["new"]
+    pathlib.Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    pathlib.Path(a.out).write_text(json.dumps(res, indent=1))
+    print(json.dumps({k: res[k] for k in ("here_s", "median_s", "new_over_old", "same_answers")}))
+    return 0 if same else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
