@@ -155,3 +155,28 @@ def test_a_workers_error_is_raised_with_its_traceback(jobs):
         bad = (jobs[0][0], np.zeros((2, 3, 7)), np.zeros(3))  # costs of the wrong length: a ValueError there
         with pytest.raises(Exception, match=r"\(K, H, 7\)"):
             pool.select([bad])
+
+
+def test_a_jobs_frame_round_trips_exactly(jobs):
+    # the pipe carries JSON and raw array bytes (no pickle): every number of a job comes back the same bits
+    import io as _io
+
+    from socdiff_jax.check import mujoco_model
+
+    scene, t, c = jobs[0]
+    args = (mujoco_model.obstacle_arrays(scene), False, np.asarray(t, np.float64), np.asarray(c), 3, 0.05)
+    buf = _io.BytesIO()
+    check_select._send(buf, *check_select._encode_job(args))
+    buf.seek(0)
+    back = check_select._decode_job(*check_select._recv(buf))
+    assert back[1:2] + back[4:] == args[1:2] + args[4:]
+    for a, b in ((back[2], args[2]), (back[3], args[3])):
+        assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+    for kind in ("cuboids", "cylinders"):
+        assert len(back[0][kind]) == len(args[0][kind])
+        for x, y in zip(back[0][kind], args[0][kind]):
+            assert all(np.asarray(u).tobytes() == np.asarray(v, np.float64).tobytes() for u, v in zip(x, y))
+    with pytest.raises(EOFError):
+        check_select._recv(_io.BytesIO(buf.getvalue()[:-5]))
+    with pytest.raises(TypeError, match="dtype"):
+        check_select._send(_io.BytesIO(), {}, {"x": np.zeros(2, np.complex64)})

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import pickle
 import queue
 import struct
 import subprocess
@@ -81,42 +80,83 @@ def _select_job(obstacles: dict, simplified: bool, trajs: np.ndarray, cost: np.n
 # main module is imported (multiprocessing's spawn and forkserver import it, so an unguarded script reran itself).
 _BOOT = "import json, sys; sys.path[:] = json.loads(sys.argv[1]); from socdiff_jax.check.select import _serve; _serve()"
 _HEADER = struct.Struct("<Q")
+#: The array dtypes a frame may carry (no pickle: a frame is JSON and raw array bytes).
+_DTYPES = ("<f8", "<f4", "|b1", "<i8")
 
 
-def _send(stream, obj) -> None:
-    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
-    stream.write(_HEADER.pack(len(data)))
-    stream.write(data)
+def _send(stream, meta: dict, arrays: dict | None = None) -> None:
+    """One frame: the header's length, a JSON header (meta and each array's name, dtype and shape), the arrays'
+    bytes in that order."""
+    arrays = {k: np.ascontiguousarray(v) for k, v in (arrays or {}).items()}
+    for k, v in arrays.items():
+        if v.dtype.str not in _DTYPES:
+            raise TypeError(f"select worker frame: array {k!r} has dtype {v.dtype}, not one of {_DTYPES}")
+    head = json.dumps({"meta": meta, "arrays": [[k, v.dtype.str, list(v.shape)] for k, v in arrays.items()]})
+    head = head.encode()
+    stream.write(_HEADER.pack(len(head)))
+    stream.write(head)
+    for v in arrays.values():
+        stream.write(memoryview(v).cast("B"))
     stream.flush()
 
 
-def _recv(stream):
-    """One framed object, or EOFError where the other side has gone."""
-    head = stream.read(_HEADER.size)
-    if len(head) < _HEADER.size:
-        raise EOFError("select worker: the stream ended")
-    n = _HEADER.unpack(head)[0]
+def _read(stream, n: int) -> bytes:
     data = stream.read(n)
     if len(data) < n:
-        raise EOFError("select worker: the stream ended mid-frame")
-    return pickle.loads(data)
+        raise EOFError("select worker: the stream ended")
+    return data
+
+
+def _recv(stream) -> tuple[dict, dict]:
+    """One frame as (meta, {name: array}), or EOFError where the other side has gone."""
+    n = _HEADER.unpack(_read(stream, _HEADER.size))[0]
+    head = json.loads(_read(stream, n))
+    arrays = {}
+    for name, dtype, shape in head["arrays"]:
+        if dtype not in _DTYPES:
+            raise ValueError(f"select worker frame: dtype {dtype!r} is not one of {_DTYPES}")
+        dt = np.dtype(dtype)
+        size = dt.itemsize * int(np.prod(shape, dtype=np.int64))
+        arrays[name] = np.frombuffer(_read(stream, size), dtype=dt).reshape(shape)
+    return head["meta"], arrays
+
+
+def _encode_job(args: tuple) -> tuple[dict, dict]:
+    """`_select_job`'s arguments as a frame's (meta, arrays); the obstacles' numbers as JSON floats, which
+    round-trip float64 exactly."""
+    obstacles, simplified, trajs, cost, max_checks, resolution_rad = args
+    meta = {"simplified": bool(simplified), "max_checks": int(max_checks), "resolution_rad": float(resolution_rad),
+            "cuboids": [[np.asarray(c, np.float64).tolist(), np.asarray(d, np.float64).tolist(),
+                         np.asarray(q, np.float64).tolist()] for c, d, q in obstacles["cuboids"]],
+            "cylinders": [[np.asarray(c, np.float64).tolist(), float(r), float(h), np.asarray(q, np.float64).tolist()]
+                          for c, r, h, q in obstacles["cylinders"]]}
+    return meta, {"trajs": np.asarray(trajs), "cost": np.asarray(cost)}
+
+
+def _decode_job(meta: dict, arrays: dict) -> tuple:
+    """A frame back as `_select_job`'s arguments."""
+    obstacles = {"cuboids": [tuple(np.asarray(x, np.float64) for x in cub) for cub in meta["cuboids"]],
+                 "cylinders": [(np.asarray(c, np.float64), float(r), float(h), np.asarray(q, np.float64))
+                               for c, r, h, q in meta["cylinders"]]}
+    return (obstacles, meta["simplified"], arrays["trajs"], arrays["cost"], meta["max_checks"],
+            meta["resolution_rad"])
 
 
 def _serve() -> None:
-    """A worker's loop: framed `_select_job` arguments on stdin, framed ("ok", answer) or ("error", text) on the
-    stdout it had at start; anything else printed goes to stderr. Returns at the end of stdin."""
+    """A worker's loop: framed `_select_job` arguments on stdin, framed {"ok": answer} or {"error": traceback}
+    replies on the stdout it had at start; anything else printed goes to stderr. Returns at the end of stdin."""
     reply = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)  # a stray print must not corrupt the replies
     requests = sys.stdin.buffer
     while True:
         try:
-            args = _recv(requests)
+            job = _decode_job(*_recv(requests))
         except EOFError:
             return
         try:
-            out = ("ok", _select_job(*args))
+            out = {"ok": list(_select_job(*job))}
         except Exception:  # noqa: BLE001 - the parent re-raises it with this traceback
-            out = ("error", traceback.format_exc())
+            out = {"error": traceback.format_exc()}
         _send(reply, out)
 
 
@@ -128,9 +168,9 @@ class _Worker:
         self.proc = subprocess.Popen([sys.executable, "-c", _BOOT, json.dumps(sys.path)], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, env=env)
 
-    def run(self, args):
-        _send(self.proc.stdin, args)
-        return _recv(self.proc.stdout)
+    def run(self, args: tuple) -> dict:
+        _send(self.proc.stdin, *_encode_job(args))
+        return _recv(self.proc.stdout)[0]
 
     def alive(self) -> bool:
         return self.proc.poll() is None
@@ -224,11 +264,11 @@ class SelectPool:
             warnings.warn(f"SelectPool: {len(lost)} worker(s) died ({'; '.join(lost)}); checking {len(todo)} of "
                           f"{len(args)} jobs in this process", RuntimeWarning, stacklevel=2)
             for i in todo:
-                answers[i] = ("ok", _select_job(*args[i]))
-        for kind, value in answers:
-            if kind == "error":
-                raise RuntimeError(f"SelectPool: a worker's check failed:\n{value}")
-        return [tuple(value) for _, value in answers]
+                answers[i] = {"ok": list(_select_job(*args[i]))}
+        for a in answers:
+            if "error" in a:
+                raise RuntimeError(f"SelectPool: a worker's check failed:\n{a['error']}")
+        return [(int(i), bool(ok), int(n)) for i, ok, n in (a["ok"] for a in answers)]
 
     def close(self) -> None:
         """Stop the worker processes (a later `select` starts new ones)."""
