@@ -1,8 +1,9 @@
-"""A/B of two `check.select.SelectPool` implementations: this tree's against the one at another commit, on the
-same jobs, alternated, with their answers compared to this process's.
+"""A/B of two `check.select` implementations: this tree's against the one at another commit, on the same jobs,
+alternated, with their answers compared to this process's: their `SelectPool`s, or with `--here` their
+`select_candidate` in this process (one checker a scene, built before the timing).
 
 Usage: python benchmarks/ab_select_pool.py --out benchmarks/results/ab_select_pool_X.json [--old-commit 70b211f]
-    [--workers 2] [--jobs 8] [--k 500] [--rounds 4]
+    [--workers 2] [--jobs 8] [--k 500] [--rounds 4] [--here]
 
 The old `socdiff_jax/check/select.py` is taken from git (`git show COMMIT:...`) into a temporary folder and
 imported as its own module beside this tree's package; both pools run `select_candidate` over the same random
@@ -45,6 +46,19 @@ def old_module(commit: str, folder: pathlib.Path):
     return mod
 
 
+class _Here:
+    """A pool's `select` and `close` over a module's `select_candidate` in this process (--here)."""
+
+    def __init__(self, module, checkers: list):
+        self.module, self.checkers = module, checkers
+
+    def select(self, jobs: list) -> list:
+        return [self.module.select_candidate(lambda c=c: c, t, cost) for c, (_, t, cost) in zip(self.checkers, jobs)]
+
+    def close(self) -> None:
+        pass
+
+
 def make_jobs(n: int, k: int, seed: int = 0) -> list:
     rng = np.random.default_rng(seed)
     jobs = []
@@ -65,6 +79,7 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=8)
     ap.add_argument("--k", type=int, default=500)
     ap.add_argument("--rounds", type=int, default=4)
+    ap.add_argument("--here", action="store_true", help="time select_candidate in this process, not the pools")
     a = ap.parse_args(argv)
     if a.workers < 1 or a.jobs < 1 or a.k < 1 or a.rounds < 1:
         ap.error("--workers, --jobs, --k and --rounds must be >= 1")
@@ -76,7 +91,11 @@ def main(argv=None) -> int:
         here_s.append(time.perf_counter() - t0)
     with tempfile.TemporaryDirectory() as tmp:
         old = old_module(a.old_commit, pathlib.Path(tmp))
-        pools = {"old": old.SelectPool(a.workers), "new": check_select.SelectPool(a.workers)}
+        if a.here:
+            checkers = [MeshChecker(s) for s, _, _ in jobs]
+            pools = {"old": _Here(old, checkers), "new": _Here(check_select, checkers)}
+        else:
+            pools = {"old": old.SelectPool(a.workers), "new": check_select.SelectPool(a.workers)}
         times: dict = {name: [] for name in pools}
         same = True
         try:
@@ -90,7 +109,7 @@ def main(argv=None) -> int:
         finally:
             for pool in pools.values():
                 pool.close()
-    res = dict(provenance(), old_commit=a.old_commit, workers=a.workers, jobs=a.jobs, k=a.k, rounds=a.rounds,
+    res = dict(provenance(), old_commit=a.old_commit, mode="here" if a.here else "pools", workers=a.workers, jobs=a.jobs, k=a.k, rounds=a.rounds,
                here_s=min(here_s), seconds=times, median_s={n: float(np.median(t)) for n, t in times.items()},
                checked=[w[2] for w in want], same_answers=bool(same))
     res["new_over_old"] = res["median_s"]["old"] / res["median_s"]["new"]
