@@ -50,17 +50,18 @@ def select_candidate(checker: Callable[[], object], trajs: np.ndarray, cost: np.
     if trajs.ndim != 3 or cost.shape != trajs.shape[:1]:
         raise ValueError(f"select_candidate: trajs must be (K, H, 7) and cost (K,), got {trajs.shape}, {cost.shape}")
     order = np.argsort(np.where(np.isfinite(cost), cost, np.inf), kind="stable")
-    finite = [i for i in order if np.all(np.isfinite(trajs[i]))]
-    limit = max_checks or len(finite)
-    in_limits = {int(i): bool(np.all(mesh.within_limits(trajs[i]))) for i in finite[:limit]}
+    finite = order[np.isfinite(trajs).all(axis=(1, 2))[order]]  # whole-array tests: a per-candidate loop
+    limit = max_checks or len(finite)                           # cost about 6 ms at K = 500 (NOTES row 29)
+    looked = finite[:limit]
+    in_limits = mesh.within_limits(trajs[looked]).all(axis=-1) if len(looked) else np.zeros(0, bool)
     c = None
-    for n, i in enumerate(finite[:limit], start=1):
-        if not in_limits[int(i)]:
+    for n, (i, ok) in enumerate(zip(looked.tolist(), in_limits.tolist()), start=1):
+        if not ok:
             continue
         c = c or checker()
         if trajectory_valid(c, trajs[i], resolution_rad):
             return int(i), True, n
-    return int(order[0]), False, min(limit, len(finite))
+    return int(order[0]), False, len(looked)
 
 
 def _select_job(obstacles: dict, simplified: bool, trajs: np.ndarray, cost: np.ndarray, max_checks: int,
