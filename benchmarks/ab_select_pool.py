@@ -6,9 +6,8 @@ Usage: python benchmarks/ab_select_pool.py --out benchmarks/results/ab_select_po
     [--workers 2] [--jobs 8] [--k 500] [--rounds 4] [--here]
 
 The old `socdiff_jax/check/select.py` is taken from git (`git show COMMIT:...`) into a temporary folder and
-imported as its own module beside this tree's package; both pools run `select_candidate` over the same random
-scenes and (K, 50, 7) candidates (a third of the jobs far from a straight line, so that most of their candidates
-collide and the check looks at all K). Each round times one batch through each pool in turn, so that a slow
+imported as its own module beside this tree's package; both run `select_candidate` over the same random
+scenes and (K, 50, 7) candidates (`make_jobs`: solved, mixed and mostly colliding jobs in turn). Each round times one batch through each pool in turn, so that a slow
 moment of the machine falls on both. The answers of every batch must equal this process's.
 """
 from __future__ import annotations
@@ -60,13 +59,21 @@ class _Here:
 
 
 def make_jobs(n: int, k: int, seed: int = 0) -> list:
+    """n jobs of k candidates (H = 50) in random scenes, three kinds in turn: near a collision-free configuration
+    (the first candidate passes: a solved plan's selection), a straight line between random configurations with a
+    little noise (some pass), and the same with much noise (most collide, so most of the K are checked)."""
     rng = np.random.default_rng(seed)
     jobs = []
     for j in range(n):
         scene = random_scene(rng)
-        a, b = random_configs(rng, 2)
-        noise = 0.4 if j % 3 == 2 else 0.05
-        jobs.append((scene, np.linspace(a, b, 50)[None] + rng.normal(0, noise, (k, 50, 7)), rng.random(k)))
+        if j % 3 == 0:
+            checker = MeshChecker(scene)
+            q = next(c for c in random_configs(rng, 256) if checker.configs_valid(c[None])[0])
+            trajs = np.repeat(q[None, None], k, 0).repeat(50, 1) + rng.normal(0, 0.002, (k, 50, 7))
+        else:
+            a, b = random_configs(rng, 2)
+            trajs = np.linspace(a, b, 50)[None] + rng.normal(0, 0.4 if j % 3 == 2 else 0.05, (k, 50, 7))
+        jobs.append((scene, trajs, rng.random(k)))
     return jobs
 
 
