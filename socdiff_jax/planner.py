@@ -239,6 +239,16 @@ class PlanningHost:
 
         self._ik_batch = jax.jit(ik_batch, static_argnames="num_seeds")
 
+        def ik_one(robot, quat, position, key, obstacles, num_seeds):  # goal's IK, IV and flags in one program
+            from socdiff_jax.robot import ik
+
+            T = transforms.make_transform(transforms.quat_to_rotmat(quat), position)
+            q0 = ik.ik_seeds(key, num_seeds, None, robot.T_parent_origin.dtype)
+            res = ik.solve_ik_from_seeds(robot, T, q0)
+            return res.q, res.success & res.distinct, iv(res.q, obstacles)
+
+        self._ik_one = jax.jit(ik_one, static_argnames="num_seeds")
+
     def _ik_placement(self):
         """(device or None, robot there) of the goal's IK: None and self.robot for ik_device "default" (and for
         "auto" on a CPU-only machine); the first CPU device and a copy of the robot on it (made once) for "cpu"
@@ -301,22 +311,20 @@ class PlanningHost:
         """
         if bool(problem.has_goal_q):
             return np.asarray(problem.goal_q, np.float64), False, True
-        from socdiff_jax.robot import ik
-
         if obstacles is None:
             obstacles = self.obstacles(problem.scene)
         dev, robot = self._ik_placement()
         with _on_device(dev):
             key, obstacles = _put((key, obstacles), dev)
-            R = transforms.quat_to_rotmat(jnp.asarray(problem.goal_quat))
-            T_target = transforms.make_transform(R, jnp.asarray(problem.goal_position))
-            res = ik.solve_ik_jit(robot, T_target, key, num_seeds=self.cfg.ik_seeds)
-            iv = self._ik_iv(jnp.asarray(res.q), obstacles)
+            # one compiled program: the target's transform, the seeds, the LM solve and the IV filter (the
+            # transform's 57 eager ops and four dispatches were about 1 ms of host time on a CPU, more on a GPU)
+            out = self._ik_one(robot, np.asarray(problem.goal_quat), np.asarray(problem.goal_position), key,
+                               obstacles, self.cfg.ik_seeds)
         # the scene's MuJoCo model (the mesh filter's and the final check's), built on the host while the device
         # solves
         self._checker(problem.scene)
-        return self._pick_goal(problem, np.asarray(res.q, np.float64), np.asarray(res.success & res.distinct),
-                               np.asarray(iv, np.float64))
+        q, ok, iv = jax.device_get(out)
+        return self._pick_goal(problem, np.asarray(q, np.float64), np.asarray(ok), np.asarray(iv, np.float64))
 
     def _pick_goal(self, problem, q: np.ndarray, ok: np.ndarray, iv: np.ndarray) -> tuple[np.ndarray, bool, bool]:
         """The goal among one pose's IK solutions q (S, 7) (ok (S,), IV (S,)): mesh filter, then EDMP's."""
