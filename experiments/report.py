@@ -288,6 +288,8 @@ def speed_section() -> list[str]:
                 loop += f", {th['sample_steps']} of 256 steps (respaced)"
             if th.get("ik_device", "default") != "default":
                 loop += f", IK on the {th['ik_device']} device"
+            if th.get("check_workers"):
+                loop += f", checks in {th['check_workers']} worker processes"
             out.append(f"| throughput, K={th['k']}, {th['P']} problems per chain{loop}, bucket {th['bucket']}{kern}, "
                        f"{th['problems']} problems of {_set_name(str(d.get('set', '?')))}, warm pass | "
                        f"{th['problems_per_s']:.2f} problems/s ({th['warm_pass_s']:.1f} s; {cold} "
