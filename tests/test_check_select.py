@@ -180,3 +180,11 @@ def test_a_jobs_frame_round_trips_exactly(jobs):
         check_select._recv(_io.BytesIO(buf.getvalue()[:-5]))
     with pytest.raises(TypeError, match="dtype"):
         check_select._send(_io.BytesIO(), {}, {"x": np.zeros(2, np.complex64)})
+
+
+def test_pool_takes_costs_of_any_real_dtype(jobs):
+    scene, t, c = jobs[0]
+    ranks = np.argsort(np.argsort(c)).astype(np.int32)  # the same order as c, as int32
+    want = check_select.select_candidate(lambda: MeshChecker(scene), t, c, resolution_rad=RES)
+    with check_select.SelectPool(1) as pool:
+        assert pool.select([(scene, t, ranks)], resolution_rad=RES) == [want] and pool.fallbacks == 0

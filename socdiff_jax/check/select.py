@@ -233,8 +233,9 @@ class SelectPool:
         """[(scene, (K, H, 7) candidates, (K,) costs), ...] -> [select_candidate's answer, ...] in job order."""
         from socdiff_jax.check import mujoco_model
 
-        args = [(mujoco_model.obstacle_arrays(scene), self.simplified, np.asarray(t, np.float64), np.asarray(c),
-                 int(max_checks), float(resolution_rad)) for scene, t, c in jobs]
+        # costs as float64 (exact from float32, so the same order) so that any costs' dtype fits a frame
+        args = [(mujoco_model.obstacle_arrays(scene), self.simplified, np.asarray(t, np.float64),
+                 np.asarray(c, np.float64), int(max_checks), float(resolution_rad)) for scene, t, c in jobs]
         answers: list = [None] * len(args)
         pending = queue.SimpleQueue()
         for i in range(len(args)):
