@@ -6,7 +6,9 @@ Usage: python benchmarks/bench_goal.py --set data/testsets/v2/global.h5 --out be
 `PlanResult.timings["ik"]` of a plan is everything before the chain: the spec's arrays as a Problem
 (`io.problem_arrays` since session 31, host arrays; `io.to_problem`'s device arrays before), the obstacles' AABBs (`Planner.obstacles`), then `Planner.goal`: the LM solve over the IK seeds
 (`ik.solve_ik_jit`), the IV filter, the scene's MuJoCo model (`MeshChecker`, kept for the final check) and the mesh
-filter and pick (`Planner._pick_goal`). Session 31 found that moving the solve to the CPU left an H200's stage at
+filter and pick (`Planner._pick_goal`). Since session 33 the stage runs the solve and the IV filter (with the
+target's transform) as one compiled program (`Planner._ik_one`, NOTES row 29); the parts still time them apart.
+Session 31 found that moving the solve to the CPU left an H200's stage at
 70 ms (NOTES row 24): this bench times each part alone (median of --repeats after a warm-up, each part's device
 work waited for), and the whole stage as `plan` runs it, for each --ik-device. Parts do not add up to the stage
 exactly: each is timed alone, with its inputs ready.
