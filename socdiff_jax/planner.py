@@ -227,24 +227,20 @@ class PlanningHost:
         self._ik_iv = jax.jit(iv)  # (S, 7), (B',) -> (S,)
         self._ik_iv_batch = jax.jit(jax.vmap(iv))  # (P, S, 7), (P, B') -> (P, S)
 
-        def ik_batch(quat, position, key, num_seeds):  # goal's IK of P poses, keys as `goal` gets them
-            from socdiff_jax.robot import ik
-
-            def one(qt, ps, k):
-                T = transforms.make_transform(transforms.quat_to_rotmat(qt), ps)
-                q0 = ik.ik_seeds(k, num_seeds, None, self.robot.T_parent_origin.dtype)
-                return ik.solve_ik_from_seeds(self.robot, T, q0)
-
-            return jax.vmap(one)(quat, position, key)
-
-        self._ik_batch = jax.jit(ik_batch, static_argnames="num_seeds")
-
-        def ik_one(robot, quat, position, key, obstacles, num_seeds):  # goal's IK, IV and flags in one program
+        def solve_pose(robot, quat, position, key, num_seeds):  # one goal pose's LM solve from its seeds
             from socdiff_jax.robot import ik
 
             T = transforms.make_transform(transforms.quat_to_rotmat(quat), position)
             q0 = ik.ik_seeds(key, num_seeds, None, robot.T_parent_origin.dtype)
-            res = ik.solve_ik_from_seeds(robot, T, q0)
+            return ik.solve_ik_from_seeds(robot, T, q0)
+
+        def ik_batch(quat, position, key, num_seeds):  # goal's IK of P poses, keys as `goal` gets them
+            return jax.vmap(lambda qt, ps, k: solve_pose(self.robot, qt, ps, k, num_seeds))(quat, position, key)
+
+        self._ik_batch = jax.jit(ik_batch, static_argnames="num_seeds")
+
+        def ik_one(robot, quat, position, key, obstacles, num_seeds):  # goal's IK, IV and flags in one program
+            res = solve_pose(robot, quat, position, key, num_seeds)
             return res.q, res.success & res.distinct, iv(res.q, obstacles)
 
         self._ik_one = jax.jit(ik_one, static_argnames="num_seeds")
