@@ -53,7 +53,7 @@ def select_candidate(checker: Callable[[], object], trajs: np.ndarray, cost: np.
     finite = order[np.isfinite(trajs).all(axis=(1, 2))[order]]  # whole-array tests: a per-candidate loop
     limit = max_checks or len(finite)                           # cost about 6 ms at K = 500 (NOTES row 29)
     looked = finite[:limit]
-    in_limits = mesh.within_limits(trajs[looked]).all(axis=-1) if len(looked) else np.zeros(0, bool)
+    in_limits = mesh.within_limits(trajs[looked]).all(axis=-1)
     c = None
     for n, (i, ok) in enumerate(zip(looked.tolist(), in_limits.tolist()), start=1):
         if not ok:
