@@ -173,7 +173,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--default", required=True, help="the 256-step chain's variant folder")
     ap.add_argument("--chain", action="append", required=True, help="a respaced variant folder (repeat)")
-    ap.add_argument("--sets", default="both,hybrid", help="comma list of sets each folder holds")
+    ap.add_argument("--sets", default="both,hybrid",
+                    help="comma list of sets to compare; a chain folder without one of them skips it")
     ap.add_argument("--T", type=int, default=256, help="the model's T where run.json does not say")
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
@@ -183,7 +184,13 @@ def main(argv=None) -> int:
     res = {"default": a.default, "T": a.T, "chains": [], "provenance": provenance()}
     for folder in a.chain:
         c = {"folder": folder, "sets": {}}
-        for set_name in sets:
+        held = [s for s in sets if (pathlib.Path(folder) / s).is_dir()]
+        if not held:
+            raise SystemExit(f"error: {folder}: holds none of the sets {', '.join(sets)}")
+        if len(held) < len(sets):
+            print(f"{folder}: skips {', '.join(s for s in sets if s not in held)} (not evaluated there)",
+                  file=sys.stderr)
+        for set_name in held:
             (rd, rc), _ = paired_compare.common_records([a.default, folder], set_name, f"{folder} on {set_name}")
             T, S = chain_steps(pathlib.Path(folder) / set_name, a.T)
             if S == T:

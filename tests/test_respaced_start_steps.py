@@ -62,3 +62,16 @@ def test_pairs_by_digest_and_splits_by_the_starts_shift(tmp_path):
     # a folder of the default chain is refused as a respaced one
     with pytest.raises(SystemExit, match="respaced"):
         rs.main(["--default", str(default), "--chain", str(default), "--sets", "both", "--out", str(out)])
+
+
+def test_a_chain_without_a_set_skips_it_and_one_without_any_is_refused(tmp_path, capsys):
+    default = _folder(tmp_path / "d", {"a": ("cubby", 231, True)})
+    (default / "hybrid").mkdir()  # the default holds a second set the chain does not
+    chain = _folder(tmp_path / "c", {"a": ("cubby", 28, True)}, sample_steps=32)
+    out = tmp_path / "out"
+    assert rs.main(["--default", str(default), "--chain", str(chain), "--sets", "both,hybrid",
+                    "--out", str(out)]) == 0
+    assert list(json.loads((out / "respaced_start_steps.json").read_text())["chains"][0]["sets"]) == ["both"]
+    assert "skips hybrid" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="holds none"):
+        rs.main(["--default", str(default), "--chain", str(chain), "--sets", "hybrid", "--out", str(out)])
