@@ -57,6 +57,14 @@ def chain_steps(folder: pathlib.Path, default_T: int) -> tuple[int, int]:
     return T, S
 
 
+def chain_label(folder: pathlib.Path, S: int) -> str:
+    """"32 steps, eps_rel 0.04": the chain's length and its detector threshold (run.json), so that two folders of
+    one length read apart."""
+    run = json.loads((folder / "run.json").read_text()) if (folder / "run.json").is_file() else {}
+    eps = run.get("planner", {}).get("guidance.epsilon_rel")
+    return f"{S} steps" + ("" if eps is None else f", eps_rel {eps:g}")
+
+
 def _pct(xs) -> float | None:
     xs = list(xs)
     return 100.0 * sum(bool(x) for x in xs) / len(xs) if xs else None
@@ -117,7 +125,7 @@ def markdown(res: dict) -> str:
                     continue
                 shift = [f"{s['by_shift'][g]['n']}, {_fmt(s['by_shift'][g]['success_default_pct'])}, "
                          f"{_fmt(s['by_shift'][g]['success_chain_pct'])}" for g in ("earlier", "same", "later")]
-                out.append(f"| {r['S']} steps | {set_name} | {label} | {s['n']} | {_fmt(s['median_start_default'], 0)} | "
+                out.append(f"| {r.get('label', str(r['S']) + ' steps')} | {set_name} | {label} | {s['n']} | {_fmt(s['median_start_default'], 0)} | "
                            f"{_fmt(s['median_start_chain'], 0)} | {_fmt(s['median_diff'], 0)} | "
                            f"{_fmt(s['success_default_pct'])} | {_fmt(s['success_chain_pct'])} | "
                            f"{s['only_default']} / {s['only_chain']} | {s['mcnemar_p']:.2f} | " + " | ".join(shift) + " |")
@@ -150,7 +158,7 @@ def figure(res: dict, path: pathlib.Path) -> None:
         ax.set_xlim(max(0, lo - 10), T + 4)  # the 256-step chain's starts sit in a narrow band near T
         ax.set_xlabel("start on the 256-step chain (model step)")
         ax.set_ylabel(f"start on the {r['S']}-step chain (model step)")
-        ax.set_title(f"{r['S']} steps, {set_name} (n {r['overall']['n']})")
+        ax.set_title(f"{r.get('label', str(r['S']) + ' steps')}, {set_name} (n {r['overall']['n']})", fontsize=9)
         ax.legend(fontsize=7, markerscale=2)
         ax = axes[1, j]
         bins = np.linspace(-T / 2, T / 2, 41)
@@ -198,6 +206,7 @@ def main(argv=None) -> int:
                                  "(guidance.sample_steps)")
             res["T"] = T
             c["sets"][set_name] = compare(rd, rc, T, S)
+            c["sets"][set_name]["label"] = chain_label(pathlib.Path(folder) / set_name, S)
         res["chains"].append(c)
     out = pathlib.Path(a.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -64,13 +64,16 @@ def test_pairs_by_digest_and_splits_by_the_starts_shift(tmp_path):
         rs.main(["--default", str(default), "--chain", str(default), "--sets", "both", "--out", str(out)])
 
 
-def test_a_chain_without_a_set_skips_it_and_one_without_any_is_refused(tmp_path, capsys):
+def test_a_chain_without_a_set_skips_it_one_without_any_is_refused_and_rows_name_the_threshold(tmp_path, capsys):
     default = _folder(tmp_path / "d", {"a": ("cubby", 231, True)})
     (default / "hybrid").mkdir()  # the default holds a second set the chain does not
     chain = _folder(tmp_path / "c", {"a": ("cubby", 28, True)}, sample_steps=32)
+    (chain / "both" / "run.json").write_text(json.dumps(
+        {"meta": {}, "planner": {"guidance.sample_steps": 32, "guidance.epsilon_rel": 0.06}}))
     out = tmp_path / "out"
     assert rs.main(["--default", str(default), "--chain", str(chain), "--sets", "both,hybrid",
                     "--out", str(out)]) == 0
+    assert "| 32 steps, eps_rel 0.06 | both | all | 1 |" in (out / "respaced_start_steps.md").read_text()
     assert list(json.loads((out / "respaced_start_steps.json").read_text())["chains"][0]["sets"]) == ["both"]
     assert "skips hybrid" in capsys.readouterr().err
     with pytest.raises(SystemExit, match="holds none"):
