@@ -24,7 +24,10 @@ def add_batch_args(ap: argparse.ArgumentParser, *, repeats: int) -> None:
 
 
 def batch_planner(a: argparse.Namespace, **fields):
-    """The Planner of the parsed arguments (PlannerConfig fields beside them in `fields`), respaced to --steps."""
+    """The Planner of the parsed arguments (PlannerConfig fields beside them in `fields`), respaced to --steps.
+    Its checks run in this process unless `fields` names check_workers (not PlannerConfig's "auto": an A/B of
+    another part keeps the checks where session 32's rows had them)."""
+    fields.setdefault("check_workers", 0)
     from socdiff_jax import costs as costs_lib
     from socdiff_jax import guidance
     from socdiff_jax import planner as planner_lib

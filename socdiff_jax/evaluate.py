@@ -630,6 +630,9 @@ def _planner_records(planner) -> tuple[dict[str, Any] | None, dict[str, Any] | N
     fields = config_record(cfg)
     record = {k: v for k, v in fields.items() if k not in _UNCOMPARED_PLANNER}
     how = {k: v for k, v in fields.items() if k in _UNCOMPARED_PLANNER}
+    count = getattr(planner, "check_workers_count", None)
+    if callable(count):  # "auto" resolved on this machine
+        how["check_workers_used"] = int(count())
     return json.loads(json.dumps(record)), json.loads(json.dumps(how))
 
 

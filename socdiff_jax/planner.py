@@ -73,9 +73,13 @@ class PlannerConfig:
         (1.26x), and a lone 32-step plan took 91 against 100 ms. The same solver and filters (goals to float
         rounding across backends, so other draws than "default" on a GPU).
       check_workers: worker processes for a batch's final checks (`check.select.SelectPool`, one problem a
-        job; 0, the default: in this process). The same checks and answers; plan() (one problem) always
-        checks here. Needs the default MeshChecker (no checker_factory). The workers are plain `python -c`
-        processes importing only the check (`check.select.SelectPool`), so scripts need no main guard.
+        job; 0: in this process). "auto" (the default): `auto_check_workers`, none on a CPU-only machine (the
+        chain needs its cores), else one per usable core but one, at most 8, none below 3 cores; none either
+        with a checker_factory. On an H200 (session 34, NOTES row 27) P = 16 batches at 32 steps planned 12.5
+        problems/s with 8 workers against 8.5 with the checks here (1.48x in one run, the same choices). The
+        same checks and answers; plan() (one problem) always checks here. An int > 0 needs the default
+        MeshChecker (no checker_factory). The workers are plain `python -c` processes importing only the check
+        (`check.select.SelectPool`), so scripts need no main guard.
     """
 
     guidance: guidance.GuidanceConfig = dataclasses.field(default_factory=guidance.GuidanceConfig)
@@ -91,15 +95,16 @@ class PlannerConfig:
     time_table: bool = True
     batch_chain: str = "auto"
     ik_device: str = "auto"
-    check_workers: int = 0
+    check_workers: int | str = "auto"
 
     def __post_init__(self):
         if self.batch_chain not in BATCH_CHAINS:
             raise ValueError(f"PlannerConfig.batch_chain must be one of {BATCH_CHAINS}, got {self.batch_chain!r}")
         if self.ik_device not in IK_DEVICES:
             raise ValueError(f"PlannerConfig.ik_device must be one of {IK_DEVICES}, got {self.ik_device!r}")
-        if isinstance(self.check_workers, bool) or not isinstance(self.check_workers, int) or self.check_workers < 0:
-            raise ValueError(f"PlannerConfig.check_workers must be an int >= 0, got {self.check_workers!r}")
+        if self.check_workers != "auto" and (isinstance(self.check_workers, bool)
+                                             or not isinstance(self.check_workers, int) or self.check_workers < 0):
+            raise ValueError(f"PlannerConfig.check_workers must be \"auto\" or an int >= 0, got {self.check_workers!r}")
 
     def lockstep_batch(self) -> bool:
         """Does plan_batch run the lockstep chain (batch_chain, with "auto" resolved by the guidance start)."""
@@ -112,6 +117,28 @@ class PlannerConfig:
 BATCH_CHAINS = ("auto", "while", "lockstep")
 #: PlannerConfig.ik_device's values.
 IK_DEVICES = ("auto", "default", "cpu")
+
+#: The most check workers "auto" starts (the count measured on an H200's host, NOTES row 27).
+AUTO_CHECK_WORKERS_MAX = 8
+
+
+def auto_check_workers(platform: str, cores: int) -> int:
+    """PlannerConfig.check_workers "auto" on a machine whose default backend is `platform` ("cpu", "gpu", ...)
+    with `cores` usable cores: 0 on a CPU-only machine (the chain runs on those cores), else min(8, cores - 1),
+    and 0 below 3 cores (one worker beside the planner only moves the checks)."""
+    if platform == "cpu" or cores < 3:
+        return 0
+    return min(AUTO_CHECK_WORKERS_MAX, cores - 1)
+
+
+def _usable_cores() -> int:
+    """The cores this process may run on (its affinity where the OS tells it, else the machine's count)."""
+    import os
+
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
 
 
 @dataclasses.dataclass
@@ -217,7 +244,7 @@ class PlanningHost:
         self.cfg = cfg
         self.robot = load_robot()
         self.boxes = geometry.link_boxes(self.robot)
-        if checker_factory is not None and getattr(cfg, "check_workers", 0):
+        if checker_factory is not None and getattr(cfg, "check_workers", 0) not in (0, "auto"):
             raise ValueError("PlannerConfig.check_workers: the worker processes build MuJoCo MeshCheckers; "
                              "a checker_factory's checkers cannot go with them (set check_workers=0)")
         self._checker_factory = checker_factory
@@ -372,8 +399,8 @@ class PlanningHost:
 
     def _select_pool(self):
         """The worker pool of a batch's final checks (`check.select.SelectPool`, made once), or None when
-        cfg.check_workers is 0."""
-        workers = getattr(self.cfg, "check_workers", 0)
+        it resolves to 0 workers (`check_workers_count`)."""
+        workers = self.check_workers_count()
         if not workers:
             return None
         if self._pool is None:
@@ -381,6 +408,16 @@ class PlanningHost:
 
             self._pool = check_select.SelectPool(workers)
         return self._pool
+
+    def check_workers_count(self) -> int:
+        """The worker processes a batch's final checks use: cfg.check_workers, with "auto" resolved for this
+        machine (`auto_check_workers`; 0 with a checker_factory, whose checkers stay in this process)."""
+        workers = getattr(self.cfg, "check_workers", 0)
+        if workers == "auto":
+            if self._checker_factory is not None:
+                return 0
+            return auto_check_workers(_default_device().platform, _usable_cores())
+        return int(workers)
 
     def close(self) -> None:
         """Stop the final checks' worker processes, if any (a later batch starts them again)."""

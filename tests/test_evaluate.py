@@ -738,6 +738,14 @@ def test_cli_steps_respaces_the_chain_with_the_detector_scaled(specs, tmp_path, 
     assert seen[-1].cfg.check_workers == 2 and seen[-1].cfg.ik_device == "auto"
     assert json.loads((tmp_path / "ik" / "run.json").read_text())["calls"][-1]["how"]["check_workers"] == 2
     assert cli.main(base + ["--out", str(tmp_path / "bad"), "--check-workers", "-1"]) == cli.EXIT_BAD_INPUT
+    with pytest.raises(SystemExit):
+        cli.main(base + ["--out", str(tmp_path / "bad"), "--check-workers", "many"])
+    # by default "auto" (a real planner's count on this machine goes beside it: test_planner's auto test; this
+    # fake has no check_workers_count, so none is recorded)
+    assert cli.main(base + ["--out", str(tmp_path / "ik"), "--steps", "32"]) == 0
+    assert seen[-1].cfg.check_workers == "auto"
+    how = json.loads((tmp_path / "ik" / "run.json").read_text())["calls"][-1]["how"]
+    assert how["check_workers"] == "auto" and "check_workers_used" not in how
     assert not (tmp_path / "bad").exists()
 
 

@@ -536,3 +536,23 @@ def test_batch_checks_in_worker_processes_give_the_same_plans(tiny_model):
         planner.PlannerConfig(check_workers=True)
     with pytest.raises(ValueError, match="checker_factory"):
         planner.Planner(cfg=dataclasses.replace(_cfg(), check_workers=1), model=tiny_model, checker_factory=MeshChecker)
+    with pytest.raises(ValueError, match="check_workers"):
+        planner.PlannerConfig(check_workers="many")
+
+
+def test_auto_check_workers_none_on_a_cpu_machine_else_one_per_core_but_one_up_to_8(tiny_model, monkeypatch):
+    assert [planner.auto_check_workers("cpu", n) for n in (2, 16, 64)] == [0, 0, 0]
+    assert [planner.auto_check_workers("gpu", n) for n in (1, 2, 3, 4, 9, 12, 64)] == [0, 0, 2, 3, 8, 8, 8]
+    assert planner.PlannerConfig().check_workers == "auto"
+    p = planner.Planner(cfg=_cfg(), model=tiny_model)
+    assert p.cfg.check_workers == "auto" and p.check_workers_count() == 0 and p._select_pool() is None  # this CPU
+    from socdiff_jax import evaluate as ev
+
+    assert ev._planner_records(p)[1]["check_workers_used"] == 0  # each evaluate call records the resolved count
+    # beside an accelerator it resolves from the cores this process may use; a checker_factory keeps them here
+    monkeypatch.setattr(planner, "_default_device", lambda: type("Dev", (), {"platform": "gpu"})())
+    monkeypatch.setattr(planner, "_usable_cores", lambda: 4)
+    assert p.check_workers_count() == 3
+    assert ev._planner_records(p)[1]["check_workers"] == "auto" and ev._planner_records(p)[1]["check_workers_used"] == 3
+    assert planner.Planner(cfg=_cfg(), model=tiny_model, checker_factory=MeshChecker).check_workers_count() == 0
+    assert planner.Planner(cfg=dataclasses.replace(_cfg(), check_workers=0), model=tiny_model).check_workers_count() == 0

@@ -18,6 +18,15 @@ def _start(value: str):
     return plan_start(value)
 
 
+def _check_workers(value: str):
+    if value == "auto":
+        return value
+    try:
+        return int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--check-workers must be auto or a count, got {value!r}") from None
+
+
 def _mode(value: str) -> str:
     if value in ("sum", "ensemble", "off"):
         return value
@@ -60,9 +69,11 @@ def register(parser) -> None:
                         help="where the goals' IK runs: auto (default: the host's cpu beside a GPU chain, else the "
                              "default device), default or cpu (PlannerConfig.ik_device; not compared on resume, "
                              "each call's run.json entry keeps it)")
-    parser.add_argument("--check-workers", type=int, default=0, metavar="N",
-                        help="worker processes for each chunk's final mesh checks, one problem a job (default 0: in "
-                             "this process; PlannerConfig.check_workers; the same answers, not compared on resume)")
+    parser.add_argument("--check-workers", type=_check_workers, default="auto", metavar="N",
+                        help="worker processes for each chunk's final mesh checks, one problem a job: auto "
+                             "(default: none on a CPU-only machine, else one per core but one, at most 8), or N "
+                             "(0: in this process; PlannerConfig.check_workers; the same answers, not compared "
+                             "on resume)")
     parser.add_argument("--start", type=_start, default="dynamic",
                         help="guidance start: dynamic, off, or a fixed step s (guidance at t <= s)")
     parser.add_argument("--on", choices=("x0", "xt"), default="x0", help="cost on x0_hat (paper) or on x_t")
@@ -120,8 +131,6 @@ def run(args) -> int:
         raise cli.InputError(f"--n: {args.n} must be >= 1")
     if args.steps is not None and args.steps < 2:
         raise cli.InputError(f"--steps: {args.steps} must be >= 2")
-    if args.check_workers < 0:
-        raise cli.InputError(f"--check-workers: {args.check_workers} must be >= 0")
     cfg = ev.EvaluateConfig(set=args.set, n=args.n, select=args.select, chunk=args.chunk, testsets_dir=args.testsets_dir,
                             time_limit=args.time_limit, k=args.k, start=args.start, on=args.on, mode=args.mode,
                             w=args.w, lam=args.lam,
@@ -145,8 +154,9 @@ def run(args) -> int:
     except ValueError as exc:
         raise cli.InputError(f"--{'variant' if args.variant else 'start/--on/--mode'}: {exc}") from exc
     pcfg = with_ik_device(pcfg, args.ik_device)
-    if args.check_workers:
-        pcfg = dataclasses.replace(pcfg, check_workers=args.check_workers)
+    if args.check_workers != "auto" and args.check_workers < 0:
+        raise cli.InputError(f"--check-workers: {args.check_workers} must be >= 0")
+    pcfg = dataclasses.replace(pcfg, check_workers=args.check_workers)
     try:
         p = planner_lib.Planner(model_dir=cfg.model_dir, cfg=pcfg)
     except FileNotFoundError as exc:
