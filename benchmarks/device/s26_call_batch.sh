@@ -5,7 +5,7 @@
 #    program a configuration), at each item of BENCH_P ("P" or "P:CHAIN", PlannerConfig.batch_chain: "while" is the
 #    vmapped two while loops, "lockstep" one scan of T steps). Problems per second from a warm pass; each problem's
 #    start step, verdict and choice beside those of the first item of the same P (same keys).
-#    BENCH_P="" skips it. Session 30: BENCH_SECTIONS (default throughput; e.g. latency,throughput: the lone plan's
+#    BENCH_P="" skips it, and so does leaving BENCH_P unset with VARIANTS (session 34). Session 30: BENCH_SECTIONS (default throughput; e.g. latency,throughput: the lone plan's
 #    latency on BENCH_NLAT (default 4) spread problems at bucket 16 first) and BENCH_STEPS (bench_plan --sample-steps,
 #    default 0: chain lengths, each a variant with the detector scaled, e.g. 0,64,32), BENCH_IK (bench_plan
 #    --ik-device, default "default"; "default,cpu": the goal's IK on the GPU and on the host's CPU, each a variant of both sections).
@@ -74,7 +74,11 @@ if [ -n "${GOAL_BENCH:-}" ]; then  # session 31: a plan's stage before the chain
     | grep '^{"median\|Error\|Traceback' | cut -c1-600 | tail -3
   echo "goal bench done at $(elapsed) s"
 fi
-BP=${BENCH_P-1,8:while,8:lockstep,16:lockstep}
+if [ -n "${VARIANTS:-}" ] && [ -z "${BENCH_P+x}" ]; then  # session 34: the default bench ran by mistake before the variants (148 s)
+  BP=""; echo "BENCH_P unset with VARIANTS: no throughput bench (give BENCH_P to run one first)"
+else
+  BP=${BENCH_P-1,8:while,8:lockstep,16:lockstep}
+fi
 if [ -n "$BP" ]; then
   taskset -c ${BENCH_CPUS:-0-3} timeout ${BENCH_S:-330} python3 benchmarks/bench_plan.py --set $ROOT/data/testsets/v2/${BENCH_SET:-global}.h5 --model $MODEL \
     --k 500 --sections ${BENCH_SECTIONS:-throughput} --buckets 16 --kernel pallas --kernel-slice 16 --order-bucket 16 --only-bucket 16 \
