@@ -74,7 +74,7 @@ def main(argv=None) -> int:
     ap.add_argument("--default", required=True, help="the 256-step chain's variant folder")
     ap.add_argument("--chain", required=True, help="the respaced chain's variant folder")
     ap.add_argument("--set", default="both", help="the set both folders hold (both, global, hybrid)")
-    ap.add_argument("--testsets-dir", default=None)
+    ap.add_argument("--testsets-dir", default=None, help="folder of the named sets (default: evaluate's, data/testsets/v2)")
     ap.add_argument("--lost-scenes", default="cubby,merged_cubby")
     ap.add_argument("--won-scenes", default="dresser")
     ap.add_argument("--lost", type=int, default=10, help="problems of the lost group")
@@ -110,7 +110,8 @@ def main(argv=None) -> int:
     lost, won = discordant(rd, rc, set(a.lost_scenes.split(",")), set(a.won_scenes.split(",")), a.lost, a.won)
     if not lost and not won:
         raise SystemExit("error: no discordant problems in those scenes")
-    specs = {ev.problem_digest(s): s for s in ev.load_problems(ev.resolve_set(a.set, a.testsets_dir))}
+    set_path = ev.resolve_set(a.set, a.testsets_dir or ev.DEFAULT_TESTSETS_DIR)
+    specs = {ev.problem_digest(s): s for s in ev.load_problems(set_path)}
     missing = [d for d in lost + won if d not in specs]
     if missing:
         raise SystemExit(f"error: {len(missing)} of the chosen problems are not in the set file (e.g. {missing[0]})")
