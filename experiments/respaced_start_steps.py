@@ -58,8 +58,8 @@ def chain_steps(folder: pathlib.Path, default_T: int) -> tuple[int, int]:
 
 
 def chain_label(folder: pathlib.Path, S: int) -> str:
-    """"32 steps, eps_rel 0.04": the chain's length and its detector threshold (run.json), so that two folders of
-    one length read apart."""
+    """The row label, e.g. "32 steps, eps_rel 0.04": the chain's length and its detector threshold (run.json), so
+    that two folders of one length read apart."""
     run = json.loads((folder / "run.json").read_text()) if (folder / "run.json").is_file() else {}
     eps = run.get("planner", {}).get("guidance.epsilon_rel")
     return f"{S} steps" + ("" if eps is None else f", eps_rel {eps:g}")
