@@ -258,8 +258,7 @@ class PlanningHost:
             from socdiff_jax.robot import ik
 
             T = transforms.make_transform(transforms.quat_to_rotmat(quat), position)
-            q0 = ik.ik_seeds(key, num_seeds, None, robot.T_parent_origin.dtype)
-            return ik.solve_ik_from_seeds(robot, T, q0)
+            return ik.solve_ik(robot, T, key, num_seeds=num_seeds)
 
         def ik_batch(quat, position, key, num_seeds):  # goal's IK of P poses, keys as `goal` gets them
             return jax.vmap(lambda qt, ps, k: solve_pose(self.robot, qt, ps, k, num_seeds))(quat, position, key)
