@@ -15,6 +15,8 @@
 # session 25, so one call can carry Table 1's and 3's rows on Global and Hybrid), SET_S (default: the budget), BUDGET (default 560), OBSTACLE_BUCKET (default 48), KERNEL_SLICE (default 0;
 # 16 with OBSTACLE_BUCKET=16 plans each scene at its own bucket with the same bits, as session 20's folders), TS_VERSION (default v2),
 # CHUNK (problems per plan_batch call, default 1; a folder resumes only at the chunk it was begun with: session 26).
+# CHUNKS (session 35): one chunk per variant, in VARIANTS' order (e.g. "8 8 1 1": new respaced folders beside chunk-1
+# folders resumed in one call); default CHUNK for each.
 # IK_DEVICE (PlannerConfig.ik_device, default "default"; "cpu": the goal's IK on the host, session 30).
 # CHECK_WORKERS (PlannerConfig.check_workers, default 0; session 32: e.g. 3, the final checks in worker processes on
 # the process's own 4 cores, which they inherit from its taskset).
@@ -26,6 +28,12 @@ read -r -a SS <<< "${VARIANT_SETS:-}"
 for i in $(seq 0 $(( NV - 1 ))); do
   SS[$i]=${SS[$i]:-both}
   case ${SS[$i]} in global|both|hybrid) ;; *) echo "VARIANT_SETS: unknown set ${SS[$i]} (global, both or hybrid)"; exit 2;; esac
+done
+read -r -a CS <<< "${CHUNKS:-}"
+[ "${#CS[@]}" -eq 0 ] || [ "${#CS[@]}" -eq "$NV" ] || { echo "CHUNKS names ${#CS[@]} chunks for $NV variants"; exit 2; }
+for i in $(seq 0 $(( NV - 1 ))); do
+  CS[$i]=${CS[$i]:-${CHUNK:-1}}
+  case ${CS[$i]} in ''|*[!0-9]*|0) echo "CHUNKS: ${CS[$i]} is not a positive integer"; exit 2;; esac
 done
 [ "$NV" -le 4 ] || { echo "at most 4 variants (4 cores each)"; exit 2; }
 export TS_VERSION=${TS_VERSION:-v2}
@@ -47,13 +55,13 @@ if [ -n "${SEED_FROM:-}" ]; then
   done
 fi
 BUDGET=${BUDGET:-560}; LEFT=$(( BUDGET - 45 - $(elapsed) )); echo "model $M, $NV processes, $LEFT s each"
-echo "$NV variants in parallel on one GPU: ${VS[*]} on ${SS[*]} (datagen: ${GEN_BEFORE:-${NO_DATAGEN:+off}${NO_DATAGEN:-$DATAGEN_WORKERS workers on $DATAGEN_CORES}})" > $W/logs/parallel.txt
+echo "$NV variants in parallel on one GPU: ${VS[*]} on ${SS[*]}, chunks ${CS[*]} (datagen: ${GEN_BEFORE:-${NO_DATAGEN:+off}${NO_DATAGEN:-$DATAGEN_WORKERS workers on $DATAGEN_CORES}})" > $W/logs/parallel.txt
 EPIDS=""
 for i in $(seq 0 $(( NV - 1 ))); do
   SOCDIFF_IK_DEVICE=${IK_DEVICE:-default} SOCDIFF_CHECK_WORKERS=${CHECK_WORKERS:-0} SOCDIFF_SETS=${SS[$i]} SOCDIFF_SET_S=${SET_S:-$LEFT} SOCDIFF_KERNEL=pallas SOCDIFF_KERNEL_SLICE=${KERNEL_SLICE:-0} SOCDIFF_BUCKET=${OBSTACLE_BUCKET:-48} \
     SOCDIFF_ORDER_BUCKET=16 SOCDIFF_INTERLEAVE=1 XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.8 / $NV, 3))") \
     taskset -c $(( 4 * i ))-$(( 4 * i + 3 )) timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $M $TS \
-    $W/$AB 1800 ${CHUNK:-1} $LEFT "${VS[$i]}" 2>&1 | grep '^{\|limit\|Error\|Traceback' | cut -c1-600 &
+    $W/$AB 1800 ${CS[$i]} $LEFT "${VS[$i]}" 2>&1 | grep '^{\|limit\|Error\|Traceback' | cut -c1-600 &
   EPIDS="$EPIDS $!"
 done
 finish_call variants trajectories_s18.npz
