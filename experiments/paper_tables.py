@@ -286,6 +286,9 @@ def table1_rows(runs: dict) -> list[Row]:
         Row("MPD-style: guidance on x_t from a fixed step", "xt:S", None, none3)]
     rows += [Row(f"MPD-style: guidance on x_t from fixed step {s}, step in radians", f"xt:{s}+rad", None, none3)
              for s in _steps(runs, "xt:", "+rad")]
+    # ... and at the default's settings (radian step, w = 0.1 / 12), paired with the default planner
+    rows += [Row(f"MPD-style: guidance on x_t from fixed step {s}, the default's settings (radian step, w = 0.1 / 12)",
+                 f"xt:{s}{DEFAULT_SUFFIX}", None, none3, against=DEFAULT) for s in _steps(runs, "xt:", DEFAULT_SUFFIX)]
     rows.append(Row("Unguided diffusion", "off", None, none3))
     rows.append(Row("CHOMP on our J (joint space, experiments/chomp_baseline.py)", "chomp", "CHOMP", PAPER_TABLE1["CHOMP"]))
     found = sorted({v for v, _ in runs if v.startswith("ompl:")},

@@ -250,6 +250,25 @@ def test_radian_step_baselines_get_their_own_rows_when_run(tree):
     assert _row(md, T1, EDMP)[2:5] == ["not run"] * 3  # the model-space row stays, unrun
 
 
+def test_mpd_rows_at_the_default_settings_appear_when_run_and_pair_with_the_default(tree):
+    """xt:S+rad+w:0.008333 (eval_sets.py's xt:S+rad~w=0.008333) gets its own Table 1 row, paired with the default
+    planner on the same problems; no such row without a run."""
+    rc, md, _ = _run(tree)
+    assert rc == 0 and "MPD-style: guidance on x_t from fixed step 64, the default's" not in md
+    T, F = True, False
+    _write_summary(tree[1] / "xt:64+rad~w=0.008333" / "both", "both", "xt:64+rad~w=0.008333", [(T, T), (F, F), (T, T)])
+    _write_summary(tree[1] / "dynamic+rad~w=0.008333" / "both", "both", "dynamic+rad~w=0.008333", [(T, T), (T, T), (F, F)])
+    _write_records(tree[1] / "xt:64+rad~w=0.008333" / "both", {"a": T, "b": F, "c": T})
+    _write_records(tree[1] / "dynamic+rad~w=0.008333" / "both", {"a": T, "b": T, "c": F})
+    rc, md, _ = _run(tree)
+    assert rc == 0
+    row = _row(md, T1, "MPD-style: guidance on x_t from fixed step 64, the default's settings (radian step, w = 0.1 / 12)")
+    assert row[1:3] == ["`xt:64+rad+w:0.008333`", "not run"] and row[3].startswith("66.7% (n=3)")
+    assert "on the same 3: 66.7 vs `dynamic+rad+w:0.008333` 66.7%" in row[3]
+    with pytest.raises(AssertionError):  # not also read as a "+rad" row
+        _row(md, T1, "MPD-style: guidance on x_t from fixed step 64, step in radians")
+
+
 def test_a_device_folder_of_a_guidance_field_is_the_row_of_its_variant_name(tree, tmp_path):
     """eval_sets.py names a folder "dynamic+rad~w=0.008333" (meta.variant the same); the table reads it as
     guidance.variant's "dynamic+rad+w:0.008333", the default planner's row, not as an unknown variant."""
