@@ -24,6 +24,7 @@ import datetime
 import gzip
 import json
 import pathlib
+import re
 import sys
 
 from socdiff_jax.cli import EXIT_BAD_INPUT, InputError
@@ -289,6 +290,14 @@ def table1_rows(runs: dict) -> list[Row]:
     # ... and at the default's settings (radian step, w = 0.1 / 12), paired with the default planner
     rows += [Row(f"MPD-style: guidance on x_t from fixed step {s}, the default's settings (radian step, w = 0.1 / 12)",
                  f"xt:{s}{DEFAULT_SUFFIX}", None, none3, against=DEFAULT) for s in _steps(runs, "xt:", DEFAULT_SUFFIX)]
+    # ... and with one guide's cost instead of the sum (MPD's single collision cost; guidance.variant's +guide:I),
+    # paired with the default planner where the step is in radians
+    for v in sorted({v for v, _ in runs if MPD_SINGLE.match(v)}, key=lambda v: tuple(map(int, MPD_SINGLE.match(v).groups()[:2]))):
+        s, i, rest = MPD_SINGLE.match(v).groups()
+        settings = "".join(f", {WORDS.get(m.split(':')[0], m)}{m.split(':', 1)[1] if ':' in m else ''}"
+                           for m in rest.split("+") if m)
+        rows.append(Row(f"MPD-style: one guide's cost (guide {i}) on x_t from fixed step {s}{settings}", v, None, none3,
+                        against=DEFAULT if "+rad" in rest else None))
     rows.append(Row("Unguided diffusion", "off", None, none3))
     rows.append(Row("CHOMP on our J (joint space, experiments/chomp_baseline.py)", "chomp", "CHOMP", PAPER_TABLE1["CHOMP"]))
     found = sorted({v for v, _ in runs if v.startswith("ompl:")},
@@ -305,6 +314,10 @@ def table1_rows(runs: dict) -> list[Row]:
 
 #: The default planner's variant key (dynamic start, radian step, w = 0.1 / 12); its ablations are "<variant>+rad+w:..."
 DEFAULT = "dynamic+rad+w:0.008333"
+#: MPD-style variants with one guide's cost: xt:S+guide:I[+modifiers] -> (S, I, "+modifiers")
+MPD_SINGLE = re.compile(r"^xt:(\d+)\+guide:(\d+)((?:\+[^+]+)*)$")
+#: Words for a variant's modifiers in a row's label ("+rad+w:0.1" -> ", step in radians, w = 0.1")
+WORDS = {"rad": "step in radians", "w": "w = "}
 DEFAULT_SUFFIX = DEFAULT.removeprefix("dynamic")
 
 

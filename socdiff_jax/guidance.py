@@ -765,7 +765,10 @@ def variant(name: str, K: int = 500) -> GuidanceConfig:
     gradient taken at x_t clipped to the joint box, EDMP's convention), "rad" (the step in radians:
     `step_space="radians"`), "peak:X" (the dynamic detector fires only once U~_t >= X K:
     `min_uniformity_rel=X`, a flat point that is a peak, not the one-hot warm-up), "w:X" (guidance scale
-    X), "steps:N" (a chain of N denoising steps over the model's T: `sample_steps=N`, not the paper's).
+    X), "steps:N" (a chain of N denoising steps over the model's T: `sample_steps=N`, not the paper's),
+    "guide:I" (one guide's cost, I = 0..11, instead of the sum: `mode="single:I"`, with any start; e.g.
+    "xt:64+guide:1", the MPD-style baseline: one collision cost on x_t from a fixed start, MPD's
+    `start_guide_steps_fraction` 0.25 of T = 256).
     E.g. "dynamic+clip", "fixed:64+gclip:1", "xt+xtclip", "dynamic+rad", "dynamic+rad+peak:0.05",
     "dynamic+rad+w:0.008333".
 
@@ -809,6 +812,14 @@ def variant(name: str, K: int = 500) -> GuidanceConfig:
             if not n.isdigit():
                 raise ValueError(f"variant modifier {m!r} in {name!r}: steps:N needs an integer N")
             cfg = cfg.replace(sample_steps=int(n))
+        elif m.startswith("guide:"):
+            i = m.split(":", 1)[1]
+            if not i.isdigit():
+                raise ValueError(f"variant modifier {m!r} in {name!r}: guide:I needs a guide index I >= 0")
+            if cfg.mode != "sum" or cfg.start == "off":
+                raise ValueError(f"variant modifier {m!r} in {name!r}: one guide replaces the sum of costs, so it "
+                                 f"takes a guided base with the sum (dynamic, fixed:S, xt, xt:S), not {base!r}")
+            cfg = cfg.replace(mode=f"single:{int(i)}")
         elif m.startswith("w:"):
             try:
                 w = float(m.split(":", 1)[1])
@@ -819,5 +830,5 @@ def variant(name: str, K: int = 500) -> GuidanceConfig:
             cfg = cfg.replace(w=w)
         else:
             raise ValueError(f"unknown variant modifier {m!r} in {name!r} (clip, xtclip, gclip:X, rad, peak:X, w:X, "
-                             "steps:N)")
+                             "steps:N, guide:I)")
     return cfg

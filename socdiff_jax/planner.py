@@ -105,6 +105,13 @@ class PlannerConfig:
         if self.check_workers != "auto" and (isinstance(self.check_workers, bool)
                                              or not isinstance(self.check_workers, int) or self.check_workers < 0):
             raise ValueError(f"PlannerConfig.check_workers must be \"auto\" or an int >= 0, got {self.check_workers!r}")
+        mode = self.guidance.mode
+        if mode.startswith("single:"):  # a one-hot of an index past the guides is all zeros: silently unguided
+            n = len(self.costs.guides)
+            i = mode.split(":", 1)[1]
+            if not (i.isdigit() and int(i) < n):
+                raise ValueError(f"GuidanceConfig.mode {mode!r}: the guide index must be an integer 0..{n - 1} "
+                                 f"(the cost config's {n} guides)")
 
     def lockstep_batch(self) -> bool:
         """Does plan_batch run the lockstep chain (batch_chain, with "auto" resolved by the guidance start)."""

@@ -592,6 +592,20 @@ def test_named_variants():
         V("dynamic+xtclip")
 
 
+
+def test_the_guide_modifier_replaces_the_sum_by_one_guide_and_needs_a_guided_sum_base():
+    """+guide:I (the MPD-style baseline's single cost): mode single:I on any guided base of the summed costs."""
+    V, M, W = G.variant, "model", G.PAPER_W
+    assert V("xt:64+guide:1", K=8) == G.GuidanceConfig(K=8, on="xt", start=64, mode="single:1", step_space=M, w=W)
+    assert V("xt:64+guide:1+rad+w:0.1", K=8) == G.GuidanceConfig(K=8, on="xt", start=64, mode="single:1", w=0.1)
+    assert V("dynamic+guide:0", K=8).mode == "single:0"
+    for bad, match in (("ensemble+guide:1", "sum of costs"), ("off+guide:1", "sum of costs"),
+                       ("single:2+guide:1", "sum of costs"), ("xt:64+guide:x", "guide index"),
+                       ("xt:64+guide:-1", "guide index")):
+        with pytest.raises(ValueError, match=match):
+            V(bad, K=24)
+
+
 def test_traced_fixed_start_is_the_static_chain_in_one_program():
     # with_traced_start moves an int start into a leaf: the same chain bit for bit, and one
     # compiled program for every start step (each static start compiles its own).

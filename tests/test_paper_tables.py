@@ -268,6 +268,16 @@ def test_mpd_rows_at_the_default_settings_appear_when_run_and_pair_with_the_defa
     with pytest.raises(AssertionError):  # not also read as a "+rad" row
         _row(md, T1, "MPD-style: guidance on x_t from fixed step 64, step in radians")
 
+    # one guide's cost instead of the sum (guidance.variant's +guide:I): a row of its own, named by its settings
+    _write_summary(tree[1] / "xt:64+guide:1+rad~w=0.1" / "both", "both", "xt:64+guide:1+rad~w=0.1", [(F, F), (F, F), (T, T)])
+    _write_records(tree[1] / "xt:64+guide:1+rad~w=0.1" / "both", {"a": F, "b": F, "c": T})
+    rc, md, _ = _run(tree)
+    assert rc == 0
+    row = _row(md, T1, "MPD-style: one guide's cost (guide 1) on x_t from fixed step 64, step in radians, w = 0.1")
+    assert row[1] == "`xt:64+guide:1+rad+w:0.1`" and "on the same 3: 33.3 vs `dynamic+rad+w:0.008333` 66.7%" in row[3]
+    other = md.split("## Other runs found")[1] if "## Other runs found" in md else ""
+    assert "xt:64+guide:1" not in other  # in a table, not among the other runs
+
 
 def test_a_device_folder_of_a_guidance_field_is_the_row_of_its_variant_name(tree, tmp_path):
     """eval_sets.py names a folder "dynamic+rad~w=0.008333" (meta.variant the same); the table reads it as

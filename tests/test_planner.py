@@ -421,6 +421,25 @@ def test_ensemble_plan_takes_u_t_from_the_guide_pass(tiny_model, monkeypatch):
     assert float(np.min(old.u_curve)) < 0.99 * 12  # the candidates' J differ, so U_t tells a wrong J apart
 
 
+def test_a_single_guide_plan_guides_every_candidate_as_the_ensemble_guides_that_guides_slice(tiny_model):
+    """mode single:I (the MPD-style baseline's one cost) guides all K candidates by guide I: with K = 12 the ensemble
+    guides candidate k by guide k (guide_assignment), so single:I's candidate I is the ensemble's candidate I (same
+    noise, same guide), and its other candidates are not (each was guided by another guide there)."""
+    spec = dataclasses.replace(_spec(), cuboid_centers=np.array([[0.45, 0.0, 0.5], [0.3, 0.25, 0.3]]),
+                               cuboid_dims=np.array([[0.3, 0.3, 0.3], [0.2, 0.2, 0.2]]),
+                               cuboid_quats=np.array([[1.0, 0.0, 0.0, 0.0]] * 2))
+    I = 3
+    plans = {}
+    for mode in ("ensemble", f"single:{I}"):
+        cfg = _cfg(w=0.5, start=T, mode=mode)
+        cfg = dataclasses.replace(cfg, guidance=cfg.guidance.replace(K=12))
+        plans[mode] = planner.Planner(cfg=cfg, model=tiny_model).plan(spec, jax.random.PRNGKey(5))
+    ens, one = plans["ensemble"].candidates, plans[f"single:{I}"].candidates
+    np.testing.assert_allclose(one[I], ens[I], atol=1e-5)
+    others = [k for k in range(12) if k != I]
+    assert float(np.min(np.abs(one[others] - ens[others]).max(axis=(1, 2)))) > 1e-4
+
+
 def test_lockstep_plan_batch_equals_the_while_batch_and_single_plans(tiny_model):
     """batch_chain "lockstep" (one scan of T steps) plans a dynamic-start batch as the vmapped while loops do, and
     each member as plan() does with its split key: same start step, the same chosen candidate to float rounding."""
@@ -448,6 +467,18 @@ def test_batch_chain_auto_is_lockstep_for_dynamic_starts_only():
     assert dataclasses.replace(_cfg(start=16), batch_chain="lockstep").lockstep_batch()
     with pytest.raises(ValueError, match="batch_chain"):
         dataclasses.replace(_cfg(), batch_chain="scan")
+
+
+def test_a_single_guide_index_past_the_cost_configs_guides_is_refused():
+    """mode single:I picks guide I by a one-hot, which is all zeros past the last guide: the chain would run
+    unguided without a word, so the config refuses it and names the range."""
+    cfg = _cfg(start=16)
+    n = len(cfg.costs.guides)
+    ok = dataclasses.replace(cfg, guidance=cfg.guidance.replace(mode=f"single:{n - 1}"))
+    assert ok.guidance.mode == f"single:{n - 1}"
+    for bad in (f"single:{n}", "single:x"):
+        with pytest.raises(ValueError, match=f"0..{n - 1}"):
+            dataclasses.replace(cfg, guidance=cfg.guidance.replace(mode=bad))
 
 
 def test_oriented_obstacle_costs_plan_an_axis_aligned_scene_as_world_boxes(tiny_model):
