@@ -314,11 +314,11 @@ def table1_rows(runs: dict) -> list[Row]:
 
 #: The default planner's variant key (dynamic start, radian step, w = 0.1 / 12); its ablations are "<variant>+rad+w:..."
 DEFAULT = "dynamic+rad+w:0.008333"
+DEFAULT_SUFFIX = DEFAULT.removeprefix("dynamic")
 #: MPD-style variants with one guide's cost: xt:S+guide:I[+modifiers] -> (S, I, "+modifiers")
 MPD_SINGLE = re.compile(r"^xt:(\d+)\+guide:(\d+)((?:\+[^+]+)*)$")
 #: Words for a variant's modifiers in a row's label ("+rad+w:0.1" -> ", step in radians, w = 0.1")
 WORDS = {"rad": "step in radians", "w": "w = "}
-DEFAULT_SUFFIX = DEFAULT.removeprefix("dynamic")
 
 
 def table2_rows(runs: dict) -> list[Row]:
