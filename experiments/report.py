@@ -468,6 +468,12 @@ def w_sweep_section() -> list[str]:
                            "`experiments/w_sweep_figure.py`, commit {commit})", "w sweep")
 
 
+def scene_w_section() -> list[str]:
+    """Success by scene type against the guidance per noise level (experiments/scene_w_figure.py, session 35)."""
+    return _figure_section(RES / "scene_w", "scene_w", "### Where each scene type wants its guidance ({set}; "
+                           "`experiments/results/scene_w/COMMAND.sh`, commit {commit})", "scene w")
+
+
 def start_step_section() -> list[str]:
     """Table 2 as a figure: success against the guidance start step (experiments/start_step_figure.py), with its
     tables (each reading's paired rows, the paper's numbers apart)."""
@@ -797,7 +803,7 @@ def main() -> int:
              "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
              "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
              "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
-    lines += eval_section() + paired_section() + tables_section() + start_step_section() + w_sweep_section() + figure1_section() + failure_anatomy_section() + start_overlap_section() + obb_overlap_section() + agreement_section() + literal_rule_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
+    lines += eval_section() + paired_section() + tables_section() + start_step_section() + w_sweep_section() + scene_w_section() + figure1_section() + failure_anatomy_section() + start_overlap_section() + obb_overlap_section() + agreement_section() + literal_rule_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
     text = "\n".join(lines).rstrip() + "\n"
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"
