@@ -188,6 +188,11 @@ class CostConfig:
         `experiments/overlap_subset.py`). Inflation (clearance,
         expansion) applies to the obstacle's own sides. XLA's path only (costs.py), with autodiff through
         the box poses; the IK goal filter keeps world AABBs.
+      kernel_skip_dead: the kernel's gradient pass skips, per program, the products of a guide and slice whose
+        pairs are all dead (`costs_kernel.weighted_overlap_sum`'s skip_dead; session 35): they add exactly 0, so
+        the same J and gradient (the same bits in Pallas's interpreter, test; in a compiled chain up to how
+        multiply-adds are contracted), possibly less work where most robot boxes of a block touch no inflated
+        obstacle. Off by default until timed on a GPU (`benchmarks/ab_kernel_skip.py`). Ignored by the xla path.
     """
 
     guides: tuple = struct.field(pytree_node=False, default_factory=edmp_guides)
@@ -200,6 +205,7 @@ class CostConfig:
     kernel: str = struct.field(pytree_node=False, default="xla")
     kernel_slice: int = struct.field(pytree_node=False, default=16)
     obstacle_frame: str = struct.field(pytree_node=False, default="world")
+    kernel_skip_dead: bool = struct.field(pytree_node=False, default=False)
 
     def __post_init__(self):
         if self.obstacle_frame not in OBSTACLE_FRAMES:
@@ -571,7 +577,7 @@ def _weighted_total(lo, hi, obstacles: ObstacleBoxes, t, cfg: CostConfig, indice
         o_lo, o_hi = costs_kernel.dead_obstacles(_pick(obs.lo, pos), _pick(obs.hi, pos), obs.mask)
         r_lo, r_hi = _robot_set(lo, hi, kind, endpoints)
         total = total + costs_kernel.weighted_overlap_sum(r_lo, r_hi, o_lo, o_hi, _pick(coef, pos), kernel == "interpret",
-                                                          cfg.kernel_slice)
+                                                          cfg.kernel_slice, cfg.kernel_skip_dead)
     return total
 
 

@@ -40,7 +40,7 @@ def _block_rows(b_pad: int) -> int:
     return max(16, min(256, 2048 // b_pad))
 
 
-def _kernel(*refs, num_guides: int, num_slices: int, with_grad: bool):
+def _kernel(*refs, num_guides: int, num_slices: int, with_grad: bool, skip_dead: bool = False):
     r = [refs[k][...] for k in range(6)]  # rl x, y, z, rh x, y, z: (BM,)
     o = refs[6:6 + 6 * num_slices]  # slice j: ol x, y, z, oh x, y, z at 6 j ..: (G, W) refs
     coef_ref = refs[6 + 6 * num_slices]  # (G, W): the guide's weight in every column, the same for every slice
@@ -60,14 +60,28 @@ def _kernel(*refs, num_guides: int, num_slices: int, with_grad: bool):
             acc_v = acc_v + jnp.sum(jnp.where(live, d[0] * d[1] * d[2] * c, 0.0), axis=1)
             if not with_grad:
                 continue
-            for k in range(3):
-                w = jnp.where(live, d[(k + 1) % 3] * d[(k + 2) % 3] * c, 0.0)  # dV / d(overlap length k)
-                rhk, ohk = rh[k][:, None], oh[k][None, :]
-                rlk, olk = rl[k][:, None], ol[k][None, :]
-                sel_hi = jnp.where(rhk < ohk, 1.0, jnp.where(rhk == ohk, 0.5, 0.0))  # d min(rh, oh) / d rh
-                sel_lo = jnp.where(rlk > olk, 1.0, jnp.where(rlk == olk, 0.5, 0.0))  # d max(rl, ol) / d rl
-                acc_gh[k] = acc_gh[k] + jnp.sum(w * sel_hi, axis=1)
-                acc_gl[k] = acc_gl[k] - jnp.sum(w * sel_lo, axis=1)
+
+            def grad(accs, d=d, live=live, c=c, ol=ol, oh=oh):
+                gl, gh = list(accs[:3]), list(accs[3:])
+                for k in range(3):
+                    w = jnp.where(live, d[(k + 1) % 3] * d[(k + 2) % 3] * c, 0.0)  # dV / d(overlap length k)
+                    rhk, ohk = rh[k][:, None], oh[k][None, :]
+                    rlk, olk = rl[k][:, None], ol[k][None, :]
+                    sel_hi = jnp.where(rhk < ohk, 1.0, jnp.where(rhk == ohk, 0.5, 0.0))  # d min(rh, oh) / d rh
+                    sel_lo = jnp.where(rlk > olk, 1.0, jnp.where(rlk == olk, 0.5, 0.0))  # d max(rl, ol) / d rl
+                    gh[k] = gh[k] + jnp.sum(w * sel_hi, axis=1)
+                    gl[k] = gl[k] - jnp.sum(w * sel_lo, axis=1)
+                return (*gl, *gh)
+
+            accs = (*acc_gl, *acc_gh)
+            if skip_dead:
+                # a block with no live pair adds exactly 0 to every gradient row: skip its products (one branch
+                # for the whole program, so no divergence); the same sums where any pair is live
+                any_live = jnp.max(jnp.max(jnp.where(live, 1.0, 0.0), axis=1), axis=0) > 0.0
+                accs = jax.lax.cond(any_live, grad, lambda a: a, accs)
+            else:
+                accs = grad(accs)
+            acc_gl, acc_gh = list(accs[:3]), list(accs[3:])
     outs[0][...] = acc_v
     if with_grad:
         for k in range(3):
@@ -96,7 +110,7 @@ def _pack_obstacles(o_lo: jax.Array, o_hi: jax.Array, coef: jax.Array, width: in
     return [p for sl in planes for p in sl], c, Gp, W, ns
 
 
-def _call(r_lo, r_hi, o_lo, o_hi, coef, *, with_grad: bool, interpret: bool, width: int = 0):
+def _call(r_lo, r_hi, o_lo, o_hi, coef, *, with_grad: bool, interpret: bool, width: int = 0, skip_dead: bool = False):
     """Run the kernel on one set of rows: (N, 3) x2 boxes -> value (N,) [and grads (N, 3) x2]."""
     from jax.experimental import pallas as pl
 
@@ -122,7 +136,8 @@ def _call(r_lo, r_hi, o_lo, o_hi, coef, *, with_grad: bool, interpret: bool, wid
     outs = pl.pallas_call(
         # The planes are padded to Gp rows (Triton's blocks are powers of two), but the loop visits only the
         # G real guides: a padded row would add exactly 0, so skipping it changes no bit (5 and 7 guides: 8 rows).
-        functools.partial(_kernel, num_guides=Gp if LOOP_PADDED_GUIDES else G, num_slices=ns, with_grad=with_grad),
+        functools.partial(_kernel, num_guides=Gp if LOOP_PADDED_GUIDES else G, num_slices=ns, with_grad=with_grad,
+                          skip_dead=skip_dead),
         out_shape=[jax.ShapeDtypeStruct((Np,), dtype)] * n_out,
         grid=(Np // BM,),
         in_specs=[row_spec] * 6 + [full_spec] * (6 * ns + 1),
@@ -137,8 +152,9 @@ def _call(r_lo, r_hi, o_lo, o_hi, coef, *, with_grad: bool, interpret: bool, wid
     return outs[0], jnp.stack(outs[1:4], -1), jnp.stack(outs[4:7], -1)
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(5, 6))
-def weighted_overlap_sum(r_lo, r_hi, o_lo, o_hi, coef, interpret: bool = False, width: int = 0):
+@functools.partial(jax.custom_vjp, nondiff_argnums=(5, 6, 7))
+def weighted_overlap_sum(r_lo, r_hi, o_lo, o_hi, coef, interpret: bool = False, width: int = 0,
+                         skip_dead: bool = False):
     """sum_g coef_g sum_{n, b} V(box_n, obstacle_gb): the fused kernel's value -> ().
 
     Args:
@@ -151,18 +167,22 @@ def weighted_overlap_sum(r_lo, r_hi, o_lo, o_hi, coef, interpret: bool = False, 
         summation order depends on B (so on the obstacle bucket). A power of two (16) sums them in
         slices of `width` columns, one after another. A slice of dead boxes then adds exactly 0, so a
         scene gives the same bits at every bucket, and bucket 48 costs 48 columns of work, not 64.
+      skip_dead: in the gradient pass, skip a program's gradient products for a guide and slice whose pairs are
+        all dead (a branch on the block, `lax.cond`): they add exactly 0, so the same values and gradients (the
+        kernel alone: the same bits, test; inside a larger compiled program the compiler may contract multiply-adds
+        otherwise, the last bits) (`CostConfig.kernel_skip_dead`, session 35; not yet timed on a GPU).
     """
     return jnp.sum(_call(r_lo, r_hi, o_lo, o_hi, coef,
                          with_grad=False, interpret=interpret, width=width))
 
 
-def _fwd(r_lo, r_hi, o_lo, o_hi, coef, interpret, width):
+def _fwd(r_lo, r_hi, o_lo, o_hi, coef, interpret, width, skip_dead):
     v, g_lo, g_hi = _call(r_lo, r_hi, o_lo, o_hi, coef,
-                          with_grad=True, interpret=interpret, width=width)
+                          with_grad=True, interpret=interpret, width=width, skip_dead=skip_dead)
     return jnp.sum(v), (g_lo, g_hi, o_lo, o_hi, coef)
 
 
-def _bwd(interpret, width, res, ct):
+def _bwd(interpret, width, skip_dead, res, ct):
     g_lo, g_hi, o_lo, o_hi, coef = res
     # Only the robot boxes get a gradient (the planner differentiates w.r.t. the trajectory);
     # obstacles and weights get zeros, which XLA drops.

@@ -587,6 +587,7 @@ _UNCOMPARED_META = ("set_file",)
 #: unroll; each is tested to give the same plans up to float summation order). Everything else is compared,
 #: guidance.K included (meta's "k" as well).
 _UNCOMPARED_PLANNER = ("shard_problems", "obstacle_bucket", "time_table", "costs.kernel", "costs.kernel_slice",
+                       "costs.kernel_skip_dead",
                        "guidance.steps_per_iteration", "ik_device", "check_workers")
 
 

@@ -100,6 +100,52 @@ def test_sliced_kernel_gives_the_same_bits_at_every_bucket():
         at(48, 12)
 
 
+@pytest.mark.parametrize("width", [0, 16])
+def test_skipping_dead_blocks_gives_the_same_bits(width):
+    """skip_dead (CostConfig.kernel_skip_dead) branches past a program's gradient products for a guide and slice
+    with no live pair: value and gradient to the bit, on rows whose blocks (128 rows at width 16) are all dead for
+    one guide, live for another, and mixed."""
+    rng = np.random.default_rng(11)
+    N = 300
+    r_lo, r_hi = _grid_boxes(rng, N)
+    far = jnp.arange(N)[:, None] < 128  # the first block: far from every obstacle
+    r_lo, r_hi = jnp.where(far, r_lo + 100.0, r_lo), jnp.where(far, r_hi + 100.0, r_hi)
+    near_lo, near_hi = _grid_boxes(rng, 20)
+    away_lo, away_hi = near_lo - 50.0, near_hi - 50.0  # guide 1: no pair live anywhere
+    o_lo, o_hi = jnp.stack([near_lo, away_lo, near_lo * 1.1]), jnp.stack([near_hi, away_hi, near_hi * 1.1])
+    mask = jnp.ones(20, bool)
+    coef = jnp.asarray([1.0, 2.0, 0.5], jnp.float32)
+    d_lo, d_hi = costs_kernel.dead_obstacles(o_lo, o_hi, mask)
+
+    def vg(skip):
+        return jax.value_and_grad(lambda a, b: costs_kernel.weighted_overlap_sum(a, b, d_lo, d_hi, coef, True, width,
+                                                                                 skip), argnums=(0, 1))(r_lo, r_hi)
+
+    ref, got = vg(False), vg(True)
+    assert float(ref[0]) > 0 and not np.any(np.asarray(ref[1][1][:128]))  # live pairs, and a dead block
+    for a, b in zip(jax.tree_util.tree_leaves(ref), jax.tree_util.tree_leaves(got)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_the_cost_config_skip_gives_the_planner_the_same_value_and_gradient():
+    """CostConfig(kernel_skip_dead=True) reaches the kernel from the planner's value and gradient: the same bits."""
+    from socdiff_jax.robot import geometry, kinematics
+
+    robot = kinematics.load_robot(jnp.float32)
+    boxes = geometry.link_boxes(robot)
+    rng = np.random.default_rng(2)
+    traj = jnp.asarray(rng.uniform(-1.0, 1.0, (8, 7)), jnp.float32)
+    obs = costs.ObstacleBoxes(lo=jnp.asarray([[0.2, -0.3, 0.0], [5.0, 5.0, 5.0]], jnp.float32),
+                              hi=jnp.asarray([[0.6, 0.3, 0.5], [5.2, 5.2, 5.2]], jnp.float32),
+                              mask=jnp.asarray([True, True]))
+    t = jnp.asarray(120, jnp.int32)
+    out = [costs.value_and_guidance_gradient(traj, obs, t, costs.CostConfig(kernel="interpret", kernel_skip_dead=s),
+                                             robot, boxes) for s in (False, True)]
+    assert float(out[0][0]) > 0 and np.any(np.asarray(out[0][1]))
+    for a, b in zip(out[0], out[1]):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
 def test_masked_and_touching_obstacles_add_exactly_zero():
     r_lo, r_hi = jnp.zeros((3, 3)), jnp.ones((3, 3))
     o_lo = jnp.asarray([[[1.0, 0, 0], [0.2, 0.2, 0.2]]])  # the first touches a face, the second is masked
