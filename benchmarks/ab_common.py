@@ -23,17 +23,18 @@ def add_batch_args(ap: argparse.ArgumentParser, *, repeats: int) -> None:
     ap.add_argument("--ik-device", default="default", choices=planner_lib.IK_DEVICES, help="PlannerConfig.ik_device")
 
 
-def batch_planner(a: argparse.Namespace, **fields):
-    """The Planner of the parsed arguments (PlannerConfig fields beside them in `fields`), respaced to --steps.
-    Its checks run in this process unless `fields` names check_workers (not PlannerConfig's "auto": an A/B of
-    another part keeps the checks where session 32's rows had them)."""
+def batch_planner(a: argparse.Namespace, costs_fields: dict | None = None, **fields):
+    """The Planner of the parsed arguments (PlannerConfig fields beside them in `fields`, CostConfig fields in
+    `costs_fields`), respaced to --steps. Its checks run in this process unless `fields` names check_workers (not
+    PlannerConfig's "auto": an A/B of another part keeps the checks where session 32's rows had them)."""
     fields.setdefault("check_workers", 0)
     from socdiff_jax import costs as costs_lib
     from socdiff_jax import guidance
     from socdiff_jax import planner as planner_lib
 
     cfg = planner_lib.PlannerConfig(guidance=guidance.GuidanceConfig(K=a.k), obstacle_bucket=a.bucket,
-                                    costs=costs_lib.CostConfig(kernel=a.kernel, kernel_slice=a.kernel_slice),
+                                    costs=costs_lib.CostConfig(kernel=a.kernel, kernel_slice=a.kernel_slice,
+                                                               **(costs_fields or {})),
                                     ik_device=a.ik_device, **fields)
     p = planner_lib.Planner(model_dir=a.model, cfg=cfg)
     return p.respaced(a.steps) if a.steps else p

@@ -64,3 +64,24 @@ def test_report_fk_passes_agree_and_restore_the_host_fk():
     np.testing.assert_allclose(a["position_error_m"], b["position_error_m"], atol=2e-6)
     q = panda.NEUTRAL.copy()
     np.testing.assert_allclose(fk.jax_right_gripper_pose()(q), host(q), atol=2e-6)  # the old FK, rebuilt
+
+
+def test_kernel_skip_passes_plan_alike_with_and_without_the_skip():
+    """benchmarks/ab_kernel_skip.py: two planners (the interpreted kernel, its gradient pass in full and skipping
+    dead blocks), a cold pass each and alternated warm ones, the same choices on every problem."""
+    from socdiff_jax import costs
+
+    skip = load("benchmarks/ab_kernel_skip.py")
+    planners = {}
+    for name, s in (("full", False), ("skip_dead", True)):
+        cfg = planner.PlannerConfig(guidance=guidance.GuidanceConfig(K=4, clip_x0=True, w=0.5, start=8), horizon=8,
+                                    costs=costs.CostConfig(kernel="interpret", kernel_skip_dead=s), check_workers=0)
+        planners[name] = planner.Planner(cfg=cfg, model=tiny_loaded_model(8, 8))
+    specs = [_spec(x, g) for x, g in ((0.45, 0.6), (0.35, -0.5))]
+    rows = skip.passes(planners, specs, P=2, repeats=1, bucket=8)
+    assert [(r["variant"], bool(r.get("cold"))) for r in rows] == [("full", True), ("skip_dead", True),
+                                                                 ("full", False), ("skip_dead", False)]
+    warm = rows[2:]
+    assert warm[0]["choices"] == warm[1]["choices"] and len(warm[0]["choices"]) == 2
+    np.testing.assert_allclose(warm[0]["costs"], warm[1]["costs"], rtol=1e-5)
+    assert all(r["wall_s"] > 0 for r in warm)

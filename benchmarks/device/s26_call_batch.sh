@@ -31,6 +31,9 @@
 #    compiled planner, alternated twice, on cores AB_CPUS (default 0-11) -> bench/ab_cw.json.
 # 0f. With AB_FK=1 (session 32): ab_report_fk.py, the same loop and problems with the report's final-pose FK as a
 #    jitted JAX FK on the GPU (before session 32) and on the host, alternated twice -> bench/ab_fk.json.
+# 0g. With AB_SKIP=1 (session 35): ab_kernel_skip.py, the same loop (P = 16, AB_SKIP_STEPS default 0 = the model's
+#    256 steps) over AB_N spread Global problems with the cost kernel's gradient pass in full and skipping dead
+#    blocks (CostConfig.kernel_skip_dead), two compiled planners, alternated twice -> bench/ab_skip.json.
 # Carry: .whl_lite .devcarry/src .devcarry/franka_panda .devcarry/COMMIT .devcarry/jcc
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
 source benchmarks/device/common.sh
@@ -67,6 +70,12 @@ if [ -n "${AB_FK:-}" ]; then  # session 32: the report's FK on the device (as be
     --model $MODEL --n ${AB_N:-32} --k 500 --steps ${AB_STEPS:-32} --P 16 --repeats 2 --bucket 16 \
     --kernel pallas --kernel-slice 16 --ik-device ${AB_IK:-cpu} --out $W/bench/ab_fk.json 2>&1 | grep '^{\|Error\|Traceback' | cut -c1-400 | tail -6
   echo "report-FK A/B done at $(elapsed) s"
+fi
+if [ -n "${AB_SKIP:-}" ]; then  # session 35: the kernel's gradient pass skipping dead blocks, or not
+  taskset -c ${AB_CPUS:-0-11} timeout ${AB_S:-300} python3 benchmarks/ab_kernel_skip.py --set $ROOT/data/testsets/v2/global.h5 \
+    --model $MODEL --n ${AB_N:-32} --k 500 --steps ${AB_SKIP_STEPS:-0} --P 16 --repeats 2 --bucket 16 \
+    --kernel pallas --kernel-slice 16 --ik-device ${AB_IK:-cpu} --out $W/bench/ab_skip.json 2>&1 | grep '^{\|Error\|Traceback' | cut -c1-400 | tail -8
+  echo "kernel-skip A/B done at $(elapsed) s"
 fi
 if [ -n "${GOAL_BENCH:-}" ]; then  # session 31: a plan's stage before the chain, part by part (NOTES row 25)
   taskset -c 0-3 timeout ${GOAL_S:-150} python3 benchmarks/bench_goal.py --set $ROOT/data/testsets/v2/global.h5 \
