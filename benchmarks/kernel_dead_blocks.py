@@ -23,9 +23,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from socdiff_jax import costs as costs_lib
-from socdiff_jax import costs_kernel
+from socdiff_jax import costs_kernel, guidance
 from socdiff_jax import evaluate as ev
-from socdiff_jax import guidance
 from socdiff_jax import planner as planner_lib
 from socdiff_jax.provenance import provenance
 from socdiff_jax.scene import io
@@ -43,7 +42,7 @@ def dead_iterations(p, trajs: jax.Array, obstacles: costs_lib.ObstacleBoxes, t: 
     dead = total = 0
     for (kind, endpoints), pos in costs_lib._guide_groups(cfg, idx).items():
         o_lo, o_hi = costs_kernel.dead_obstacles(costs_lib._pick(obs.lo, pos), costs_lib._pick(obs.hi, pos), obs.mask)
-        r_lo, r_hi = jax.vmap(lambda a, b: costs_lib._robot_set(a, b, kind, endpoints))(lo, hi)  # (K, N, 3)
+        r_lo, r_hi = jax.vmap(lambda a, b, kind=kind, ends=endpoints: costs_lib._robot_set(a, b, kind, ends))(lo, hi)
         K, N = r_lo.shape[:2]
         BM = costs_kernel._block_rows(WIDTH)
         Np = -(-N // BM) * BM
