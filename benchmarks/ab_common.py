@@ -5,22 +5,38 @@ from __future__ import annotations
 import argparse
 
 
+def add_problem_args(ap: argparse.ArgumentParser, *, n: int, k: int = 500, steps: int | None = None) -> None:
+    """What every bench script over a test set takes: --set, --out, --model, --n, --k and, unless steps is None,
+    --steps (the planner's chain, respaced; 0 = the model's T)."""
+    ap.add_argument("--set", required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--model", default=None)
+    ap.add_argument("--n", type=int, default=n)
+    ap.add_argument("--k", type=int, default=k)
+    if steps is not None:
+        ap.add_argument("--steps", type=int, default=steps, help="chain steps (respaced; 0 = the model's T)")
+
+
 def add_batch_args(ap: argparse.ArgumentParser, *, repeats: int) -> None:
     """--set, --out, --model, --n, --k, --steps, --P, --repeats, --bucket, --kernel, --kernel-slice, --ik-device."""
     from socdiff_jax import planner as planner_lib
 
-    ap.add_argument("--set", required=True)
-    ap.add_argument("--out", required=True)
-    ap.add_argument("--model", default=None)
-    ap.add_argument("--n", type=int, default=16)
-    ap.add_argument("--k", type=int, default=500)
-    ap.add_argument("--steps", type=int, default=32, help="chain steps (respaced; 0 = the model's T)")
+    add_problem_args(ap, n=16, steps=32)
     ap.add_argument("--P", type=int, default=8, help="problems per plan_batch call (evaluate's chunk)")
     ap.add_argument("--repeats", type=int, default=repeats)
     ap.add_argument("--bucket", type=int, default=16, help="PlannerConfig.obstacle_bucket and evaluate's order bucket")
     ap.add_argument("--kernel", default="xla", help="CostConfig.kernel (pallas: the device runs')")
     ap.add_argument("--kernel-slice", type=int, default=0, help="CostConfig.kernel_slice (16: the device runs')")
     ap.add_argument("--ik-device", default="default", choices=planner_lib.IK_DEVICES, help="PlannerConfig.ik_device")
+
+
+def parse_batch_args(ap: argparse.ArgumentParser, argv=None) -> argparse.Namespace:
+    """Parse `add_batch_args`' arguments; exit with a usage error unless --P >= 2 (evaluate pipelines chunks of
+    several problems) and --repeats >= 1."""
+    a = ap.parse_args(argv)
+    if a.P < 2 or a.repeats < 1:
+        ap.error("--P must be >= 2 (evaluate pipelines chunks of several problems) and --repeats >= 1")
+    return a
 
 
 def batch_planner(a: argparse.Namespace, costs_fields: dict | None = None, **fields):

@@ -57,9 +57,7 @@ def passes(planners: dict, problems, P: int, repeats: int, bucket: int) -> list[
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ab_common.add_batch_args(ap, repeats=2)
-    a = ap.parse_args(argv)
-    if a.P < 2 or a.repeats < 1:
-        ap.error("--P must be >= 2 (evaluate pipelines chunks of several problems) and --repeats >= 1")
+    a = ab_common.parse_batch_args(ap, argv)
     planners = {"full": ab_common.batch_planner(a), "skip_dead": ab_common.batch_planner(a, {"kernel_skip_dead": True})}
     problems = ev.load_problems(a.set, a.n, select="spread")
     rows = passes(planners, problems, a.P, a.repeats, a.bucket)

@@ -31,6 +31,9 @@ from socdiff_jax import guidance
 from socdiff_jax import planner as planner_lib
 from socdiff_jax.provenance import provenance
 
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import ab_common  # benchmarks/, beside this script
+
 
 class _ReportChecker:
     """The old path: a MeshChecker seen through check_trajectory only (the planner then builds every report)."""
@@ -74,12 +77,7 @@ def batch(p, jobs, workers, repeats: int) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--set", required=True)
-    ap.add_argument("--out", required=True)
-    ap.add_argument("--model", default=None)
-    ap.add_argument("--n", type=int, default=8)
-    ap.add_argument("--k", type=int, default=500)
-    ap.add_argument("--steps", type=int, default=16, help="chain steps (respaced; 0 = the model's T)")
+    ab_common.add_problem_args(ap, n=8, steps=16)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--workers", default="", help="SelectPool sizes to time against this process (e.g. 2,8)")
     a = ap.parse_args(argv)

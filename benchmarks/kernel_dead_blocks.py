@@ -29,6 +29,9 @@ from socdiff_jax import planner as planner_lib
 from socdiff_jax.provenance import provenance
 from socdiff_jax.scene import io
 
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import ab_common  # benchmarks/, beside this script
+
 WIDTH = 16  # CostConfig.kernel_slice of the device runs
 
 
@@ -64,12 +67,7 @@ def dead_iterations(p, trajs: jax.Array, obstacles: costs_lib.ObstacleBoxes, t: 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--set", required=True)
-    ap.add_argument("--out", required=True)
-    ap.add_argument("--model", default=None)
-    ap.add_argument("--n", type=int, default=8)
-    ap.add_argument("--k", type=int, default=500)
-    ap.add_argument("--steps", type=int, default=32, help="the planner's chain steps (respaced; 0 = the model's T)")
+    ab_common.add_problem_args(ap, n=8, steps=32)
     ap.add_argument("--t", default="1,64,128,232", help="steps whose inflated obstacles the candidates meet")
     a = ap.parse_args(argv)
     try:
