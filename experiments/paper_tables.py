@@ -292,8 +292,8 @@ def table1_rows(runs: dict) -> list[Row]:
                  f"xt:{s}{DEFAULT_SUFFIX}", None, none3, against=DEFAULT) for s in _steps(runs, "xt:", DEFAULT_SUFFIX)]
     # ... and with one guide's cost instead of the sum (MPD's single collision cost; guidance.variant's +guide:I),
     # paired with the default planner where the step is in radians
-    for v in sorted({v for v, _ in runs if MPD_SINGLE.match(v)}, key=lambda v: tuple(map(int, MPD_SINGLE.match(v).groups()[:2]))):
-        s, i, rest = MPD_SINGLE.match(v).groups()
+    mpd = {m.group(0): m.groups() for m in (MPD_SINGLE.match(v) for v, _ in runs) if m}
+    for v, (s, i, rest) in sorted(mpd.items(), key=lambda kv: (int(kv[1][0]), int(kv[1][1]), kv[0])):
         settings = "".join(f", {WORDS.get(m.split(':')[0], m)}{m.split(':', 1)[1] if ':' in m else ''}"
                            for m in rest.split("+") if m)
         rows.append(Row(f"MPD-style: one guide's cost (guide {i}) on x_t from fixed step {s}{settings}", v, None, none3,

@@ -96,6 +96,7 @@ def main(argv=None) -> int:
 
     import jax
     import paired_compare
+    from respaced_start_steps import chain_steps  # the same folder: a folder's (T, S) from its run.json
 
     from socdiff_jax import evaluate as ev
     from socdiff_jax import guidance
@@ -103,9 +104,8 @@ def main(argv=None) -> int:
     from socdiff_jax.provenance import provenance
 
     (rd, rc), _ = paired_compare.common_records([a.default, a.chain], a.set, f"{a.chain} on {a.set}")
-    run = json.loads((pathlib.Path(a.chain) / a.set / "run.json").read_text())
-    steps = int(run.get("planner", {}).get("guidance.sample_steps", 0) or 0)
-    if not steps:
+    T, steps = chain_steps(pathlib.Path(a.chain) / a.set, 256)
+    if steps == T:
         raise SystemExit(f"error: {a.chain}/{a.set}: its run.json names no respaced chain (guidance.sample_steps)")
     lost, won = discordant(rd, rc, set(a.lost_scenes.split(",")), set(a.won_scenes.split(",")), a.lost, a.won)
     if not lost and not won:
@@ -118,13 +118,13 @@ def main(argv=None) -> int:
     problems = [specs[d] for d in lost + won]
     print(f"{len(lost)} lost and {len(won)} won problems, {steps}-step chain, w {ws}", file=sys.stderr)
 
-    base = planner_lib.Planner(model_dir=a.model, cfg=planner_lib.PlannerConfig(
-        guidance=guidance.GuidanceConfig(K=a.k), obstacle_bucket=16))
+    chain = planner_lib.Planner(model_dir=a.model, cfg=planner_lib.PlannerConfig(
+        guidance=guidance.GuidanceConfig(K=a.k), obstacle_bucket=16)).respaced(steps)
     out = pathlib.Path(a.out)
     rows = []
     for w in ws:
-        cfg = dataclasses.replace(base.cfg, guidance=base.cfg.guidance.replace(w=w))
-        p = planner_lib.Planner(cfg=cfg, model=base.model).respaced(steps)
+        p = planner_lib.Planner(cfg=dataclasses.replace(chain.cfg, guidance=chain.cfg.guidance.replace(w=w)),
+                                model=chain.model)
         folder = out / f"w_{w:g}" / a.set
         ev.evaluate(problems, p, jax.random.PRNGKey(a.seed), folder, chunk=1,
                     meta={"probe": "respaced_w_probe", "w": w, "k": a.k, "steps": steps})
