@@ -66,3 +66,20 @@ def test_bad_inputs_are_named(tmp_path):
     g = _folder(tmp_path / "g", {"z": True})
     with pytest.raises(SystemExit, match="share no problem"):
         ss.main(["--point", "r", "32", str(f), "--point", "r", "64", str(g), "--out", str(tmp_path / "o")])
+
+
+def test_a_shorter_unguided_run_does_not_shrink_the_pairing(tmp_path):
+    # fixed and dynamic scored a-d, unguided only a and b: the points stay on a-d, the line on a-b with its own n
+    f32 = _folder(tmp_path / "f32", {"a": True, "b": True, "c": True, "d": False})
+    dyn = _folder(tmp_path / "dyn", {"a": True, "b": False, "c": True, "d": True}, {d: 230 for d in "abcd"})
+    off = _folder(tmp_path / "off", {"a": False, "b": True, "x": True})
+    out = tmp_path / "out"
+    assert ss.main(["--point", "r", "32", str(f32), "--point", "r", "dynamic", str(dyn), "--point", "r", "unguided",
+                    str(off), "--out", str(out)]) == 0
+    r = json.loads((out / "start_step.json").read_text())["readings"]["r"]
+    assert r["n"] == 4 and r["points"][0]["pct"] == 75.0 and r["dynamic"]["pct"] == 75.0
+    assert (r["unguided"]["n"], r["unguided"]["pct"]) == (2, 50.0)
+    assert "| unguided (on 2 of these) | 50.0 |" in (out / "start_step.md").read_text()
+    lone = _folder(tmp_path / "lone", {"y": True})
+    with pytest.raises(SystemExit, match="unguided folder shares no problem"):
+        ss.main(["--point", "r", "32", str(f32), "--point", "r", "unguided", str(lone), "--out", str(tmp_path / "o")])
