@@ -173,6 +173,26 @@ def canonical_variant(name: str) -> str:
     return base + "".join(f"+{k}:{v}" for k, _, v in (i.partition("=") for i in items))
 
 
+def _calls_provenance(run_json: pathlib.Path, summary: dict) -> tuple[str, str, str]:
+    """(card, commit, date) of an evaluation folder: over every call its run.json records (a resumed run's calls
+    may span cards, commits and days: each distinct one in call order, dates as the first and last day), else the
+    summary's own (its last call's)."""
+    calls = []
+    if run_json.is_file():
+        try:
+            calls = [c for c in (json.loads(run_json.read_text()).get("calls") or []) if isinstance(c, dict)]
+        except (OSError, ValueError, AttributeError):
+            calls = []
+    if not calls:
+        return (str(summary.get("card", "unknown")), str(summary.get("commit", "unknown")),
+                str(summary.get("date", "unknown"))[:10])
+
+    def distinct(key: str) -> str:
+        return ", ".join(dict.fromkeys(str(c.get(key, "unknown")) for c in calls))
+    days = [str(c.get("date", "unknown"))[:10] for c in calls]
+    return distinct("card"), distinct("commit"), days[0] if days[0] == days[-1] else f"{days[0]} to {days[-1]}"
+
+
 def read_summary(path: pathlib.Path, variant: str, set_name: str, root: pathlib.Path, layout: str) -> Run:
     """One evaluate() summary.json as a Run; InputError when its meta names another variant or set."""
     d = _read_json(path)
@@ -191,10 +211,10 @@ def read_summary(path: pathlib.Path, variant: str, set_name: str, root: pathlib.
     n = int(_field(d, path, "overall", "n"))
     values = {m: _field(d, path, "overall", m) for m in METRICS}
     scene = {k: int(v.get("n", 0)) for k, v in (d.get("by_scene_type") or {}).items() if isinstance(v, dict)}
+    card, commit, date = _calls_provenance(path.parent / "run.json", d)
     return Run(variant=variant, set=set_name, values=values, n=n,
                total=int(d.get("problems_total", n)), errors=int(o.get("errors", 0)), file=_show(path),
-               root=_show(root), layout=layout, card=str(d.get("card", "unknown")),
-               commit=str(d.get("commit", "unknown")), date=str(d.get("date", "unknown")),
+               root=_show(root), layout=layout, card=card, commit=commit, date=date,
                k=meta.get("k"), model_dir=str(meta.get("model_dir", "")), set_file=str(meta.get("set_file", "")),
                scene_n=scene, interleaved=bool(meta.get("interleave", False)))
 
@@ -403,9 +423,16 @@ def _paper_cell(x) -> str:
 
 def _uniq_over(rs: list[Run]):
     """uniq(field, fn=str) -> the distinct fn(run.field) over rs, sorted and comma-joined."""
-    def uniq(field: str, fn=str) -> str:
-        return ", ".join(sorted({str(fn(getattr(r, field))) for r in rs}))
+    def uniq(field: str, fn=str) -> str:  # a run's own list ("a, b": the cards of its calls) is split first
+        return ", ".join(sorted({part for r in rs for part in str(fn(getattr(r, field))).split(", ")}))
     return uniq
+
+
+def _day_span(rs: list[Run]) -> str:
+    """The days the runs were made, as one day or "first to last" (a run's date may be a span itself, or a
+    timestamp)."""
+    days = sorted({d.strip()[:10] for r in rs for d in str(r.date).split(" to ")})
+    return days[0] if len(days) == 1 else f"{days[0]} to {days[-1]}"
 
 
 def _source_lines(used: list[Run]) -> list[str]:
@@ -420,7 +447,7 @@ def _source_lines(used: list[Run]) -> list[str]:
         uniq = _uniq_over(rs)
         extra = "" if rs[0].layout == "ompl" else f"; K {uniq('k')}; model {uniq('model_dir', lambda m: pathlib.Path(m).name)}"
         out.append(f"- `{root}` ({uniq('layout')}): {keys}. Card {uniq('card')}; commit {uniq('commit')}; "
-                   f"date {uniq('date', lambda d: d[:10])}{extra}; test sets {uniq('set_file')}.")
+                   f"date {_day_span(rs)}{extra}; test sets {uniq('set_file')}.")
     for r in used:
         if not r.complete:  # a time-limited run scores part of its set: say which part and which scene types
             mix = ", ".join(f"{k} {v}" for k, v in sorted(r.scene_n.items())) or "unknown"

@@ -307,3 +307,24 @@ def test_a_device_folder_of_a_guidance_field_is_the_row_of_its_variant_name(tree
     (cli_root / "dynamic+rad+w:0.008333" / "both" / "summary.json").write_text(json.dumps(s))
     assert pt.main(["--eval", str(cli_root), "--no-ompl", "--out", str(out)]) == 3
     assert pt.canonical_variant("dynamic+rad") == "dynamic+rad"
+
+
+def test_a_resumed_folders_source_line_names_every_calls_card(tree):
+    # fixed:64/both was planned over two calls on two cards and two days (its run.json's calls): the source line
+    # names both cards and commits and the days' range, not only the last call's (the summary's own)
+    new = tree[1]
+    calls = [{"date": "2026-12-24T00:45:54+00:00", "card": "NVIDIA H200", "commit": "aaa1111"},
+             {"date": "2026-12-24T09:00:00+00:00", "card": "NVIDIA H200", "commit": "aaa1111"},
+             {"date": "2026-12-25T01:49:47+00:00", "card": "NVIDIA H100 80GB HBM3", "commit": "bbb2222"}]
+    (new / "fixed:64" / "both" / "run.json").write_text(json.dumps({"format": "socdiff.evaluation_run/1",
+                                                                   "calls": calls}))
+    rc, md, out = _run(tree)
+    assert rc == 0
+    line = next(ln for ln in md.splitlines() if ln.startswith(f"- `{pt._show(new)}`") and "fixed:64/both" in ln)
+    assert f"Card NVIDIA H100 80GB HBM3, NVIDIA H200, {ev.device_info()['card']};" in line  # with global's card
+    assert "aaa1111" in line and "bbb2222" in line and "2026-12-24 to 2026-12-25" in line
+    cell = json.loads((out / "tables.json").read_text())["tables"]["table2"]
+    row = next(r for r in cell["rows"] if (r["ours"].get("both") or {}).get("file", "").endswith("fixed:64/both/summary.json"))
+    assert row["ours"]["both"]["card"] == "NVIDIA H200, NVIDIA H100 80GB HBM3"  # call order
+    # a folder without run.json keeps its summary's card (the fixture's other folders)
+    assert "Card " + ev.device_info()["card"] in md
