@@ -624,17 +624,42 @@ def combine_costs(vals: jax.Array, t: jax.Array, cfg: CostConfig) -> jax.Array:
     return jnp.sum(guide_coefficients(t, cfg, idx).astype(vals.dtype) * vals[jnp.asarray(idx)])
 
 
-def sum_of_costs(traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig, robot, boxes) -> jax.Array:
-    """J = sum_i w_i (scale_i) C_i of one trajectory (H, 7) at step t -> ()."""
+def _total_from_aabbs(lo: jax.Array, hi: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig) -> jax.Array:
+    """J = sum_i w_i (scale_i) C_i from the robot AABBs of one trajectory (`_robot_boxes`), through the kernel
+    when cfg.use_kernel() -> ()."""
     idx = cfg.active()
     if not idx:
-        return jnp.zeros((), traj.dtype)
-    lo, hi = _robot_boxes(robot, boxes, traj, obstacles, cfg)
+        return jnp.zeros((), lo.dtype)
     coef = guide_coefficients(t, cfg, idx).astype(lo.dtype)
     kernel = cfg.use_kernel()
     if kernel is not None:
         return _weighted_total(lo, hi, obstacles, t, cfg, idx, coef, kernel)
     return jnp.sum(coef * _costs_for(lo, hi, obstacles, t, cfg, idx, False))
+
+
+def sum_of_costs(traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig, robot, boxes) -> jax.Array:
+    """J = sum_i w_i (scale_i) C_i of one trajectory (H, 7) at step t -> ()."""
+    if not cfg.active():
+        return jnp.zeros((), traj.dtype)
+    lo, hi = _robot_boxes(robot, boxes, traj, obstacles, cfg)
+    return _total_from_aabbs(lo, hi, obstacles, t, cfg)
+
+
+def guide_cost_and_total(index: int, traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig,
+                         robot, boxes) -> tuple[jax.Array, jax.Array]:
+    """(raw cost C_index of guide `index` (0..G-1, static), J) of one trajectory (H, 7) at step t, sharing one FK:
+    guidance mode "single:I"'s cost, with `sum_of_costs`'s value beside it (for U_t and the selection; under
+    value_and_grad(has_aux=True) only C_index is differentiated). Guide I alone is a twelfth of the pair work of
+    all twelve; through the kernel (coefficient 1) when cfg.use_kernel(), so its float order is the kernel's."""
+    if not 0 <= index < len(cfg.guides):
+        raise ValueError(f"guide index {index} is outside 0..{len(cfg.guides) - 1}")
+    lo, hi = _robot_boxes(robot, boxes, traj, obstacles, cfg)
+    kernel = cfg.use_kernel()
+    if kernel is not None:
+        c = _weighted_total(lo, hi, obstacles, t, cfg, (index,), jnp.ones((1,), lo.dtype), kernel)
+    else:
+        c = _costs_for(lo, hi, obstacles, t, cfg, (index,), False)[0]
+    return c, _total_from_aabbs(lo, hi, obstacles, t, cfg)
 
 
 def normalize_gradient(g: jax.Array, n: float) -> jax.Array:
