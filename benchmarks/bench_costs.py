@@ -22,6 +22,27 @@ from socdiff_jax.robot import geometry, kinematics, panda
 from timing import time_calls
 
 
+def _single_guide(i: int):
+    """(K,) C_i, (K,) J, (K, H, 7) dC_i/dq: guide i alone with J beside it (costs.guide_cost_and_total)."""
+    def fn(trajs, obs, t, cfg, robot, boxes):
+        f = jax.value_and_grad(lambda q: costs.guide_cost_and_total(i, q, obs, t, cfg, robot, boxes), has_aux=True)
+        (c, J), g = jax.vmap(f)(trajs)
+        return c, J, g
+    return fn
+
+
+def _onehot_guide(i: int):
+    """The same from all twelve volumes, guide i picked by a one-hot dot and J combined from them (the path mode
+    single:I took before session 36; XLA's path whatever the kernel)."""
+    def fn(trajs, obs, t, cfg, robot, boxes):
+        def one(q):
+            vals = costs.all_costs(q, obs, t, cfg, robot, boxes)
+            return transforms.mm(jax.nn.one_hot(i, vals.shape[0], dtype=vals.dtype), vals), costs.combine_costs(vals, t, cfg)
+        (c, J), g = jax.vmap(jax.value_and_grad(one, has_aux=True))(trajs)
+        return c, J, g
+    return fn
+
+
 def fixture(K: int, H: int, B: int, seed: int = 0):
     """K trajectories near NEUTRAL and B obstacle boxes around the workspace (most overlap some samples), each
     also given a random orientation (rot, half: what obstacle_frame "oriented" reads; the world costs ignore it)."""
@@ -61,7 +82,12 @@ def main(argv=None) -> int:
                    " oriented takes XLA's path whatever the kernel)")
     p.add_argument("--tag", default="", help="a label kept in the output (e.g. which form of the code ran)")
     p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--single", type=int, default=None, metavar="I",
+                   help="also time guide I's cost and gradient alone (guidance mode single:I, with J beside it) "
+                        "against all twelve volumes with guide I picked by a one-hot (the path it replaced)")
     args = p.parse_args(argv)
+    if args.single is not None and not 0 <= args.single < costs.NUM_GUIDES:
+        p.error(f"--single: a guide index 0..{costs.NUM_GUIDES - 1}, got {args.single}")
     frames = args.frames.split(",")
     bad = [f for f in frames if f not in costs.OBSTACLE_FRAMES]
     if bad:
@@ -77,7 +103,7 @@ def main(argv=None) -> int:
     for K in Ks:
         for B in Bs:
             trajs, obs = fixture(K, args.H, B)
-            ref = None
+            ref, onehot = None, None
             for kernel, frame in [(k, f) for f in frames for k in kernels if f == "world" or k == "xla"]:
                 cfg = costs.CostConfig(kernel=kernel, obstacle_frame=frame)
                 cases = {"value_paper": (cfg, costs.batched_sum_of_costs),
@@ -85,6 +111,10 @@ def main(argv=None) -> int:
                 if kernel == "xla" and frame == "world" and K == Ks[0] and B == Bs[0]:
                     cases["value_and_grad_edmp_normalised"] = (costs.CostConfig.edmp(), costs.batched_value_and_gradient)
                     cases["all_costs"] = (costs.CostConfig.paper_default(), costs.batched_costs)
+                if args.single is not None:
+                    cases[f"value_and_grad_single_guide_{args.single}"] = (cfg, _single_guide(args.single))
+                    if kernel == kernels[0]:
+                        cases[f"value_and_grad_single_guide_{args.single}_onehot"] = (cfg, _onehot_guide(args.single))
                 for name, (c, fn) in cases.items():
                     jf = jax.jit(lambda x, o, tt, fn=fn, c=c: fn(x, o, tt, c, robot, boxes))
                     key = name if len(Ks) == len(Bs) == len(kernels) == 1 else f"{name}/{kernel}/K{K}/B{B}"
@@ -108,6 +138,18 @@ def main(argv=None) -> int:
                             chk["max_grad_diff_over_max_grad"] = float(np.max(np.abs(np.asarray(a[1]) - np.asarray(ref[1])))
                                                                        / max(scale, 1e-12))
                         checks[f"{kernel}/K{K}/B{B}"] = chk
+                if args.single is not None and frame == "world":  # the one guide's cost against the one-hot pick
+                    one = jax.jit(lambda x, o, tt, c=cfg: _single_guide(args.single)(x, o, tt, c, robot, boxes))(trajs, obs, t)
+                    if onehot is None:
+                        onehot = jax.jit(lambda x, o, tt, c=cfg: _onehot_guide(args.single)(x, o, tt, c, robot, boxes))(
+                            trajs, obs, t)
+                    scale = float(np.max(np.abs(np.asarray(onehot[2]))))
+                    checks[f"single_guide_{args.single}/{kernel}/K{K}/B{B}"] = {
+                        "max_rel_cost_diff": float(np.max(np.abs(np.asarray(one[0]) - np.asarray(onehot[0]))
+                                                          / np.maximum(np.abs(np.asarray(onehot[0])), 1e-12))),
+                        "max_grad_diff_over_max_grad": float(np.max(np.abs(np.asarray(one[2]) - np.asarray(onehot[2])))
+                                                             / max(scale, 1e-12)),
+                        "samples_with_guide_overlap": int(np.sum(np.asarray(onehot[0]) > 0))}
     # sanity: the fixture overlaps (else the benchmark would time a trivial case)
     trajs, obs = fixture(Ks[0], args.H, Bs[0])
     J = np.asarray(jax.jit(lambda x, o, tt: costs.batched_sum_of_costs(x, o, tt, costs.CostConfig(), robot, boxes))(trajs, obs, t))

@@ -29,3 +29,16 @@ def test_frames_run_beside_the_world_boxes_and_record_memory(tmp_path):
         assert r["median_s"] > 0 and r["temp_bytes"] > 0  # the CPU backend gives a memory analysis
     with pytest.raises(SystemExit):
         bench_costs.main(["--frames", "local", "--out", str(out)])
+
+
+def test_single_guide_is_timed_beside_the_onehot_pick_and_agrees(tmp_path):
+    out = tmp_path / "s.json"
+    assert bench_costs.main(["--K", "4", "--H", "8", "--B", "6", "--single", "1", "--repeats", "1", "--out", str(out)]) == 0
+    d = json.loads(out.read_text())
+    for name in ("value_and_grad_single_guide_1", "value_and_grad_single_guide_1_onehot"):
+        assert d["results"][name]["median_s"] > 0
+    chk = d["checks"]["single_guide_1/xla/K4/B6"]
+    assert chk["samples_with_guide_overlap"] > 0  # guide 1 sees overlaps, so the agreement can fail
+    assert chk["max_rel_cost_diff"] < 1e-5 and chk["max_grad_diff_over_max_grad"] < 1e-5
+    with pytest.raises(SystemExit):
+        bench_costs.main(["--single", "12", "--out", str(out)])
