@@ -470,8 +470,11 @@ def w_sweep_section() -> list[str]:
 
 def scene_w_section() -> list[str]:
     """Success by scene type against the guidance per noise level (experiments/scene_w_figure.py, session 35)."""
-    return _figure_section(RES / "scene_w", "scene_w", "### Where each scene type wants its guidance ({set}; "
-                           "`experiments/results/scene_w/COMMAND.sh`, commit {commit})", "scene w")
+    out = []
+    for d in (RES / "scene_w", RES / "scene_w_global", RES / "scene_w_hybrid"):  # Both, then Global and Hybrid
+        out += _figure_section(d, "scene_w", "### Where each scene type wants its guidance ({set}; "
+                               f"`{d.relative_to(ROOT)}/COMMAND.sh`, commit {{commit}})", "scene w")
+    return out
 
 
 def start_step_section() -> list[str]:

@@ -139,7 +139,7 @@ def main(argv=None) -> int:
     ap.add_argument("--point", nargs=3, action="append", default=[], metavar=("LABEL", "RATIO", "FOLDER"))
     ap.add_argument("--ref", nargs=2, required=True, metavar=("LABEL", "FOLDER"))
     ap.add_argument("--set", default="both")
-    ap.add_argument("--title", default="v2 Both: where each scene type wants its guidance")
+    ap.add_argument("--title", default=None, help="default: 'v2 <Set>: where each scene type wants its guidance'")
     ap.add_argument("--out", required=True, type=pathlib.Path)
     a = ap.parse_args(argv)
     if not a.point:
@@ -166,7 +166,7 @@ def main(argv=None) -> int:
     doc = {"set": a.set, "criterion": CRITERION, **provenance(), "command": command,
            "ref": {"label": a.ref[0], "folder": a.ref[1]}, "points": points}
     a.out.mkdir(parents=True, exist_ok=True)
-    plot(doc, a.out / "scene_w.png", a.title)
+    plot(doc, a.out / "scene_w.png", a.title or f"v2 {a.set.capitalize()}: where each scene type wants its guidance")
     (a.out / "scene_w.md").write_text(markdown(doc))
     (a.out / "scene_w.json").write_text(json.dumps(doc, indent=1))
     print(f"wrote {a.out / 'scene_w.png'}, {a.out / 'scene_w.md'}, {a.out / 'scene_w.json'}")
