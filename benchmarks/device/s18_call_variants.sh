@@ -20,6 +20,9 @@
 # IK_DEVICE (PlannerConfig.ik_device, default "default"; "cpu": the goal's IK on the host, session 30).
 # CHECK_WORKERS (PlannerConfig.check_workers, default 0; session 32: e.g. 3, the final checks in worker processes on
 # the process's own 4 cores, which they inherit from its taskset).
+# A queue in one slot (session 36): a VARIANTS entry "a,b" runs a then b in that slot's process, on its set and
+# chunk, b with what a left of the time (so a folder near its end hands its slot on: session 36's third call left
+# three of four slots idle after 320 s). Each queued variant compiles its own planner.
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
 read -r -a VS <<< "${VARIANTS:?VARIANTS is required}"
 NV=${#VS[@]}
@@ -35,7 +38,7 @@ for i in $(seq 0 $(( NV - 1 ))); do
   CS[$i]=${CS[$i]:-${CHUNK:-1}}
   case ${CS[$i]} in ''|*[!0-9]*|0) echo "CHUNKS: ${CS[$i]} is not a positive integer"; exit 2;; esac
 done
-[ "$NV" -le 4 ] || { echo "at most 4 variants (4 cores each)"; exit 2; }
+[ "$NV" -le 4 ] || { echo "at most 4 slots (4 cores each): queue more in one slot as a,b"; exit 2; }
 export TS_VERSION=${TS_VERSION:-v2}
 AB=ablate; [ "$TS_VERSION" = v2 ] || AB=ablate_$TS_VERSION
 DATAGEN_CORES=${DATAGEN_CORES:-$(( 4 * NV ))-15}; DATAGEN_WORKERS=${DATAGEN_WORKERS:-$(( 16 - 4 * NV ))}
@@ -48,9 +51,11 @@ source benchmarks/device/start_datagen.sh
 M=/tmp/ship_pool; [ -d $M ] || { mkdir -p $M; cp "$MODEL/config.json" "$MODEL/params.npz" $M/; }
 if [ -n "${SEED_FROM:-}" ]; then
   for i in $(seq 0 $(( NV - 1 ))); do
-    v=${VS[$i]}; s=${SS[$i]}
-    for seed in $SEED_FROM; do  # several folders: the first that holds <variant>/<set> seeds it
-      [ -d "$W/$AB/$v/$s" ] || [ ! -d "$ROOT/$seed/$v/$s" ] || { mkdir -p "$W/$AB/$v"; cp -r "$ROOT/$seed/$v/$s" "$W/$AB/$v/$s"; rm -f "$W/$AB/$v/$s/.run.lock"; echo "seeded $v/$s from $seed"; }
+    s=${SS[$i]}
+    for v in ${VS[$i]//,/ }; do  # each variant of the slot's queue
+      for seed in $SEED_FROM; do  # several folders: the first that holds <variant>/<set> seeds it
+        [ -d "$W/$AB/$v/$s" ] || [ ! -d "$ROOT/$seed/$v/$s" ] || { mkdir -p "$W/$AB/$v"; cp -r "$ROOT/$seed/$v/$s" "$W/$AB/$v/$s"; rm -f "$W/$AB/$v/$s/.run.lock"; echo "seeded $v/$s from $seed"; }
+      done
     done
   done
 fi
@@ -58,10 +63,11 @@ BUDGET=${BUDGET:-560}; LEFT=$(( BUDGET - 45 - $(elapsed) )); echo "model $M, $NV
 echo "$NV variants in parallel on one GPU: ${VS[*]} on ${SS[*]}, chunks ${CS[*]} (datagen: ${GEN_BEFORE:-${NO_DATAGEN:+off}${NO_DATAGEN:-$DATAGEN_WORKERS workers on $DATAGEN_CORES}})" > $W/logs/parallel.txt
 EPIDS=""
 for i in $(seq 0 $(( NV - 1 ))); do
+  read -r -a Q <<< "${VS[$i]//,/ }"  # the slot's queue
   SOCDIFF_IK_DEVICE=${IK_DEVICE:-default} SOCDIFF_CHECK_WORKERS=${CHECK_WORKERS:-0} SOCDIFF_SETS=${SS[$i]} SOCDIFF_SET_S=${SET_S:-$LEFT} SOCDIFF_KERNEL=pallas SOCDIFF_KERNEL_SLICE=${KERNEL_SLICE:-0} SOCDIFF_BUCKET=${OBSTACLE_BUCKET:-48} \
     SOCDIFF_ORDER_BUCKET=16 SOCDIFF_INTERLEAVE=1 XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.8 / $NV, 3))") \
     taskset -c $(( 4 * i ))-$(( 4 * i + 3 )) timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $M $TS \
-    $W/$AB 1800 ${CS[$i]} $LEFT "${VS[$i]}" 2>&1 | grep '^{\|limit\|Error\|Traceback' | cut -c1-600 &
+    $W/$AB 1800 ${CS[$i]} $LEFT "${Q[@]}" 2>&1 | grep '^{\|limit\|Error\|Traceback' | cut -c1-600 &
   EPIDS="$EPIDS $!"
 done
 finish_call variants trajectories_s18.npz
