@@ -702,6 +702,16 @@ def _run_manifest_locked(out_dir: pathlib.Path, chunk: int, meta: dict, resume: 
     _atomic_write_text(path, json.dumps(want, indent=1) + "\n")
 
 
+def folder_cards(out_dir) -> list[str]:
+    """The distinct cards (device_info's "card") of every call run.json records for an evaluation folder, in the
+    order they first planned into it; [] without a readable run.json."""
+    try:
+        calls = json.loads((pathlib.Path(out_dir) / "run.json").read_text()).get("calls") or []
+    except (OSError, ValueError, AttributeError):
+        return []
+    return list(dict.fromkeys(str(c.get("card", "unknown")) for c in calls if isinstance(c, dict)))
+
+
 def _clear(out_dir: pathlib.Path) -> None:
     for p in list(out_dir.glob("results_[0-9]*.jsonl")) + [out_dir / n for n in (PACKED_NAME, "summary.json",
                                                                                    "summary.md")]:
@@ -1044,6 +1054,9 @@ def evaluate(problems: Sequence, planner, key, out_dir, *, chunk: int = 8, resum
         done = [done[c] or _finished(c, r) for c, r in enumerate(ranges)]
     records = [rec for rec in read_results(out_dir) if rec["index"] < N and rec["digest"] == digests[rec["index"]]]
     summary = summarize(records, total=N, meta=meta)
+    cards = folder_cards(out_dir)
+    if len(cards) > 1:  # resumed on other cards: its plan times mix them
+        summary["cards"] = cards
     summary["complete"] = bool(all(done))
     summary["stopped_by_time_limit"] = stopped
     summary["chunk"] = chunk
@@ -1224,6 +1237,8 @@ def summary_markdown(summary: dict) -> str:
         f"- problems: {summary['problems_done']} of {summary['problems_total']}"
         + ("" if summary.get("complete", True) else " (INCOMPLETE: rerun to resume)"),
         f"- device: {summary['device']}, card: {summary['card']}; {summary['cpu']}",
+        *([f"- cards: this folder's calls planned on {', '.join(summary['cards'])} (run.json's \"calls\"), so its plan"
+           " times mix them: compare times within one card only"] if summary.get("cards") else []),
         f"- date: {summary['date']}; commit: {summary['commit']}",
         f"- settings: {json.dumps(m, sort_keys=True)}"
         + (f" (the variant {m['variant']!r} sets the guidance: start / on / mode here are the command's unused"

@@ -927,3 +927,19 @@ def test_workers_split_chunks_and_together_equal_one_run(reference_run, specs, t
 def test_bad_worker_is_refused(specs, tmp_path, bad):
     with pytest.raises(ValueError, match="worker"):
         ev.evaluate(specs, FakePlanner(), jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, worker=bad)
+
+
+def test_a_folder_resumed_on_another_card_says_its_cards(specs, tmp_path):
+    """A folder whose calls ran on two cards: the summary lists both (its plan times mix them); one card, no list."""
+    import json
+
+    s = ev.evaluate(specs[:2], FakePlanner(), jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, meta={"k": 4})
+    assert "cards" not in s and "- cards:" not in (tmp_path / "summary.md").read_text()
+    run = json.loads((tmp_path / "run.json").read_text())
+    run["calls"][0]["card"] = "NVIDIA H200"  # as if the first call had planned on an H200
+    (tmp_path / "run.json").write_text(json.dumps(run))
+    s = ev.evaluate(specs[:4], FakePlanner(), jax.random.PRNGKey(0), tmp_path, chunk=2, progress=False, meta={"k": 4})
+    assert s["cards"] == ["NVIDIA H200", s["card"]]
+    md = (tmp_path / "summary.md").read_text()
+    assert f"- cards: this folder's calls planned on NVIDIA H200, {s['card']}" in md
+    assert ev.folder_cards(tmp_path / "missing") == []
