@@ -1237,8 +1237,8 @@ def summary_markdown(summary: dict) -> str:
         f"- problems: {summary['problems_done']} of {summary['problems_total']}"
         + ("" if summary.get("complete", True) else " (INCOMPLETE: rerun to resume)"),
         f"- device: {summary['device']}, card: {summary['card']}; {summary['cpu']}",
-        *([f"- cards: this folder's calls planned on {', '.join(summary['cards'])} (run.json's \"calls\"), so its plan"
-           " times mix them: compare times within one card only"] if summary.get("cards") else []),
+        *([(f"- cards: this folder's calls planned on {', '.join(summary['cards'])} (run.json's \"calls\"), so its"
+            " plan times mix them: compare times within one card only")] if summary.get("cards") else []),
         f"- date: {summary['date']}; commit: {summary['commit']}",
         f"- settings: {json.dumps(m, sort_keys=True)}"
         + (f" (the variant {m['variant']!r} sets the guidance: start / on / mode here are the command's unused"
