@@ -267,9 +267,9 @@ def test_planner_bits_do_not_depend_on_the_obstacle_bucket_by_default():
 
 @pytest.mark.parametrize("kernel", ["xla", "interpret"])
 def test_one_guides_cost_and_total_match_all_costs_pick_and_sum(kernel):
-    """guide_cost_and_total (mode single:I's cost) against all twelve volumes with guide I picked by a one-hot (the
-    path it replaced): the same C_I and gradient, and J as sum_of_costs, for every guide that sees an overlap;
-    on the kernel's path (interpreter) within float order."""
+    """guide_cost_and_total (mode single:I's cost) against all twelve volumes with guide I picked out (the path it
+    replaced): the same C_I and gradient, and J as sum_of_costs, for every guide; on the kernel's path
+    (interpreter, four guides of the twelve: each interpreted kernel compiles for seconds) within float order."""
     from socdiff_jax.robot import geometry, kinematics
 
     robot = kinematics.load_robot(jnp.float32)
@@ -280,21 +280,28 @@ def test_one_guides_cost_and_total_match_all_costs_pick_and_sum(kernel):
                               hi=jnp.asarray([[0.6, 0.3, 0.5], [-0.1, 0.3, 0.9], [5.2, 5.2, 5.2]], jnp.float32),
                               mask=jnp.asarray([True, True, True]))
     t = jnp.asarray(120, jnp.int32)
-    cfg = costs.CostConfig(kernel=kernel)
-    ref_cfg = costs.CostConfig(kernel="xla")
-    J_ref = costs.sum_of_costs(traj, obs, t, ref_cfg, robot, boxes)
-    seen = 0
-    for i in range(len(cfg.guides)):
-        def picked(q, i=i):
-            return costs.all_costs(q, obs, t, ref_cfg, robot, boxes)[i]
+    cfg, ref_cfg = costs.CostConfig(kernel=kernel), costs.CostConfig(kernel="xla")
+    G = len(cfg.guides)
+    guides = range(G) if kernel == "xla" else (0, 4, 7, 11)
 
-        want, gw = jax.value_and_grad(picked)(traj)
-        (got, J), gg = jax.value_and_grad(lambda q, i=i: costs.guide_cost_and_total(i, q, obs, t, cfg, robot, boxes),
-                                          has_aux=True)(traj)
-        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-9)
-        np.testing.assert_allclose(gg, gw, rtol=1e-4, atol=1e-7)
+    @jax.jit
+    def reference(q):
+        def all12(x):
+            return costs.all_costs(x, obs, t, ref_cfg, robot, boxes)
+        return all12(q), jax.jacrev(all12)(q), costs.sum_of_costs(q, obs, t, ref_cfg, robot, boxes)
+
+    @jax.jit
+    def each_guide(q):
+        return [jax.value_and_grad(lambda x, i=i: costs.guide_cost_and_total(i, x, obs, t, cfg, robot, boxes),
+                                   has_aux=True)(q) for i in guides]
+
+    want, jac, J_ref = reference(traj)
+    got = each_guide(traj)
+    for i, ((c, J), g) in zip(guides, got):
+        np.testing.assert_allclose(c, want[i], rtol=1e-5, atol=1e-9)
+        np.testing.assert_allclose(g, jac[i], rtol=1e-4, atol=1e-7)
         np.testing.assert_allclose(J, J_ref, rtol=1e-5)
-        seen += float(want) > 0 and bool(np.any(np.asarray(gw)))
-    assert seen >= 3  # guides with live overlaps, so the comparison can fail
+    live = [i for i in guides if float(want[i]) > 0 and np.any(np.asarray(jac[i]))]
+    assert len(live) >= 3  # guides with live overlaps, so the comparison can fail
     with pytest.raises(ValueError, match="outside 0..11"):
-        costs.guide_cost_and_total(12, traj, obs, t, cfg, robot, boxes)
+        costs.guide_cost_and_total(G, traj, obs, t, cfg, robot, boxes)
