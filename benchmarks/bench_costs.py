@@ -32,13 +32,13 @@ def _single_guide(i: int):
 
 
 def _onehot_guide(i: int):
-    """The same from all twelve volumes, guide i picked by a one-hot dot and J combined from them (the path mode
-    single:I took before session 36; XLA's path whatever the kernel)."""
+    """The same from all twelve volumes, guide i picked by a one-hot dot and J combined from them
+    (`costs.picked_cost_and_total`, the ensemble's path, which mode single:I took before session 36; XLA's path
+    whatever the kernel)."""
     def fn(trajs, obs, t, cfg, robot, boxes):
-        def one(q):
-            vals = costs.all_costs(q, obs, t, cfg, robot, boxes)
-            return transforms.mm(jax.nn.one_hot(i, vals.shape[0], dtype=vals.dtype), vals), costs.combine_costs(vals, t, cfg)
-        (c, J), g = jax.vmap(jax.value_and_grad(one, has_aux=True))(trajs)
+        f = jax.value_and_grad(lambda q: costs.picked_cost_and_total(jnp.asarray(i), q, obs, t, cfg, robot, boxes),
+                               has_aux=True)
+        (c, J), g = jax.vmap(f)(trajs)
         return c, J, g
     return fn
 

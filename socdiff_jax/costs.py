@@ -624,17 +624,21 @@ def combine_costs(vals: jax.Array, t: jax.Array, cfg: CostConfig) -> jax.Array:
     return jnp.sum(guide_coefficients(t, cfg, idx).astype(vals.dtype) * vals[jnp.asarray(idx)])
 
 
+def _weighted_costs(lo, hi, obstacles: ObstacleBoxes, t, cfg: CostConfig, indices: tuple, coef: jax.Array) -> jax.Array:
+    """sum_i coef_i C_i over the guides in `indices` from robot AABBs (`_robot_boxes`): through the fused kernel when
+    cfg.use_kernel(), else XLA's path -> ()."""
+    kernel = cfg.use_kernel()
+    if kernel is not None:
+        return _weighted_total(lo, hi, obstacles, t, cfg, indices, coef, kernel)
+    return jnp.sum(coef * _costs_for(lo, hi, obstacles, t, cfg, indices, False))
+
+
 def _total_from_aabbs(lo: jax.Array, hi: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig) -> jax.Array:
-    """J = sum_i w_i (scale_i) C_i from the robot AABBs of one trajectory (`_robot_boxes`), through the kernel
-    when cfg.use_kernel() -> ()."""
+    """J = sum_i w_i (scale_i) C_i from the robot AABBs of one trajectory (`_robot_boxes`) -> ()."""
     idx = cfg.active()
     if not idx:
         return jnp.zeros((), lo.dtype)
-    coef = guide_coefficients(t, cfg, idx).astype(lo.dtype)
-    kernel = cfg.use_kernel()
-    if kernel is not None:
-        return _weighted_total(lo, hi, obstacles, t, cfg, idx, coef, kernel)
-    return jnp.sum(coef * _costs_for(lo, hi, obstacles, t, cfg, idx, False))
+    return _weighted_costs(lo, hi, obstacles, t, cfg, idx, guide_coefficients(t, cfg, idx).astype(lo.dtype))
 
 
 def sum_of_costs(traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig, robot, boxes) -> jax.Array:
@@ -643,6 +647,16 @@ def sum_of_costs(traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: C
         return jnp.zeros((), traj.dtype)
     lo, hi = _robot_boxes(robot, boxes, traj, obstacles, cfg)
     return _total_from_aabbs(lo, hi, obstacles, t, cfg)
+
+
+def picked_cost_and_total(i: jax.Array, traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig,
+                          robot, boxes) -> tuple[jax.Array, jax.Array]:
+    """(raw cost C_i of guide i, a traced () int index, J) of one trajectory (H, 7) at step t: all G volumes from one
+    FK, guide i picked by a one-hot dot (not an index: an index's transpose is a scatter-add, not bit-reproducible on
+    GPUs), and J combined from the same volumes (XLA's float order) as an aux output, so a guided step's U_t needs
+    no second pass of the costs. The ensemble's guide cost (a different guide per candidate)."""
+    vals = all_costs(traj, obstacles, t, cfg, robot, boxes)
+    return transforms.mm(jax.nn.one_hot(i, vals.shape[0], dtype=vals.dtype), vals), combine_costs(vals, t, cfg)
 
 
 def guide_cost_and_total(index: int, traj: jax.Array, obstacles: ObstacleBoxes, t: jax.Array, cfg: CostConfig,
@@ -654,11 +668,7 @@ def guide_cost_and_total(index: int, traj: jax.Array, obstacles: ObstacleBoxes, 
     if not 0 <= index < len(cfg.guides):
         raise ValueError(f"guide index {index} is outside 0..{len(cfg.guides) - 1}")
     lo, hi = _robot_boxes(robot, boxes, traj, obstacles, cfg)
-    kernel = cfg.use_kernel()
-    if kernel is not None:
-        c = _weighted_total(lo, hi, obstacles, t, cfg, (index,), jnp.ones((1,), lo.dtype), kernel)
-    else:
-        c = _costs_for(lo, hi, obstacles, t, cfg, (index,), False)[0]
+    c = _weighted_costs(lo, hi, obstacles, t, cfg, (index,), jnp.ones((1,), lo.dtype))
     return c, _total_from_aabbs(lo, hi, obstacles, t, cfg)
 
 
@@ -694,12 +704,8 @@ def value_and_guidance_gradient(
     normalising = cfg.apply_normalization and any(cfg.guides[i].normalize != 0.0 for i in idx)
     row_mask = jnp.ones((H, 1), traj.dtype).at[0].set(0).at[-1].set(0)
     if not normalising:
-        kernel = cfg.use_kernel()
-
         def J_of(lo_, hi_):
-            if kernel is not None:
-                return _weighted_total(lo_, hi_, obstacles, t, cfg, idx, coef, kernel)
-            return jnp.sum(coef * _costs_for(lo_, hi_, obstacles, t, cfg, idx, False))
+            return _weighted_costs(lo_, hi_, obstacles, t, cfg, idx, coef)
 
         J, (glo, ghi) = jax.value_and_grad(J_of, argnums=(0, 1))(lo, hi)
         (g,) = vjp((glo, ghi))

@@ -223,6 +223,14 @@ class GuidanceConfig:
                             epsilon_rel=float(self.epsilon_rel) * r)
 
     @property
+    def single_guide(self) -> int | None:
+        """Guide I of mode "single:I" (the one guide every candidate takes), else None; ValueError when I is not
+        an integer (PlannerConfig also checks it against the cost config's guides)."""
+        if not self.mode.startswith("single:"):
+            return None
+        return int(self.mode.split(":", 1)[1])
+
+    @property
     def epsilon(self):
         """Absolute detector threshold (U units) of epsilon_scale "K"."""
         return self.epsilon_rel * self.K
@@ -329,7 +337,7 @@ class _Chain:
             if cfg.mode == "ensemble":
                 self.guide_index = guide_assignment(K)
             else:
-                self.guide_index = jnp.full((K,), int(cfg.mode.split(":", 1)[1]), jnp.int32)
+                self.guide_index = jnp.full((K,), cfg.single_guide, jnp.int32)
 
     def eps(self, x, t):
         """eps_fn on (K,H,D) at paper step t."""

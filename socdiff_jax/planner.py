@@ -528,21 +528,13 @@ class Planner(PlanningHost):
         def value_and_grad_fn(q, t):
             return costs_lib.value_and_guidance_gradient(q, obstacles, model_step(t), ccfg, robot, boxes)
 
-        if gcfg.mode.startswith("single:"):
-            one = int(gcfg.mode.split(":", 1)[1])  # static: every candidate takes this guide
+        one = gcfg.single_guide  # static under "single:I": every candidate takes this guide
 
-            def guide_cost_fn(q, t, i):
-                # that guide's volume alone (kernel or XLA, as cost_fn) and J beside it, one FK; i is `one`
+        def guide_cost_fn(q, t, i):
+            if one is not None:  # that guide's volume alone (kernel or XLA, as cost_fn) and J beside it; i is `one`
                 return costs_lib.guide_cost_and_total(one, q, obstacles, model_step(t), ccfg, robot, boxes)
-        else:
-            def guide_cost_fn(q, t, i):
-                # ensemble: every guide's raw volume shares one FK; the traced index picks one (a one-hot dot,
-                # not an index: an index's transpose is a scatter-add, not bit-reproducible on GPUs).
-                # The same volumes give J (XLA's float order) as an aux output, so a guided step's U_t needs
-                # no second pass of the costs (no gradient flows through an aux output).
-                vals = costs_lib.all_costs(q, obstacles, model_step(t), ccfg, robot, boxes)
-                picked = transforms.mm(jax.nn.one_hot(i, vals.shape[0], dtype=vals.dtype), vals)
-                return picked, costs_lib.combine_costs(vals, model_step(t), ccfg)
+            # ensemble: the traced index picks the candidate's guide from all volumes, J from the same ones
+            return costs_lib.picked_cost_and_total(i, q, obstacles, model_step(t), ccfg, robot, boxes)
 
         sample = guidance.sample_chain_lockstep if lockstep else guidance.sample_chain
         return sample(

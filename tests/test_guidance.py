@@ -736,3 +736,11 @@ def test_lockstep_ensemble_reads_j_from_the_guide_pass():
                                                 guide_cost_fn=guide_and_total, guide_cost_total=True))()
     np.testing.assert_allclose(np.asarray(b.trajectories), np.asarray(a.trajectories), atol=1e-5)
     np.testing.assert_allclose(np.asarray(b.u_curve), np.asarray(a.u_curve), rtol=1e-5)
+
+
+def test_single_guide_reads_the_modes_index():
+    assert G.GuidanceConfig(mode="single:7").single_guide == 7
+    assert G.GuidanceConfig(mode="sum").single_guide is None
+    assert G.GuidanceConfig(mode="ensemble").single_guide is None
+    with pytest.raises(ValueError):
+        _ = G.GuidanceConfig(mode="single:x").single_guide
