@@ -303,8 +303,10 @@ def table1_rows(runs: dict) -> list[Row]:
     if any(v == "ensemble+rad" for v, _ in runs):  # the baseline under the default (radian) step, where run
         rows.append(Row("EDMP-style ensemble of guides, step in radians", "ensemble+rad", None, none3))
     xt_steps = _steps(runs, "xt:")
-    rows += [Row(f"MPD-style: guidance on x_t from fixed step {s}", f"xt:{s}", None, none3) for s in xt_steps] or [
-        Row("MPD-style: guidance on x_t from a fixed step", "xt:S", None, none3)]
+    mpd = {m.group(0): m.groups() for m in (MPD_SINGLE.match(v) for v, _ in runs) if m}
+    rows += [Row(f"MPD-style: guidance on x_t from fixed step {s}", f"xt:{s}", None, none3) for s in xt_steps]
+    if not xt_steps and not mpd and not any(v.startswith("xt:") for v, _ in runs):  # a "not run" row, none of any kind
+        rows.append(Row("MPD-style: guidance on x_t from a fixed step", "xt:S", None, none3))
     rows += [Row(f"MPD-style: guidance on x_t from fixed step {s}, step in radians", f"xt:{s}+rad", None, none3)
              for s in _steps(runs, "xt:", "+rad")]
     # ... and at the default's settings (radian step, w = 0.1 / 12), paired with the default planner
@@ -312,7 +314,6 @@ def table1_rows(runs: dict) -> list[Row]:
                  f"xt:{s}{DEFAULT_SUFFIX}", None, none3, against=DEFAULT) for s in _steps(runs, "xt:", DEFAULT_SUFFIX)]
     # ... and with one guide's cost instead of the sum (MPD's single collision cost; guidance.variant's +guide:I),
     # paired with the default planner where the step is in radians
-    mpd = {m.group(0): m.groups() for m in (MPD_SINGLE.match(v) for v, _ in runs) if m}
     for v, (s, i, rest) in sorted(mpd.items(), key=lambda kv: (int(kv[1][0]), int(kv[1][1]), kv[0])):
         settings = "".join(f", {WORDS.get(m.split(':')[0], m)}{m.split(':', 1)[1] if ':' in m else ''}"
                            for m in rest.split("+") if m)

@@ -255,6 +255,7 @@ def test_mpd_rows_at_the_default_settings_appear_when_run_and_pair_with_the_defa
     planner on the same problems; no such row without a run."""
     rc, md, _ = _run(tree)
     assert rc == 0 and "MPD-style: guidance on x_t from fixed step 64, the default's" not in md
+    assert _row(md, T1, "MPD-style: guidance on x_t from a fixed step")[1:5] == ["`xt:S`"] + ["not run"] * 3
     T, F = True, False
     _write_summary(tree[1] / "xt:64+rad~w=0.008333" / "both", "both", "xt:64+rad~w=0.008333", [(T, T), (F, F), (T, T)])
     _write_summary(tree[1] / "dynamic+rad~w=0.008333" / "both", "both", "dynamic+rad~w=0.008333", [(T, T), (T, T), (F, F)])
@@ -277,6 +278,8 @@ def test_mpd_rows_at_the_default_settings_appear_when_run_and_pair_with_the_defa
     assert row[1] == "`xt:64+guide:1+rad+w:0.1`" and "on the same 3: 33.3 vs `dynamic+rad+w:0.008333` 66.7%" in row[3]
     other = md.split("## Other runs found")[1] if "## Other runs found" in md else ""
     assert "xt:64+guide:1" not in other  # in a table, not among the other runs
+    with pytest.raises(AssertionError):  # the "not run" placeholder goes once an MPD-style row has a run
+        _row(md, T1, "MPD-style: guidance on x_t from a fixed step")
 
 
 def test_a_device_folder_of_a_guidance_field_is_the_row_of_its_variant_name(tree, tmp_path):
