@@ -4,7 +4,7 @@ Usage: python benchmarks/ab_check_workers.py --set data/testsets/v2/global.h5 --
     [--model DIR] [--n 16] [--k 500] [--steps 32] [--P 8] [--workers 2] [--repeats 3] [--bucket 16]
     [--kernel xla|pallas] [--kernel-slice 16] [--ik-device default|cpu]
 
-One Planner with PlannerConfig.check_workers = W and a copy of it with check_workers = 0 share their compiled
+One Planner with PlannerConfig.check_workers = W and its `with_host(check_workers=0)` share their compiled
 chain, so the two differ in where the checks run and in nothing else. After one cold pass (the compiles and the
 pool's start), `evaluate`'s pipelined batch loop runs over the same n problems (spread over the set) with each,
 alternated `repeats` times: wall time of each pass, the sum of the records' check times, and each problem's
@@ -13,8 +13,6 @@ chosen candidate (which must be the same in every pass: the same chains, the sam
 from __future__ import annotations
 
 import argparse
-import copy
-import dataclasses
 import json
 import os
 import pathlib
@@ -55,8 +53,7 @@ def main(argv=None) -> int:
     if a.workers < 1 or a.P < 2 or a.repeats < 1:
         ap.error("--workers must be >= 1, --P >= 2 (a lone plan checks here) and --repeats >= 1")
     p_pool = ab_common.batch_planner(a, check_workers=a.workers)
-    p_here = copy.copy(p_pool)  # the same compiled programs, its own (empty) checker cache and no pool
-    p_here.cfg, p_here._pool, p_here._checkers = dataclasses.replace(p_pool.cfg, check_workers=0), None, {}
+    p_here = p_pool.with_host(check_workers=0)  # the same compiled chains, its own (empty) checker cache, no pool
     problems = ev.load_problems(a.set, a.n, select="spread")
     try:
         rows = passes(p_pool, p_here, problems, a.P, a.repeats, a.bucket)

@@ -28,6 +28,7 @@ import re
 import sys
 
 from socdiff_jax.cli import EXIT_BAD_INPUT, InputError
+from socdiff_jax.provenance import run_calls
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import paired_compare  # noqa: E402  (the same folder: records by digest, McNemar)
@@ -177,12 +178,7 @@ def _calls_provenance(run_json: pathlib.Path, summary: dict) -> tuple[str, str, 
     """(card, commit, date) of an evaluation folder: over every call its run.json records (a resumed run's calls
     may span cards, commits and days: each distinct one in call order, dates as the first and last day), else the
     summary's own (its last call's)."""
-    calls = []
-    if run_json.is_file():
-        try:
-            calls = [c for c in (json.loads(run_json.read_text()).get("calls") or []) if isinstance(c, dict)]
-        except (OSError, ValueError, AttributeError):
-            calls = []
+    calls = run_calls(run_json.parent)
     if not calls:
         return (str(summary.get("card", "unknown")), str(summary.get("commit", "unknown")),
                 str(summary.get("date", "unknown"))[:10])

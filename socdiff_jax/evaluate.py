@@ -704,12 +704,10 @@ def _run_manifest_locked(out_dir: pathlib.Path, chunk: int, meta: dict, resume: 
 
 def folder_cards(out_dir) -> list[str]:
     """The distinct cards (device_info's "card") of every call run.json records for an evaluation folder, in the
-    order they first planned into it; [] without a readable run.json."""
-    try:
-        calls = json.loads((pathlib.Path(out_dir) / "run.json").read_text()).get("calls") or []
-    except (OSError, ValueError, AttributeError):
-        return []
-    return list(dict.fromkeys(str(c.get("card", "unknown")) for c in calls if isinstance(c, dict)))
+    order they first planned into it; [] without a readable run.json (`provenance.run_calls`)."""
+    from socdiff_jax.provenance import run_calls
+
+    return list(dict.fromkeys(str(c.get("card", "unknown")) for c in run_calls(out_dir)))
 
 
 def _clear(out_dir: pathlib.Path) -> None:

@@ -120,6 +120,8 @@ class PlannerConfig:
         return self.batch_chain == "lockstep"
 
 
+#: PlannerConfig fields the planner's compiled chains read from the planner (`Planner.with_host` keeps them).
+CHAIN_FIELDS = ("costs", "horizon", "time_table")
 #: PlannerConfig.batch_chain's values.
 BATCH_CHAINS = ("auto", "while", "lockstep")
 #: PlannerConfig.ik_device's values.
@@ -491,6 +493,23 @@ class Planner(PlanningHost):
             return self
         cfg = dataclasses.replace(self.cfg, guidance=self.cfg.guidance.with_sample_steps(steps, T))
         return Planner(cfg=cfg, model=self.model, checker_factory=self._checker_factory)
+
+    def with_host(self, **changes) -> Planner:
+        """This planner with other host-side settings (PlannerConfig fields: the IK, the final check and its
+        workers, the obstacle bucket, ...) on the same model and the same compiled chains: a chain compiled by
+        either serves both, where a new Planner would compile its own. The chains read the fields in
+        `CHAIN_FIELDS` from this planner, so those cannot change (ValueError; build a Planner for other values);
+        the guidance config is the chains' argument and may. `trace_count` keeps counting on this planner. Its own
+        checker cache, worker pool and IK placement start empty. Unknown fields: TypeError, as
+        dataclasses.replace."""
+        fixed = sorted(set(changes) & set(CHAIN_FIELDS))
+        if fixed:
+            raise ValueError(f"Planner.with_host cannot change {', '.join(fixed)}: the compiled chains read "
+                             f"{'it' if len(fixed) == 1 else 'them'}; build a Planner with the new config")
+        other = Planner(cfg=dataclasses.replace(self.cfg, **changes), model=self.model,
+                        checker_factory=self._checker_factory)
+        other._chain_jit, other._chain_batch_jit = self._chain_jit, self._chain_batch_jit
+        return other
 
     # ------------------------------------------------------------------ traced
     def _chain(self, params, start_q, goal_q, obstacles, key, gcfg: guidance.GuidanceConfig, lockstep: bool = False):

@@ -67,3 +67,16 @@ def provenance() -> dict:
         pass
     info["python"] = platform.python_version()
     return info
+
+
+def run_calls(folder) -> list[dict]:
+    """The calls an evaluation folder's run.json records (`evaluate`: one dict a call that planned into it, with
+    its card, commit and date), in the order they ran; [] without a readable run.json. No jax: the table scripts
+    read it too."""
+    import json
+
+    try:
+        calls = json.loads((pathlib.Path(folder) / "run.json").read_text()).get("calls") or []
+    except (OSError, ValueError, AttributeError):
+        return []
+    return [c for c in calls if isinstance(c, dict)] if isinstance(calls, list) else []

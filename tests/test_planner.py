@@ -231,12 +231,10 @@ def test_ik_on_the_cpu_device_gives_the_same_goals(plan_and_planner):
     """PlannerConfig.ik_device "cpu" runs the goal's IK and IV filter on the host's CPU device (beside a GPU
     chain); here, where the CPU is the default device, the goals are the default's bit for bit, one by one and
     batched, and the robot copy the IK reads lives on the CPU device."""
-    import dataclasses
-
     from socdiff_jax.scene.io import right_gripper_pose
 
     p, _, _ = plan_and_planner
-    q = planner.Planner(cfg=dataclasses.replace(p.cfg, ik_device="cpu"), model=p.model)
+    q = p.with_host(ik_device="cpu")  # its own IK placement, the same compiled chains
     dev, robot = q._ik_placement()
     assert dev.platform == "cpu" and q._ik_placement()[1] is robot  # made once
     assert {d.platform for leaf in jax.tree_util.tree_leaves(robot) for d in leaf.devices()} == {"cpu"}
@@ -337,6 +335,26 @@ def test_time_table_gives_the_same_plan(tiny_model, plan_and_planner):
     np.testing.assert_allclose(r.costs, r_off.costs, rtol=2e-2, atol=1e-4)
     np.testing.assert_allclose(r.u_curve, r_off.u_curve, rtol=2e-2)
     assert r.start_step == r_off.start_step
+
+
+def test_with_host_shares_the_compiled_chains_and_keeps_what_they_read(plan_and_planner):
+    """Planner.with_host: other host-side settings on the same compiled chains (a plan through it traces
+    nothing new and gives the same plan), its own host state; the fields the chains read cannot change."""
+    p, spec, r = plan_and_planner
+    n = p.trace_count
+    q = p.with_host(max_checks=2, check_resolution_rad=0.1)
+    assert q.cfg.max_checks == 2 and q.cfg.costs is p.cfg.costs and q.model is p.model
+    assert q._checkers == {} and q._pool is None and q._chain_jit is p._chain_jit
+    rq = q.plan(spec, jax.random.PRNGKey(3))
+    assert p.trace_count == n and q.trace_count == 0  # served by the chain p compiled
+    np.testing.assert_array_equal(rq.costs, r.costs)
+    assert rq.start_step == r.start_step and rq.num_checked <= 2
+    for field, value in (("horizon", H + 1), ("time_table", False), ("costs", p.cfg.costs)):
+        with pytest.raises(ValueError, match=f"cannot change {field}"):
+            p.with_host(**{field: value})
+    with pytest.raises(TypeError):
+        p.with_host(no_such_field=1)
+    assert set(planner.CHAIN_FIELDS) <= {f.name for f in dataclasses.fields(planner.PlannerConfig)}
 
 
 def test_fixed_starts_share_one_compile(tiny_model):
@@ -541,12 +559,14 @@ def test_sample_steps_respace_the_chain_the_model_and_the_costs_see(tiny_model, 
         planner.Planner(cfg=_cfg(start="off", sample_steps=T + 1), model=tiny_model).plan(spec, jax.random.PRNGKey(5))
 
 
-def test_batch_checks_in_worker_processes_give_the_same_plans(tiny_model):
+def test_batch_checks_in_worker_processes_give_the_same_plans(tiny_model, plan_and_planner):
     # PlannerConfig.check_workers: a batch's selections in worker processes, each building its scene's model
-    # from the obstacle arrays; the same candidates, order and test, so the same answers
+    # from the obstacle arrays; the same candidates, order and test, so the same answers (on the same compiled
+    # chains: Planner.with_host)
     specs = [_spec(box_x=x, goal_offset=g) for x, g in ((0.45, 0.6), (0.35, -0.5), (0.6, 0.9))]
-    here = planner.Planner(cfg=_cfg(w=0.5, start=T), model=tiny_model)
-    pooled = planner.Planner(cfg=dataclasses.replace(_cfg(w=0.5, start=T), check_workers=2), model=tiny_model)
+    here = plan_and_planner[0]
+    assert here.cfg == _cfg(w=0.5, start=T)
+    pooled = here.with_host(check_workers=2)
     try:
         want = here.plan_batch(specs, jax.random.PRNGKey(5))
         got = pooled.plan_batch(specs, jax.random.PRNGKey(5))
