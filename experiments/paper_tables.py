@@ -301,7 +301,7 @@ def table1_rows(runs: dict) -> list[Row]:
     xt_steps = _steps(runs, "xt:")
     mpd = {m.group(0): m.groups() for m in (MPD_SINGLE.match(v) for v, _ in runs) if m}
     rows += [Row(f"MPD-style: guidance on x_t from fixed step {s}", f"xt:{s}", None, none3) for s in xt_steps]
-    if not xt_steps and not mpd and not any(v.startswith("xt:") for v, _ in runs):  # a "not run" row, none of any kind
+    if not any(v.startswith("xt:") for v, _ in runs):  # a "not run" row while no MPD-style run of any kind exists
         rows.append(Row("MPD-style: guidance on x_t from a fixed step", "xt:S", None, none3))
     rows += [Row(f"MPD-style: guidance on x_t from fixed step {s}, step in radians", f"xt:{s}+rad", None, none3)
              for s in _steps(runs, "xt:", "+rad")]

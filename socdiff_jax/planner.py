@@ -472,7 +472,7 @@ class Planner(PlanningHost):
         self.model = model
         self.schedule = model.schedule
         self._init_host(cfg or PlannerConfig(), checker_factory)
-        self.trace_count = 0  # incremented each time the chain is traced (one per compile)
+        self._traces = [0]  # `trace_count`: one per trace of the chains (one per compile), shared by `with_host`
         self._chain_jit = jax.jit(self._chain)
         lockstep = functools.partial(self._chain, lockstep=True)
         self._chain_batch_jit = {
@@ -494,13 +494,19 @@ class Planner(PlanningHost):
         cfg = dataclasses.replace(self.cfg, guidance=self.cfg.guidance.with_sample_steps(steps, T))
         return Planner(cfg=cfg, model=self.model, checker_factory=self._checker_factory)
 
+    @property
+    def trace_count(self) -> int:
+        """How many times this planner's chains were traced (one per compile; `evaluate` marks the problems of a
+        chunk during which it grew as compiling). Planners made by `with_host` share their chains and this count."""
+        return self._traces[0]
+
     def with_host(self, **changes) -> Planner:
         """This planner with other host-side settings (PlannerConfig fields: the IK, the final check and its
         workers, the obstacle bucket, ...) on the same model and the same compiled chains: a chain compiled by
         either serves both, where a new Planner would compile its own. The chains read the fields in
         `CHAIN_FIELDS` from this planner, so those cannot change (ValueError; build a Planner for other values);
-        the guidance config is the chains' argument and may. `trace_count` keeps counting on this planner. Its own
-        checker cache, worker pool and IK placement start empty. Unknown fields: TypeError, as
+        the guidance config is the chains' argument and may. Both count their traces together (`trace_count`).
+        Its own checker cache, worker pool and IK placement start empty. Unknown fields: TypeError, as
         dataclasses.replace."""
         fixed = sorted(set(changes) & set(CHAIN_FIELDS))
         if fixed:
@@ -508,14 +514,14 @@ class Planner(PlanningHost):
                              f"{'it' if len(fixed) == 1 else 'them'}; build a Planner with the new config")
         other = Planner(cfg=dataclasses.replace(self.cfg, **changes), model=self.model,
                         checker_factory=self._checker_factory)
-        other._chain_jit, other._chain_batch_jit = self._chain_jit, self._chain_batch_jit
+        other._chain_jit, other._chain_batch_jit, other._traces = self._chain_jit, self._chain_batch_jit, self._traces
         return other
 
     # ------------------------------------------------------------------ traced
     def _chain(self, params, start_q, goal_q, obstacles, key, gcfg: guidance.GuidanceConfig, lockstep: bool = False):
         """One problem's chain: start_q, goal_q (7,) radians -> ChainResult (lockstep: one scan of T steps,
         `guidance.sample_chain_lockstep`, else `guidance.sample_chain`)."""
-        self.trace_count += 1  # Python side effect: runs only while tracing
+        self._traces[0] += 1  # Python side effect: runs only while tracing
         m, ccfg, robot, boxes = self.model, self.cfg.costs, self.robot, self.boxes
 
         from socdiff_jax import model as model_lib

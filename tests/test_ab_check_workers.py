@@ -1,10 +1,7 @@
 """benchmarks/ab_check_workers.py: one compiled planner, checks here and in workers, alternated, same choices."""
-import dataclasses
 import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-
-import copy
 
 import numpy as np
 from script_module import load
@@ -32,8 +29,7 @@ def test_alternated_passes_share_the_compiled_chain_and_choose_alike():
     cfg = planner.PlannerConfig(guidance=guidance.GuidanceConfig(K=4, clip_x0=True, w=0.5, start=8), horizon=8,
                                 check_workers=1)
     p = planner.Planner(cfg=cfg, model=tiny_loaded_model(8, 8))
-    q = copy.copy(p)
-    q.cfg, q._pool, q._checkers = dataclasses.replace(p.cfg, check_workers=0), None, {}
+    q = p.with_host(check_workers=0)  # what ab_check_workers.main builds
     specs = [_spec(x, g) for x, g in ((0.45, 0.6), (0.35, -0.5), (0.6, 0.9), (0.5, 0.3))]
     try:
         rows = ab.passes(p, q, specs, P=2, repeats=1, bucket=8)
@@ -41,8 +37,8 @@ def test_alternated_passes_share_the_compiled_chain_and_choose_alike():
     finally:
         p.close()
     assert [r["variant"] for r in rows] == ["cold", "workers", "here"]
-    # one compile in all: the copy's chain is the original's jitted function (whose trace counter is p's)
-    assert p.trace_count == 1 and q.trace_count == 0
+    # one compile in all: q's chains are p's jitted functions, and the two share one trace count
+    assert p.trace_count == q.trace_count == 1 and q._chain_batch_jit is p._chain_batch_jit
     warm = rows[1:]
     assert warm[0]["chosen"] == warm[1]["chosen"] and len(warm[0]["chosen"]) == 4
     assert all(r["wall_s"] > 0 and r["check_s_sum"] > 0 for r in warm)

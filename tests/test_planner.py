@@ -346,7 +346,9 @@ def test_with_host_shares_the_compiled_chains_and_keeps_what_they_read(plan_and_
     assert q.cfg.max_checks == 2 and q.cfg.costs is p.cfg.costs and q.model is p.model
     assert q._checkers == {} and q._pool is None and q._chain_jit is p._chain_jit
     rq = q.plan(spec, jax.random.PRNGKey(3))
-    assert p.trace_count == n and q.trace_count == 0  # served by the chain p compiled
+    assert p.trace_count == q.trace_count == n  # served by the chain p compiled; one count for both
+    q.plan_batch([spec] * 5, jax.random.PRNGKey(4))  # P = 5, a shape no test here plans: one compile, both count it
+    assert p.trace_count == q.trace_count == n + 1
     np.testing.assert_array_equal(rq.costs, r.costs)
     assert rq.start_step == r.start_step and rq.num_checked <= 2
     for field, value in (("horizon", H + 1), ("time_table", False), ("costs", p.cfg.costs)):
