@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import functools
 import json
 import os
 import pathlib
@@ -22,25 +23,26 @@ from socdiff_jax.robot import geometry, kinematics, panda
 from timing import time_calls
 
 
-def _single_guide(i: int):
-    """(K,) C_i, (K,) J, (K, H, 7) dC_i/dq: guide i alone with J beside it (costs.guide_cost_and_total)."""
+def _guide_grad(cost_and_total):
+    """(trajs, obs, t, cfg, robot, boxes) -> ((K,) C_i, (K,) J, (K, H, 7) dC_i/dq) of a one-trajectory
+    cost_and_total(q, obs, t, cfg, robot, boxes) -> (C_i, J), vmapped over the K trajectories."""
     def fn(trajs, obs, t, cfg, robot, boxes):
-        f = jax.value_and_grad(lambda q: costs.guide_cost_and_total(i, q, obs, t, cfg, robot, boxes), has_aux=True)
+        f = jax.value_and_grad(lambda q: cost_and_total(q, obs, t, cfg, robot, boxes), has_aux=True)
         (c, J), g = jax.vmap(f)(trajs)
         return c, J, g
     return fn
+
+
+def _single_guide(i: int):
+    """Guide i alone with J beside it (costs.guide_cost_and_total, mode single:I's cost)."""
+    return _guide_grad(functools.partial(costs.guide_cost_and_total, i))
 
 
 def _onehot_guide(i: int):
     """The same from all twelve volumes, guide i picked by a one-hot dot and J combined from them
     (`costs.picked_cost_and_total`, the ensemble's path, which mode single:I took before session 36; XLA's path
     whatever the kernel)."""
-    def fn(trajs, obs, t, cfg, robot, boxes):
-        f = jax.value_and_grad(lambda q: costs.picked_cost_and_total(jnp.asarray(i), q, obs, t, cfg, robot, boxes),
-                               has_aux=True)
-        (c, J), g = jax.vmap(f)(trajs)
-        return c, J, g
-    return fn
+    return _guide_grad(lambda q, *rest: costs.picked_cost_and_total(jnp.asarray(i), q, *rest))
 
 
 def fixture(K: int, H: int, B: int, seed: int = 0):
@@ -103,7 +105,7 @@ def main(argv=None) -> int:
     for K in Ks:
         for B in Bs:
             trajs, obs = fixture(K, args.H, B)
-            ref, onehot = None, None
+            ref, single_out = None, {}  # single_out: the single-guide cases' outputs by kernel, and the one-hot pick's
             for kernel, frame in [(k, f) for f in frames for k in kernels if f == "world" or k == "xla"]:
                 cfg = costs.CostConfig(kernel=kernel, obstacle_frame=frame)
                 cases = {"value_paper": (cfg, costs.batched_sum_of_costs),
@@ -125,6 +127,8 @@ def main(argv=None) -> int:
                         results[key] = {"error": f"{type(e).__name__}: {str(e)[:2000]}"}
                         print(f"{key}: {results[key]['error'][:600]}", flush=True)
                         break
+                    if name.startswith("value_and_grad_single_guide_") and frame == "world":
+                        single_out["onehot" if name.endswith("_onehot") else kernel] = jf(trajs, obs, t)  # compiled above
                     if name == "value_and_grad_paper" and frame == frames[0]:
                         a, b = jf(trajs, obs, t), jf(trajs, obs, t)
                         same = all(bool(np.array_equal(np.asarray(x), np.asarray(y))) for x, y in zip(a, b))
@@ -138,11 +142,8 @@ def main(argv=None) -> int:
                             chk["max_grad_diff_over_max_grad"] = float(np.max(np.abs(np.asarray(a[1]) - np.asarray(ref[1])))
                                                                        / max(scale, 1e-12))
                         checks[f"{kernel}/K{K}/B{B}"] = chk
-                if args.single is not None and frame == "world":  # the one guide's cost against the one-hot pick
-                    one = jax.jit(lambda x, o, tt, c=cfg: _single_guide(args.single)(x, o, tt, c, robot, boxes))(trajs, obs, t)
-                    if onehot is None:
-                        onehot = jax.jit(lambda x, o, tt, c=cfg: _onehot_guide(args.single)(x, o, tt, c, robot, boxes))(
-                            trajs, obs, t)
+                one, onehot = single_out.get(kernel), single_out.get("onehot")
+                if one is not None and onehot is not None:  # the one guide's cost against the one-hot pick
                     scale = float(np.max(np.abs(np.asarray(onehot[2]))))
                     checks[f"single_guide_{args.single}/{kernel}/K{K}/B{B}"] = {
                         "max_rel_cost_diff": float(np.max(np.abs(np.asarray(one[0]) - np.asarray(onehot[0]))
