@@ -305,8 +305,9 @@ def table1_rows(runs: dict) -> list[Row]:
         rows.append(Row("MPD-style: guidance on x_t from a fixed step", "xt:S", None, none3))
     rows += [Row(f"MPD-style: guidance on x_t from fixed step {s}, step in radians", f"xt:{s}+rad", None, none3)
              for s in _steps(runs, "xt:", "+rad")]
-    # ... and at the default's settings (radian step, w = 0.1 / 12), paired with the default planner
-    rows += [Row(f"MPD-style: guidance on x_t from fixed step {s}, the default's settings (radian step, w = 0.1 / 12)",
+    # ... and at the default's settings (radian step, w = 0.1 / 12), paired with the default planner: our twelve costs
+    # on x_t from MPD's start, which separates MPD's one guide from its x_t and fixed start (the row below)
+    rows += [Row(f"Sum of costs on x_t from MPD's fixed step {s}, the default's settings (radian step, w = 0.1 / 12)",
                  f"xt:{s}{DEFAULT_SUFFIX}", None, none3, against=DEFAULT) for s in _steps(runs, "xt:", DEFAULT_SUFFIX)]
     # ... and with one guide's cost instead of the sum (MPD's single collision cost; guidance.variant's +guide:I),
     # paired with the default planner where the step is in radians

@@ -263,7 +263,7 @@ def test_mpd_rows_at_the_default_settings_appear_when_run_and_pair_with_the_defa
     _write_records(tree[1] / "dynamic+rad~w=0.008333" / "both", {"a": T, "b": T, "c": F})
     rc, md, _ = _run(tree)
     assert rc == 0
-    row = _row(md, T1, "MPD-style: guidance on x_t from fixed step 64, the default's settings (radian step, w = 0.1 / 12)")
+    row = _row(md, T1, "Sum of costs on x_t from MPD's fixed step 64, the default's settings (radian step, w = 0.1 / 12)")
     assert row[1:3] == ["`xt:64+rad+w:0.008333`", "not run"] and row[3].startswith("66.7% (n=3)")
     assert "on the same 3: 66.7 vs `dynamic+rad+w:0.008333` 66.7%" in row[3]
     with pytest.raises(AssertionError):  # not also read as a "+rad" row

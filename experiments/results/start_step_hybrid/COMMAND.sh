@@ -1,7 +1,7 @@
-# Regenerates experiments/results/start_step_hybrid/ (Table 2 on Hybrid, as far as it is planned) from the committed
+# Regenerates experiments/results/start_step_hybrid/ (Table 2 on Hybrid: fixed 32 and 64 beside the dynamic start) from the committed
 # evaluation folders. The paper's Table 2 is on Both only: its numbers are not drawn here (start_step.md lists them).
 python experiments/start_step_figure.py --set hybrid \
-  --title "v2 Hybrid: success against the guidance start step (Table 2, partial)" \
+  --title "v2 Hybrid: success against the guidance start step (Table 2: fixed 32 and 64, all 1,800 problems)" \
   --point "default (radian step, w = 0.1 / 12; fixed: H200, chunks of 8; dynamic: H200)" 32 "experiments/results/ablate_h200_s29_v2_20261224/fixed:32+rad+w:0.008333" \
   --point "default (radian step, w = 0.1 / 12; fixed: H200, chunks of 8; dynamic: H200)" 64 "experiments/results/ablate_h200_s29_v2_20261224/fixed:64+rad+w:0.008333" \
   --point "default (radian step, w = 0.1 / 12; fixed: H200, chunks of 8; dynamic: H200)" dynamic "experiments/results/eval_h200_s20_v2_20261223/dynamic+rad~w=0.008333" \
