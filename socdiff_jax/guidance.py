@@ -154,6 +154,13 @@ class GuidanceConfig:
         U_t curve are over S steps; `with_sample_steps` also keeps the detector on the same noise levels. The
         planner builds the S-step schedule; the chain functions check that the schedule they are given has S
         steps.
+      w_split: the guidance scale of the second half of the samples as a multiple of w: samples k >= K // 2 take
+        w * w_split, the others w (static; default 1.0, every sample at w, the paper's chain, compiled as before).
+        Not the paper's: one chain then proposes candidates at two guidance strengths and the final check picks
+        among all K. The scene types want different amounts of guidance: on Both the paper's chain at w / 4 gained
+        dressers (+2.7 points, 18 / 6) and lost cubbies (-4.5, 0 / 10) against w (H200, session 38,
+        `experiments/results/w_quarter_h200_s37_v2_20261225/`). The detector is unchanged (it runs before any
+        guidance), so the start step is the default's.
     """
 
     w: float = DEFAULT_W
@@ -181,6 +188,7 @@ class GuidanceConfig:
     soft_tau_rel: float = struct.field(pytree_node=False, default=0.1)
     steps_per_iteration: int = struct.field(pytree_node=False, default=1)
     sample_steps: int = struct.field(pytree_node=False, default=0)
+    w_split: float = struct.field(pytree_node=False, default=1.0)
 
     def __post_init__(self):
         if not (self.start in ("dynamic", "off", "fixed") or (isinstance(self.start, int) and self.start >= 0)):
@@ -204,6 +212,10 @@ class GuidanceConfig:
                              f"got {self.min_uniformity_rel!r}")
         if not (isinstance(self.steps_per_iteration, int) and self.steps_per_iteration >= 1):
             raise ValueError(f"GuidanceConfig.steps_per_iteration must be an int >= 1, got {self.steps_per_iteration!r}")
+        if not (isinstance(self.w_split, (int, float)) and not isinstance(self.w_split, bool)
+                and math.isfinite(self.w_split) and self.w_split >= 0):
+            raise ValueError(f"GuidanceConfig.w_split must be a finite number >= 0 (the second half's scale as a "
+                             f"multiple of w), got {self.w_split!r}")
         if not (isinstance(self.sample_steps, int) and not isinstance(self.sample_steps, bool)
                 and (self.sample_steps == 0 or self.sample_steps >= 2)):
             raise ValueError(f"GuidanceConfig.sample_steps must be 0 (the model's T) or an int >= 2, "
@@ -221,6 +233,11 @@ class GuidanceConfig:
         r = T / steps
         return self.replace(sample_steps=int(steps), gamma=float(self.gamma) ** r,
                             epsilon_rel=float(self.epsilon_rel) * r)
+
+    def sample_scales(self, K: int):
+        """(K,) guidance scale of each sample: w, and w * w_split for the samples k >= K // 2."""
+        w = jnp.asarray(self.w)
+        return jnp.where(jnp.arange(K) >= K // 2, w * self.w_split, w)
 
     @property
     def single_guide(self) -> int | None:
@@ -414,6 +431,14 @@ class _Chain:
             g = g * _interior_mask(x.shape[1], x.dtype)[None]
         return g, J
 
+    def scale(self, x):
+        """The guidance scale to multiply g (K,H,D) by: w, or with w_split != 1 each sample's (K,1,1) scale in
+        x's dtype. The default keeps the scalar, so its program is the one compiled before w_split existed."""
+        cfg = self.cfg
+        if cfg.w_split == 1.0:
+            return cfg.w
+        return cfg.sample_scales(x.shape[0]).astype(x.dtype)[:, None, None]
+
     def reverse(self, x, eps, t, key, start, goal):
         """x_{t-1} ~ p(x_{t-1} | x_t) with endpoints reset; no noise at t = 1."""
         x0 = self.x0(x, eps, t)
@@ -545,7 +570,7 @@ def _guided_loop(chain: _Chain, s: DetectorState, start, goal, key_noise, cfg) -
         eps = chain.eps(c.x, t)
         g, J = chain.guidance(c.x, eps, t)
         u, u_ema, _ = chain.detect(J, c.u_ema_prev, t, cfg.lam, cfg.gamma)
-        x = c.x - cfg.w * g
+        x = c.x - chain.scale(c.x) * g
         if cfg.recompute_eps:
             eps = chain.eps(x, t)
         x = chain.reverse(x, eps, t, key_noise, start, goal)
@@ -683,7 +708,7 @@ def sample_chain_soft(
         m = 1.0 - (1.0 - m_prev) * (1.0 - p)
         # where, not a product alone: an unguided step keeps x as it is even where g is not finite
         # (at large t the costs of x0_hat may overflow)
-        x_g = jnp.where(m > 0, x - cfg.w * m * g, x)
+        x_g = jnp.where(m > 0, x - chain.scale(x) * m * g, x)
         if cfg.recompute_eps:
             eps = chain.eps(x_g, t)
         x_next = chain.reverse(x_g, eps, t, key_noise, start, goal)
@@ -774,6 +799,7 @@ def variant(name: str, K: int = 500) -> GuidanceConfig:
     `step_space="radians"`), "peak:X" (the dynamic detector fires only once U~_t >= X K:
     `min_uniformity_rel=X`, a flat point that is a peak, not the one-hot warm-up), "w:X" (guidance scale
     X), "steps:N" (a chain of N denoising steps over the model's T: `sample_steps=N`, not the paper's),
+    "wsplit:R" (the second half of the samples guided at R w: `w_split=R`, not the paper's),
     "guide:I" (one guide's cost, I = 0..11, instead of the sum: `mode="single:I"`, with any start; e.g.
     "xt:64+guide:1", the MPD-style baseline: one collision cost on x_t from a fixed start, MPD's
     `start_guide_steps_fraction` 0.25 of T = 256).
@@ -828,6 +854,14 @@ def variant(name: str, K: int = 500) -> GuidanceConfig:
                 raise ValueError(f"variant modifier {m!r} in {name!r}: one guide replaces the sum of costs, so it "
                                  f"takes a guided base with the sum (dynamic, fixed:S, xt, xt:S), not {base!r}")
             cfg = cfg.replace(mode=f"single:{int(i)}")
+        elif m.startswith("wsplit:"):
+            try:
+                r = float(m.split(":", 1)[1])
+            except ValueError:
+                raise ValueError(f"variant modifier {m!r} in {name!r}: wsplit:R needs a number R") from None
+            if cfg.start == "off":
+                raise ValueError(f"variant modifier {m!r} in {name!r}: an unguided chain has no guidance to split")
+            cfg = cfg.replace(w_split=r)
         elif m.startswith("w:"):
             try:
                 w = float(m.split(":", 1)[1])
@@ -838,5 +872,5 @@ def variant(name: str, K: int = 500) -> GuidanceConfig:
             cfg = cfg.replace(w=w)
         else:
             raise ValueError(f"unknown variant modifier {m!r} in {name!r} (clip, xtclip, gclip:X, rad, peak:X, w:X, "
-                             "steps:N, guide:I)")
+                             "wsplit:R, steps:N, guide:I)")
     return cfg

@@ -268,6 +268,41 @@ def test_determinism(bump_fn):
     assert np.abs(np.asarray(a.trajectories) - np.asarray(c.trajectories)).max() > 1e-3
 
 
+@pytest.mark.parametrize("start", [16, 6, "dynamic"])
+@pytest.mark.parametrize("soft", [False, True])
+def test_w_split_guides_each_half_at_its_own_scale(start, soft):
+    """w_split r: samples k < K / 2 are the chain at w, the others the chain at r w (same key; the samples of the
+    toy chain are independent and the detector runs before any guidance, so the start is the same too)."""
+    def run(w, r):
+        cfg = G.GuidanceConfig(K=K, w=w, w_split=r, lam=0.5, gamma=0.5, epsilon_rel=0.02, start=start)
+        chain = G.sample_chain_soft if soft else G.sample_chain
+        kw = {"hard": True} if soft else {}
+        return jax.jit(lambda: chain(gaussian_eps, bump_cost, SCHED, MU[0], MU[-1], jax.random.PRNGKey(3), cfg,
+                                     H=H, **kw))()
+
+    split, hi, lo = run(0.1, 0.25), run(0.1, 1.0), run(0.025, 1.0)
+    assert int(split.start_step) == int(hi.start_step) == int(lo.start_step) > 0
+    x, h = np.asarray(split.trajectories), K // 2
+    np.testing.assert_allclose(x[:h], np.asarray(hi.trajectories)[:h], atol=1e-6)
+    np.testing.assert_allclose(x[h:], np.asarray(lo.trajectories)[h:], atol=1e-6)
+    assert np.abs(x[h:] - np.asarray(hi.trajectories)[h:]).max() > 1e-3  # the halves really differ
+
+
+def test_w_split_scales_validation_and_variant_modifier():
+    cfg = G.GuidanceConfig(K=5, w=0.1, w_split=0.5)
+    np.testing.assert_allclose(np.asarray(cfg.sample_scales(5)), [0.1, 0.1, 0.05, 0.05, 0.05], rtol=1e-6)
+    np.testing.assert_array_equal(np.asarray(G.GuidanceConfig(K=4, w=0.1).sample_scales(4)), np.full(4, np.float32(0.1)))
+    for bad in (-0.5, float("nan"), float("inf"), True, "0.5"):
+        with pytest.raises(ValueError, match="w_split"):
+            G.GuidanceConfig(K=4, w_split=bad)
+    v = G.variant("dynamic+rad+w:0.008333+wsplit:0.25", K=8)
+    assert v == G.GuidanceConfig(K=8, w=0.008333, w_split=0.25)
+    for bad, match in (("off+wsplit:0.5", "no guidance to split"), ("dynamic+wsplit:x", "wsplit:R needs a number"),
+                       ("dynamic+wsplit:-1", "w_split")):
+        with pytest.raises(ValueError, match=match):
+            G.variant(bad, K=8)
+
+
 # ----------------------------------------------------------------------------- ensemble
 
 

@@ -80,7 +80,8 @@ def register(parser) -> None:
     parser.add_argument("--mode", type=_mode, default="sum", help="sum, ensemble, single:<i> or off (no guidance)")
     parser.add_argument("--variant", default=None, metavar="NAME",
                         help="a named planner variant instead of --start/--on/--mode, e.g. dynamic+rad, "
-                             "fixed:32+gclip:1, dynamic%%norm, dynamic+rad%%obb (obstacles in their own frames) "
+                             "fixed:32+gclip:1, dynamic%%norm, dynamic+rad%%obb (obstacles in their own frames), "
+                             "dynamic+rad+w:0.008333+wsplit:0.25 (half of K at a quarter of w) "
                              "(planner.variant_config; --w and --lam still apply)")
     from socdiff_jax.commands.plan import add_step_space_argument
 

@@ -53,7 +53,8 @@ def register(parser) -> None:
     parser.add_argument("--on", choices=("x0", "xt"), default="x0", help="cost on x0_hat (paper) or on x_t")
     parser.add_argument("--variant", default=None, metavar="NAME",
                         help="a named planner variant instead of --start/--on, e.g. dynamic+rad, fixed:32+gclip:1, "
-                             "dynamic%%norm, dynamic+rad%%obb (obstacles in their own frames) (planner.variant_config; "
+                             "dynamic%%norm, dynamic+rad%%obb (obstacles in their own frames), "
+                             "dynamic+rad+w:0.008333+wsplit:0.25 (half of K at a quarter of w) (planner.variant_config; "
                              "--w and --lam still apply)")
     add_step_space_argument(parser)
     parser.add_argument("--w", type=float, default=None,
