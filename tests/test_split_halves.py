@@ -1,0 +1,55 @@
+"""experiments/split_halves.py: which half of a split-scale chain's K candidates solved, per scene type."""
+import json
+
+import pytest
+import script_module  # tests/script_module.py
+
+from socdiff_jax.evaluate import RESULT_FORMAT, write_chunk
+
+sh = script_module.load("experiments/split_halves.py")
+
+
+def _rec(i, scene, ok, index, *, k=10, checked=1):
+    return {"format": RESULT_FORMAT, "index": i, "digest": f"d{i}", "chunk": i, "scene_type": scene,
+            "success_paper": ok, "candidate_index": index, "candidates": k, "num_checked": checked, "error": None}
+
+
+def _folder(path, recs):
+    path.mkdir(parents=True)
+    for r in recs:
+        write_chunk(path, r["chunk"], [r])
+    return path
+
+
+def test_counts_each_half_and_pairs_with_the_reference(tmp_path):
+    # K = 10: indices 0-4 are the first half (at w), 5-9 the second (at R w); index 5 is the first of the second
+    split = _folder(tmp_path / "split", [_rec(0, "cubby", True, 4), _rec(1, "cubby", True, 5, checked=3),
+                                         _rec(2, "dresser", True, 9), _rec(3, "dresser", False, 0, checked=10),
+                                         _rec(4, "dresser", True, 7)])
+    ref = _folder(tmp_path / "ref", [_rec(0, "cubby", True, 1), _rec(1, "cubby", True, 2),
+                                     _rec(2, "dresser", False, 0, checked=10), _rec(3, "dresser", False, 0, checked=10),
+                                     _rec(9, "dresser", True, 0)])  # d4 unplanned by ref, d9 by split
+    out = tmp_path / "out"
+    assert sh.main([str(split), "--ref", str(ref), "--out", str(out)]) == 0
+    res = json.loads((out / "halves.json").read_text())["scenes"]
+    assert res["cubby"] | {"paired": None} == {"n": 2, "solved": 2, "solved_first_half": 1, "solved_second_half": 1,
+                                               "mean_checked": 2.0, "paired": None}
+    assert (res["dresser"]["solved"], res["dresser"]["solved_first_half"], res["dresser"]["solved_second_half"]) == (2, 0, 2)
+    p = res["dresser"]["paired"]
+    assert (p["n"], p["split"], p["ref"], p["only_split"], p["only_ref"]) == (2, 1, 0, 1, 0)
+    assert p["ref_mean_checked"] == 10.0 and p["p"] == pytest.approx(1.0)
+    assert res["all"]["n"] == 5 and res["all"]["paired"]["n"] == 4 and res["all"]["paired"]["only_split"] == 1
+    md = (out / "halves.md").read_text()
+    assert "| dresser | 3 | 66.7 | 0 | 2 | 4.0 |" in md and "| dresser | 2 | 50.0 | 0.0 | 1 / 0 | 1 | 5.5 / 10.0 |" in md
+
+
+def test_bad_input_is_a_clear_error(tmp_path):
+    with pytest.raises(SystemExit, match="no such evaluation folder"):
+        sh.main([str(tmp_path / "nope"), "--out", str(tmp_path / "o")])
+    bad = _folder(tmp_path / "bad", [_rec(0, "cubby", True, 12)])  # index outside K = 10
+    with pytest.raises(SystemExit, match="candidate_index"):
+        sh.main([str(bad), "--out", str(tmp_path / "o")])
+    a = _folder(tmp_path / "a", [_rec(0, "cubby", True, 1)])
+    b = _folder(tmp_path / "b", [_rec(5, "cubby", True, 1)])
+    with pytest.raises(SystemExit, match="share no problem"):
+        sh.main([str(a), "--ref", str(b), "--out", str(tmp_path / "o")])
