@@ -195,7 +195,7 @@ def train_step(state: TrainState, batch: jax.Array, cfg: TrainConfig,
         ema = jax.tree_util.tree_map(lambda e, p: decay * e + (1.0 - decay) * p, state.ema_params, params)
     else:
         ema = params
-    metrics = {"loss": loss, "grad_norm": optax.global_norm(grads), "lr": lr_schedule(cfg)(state.step)}
+    metrics = {"loss": loss, "grad_norm": optax.tree_utils.tree_norm(grads), "lr": lr_schedule(cfg)(state.step)}
     new = TrainState(step=state.step + 1, params=params, opt_state=opt_state, ema_params=ema, key=key)
     return new, metrics
 
