@@ -108,8 +108,11 @@ class PlannerConfig:
         mode = self.guidance.mode
         if mode.startswith("single:"):  # a one-hot of an index past the guides is all zeros: silently unguided
             n = len(self.costs.guides)
-            i = mode.split(":", 1)[1]
-            if not (i.isdigit() and int(i) < n):
+            try:
+                i = self.guidance.single_guide  # the one reading of "single:I" (GuidanceConfig's)
+            except ValueError:
+                i = None
+            if i is None or not 0 <= i < n:
                 raise ValueError(f"GuidanceConfig.mode {mode!r}: the guide index must be an integer 0..{n - 1} "
                                  f"(the cost config's {n} guides)")
 

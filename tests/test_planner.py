@@ -496,7 +496,7 @@ def test_a_single_guide_index_past_the_cost_configs_guides_is_refused():
     n = len(cfg.costs.guides)
     ok = dataclasses.replace(cfg, guidance=cfg.guidance.replace(mode=f"single:{n - 1}"))
     assert ok.guidance.mode == f"single:{n - 1}"
-    for bad in (f"single:{n}", "single:x"):
+    for bad in (f"single:{n}", "single:x", "single:-1"):
         with pytest.raises(ValueError, match=f"0..{n - 1}"):
             dataclasses.replace(cfg, guidance=cfg.guidance.replace(mode=bad))
 
