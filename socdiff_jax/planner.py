@@ -509,8 +509,9 @@ class Planner(PlanningHost):
         either serves both, where a new Planner would compile its own. The chains read the fields in
         `CHAIN_FIELDS` from this planner, so those cannot change (ValueError; build a Planner for other values);
         the guidance config is the chains' argument and may. Both count their traces together (`trace_count`).
-        Its own checker cache, worker pool and IK placement start empty. Unknown fields: TypeError, as
-        dataclasses.replace."""
+        The goal's IK programs are shared too (on one device both use the same executables; another ik_device
+        compiles for its inputs' device). Its own checker cache, worker pool and IK placement start empty.
+        Unknown fields: TypeError, as dataclasses.replace."""
         fixed = sorted(set(changes) & set(CHAIN_FIELDS))
         if fixed:
             raise ValueError(f"Planner.with_host cannot change {', '.join(fixed)}: the compiled chains read "
@@ -518,6 +519,10 @@ class Planner(PlanningHost):
         other = Planner(cfg=dataclasses.replace(self.cfg, **changes), model=self.model,
                         checker_factory=self._checker_factory)
         other._chain_jit, other._chain_batch_jit, other._traces = self._chain_jit, self._chain_batch_jit, self._traces
+        # the IK functions close over this planner's robot and boxes: share those with them
+        other.robot, other.boxes = self.robot, self.boxes
+        other._ik_iv, other._ik_iv_batch = self._ik_iv, self._ik_iv_batch
+        other._ik_batch, other._ik_one = self._ik_batch, self._ik_one
         return other
 
     # ------------------------------------------------------------------ traced

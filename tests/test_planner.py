@@ -345,8 +345,10 @@ def test_with_host_shares_the_compiled_chains_and_keeps_what_they_read(plan_and_
     q = p.with_host(max_checks=2, check_resolution_rad=0.1)
     assert q.cfg.max_checks == 2 and q.cfg.costs is p.cfg.costs and q.model is p.model
     assert q._checkers == {} and q._pool is None and q._chain_jit is p._chain_jit
+    ik_programs = p._ik_one._cache_size()
     rq = q.plan(spec, jax.random.PRNGKey(3))
     assert p.trace_count == q.trace_count == n  # served by the chain p compiled; one count for both
+    assert q._ik_one is p._ik_one and p._ik_one._cache_size() == ik_programs >= 1  # and by p's IK program
     q.plan_batch([spec] * 5, jax.random.PRNGKey(4))  # P = 5, a shape no test here plans: one compile, both count it
     assert p.trace_count == q.trace_count == n + 1
     np.testing.assert_array_equal(rq.costs, r.costs)
