@@ -46,21 +46,18 @@ def count(split: dict, ref: dict | None = None) -> dict:
     scenes = sorted({r["scene_type"] for r in split.values()})
     out = {}
     for s in scenes + ["all"]:
-        recs = [r for r in split.values() if s == "all" or r["scene_type"] == s]
-        solved = [r for r in recs if r["success_paper"]]
-        row = {"n": len(recs), "solved": len(solved),
-               "solved_first_half": sum(half(r) == 0 for r in solved),
-               "solved_second_half": sum(half(r) == 1 for r in solved),
-               "mean_checked": sum(r["num_checked"] for r in recs) / len(recs)}
+        scene = {d: r for d, r in split.items() if s == "all" or r["scene_type"] == s}
+        halves = [half(r) for r in scene.values() if r["success_paper"]]
+        row = {"n": len(scene), "solved": len(halves),
+               "solved_first_half": halves.count(0), "solved_second_half": halves.count(1),
+               "mean_checked": sum(r["num_checked"] for r in scene.values()) / len(scene)}
         if ref is not None:
-            both = [d for d, r in split.items() if d in ref and (s == "all" or r["scene_type"] == s)]
-            only_split = sum(bool(split[d]["success_paper"]) and not ref[d]["success_paper"] for d in both)
-            only_ref = sum(bool(ref[d]["success_paper"]) and not split[d]["success_paper"] for d in both)
-            row["paired"] = {"n": len(both), "split": sum(bool(split[d]["success_paper"]) for d in both),
+            c = paired_compare.compare(scene, ref, "success_paper")  # discordant pairs, McNemar: problems both scored
+            both = [d for d in scene if d in ref]
+            row["paired"] = {"n": c["n"], "split": sum(bool(scene[d]["success_paper"]) for d in both),
                              "ref": sum(bool(ref[d]["success_paper"]) for d in both),
-                             "only_split": only_split, "only_ref": only_ref,
-                             "p": paired_compare.mcnemar_p(only_split, only_ref),
-                             "split_mean_checked": (sum(split[d]["num_checked"] for d in both) / len(both)
+                             "only_split": c["only_a"], "only_ref": c["only_b"], "p": c["mcnemar_p"],
+                             "split_mean_checked": (sum(scene[d]["num_checked"] for d in both) / len(both)
                                                     if both else None),
                              "ref_mean_checked": (sum(ref[d]["num_checked"] for d in both) / len(both)
                                                   if both else None)}

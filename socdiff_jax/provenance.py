@@ -7,6 +7,7 @@ On the GPU machine the working tree travels without .git, so the commit is read 
 from __future__ import annotations
 
 import datetime
+import json
 import os
 import pathlib
 import platform
@@ -73,8 +74,6 @@ def run_calls(folder) -> list[dict]:
     """The calls an evaluation folder's run.json records (`evaluate`: one dict a call that planned into it, with
     its card, commit and date), in the order they ran; [] without a readable run.json. No jax: the table scripts
     read it too."""
-    import json
-
     try:
         calls = json.loads((pathlib.Path(folder) / "run.json").read_text()).get("calls") or []
     except (OSError, ValueError, AttributeError):
