@@ -14,6 +14,8 @@
 # Env: VARIANTS, VARIANT_SETS (one set per variant, in VARIANTS' order, e.g. "hybrid global"; default both for each:
 # session 25, so one call can carry Table 1's and 3's rows on Global and Hybrid), SET_S (default: the budget), BUDGET (default 560), OBSTACLE_BUCKET (default 48), KERNEL_SLICE (default 0;
 # 16 with OBSTACLE_BUCKET=16 plans each scene at its own bucket with the same bits, as session 20's folders), TS_VERSION (default v2),
+# A VARIANT_SETS entry "set@VERSION" (session 39) plans that slot on data/testsets/VERSION/set.h5 into
+# $W/ablate_VERSION (e.g. both@v2_retry: experiments/retry_subset.py's problems), the others on TS_VERSION's.
 # CHUNK (problems per plan_batch call, default 1; a folder resumes only at the chunk it was begun with: session 26).
 # CHUNKS (session 35): one chunk per variant, in VARIANTS' order (e.g. "8 8 1 1": new respaced folders beside chunk-1
 # folders resumed in one call); default CHUNK for each.
@@ -30,7 +32,10 @@ read -r -a SS <<< "${VARIANT_SETS:-}"
 [ "${#SS[@]}" -eq 0 ] || [ "${#SS[@]}" -eq "$NV" ] || { echo "VARIANT_SETS names ${#SS[@]} sets for $NV variants"; exit 2; }
 for i in $(seq 0 $(( NV - 1 ))); do
   SS[$i]=${SS[$i]:-both}
+  VR[$i]=${TS_VERSION:-v2}; case ${SS[$i]} in *@*) VR[$i]=${SS[$i]#*@}; SS[$i]=${SS[$i]%%@*};; esac
   case ${SS[$i]} in global|both|hybrid) ;; *) echo "VARIANT_SETS: unknown set ${SS[$i]} (global, both or hybrid)"; exit 2;; esac
+  [ -f "data/testsets/${VR[$i]}/${SS[$i]}.h5" ] || { echo "VARIANT_SETS: no data/testsets/${VR[$i]}/${SS[$i]}.h5"; exit 2; }
+  AS[$i]=ablate; [ "${VR[$i]}" = v2 ] || AS[$i]=ablate_${VR[$i]}
 done
 read -r -a CS <<< "${CHUNKS:-}"
 [ "${#CS[@]}" -eq 0 ] || [ "${#CS[@]}" -eq "$NV" ] || { echo "CHUNKS names ${#CS[@]} chunks for $NV variants"; exit 2; }
@@ -51,7 +56,7 @@ source benchmarks/device/start_datagen.sh
 M=/tmp/ship_pool; [ -d $M ] || { mkdir -p $M; cp "$MODEL/config.json" "$MODEL/params.npz" $M/; }
 if [ -n "${SEED_FROM:-}" ]; then
   for i in $(seq 0 $(( NV - 1 ))); do
-    s=${SS[$i]}
+    s=${SS[$i]}; AB=${AS[$i]}
     for v in ${VS[$i]//,/ }; do  # each variant of the slot's queue
       for seed in $SEED_FROM; do  # several folders: the first that holds <variant>/<set> seeds it
         [ -d "$W/$AB/$v/$s" ] || [ ! -d "$ROOT/$seed/$v/$s" ] || { mkdir -p "$W/$AB/$v"; cp -r "$ROOT/$seed/$v/$s" "$W/$AB/$v/$s"; rm -f "$W/$AB/$v/$s/.run.lock"; echo "seeded $v/$s from $seed"; }
@@ -66,8 +71,8 @@ for i in $(seq 0 $(( NV - 1 ))); do
   read -r -a Q <<< "${VS[$i]//,/ }"  # the slot's queue
   SOCDIFF_IK_DEVICE=${IK_DEVICE:-default} SOCDIFF_CHECK_WORKERS=${CHECK_WORKERS:-0} SOCDIFF_SETS=${SS[$i]} SOCDIFF_SET_S=${SET_S:-$LEFT} SOCDIFF_KERNEL=pallas SOCDIFF_KERNEL_SLICE=${KERNEL_SLICE:-0} SOCDIFF_BUCKET=${OBSTACLE_BUCKET:-48} \
     SOCDIFF_ORDER_BUCKET=16 SOCDIFF_INTERLEAVE=1 XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.8 / $NV, 3))") \
-    taskset -c $(( 4 * i ))-$(( 4 * i + 3 )) timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $M $TS \
-    $W/$AB 1800 ${CS[$i]} $LEFT "${Q[@]}" 2>&1 | grep '^{\|limit\|Error\|Traceback' | cut -c1-600 &
+    taskset -c $(( 4 * i ))-$(( 4 * i + 3 )) timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $M $ROOT/data/testsets/${VR[$i]} \
+    $W/${AS[$i]} 1800 ${CS[$i]} $LEFT "${Q[@]}" 2>&1 | grep '^{\|limit\|Error\|Traceback' | cut -c1-600 &
   EPIDS="$EPIDS $!"
 done
 finish_call variants trajectories_s18.npz

@@ -1,0 +1,73 @@
+"""The problems a reference run's planner failed on: a test set of them, to measure a second try (a retry).
+
+A planner knows when it failed: no candidate passed the final check (`planner_success` false in its record). On the
+default's v2 records that verdict is the paper's criterion's exactly (session 39: every planner success there is a
+paper success). So a policy "plan; where no candidate passes, plan again with other settings" is measured by planning
+only the reference's failures with the second settings: its success is the reference's successes plus the second
+run's on these problems (`experiments/retry_success.py`). This script writes those problems, per set, as problem-set
+files (`scene.io.save_problem_set`) that `evaluate` and `benchmarks/device/eval_sets.py` read like the test sets (a
+slot "set@<DIR's name under data/testsets>" of `s18_call_variants.sh`), and a manifest with each problem's index in
+its source set and its digest (the same as the source's: evaluation folders pair by digest).
+
+Usage: python experiments/retry_subset.py --ref experiments/results/eval_h200_s20_v2_20261223/dynamic+rad~w=0.008333
+           [--testsets data/testsets/v2] [--sets global,both,hybrid] [--out data/testsets/v2_retry]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def failures(ref_set_dir: pathlib.Path) -> dict:
+    """{digest: record} of the scored problems (no error) whose planner found no valid candidate."""
+    from socdiff_jax import evaluate as ev
+
+    return {r["digest"]: r for r in ev.read_results(ref_set_dir)
+            if r.get("error") is None and r.get("digest") and not r.get("planner_success")}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ref", type=pathlib.Path, required=True, help="a variant's folder holding <set>/ records")
+    ap.add_argument("--testsets", type=pathlib.Path, default=ROOT / "data" / "testsets" / "v2")
+    ap.add_argument("--sets", default="global,both,hybrid")
+    ap.add_argument("--out", type=pathlib.Path, default=ROOT / "data" / "testsets" / "v2_retry")
+    a = ap.parse_args(argv)
+    from socdiff_jax import evaluate as ev
+    from socdiff_jax.scene import io
+
+    manifest = {"source": str(a.testsets), "ref": str(a.ref), "sets": {}}
+    a.out.mkdir(parents=True, exist_ok=True)
+    for name in a.sets.split(","):
+        path, ref = a.testsets / f"{name}.h5", a.ref / name
+        if not path.is_file():
+            ap.error(f"no test set {path}")
+        if not ref.is_dir():
+            ap.error(f"no reference records {ref}")
+        failed = failures(ref)
+        problems = ev.load_problems(path)
+        digests = [ev.problem_digest(s) for s in problems]
+        keep = [i for i, d in enumerate(digests) if d in failed]
+        missing = sorted(set(failed) - {digests[i] for i in keep})
+        if missing:
+            raise SystemExit(f"{ref}: {len(missing)} failed problems are not in {path} (e.g. {missing[0]})")
+        subset = [problems[i] for i in keep]
+        out = a.out / f"{name}.h5"
+        io.save_problem_set(subset, out)
+        if [ev.problem_digest(s) for s in ev.load_problems(out)] != [digests[i] for i in keep]:
+            raise SystemExit(f"{out}: the written problems do not read back with their source digests")
+        manifest["sets"][name] = {
+            "problems": len(subset), "of": len(problems), "scored_in_ref": len(ev.read_results(ref)),
+            "rows": [{"index": i, "digest": digests[i], "scene": problems[i].scene_type} for i in keep]}
+        print(f"{name}: {len(subset)} problems the reference's planner failed -> {out}", flush=True)
+    (a.out / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
