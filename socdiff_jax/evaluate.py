@@ -385,6 +385,8 @@ def _plan_fields(result) -> dict:
                  if g("costs") is not None and g("index") is not None else None),
         "u_prefix": u,
         "start_is_warmup": start_is_warmup(u, g("start_step")),
+        "attempts": int(g("attempts", 1)),  # 1 + the retries run (PlannerConfig.retry_w)
+        "w_factor": float(g("w_factor", 1.0)),  # the returned attempt's factor of w
         **_candidate_limits(g("candidates")),
     }
 

@@ -80,6 +80,14 @@ class PlannerConfig:
         same checks and answers; plan() (one problem) always checks here. An int > 0 needs the default
         MeshChecker (no checker_factory). The workers are plain `python -c` processes importing only the check
         (`check.select.SelectPool`), so scripts need no main guard.
+      retry_w: second tries, not the paper's (default (): none). Where no candidate passes the final check, the
+        chain runs again at w times each factor in turn (same goal, chain key `fold_in(chain key, attempt)`), and
+        the first attempt whose check passes is returned; if none passes, the first attempt's result (the
+        paper's plan) is, with success False. w is a leaf of the chain's config, so a retry reuses the compiled
+        lone chain (plan_batch retries its failed members one by one through it). E.g. (0.25,): session 37
+        found w / 4 solving dressers the default fails while losing cubbies it solves (`experiments/results/
+        w_quarter_h200_s37_v2_20261225/`); as a retry it only runs where the default failed.
+        `PlanResult.attempts` and timings["retry"] say what it cost.
     """
 
     guidance: guidance.GuidanceConfig = dataclasses.field(default_factory=guidance.GuidanceConfig)
@@ -96,8 +104,13 @@ class PlannerConfig:
     batch_chain: str = "auto"
     ik_device: str = "auto"
     check_workers: int | str = "auto"
+    retry_w: tuple[float, ...] = ()
 
     def __post_init__(self):
+        if not isinstance(self.retry_w, tuple) or not all(
+                isinstance(f, (int, float)) and not isinstance(f, bool) and np.isfinite(f) and f > 0
+                for f in self.retry_w):
+            raise ValueError(f"PlannerConfig.retry_w must be a tuple of finite factors > 0, got {self.retry_w!r}")
         if self.batch_chain not in BATCH_CHAINS:
             raise ValueError(f"PlannerConfig.batch_chain must be one of {BATCH_CHAINS}, got {self.batch_chain!r}")
         if self.ik_device not in IK_DEVICES:
@@ -170,6 +183,8 @@ class PlanResult:
       timings: seconds per stage: "ik", "chain", "check", "total".
       message: a one-line summary (says when no candidate passed).
       candidates: (K, H, 7) radians, float32, every sample of the chain (what the viewer draws).
+      attempts: chains run for this plan (1 + the retries used, `PlannerConfig.retry_w`); the result is the
+        passing attempt's (or the first's when none passed), its `w_factor` the factor it ran at (1.0: the first).
     """
 
     trajectory: np.ndarray
@@ -186,6 +201,8 @@ class PlanResult:
     timings: dict
     message: str
     candidates: np.ndarray | None = None
+    attempts: int = 1
+    w_factor: float = 1.0
 
 
 #: Cost variants a variant name may end in ("%name"): how the guidance gradient combines the guides.
@@ -617,7 +634,36 @@ class Planner(PlanningHost):
         idx, ok, n = self._select(problem.scene, trajs, np.asarray(r.cost))
         t3 = time.perf_counter()
         timings = {"ik": t1 - t0, "chain": t2 - t1, "check": t3 - t2, "total": t3 - t0}
-        return self._result(r, idx, ok, n, goal_q, from_ik, ik_ok, timings)
+        out = self._result(r, idx, ok, n, goal_q, from_ik, ik_ok, timings)
+        return out if ok else self._retry(problem, out, key_chain, obstacles)
+
+    def _retry(self, problem, first: PlanResult, key_chain, obstacles) -> PlanResult:
+        """`first` (a failed plan) or the first retry (`PlannerConfig.retry_w`) whose check passes: the lone chain
+        at w times each factor with key fold_in(key_chain, attempt), on first's goal. timings["retry"] holds the
+        retries' chain and check seconds (also counted in "total"); `attempts` the chains run."""
+        if not self.cfg.retry_w:
+            return first
+        t0 = time.perf_counter()
+        gcfg = guidance.with_traced_start(self.cfg.guidance)
+        start = jnp.asarray(problem.start, jnp.float32)
+        goal = jnp.asarray(first.goal_q, jnp.float32)
+        out = first
+        for attempt, factor in enumerate(self.cfg.retry_w, start=1):
+            r = self._chain_jit(self.model.params, start, goal, obstacles, jax.random.fold_in(key_chain, attempt),
+                                gcfg.replace(w=gcfg.w * factor))
+            r = jax.block_until_ready(r)
+            idx, ok, n = self._select(problem.scene, np.asarray(r.trajectories, np.float64), np.asarray(r.cost))
+            if ok:
+                out = self._result(r, idx, ok, n, first.goal_q, first.goal_from_ik, first.ik_ok, dict(first.timings))
+                out = dataclasses.replace(out, w_factor=float(factor))
+                break
+        timings = dict(out.timings)
+        timings["retry"] = time.perf_counter() - t0
+        timings["total"] = first.timings["total"] + timings["retry"]
+        msg = out.message + (f" (retry {attempt} of {len(self.cfg.retry_w)}, at {factor:g} w)" if out is not first
+                             else f"; {len(self.cfg.retry_w)} retries (at {', '.join(f'{f:g}' for f in self.cfg.retry_w)}"
+                                  " w) found none either")
+        return dataclasses.replace(out, timings=timings, attempts=1 + attempt, message=msg)
 
     def _shard_problems(self, batch, P: int):
         """Lay the problem axis of the batched inputs over every local device (SPMD by jit).
@@ -660,7 +706,7 @@ class Planner(PlanningHost):
         starts, goal_qs, obstacles, chain_keys = self._shard_problems((starts, goal_qs, obstacles, chain_keys), P)
         r = self._chain_batch_jit[self.cfg.lockstep_batch()](self.model.params, starts, goal_qs, obstacles, chain_keys,
                                  guidance.with_traced_start(self.cfg.guidance))
-        return {"problems": problems, "goals": goals, "result": r, "checkers": checkers,
+        return {"problems": problems, "goals": goals, "result": r, "checkers": checkers, "chain_keys": chain_keys,
                 "t0": t0, "t1": t1, "t_launch": time.perf_counter()}
 
     def _batch_keys(self, key, P: int) -> tuple[jax.Array, jax.Array]:
@@ -712,5 +758,9 @@ class Planner(PlanningHost):
             timings = {"ik": (t1 - t0) / P, "chain": (t2 - t1) / P, "check": check_s[i]}
             timings["total"] = sum(timings.values())
             g = goals[i]
-            out.append(self._result(ri, idx, ok, n, g[0], g[1], g[2], timings))
+            res = self._result(ri, idx, ok, n, g[0], g[1], g[2], timings)
+            if not ok and self.cfg.retry_w:  # one by one through the lone chain, on the member's own chain key
+                p = problems[i]
+                res = self._retry(p, res, handle["chain_keys"][i], self.obstacles(p.scene))
+            out.append(res)
         return out

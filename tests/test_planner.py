@@ -611,3 +611,103 @@ def test_auto_check_workers_none_on_a_cpu_machine_else_one_per_core_but_one_up_t
     assert ev._planner_records(p)[1]["check_workers"] == "auto" and ev._planner_records(p)[1]["check_workers_used"] == 3
     assert planner.Planner(cfg=_cfg(), model=tiny_model, checker_factory=MeshChecker).check_workers_count() == 0
     assert planner.Planner(cfg=dataclasses.replace(_cfg(), check_workers=0), model=tiny_model).check_workers_count() == 0
+
+
+class _FailFirst:
+    """A checker whose first `n` verdicts are invalid and the rest valid (one instance per scene and plan call,
+    so the retry's checks after a first attempt of K invalid ones pass)."""
+
+    n = K
+
+    def __init__(self, scene):
+        self.calls = 0
+
+    def check_trajectory(self, w, resolution_rad=None):
+        self.calls += 1
+        return type("R", (), {"valid": self.calls > self.n})()
+
+
+def _lone_chain(p, spec, key_chain, w):
+    cfg = guidance.with_traced_start(p.cfg.guidance)
+    return p._chain_jit(p.model.params, jnp.asarray(spec.start, jnp.float32), jnp.asarray(spec.goal_q, jnp.float32),
+                        p.obstacles(io.to_problem(spec).scene), key_chain, cfg.replace(w=w))
+
+
+def test_retry_plans_again_at_each_factor_of_w_where_none_passes(plan_and_planner):
+    here, spec, first = plan_and_planner
+    p = here.with_host(retry_w=(0.25, 2.0))  # the same compiled chains: w is a leaf, no new program
+    traces = p.trace_count
+    key = jax.random.PRNGKey(3)
+    key_chain = jax.random.split(key)[1]
+    p._checker_factory = _FailFirst
+    r = p.plan(spec, key)
+    assert p.trace_count == traces
+    # the first attempt (K invalid verdicts) failed; the retry at w / 4 with key fold_in(chain key, 1) passed at
+    # its lowest-J candidate
+    want = _lone_chain(p, spec, jax.random.fold_in(key_chain, 1), 0.5 * 0.25)
+    assert r.success and r.attempts == 2 and r.w_factor == 0.25
+    assert r.index == int(np.argmin(np.asarray(want.cost))) and r.num_checked == 1
+    np.testing.assert_array_equal(r.trajectory, np.asarray(want.trajectories[r.index], np.float64))
+    assert not np.array_equal(np.asarray(want.trajectories), first.candidates)
+    assert set(r.timings) == {"ik", "chain", "check", "retry", "total"} and r.timings["retry"] > 0
+    assert "retry 1 of 2, at 0.25 w" in r.message
+    # none passes anywhere: every factor is tried and the first attempt's plan comes back, success False
+    p._checker_factory = _NeverValid
+    r = p.plan(spec, key)
+    here._checker_factory = _NeverValid
+    try:
+        plain = here.plan(spec, key)
+    finally:
+        here._checker_factory = None
+    assert not r.success and r.attempts == 3 and r.w_factor == 1.0
+    assert (r.index, r.num_checked) == (plain.index, plain.num_checked)
+    np.testing.assert_array_equal(r.trajectory, plain.trajectory)
+    assert "2 retries (at 0.25, 2 w) found none either" in r.message
+    assert r.timings["total"] == pytest.approx(r.timings["ik"] + r.timings["chain"] + r.timings["check"] + r.timings["retry"])
+    # a first attempt that passes runs no retry: its lowest-J candidate, as the plain plan's chain
+    p._checker_factory = type("_AllValid", (_FailFirst,), {"n": 0})
+    try:
+        r = p.plan(spec, key)
+    finally:
+        p._checker_factory = None
+    assert r.success and r.attempts == 1 and r.w_factor == 1.0 and "retry" not in r.timings
+    assert r.index == int(np.argmin(first.costs)) and r.num_checked == 1
+    np.testing.assert_array_equal(r.candidates, first.candidates)
+
+
+def test_plan_batch_retries_its_failed_members_on_their_own_chain_keys(plan_and_planner):
+    here = plan_and_planner[0]
+    p = here.with_host(retry_w=(0.5,))
+    p._checker_factory = _FailFirst
+    specs = [_spec(0.45, 0.6), _spec(0.35, -0.5)]
+    key = jax.random.PRNGKey(7)
+    got = p.plan_batch(specs, key)
+    _, chain_keys = p._batch_keys(key, 2)
+    for spec, r, kc in zip(specs, got, chain_keys):
+        want = _lone_chain(p, spec, jax.random.fold_in(kc, 1), 0.5 * 0.5)
+        assert r.success and r.attempts == 2 and r.w_factor == 0.5
+        assert r.index == int(np.argmin(np.asarray(want.cost)))
+        np.testing.assert_allclose(r.trajectory, np.asarray(want.trajectories[r.index], np.float64), atol=1e-6)
+        assert r.timings["retry"] > 0
+
+
+def test_retry_w_validation_and_its_option():
+    from socdiff_jax.commands import plan as plan_cmd
+    from socdiff_jax.evaluate import _plan_fields
+
+    assert planner.PlannerConfig(retry_w=(0.25, 1)).retry_w == (0.25, 1)
+    for bad in ((0.0,), (-1.0,), (float("nan"),), (True,), [0.25], 0.25, ("0.25",)):
+        with pytest.raises(ValueError, match="retry_w"):
+            planner.PlannerConfig(retry_w=bad)
+    assert plan_cmd.retry_factors("0.25,0.5") == (0.25, 0.5)
+    assert plan_cmd.retry_factors("") == () == plan_cmd.retry_factors("none")
+    import argparse
+
+    for bad in ("x", "0", "-1", "0.25,", "inf"):
+        with pytest.raises(argparse.ArgumentTypeError, match="retry-w"):
+            plan_cmd.retry_factors(bad)
+    # evaluate's records keep the attempts and the returned attempt's factor (1 and 1.0 for a plain plan)
+    rec = _plan_fields(type("R", (), {"success": True, "attempts": 2, "w_factor": 0.25})())
+    assert (rec["attempts"], rec["w_factor"]) == (2, 0.25)
+    rec = _plan_fields(type("R", (), {"success": True})())
+    assert (rec["attempts"], rec["w_factor"]) == (1, 1.0)

@@ -89,6 +89,9 @@ def register(parser) -> None:
     parser.add_argument("--w", type=float, default=None,
                         help="guidance scale (default 0.008333 = the paper's 0.1 / 12 guides, guidance.DEFAULT_W; "
                              "a --variant keeps its own: 0.1 unless +w:X)")
+    from socdiff_jax.commands.plan import add_retry_argument
+
+    add_retry_argument(parser)
     parser.add_argument("--lam", type=float, default=0.1, help="softmax temperature (default 0.1)")
     parser.add_argument("--model", default=None, help="model directory (default: the shipped model)")
     parser.add_argument("--seed", type=int, default=0, help="PRNG seed of the run")
@@ -157,7 +160,7 @@ def run(args) -> int:
     pcfg = with_ik_device(pcfg, args.ik_device)
     if args.check_workers != "auto" and args.check_workers < 0:
         raise cli.InputError(f"--check-workers: {args.check_workers} must be >= 0")
-    pcfg = dataclasses.replace(pcfg, check_workers=args.check_workers)
+    pcfg = dataclasses.replace(pcfg, check_workers=args.check_workers, retry_w=args.retry_w)
     try:
         p = planner_lib.Planner(model_dir=cfg.model_dir, cfg=pcfg)
     except FileNotFoundError as exc:

@@ -22,6 +22,30 @@ def add_step_space_argument(parser) -> None:
                              "(w in the model's normalised units, the default before session 14)")
 
 
+def retry_factors(value: str) -> tuple[float, ...]:
+    """--retry-w's value: comma-separated factors > 0 of w ("" or "none": no retry), PlannerConfig.retry_w."""
+    import argparse
+    import math
+
+    if value.strip().lower() in ("", "none"):
+        return ()
+    try:
+        out = tuple(float(v) for v in value.split(","))
+    except ValueError:
+        out = ()
+    if not out or not all(math.isfinite(f) and f > 0 for f in out):
+        raise argparse.ArgumentTypeError(f"--retry-w must be comma-separated factors > 0 of w (e.g. 0.25), got {value!r}")
+    return out
+
+
+def add_retry_argument(parser) -> None:
+    """--retry-w, shared by `socdiff plan` and `socdiff evaluate` (PlannerConfig.retry_w)."""
+    parser.add_argument("--retry-w", type=retry_factors, default=(), metavar="F[,F...]",
+                        help="where no candidate passes the final check, run the chain again at w times each factor "
+                             "in turn, with a fresh key, and keep the first that passes (e.g. 0.25; not the paper's; "
+                             "default: none)")
+
+
 def _start(value: str):
     if value in ("dynamic", "off"):
         return value
@@ -60,6 +84,7 @@ def register(parser) -> None:
     parser.add_argument("--w", type=float, default=None,
                         help="guidance scale (default 0.008333 = the paper's 0.1 / 12 guides, guidance.DEFAULT_W; "
                              "a --variant keeps its own: 0.1 unless +w:X)")
+    add_retry_argument(parser)
     parser.add_argument("--lam", type=float, default=0.1, help="softmax temperature (default 0.1)")
     parser.add_argument("--model", default=None, help="model directory (default: the shipped model)")
     parser.add_argument("--seed", type=int, default=0, help="PRNG seed (same seed, same plan)")
@@ -201,6 +226,10 @@ def run(args) -> int:
         except ValueError as exc:
             raise cli.InputError(f"--variant: {exc}") from exc
     pcfg = with_ik_device(pcfg, args.ik_device)
+    if args.retry_w:
+        import dataclasses
+
+        pcfg = dataclasses.replace(pcfg, retry_w=args.retry_w)
     try:
         p = planner.Planner(model_dir=args.model, cfg=pcfg)
     except FileNotFoundError as exc:
@@ -227,11 +256,15 @@ def run(args) -> int:
             cost=float(r.costs[r.index]) if np.isfinite(r.costs[r.index]) else None, start_step=r.start_step,
             num_checked=r.num_checked, seed=args.seed, k=args.k, guidance_start=str(args.start), on=args.on,
             step_space=pcfg.guidance.step_space, w=float(pcfg.guidance.w), variant=args.variant,
-            chain_steps=T, model_steps=int(p.schedule.T), timings=r.timings, problem=str(args.problem))
+            chain_steps=T, model_steps=int(p.schedule.T), timings=r.timings, problem=str(args.problem),
+            attempts=int(r.attempts), w_factor=float(r.w_factor))
     except OSError as exc:
         raise cli.InputError(f"--out: cannot write {args.out} ({exc})") from None
     print(f"plan {args.problem}: {'success' if r.success else 'FAILED'}; {r.message}")
     print(f"  guidance start step {r.start_step} of T={T}; J min {np.min(r.costs):.4g}, "
           f"median {np.median(r.costs):.4g}; goal {'from IK' if r.goal_from_ik else 'given'}")
+    if r.attempts > 1:
+        print(f"  {r.attempts} chains run (retries at {', '.join(f'{f:g}' for f in pcfg.retry_w)} w); the plan is "
+              + ("the first's" if r.w_factor == 1.0 and not r.success else f"the one at {r.w_factor:g} w"))
     print("  time " + ", ".join(f"{k} {v:.3f} s" for k, v in r.timings.items()) + f"; wrote {args.out}")
     return cli.EXIT_OK if r.success else cli.EXIT_FAILURE
