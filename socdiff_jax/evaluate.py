@@ -1116,6 +1116,9 @@ def aggregate(records: Sequence[dict]) -> dict:
                                                                      "success_mpinets_waypoints")},
         "waypoints_verdict_n": sum(1 for r in recs if "success_paper_waypoints" in r),
         "planner_success_pct": _pct(r.get("planner_success") for r in recs),
+        # PlannerConfig.retry_w: problems planned more than once, and those a retry solved (None before the field)
+        "retried_pct": _pct(r["attempts"] > 1 for r in ok if "attempts" in r),
+        "solved_by_retry_pct": _pct(r["attempts"] > 1 and bool(r.get("planner_success")) for r in ok if "attempts" in r),
         "within_1cm_pct": _pct(r.get("within_1cm") for r in recs),
         "within_5cm_pct": _pct(r.get("within_5cm") for r in recs),
         "within_15deg_pct": _pct(r.get("within_15deg") for r in recs),

@@ -711,3 +711,11 @@ def test_retry_w_validation_and_its_option():
     assert (rec["attempts"], rec["w_factor"]) == (2, 0.25)
     rec = _plan_fields(type("R", (), {"success": True})())
     assert (rec["attempts"], rec["w_factor"]) == (1, 1.0)
+    # and the summaries count the problems planned twice and those a retry solved (over records that carry it)
+    from socdiff_jax.evaluate import aggregate
+
+    agg = aggregate([{"error": None, "attempts": 2, "planner_success": True},
+                     {"error": None, "attempts": 1, "planner_success": True},
+                     {"error": None, "attempts": 3, "planner_success": False}, {"error": None}])
+    assert agg["retried_pct"] == pytest.approx(200 / 3) and agg["solved_by_retry_pct"] == pytest.approx(100 / 3)
+    assert aggregate([{"error": None}])["retried_pct"] is None
