@@ -88,6 +88,12 @@ class PlannerConfig:
         found w / 4 solving dressers the default fails while losing cubbies it solves (`experiments/results/
         w_quarter_h200_s37_v2_20261225/`); as a retry it only runs where the default failed.
         `PlanResult.attempts` and timings["retry"] say what it cost.
+      retry_steps: the retries' chain length (0, the default: the first attempt's). S from 2 to the model's T
+        respaces them as `Planner.respaced(S)` does (the detector scaled by `GuidanceConfig.with_sample_steps`; a
+        second compiled program, built at the first retry), so a retry costs about S / T of the first chain: on
+        v2 the 32-step chain (chunks of 8, other keys) solved 33 of the default's 59 Both failures, 31 of 62
+        Hybrid and 40 of 122 Global (`experiments/retry_success.py`). Needs the first attempt on the model's own
+        chain (guidance.sample_steps 0) and retry_w (ValueError otherwise).
     """
 
     guidance: guidance.GuidanceConfig = dataclasses.field(default_factory=guidance.GuidanceConfig)
@@ -105,8 +111,18 @@ class PlannerConfig:
     ik_device: str = "auto"
     check_workers: int | str = "auto"
     retry_w: tuple[float, ...] = ()
+    retry_steps: int = 0
 
     def __post_init__(self):
+        if isinstance(self.retry_steps, bool) or not isinstance(self.retry_steps, int) or self.retry_steps < 0 \
+                or self.retry_steps == 1:
+            raise ValueError(f"PlannerConfig.retry_steps must be 0 (the first attempt's chain) or >= 2, "
+                             f"got {self.retry_steps!r}")
+        if self.retry_steps and not self.retry_w:
+            raise ValueError("PlannerConfig.retry_steps needs retry_w (the retries' factors of w, e.g. (1.0,))")
+        if self.retry_steps and self.guidance.sample_steps:
+            raise ValueError(f"PlannerConfig.retry_steps: the first attempt is already respaced "
+                             f"(guidance.sample_steps {self.guidance.sample_steps}); retries respace the model's chain")
         if not isinstance(self.retry_w, tuple) or not all(
                 isinstance(f, (int, float)) and not isinstance(f, bool) and np.isfinite(f) and f > 0
                 for f in self.retry_w):
@@ -491,7 +507,10 @@ class Planner(PlanningHost):
             model = checkpoint.load_model(path)
         self.model = model
         self.schedule = model.schedule
-        self._init_host(cfg or PlannerConfig(), checker_factory)
+        cfg = cfg or PlannerConfig()
+        if cfg.retry_steps > int(model.schedule.T):
+            raise ValueError(f"PlannerConfig.retry_steps {cfg.retry_steps} exceeds the model's T={int(model.schedule.T)}")
+        self._init_host(cfg, checker_factory)
         self._traces = [0]  # `trace_count`: one per trace of the chains (one per compile), shared by `with_host`
         self._chain_jit = jax.jit(self._chain)
         lockstep = functools.partial(self._chain, lockstep=True)
@@ -644,7 +663,10 @@ class Planner(PlanningHost):
         if not self.cfg.retry_w:
             return first
         t0 = time.perf_counter()
-        gcfg = guidance.with_traced_start(self.cfg.guidance)
+        gcfg, S = self.cfg.guidance, self.cfg.retry_steps
+        if S:
+            gcfg = gcfg.with_sample_steps(S, int(self.schedule.T))
+        gcfg = guidance.with_traced_start(gcfg)
         start = jnp.asarray(problem.start, jnp.float32)
         goal = jnp.asarray(first.goal_q, jnp.float32)
         out = first
@@ -660,9 +682,11 @@ class Planner(PlanningHost):
         timings = dict(out.timings)
         timings["retry"] = time.perf_counter() - t0
         timings["total"] = first.timings["total"] + timings["retry"]
-        msg = out.message + (f" (retry {attempt} of {len(self.cfg.retry_w)}, at {factor:g} w)" if out is not first
+        steps = f", {S} steps" if S else ""
+        msg = out.message + (f" (retry {attempt} of {len(self.cfg.retry_w)}, at {factor:g} w{steps})"
+                             if out is not first
                              else f"; {len(self.cfg.retry_w)} retries (at {', '.join(f'{f:g}' for f in self.cfg.retry_w)}"
-                                  " w) found none either")
+                                  f" w{steps}) found none either")
         return dataclasses.replace(out, timings=timings, attempts=1 + attempt, message=msg)
 
     def _shard_problems(self, batch, P: int):

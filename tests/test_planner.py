@@ -719,3 +719,48 @@ def test_retry_w_validation_and_its_option():
                      {"error": None, "attempts": 3, "planner_success": False}, {"error": None}])
     assert agg["retried_pct"] == pytest.approx(200 / 3) and agg["solved_by_retry_pct"] == pytest.approx(100 / 3)
     assert aggregate([{"error": None}])["retried_pct"] is None
+
+
+def test_retry_steps_respace_the_retries_chain(tiny_model, plan_and_planner):
+    here, spec, _ = plan_and_planner
+    p = here.with_host(retry_w=(1.0,), retry_steps=4)  # T = 8: the retries on 4 respaced steps
+    p._checker_factory = _FailFirst
+    traces = p.trace_count
+    key = jax.random.PRNGKey(3)
+    r = p.plan(spec, key)
+    assert p.trace_count == traces + 1  # the respaced chain is its own program
+    gcfg = guidance.with_traced_start(here.cfg.guidance.with_sample_steps(4, T))
+    want = p._chain_jit(p.model.params, jnp.asarray(spec.start, jnp.float32), jnp.asarray(spec.goal_q, jnp.float32),
+                        p.obstacles(io.to_problem(spec).scene), jax.random.fold_in(jax.random.split(key)[1], 1), gcfg)
+    assert r.success and r.attempts == 2 and r.index == int(np.argmin(np.asarray(want.cost)))
+    np.testing.assert_array_equal(r.trajectory, np.asarray(want.trajectories[r.index], np.float64))
+    assert r.u_curve.shape == (4,) and "4 steps" in r.message
+    for bad in (1, -2, True, 2.0):
+        with pytest.raises(ValueError, match="retry_steps"):
+            planner.PlannerConfig(retry_w=(1.0,), retry_steps=bad)
+    with pytest.raises(ValueError, match="needs retry_w"):
+        planner.PlannerConfig(retry_steps=4)
+    with pytest.raises(ValueError, match="already respaced"):
+        planner.PlannerConfig(guidance=guidance.GuidanceConfig(sample_steps=32), retry_w=(1.0,), retry_steps=8)
+    with pytest.raises(ValueError, match="exceeds the model's T"):
+        planner.Planner(cfg=dataclasses.replace(_cfg(), retry_w=(1.0,), retry_steps=T + 1), model=tiny_model)
+
+
+def test_retry_options_of_the_commands():
+    import argparse
+
+    from socdiff_jax import cli
+    from socdiff_jax.commands import plan as plan_cmd
+
+    ap = argparse.ArgumentParser()
+    plan_cmd.add_retry_argument(ap)
+    args = ap.parse_args(["--retry-w", "0.25,1", "--retry-steps", "32"])
+    pcfg = plan_cmd.with_retry(planner.PlannerConfig(), args, cli)
+    assert (pcfg.retry_w, pcfg.retry_steps) == ((0.25, 1.0), 32)
+    assert plan_cmd.with_retry(planner.PlannerConfig(), ap.parse_args([]), cli) == planner.PlannerConfig()
+    with pytest.raises(cli.InputError, match="--retry-steps needs --retry-w"):
+        plan_cmd.with_retry(planner.PlannerConfig(), ap.parse_args(["--retry-steps", "32"]), cli)
+    with pytest.raises(cli.InputError, match="--retry-steps"):
+        plan_cmd.with_retry(planner.PlannerConfig(), ap.parse_args(["--retry-w", "1", "--retry-steps", "1"]), cli)
+    with pytest.raises(SystemExit):
+        ap.parse_args(["--retry-w", "0"])

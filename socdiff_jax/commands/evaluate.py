@@ -125,7 +125,7 @@ def run(args) -> int:
 
     from socdiff_jax import cli
     from socdiff_jax import evaluate as ev
-    from socdiff_jax.commands.plan import given, respaced, with_ik_device
+    from socdiff_jax.commands.plan import given, respaced, with_ik_device, with_retry
 
     if args.chunk < 1:
         raise cli.InputError(f"--chunk: {args.chunk} must be >= 1")
@@ -160,11 +160,13 @@ def run(args) -> int:
     pcfg = with_ik_device(pcfg, args.ik_device)
     if args.check_workers != "auto" and args.check_workers < 0:
         raise cli.InputError(f"--check-workers: {args.check_workers} must be >= 0")
-    pcfg = dataclasses.replace(pcfg, check_workers=args.check_workers, retry_w=args.retry_w)
+    pcfg = with_retry(dataclasses.replace(pcfg, check_workers=args.check_workers), args, cli)
     try:
         p = planner_lib.Planner(model_dir=cfg.model_dir, cfg=pcfg)
     except FileNotFoundError as exc:
         raise cli.InputError(str(exc)) from exc
+    except ValueError as exc:  # retry_steps past the model's T
+        raise cli.InputError(f"--retry-steps: {exc}") from exc
     T = int(p.schedule.T)
     p, pcfg = respaced(p, pcfg, args.steps, cfg.model_dir, cli)
     S = pcfg.guidance.sample_steps or T  # the chain's steps

@@ -44,6 +44,23 @@ def add_retry_argument(parser) -> None:
                         help="where no candidate passes the final check, run the chain again at w times each factor "
                              "in turn, with a fresh key, and keep the first that passes (e.g. 0.25; not the paper's; "
                              "default: none)")
+    parser.add_argument("--retry-steps", type=int, default=0, metavar="S",
+                        help="the retries' chain steps, respaced over the model's T with the detector scaled "
+                             "(default 0: the first attempt's chain; e.g. 32, about an eighth of a 256-step chain)")
+
+
+def with_retry(pcfg, args, cli):
+    """pcfg with --retry-w / --retry-steps (PlannerConfig.retry_w, retry_steps); InputError naming the option."""
+    import dataclasses
+
+    if not args.retry_w and not args.retry_steps:
+        return pcfg
+    if args.retry_steps and not args.retry_w:
+        raise cli.InputError("--retry-steps needs --retry-w (the retries' factors of w, e.g. 1)")
+    try:
+        return dataclasses.replace(pcfg, retry_w=args.retry_w, retry_steps=args.retry_steps)
+    except ValueError as exc:
+        raise cli.InputError(f"--retry-steps: {exc}") from exc
 
 
 def _start(value: str):
@@ -226,14 +243,13 @@ def run(args) -> int:
         except ValueError as exc:
             raise cli.InputError(f"--variant: {exc}") from exc
     pcfg = with_ik_device(pcfg, args.ik_device)
-    if args.retry_w:
-        import dataclasses
-
-        pcfg = dataclasses.replace(pcfg, retry_w=args.retry_w)
+    pcfg = with_retry(pcfg, args, cli)
     try:
         p = planner.Planner(model_dir=args.model, cfg=pcfg)
     except FileNotFoundError as exc:
         raise cli.InputError(str(exc)) from exc
+    except ValueError as exc:  # retry_steps past the model's T
+        raise cli.InputError(f"--retry-steps: {exc}") from exc
     p, pcfg = respaced(p, pcfg, args.steps, args.model, cli)
     T = pcfg.guidance.sample_steps or int(p.schedule.T)  # the chain's steps from here on
     if isinstance(args.start, int) and args.start > T:
