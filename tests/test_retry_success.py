@@ -56,6 +56,19 @@ def test_an_unfinished_retry_run_or_bad_options_are_clear_errors(tmp_path):
         rs.main(["--ref", str(ref), "--retry", str(part), "--out", str(tmp_path / "o")])  # no LABEL=
     with pytest.raises(SystemExit):
         rs.main(["--ref", str(ref), "--retry", f"a={part}", "--retry", f"a={part}", "--out", str(tmp_path / "o")])
+    # --partial: the policy on the problems the retry scored (d0 only)
+    assert rs.main(["--ref", str(ref), "--retry", f"a={part}", "--partial", "--out", str(tmp_path / "p")]) == 0
+    row = json.loads((tmp_path / "p" / "retry.json").read_text())["sets"]["both"]["policies"]["a"]["all"]
+    assert (row["n"], row["retried"], row["policy_solved"]) == (1, 1, 1)
+    # a label repeated takes each set from the folder that holds it, and refuses two for one set
+    other = _folder(tmp_path / "other", "global", [_rec(0, "cubby", True)])
+    _folder(tmp_path / "ref", "global", [_rec(0, "cubby", False)])
+    assert rs.main(["--ref", str(ref), "--retry", f"a={part}", "--retry", f"a={other}", "--partial",
+                    "--out", str(tmp_path / "q")]) == 0
+    assert set(json.loads((tmp_path / "q" / "retry.json").read_text())["sets"]) == {"both", "global"}
+    _folder(tmp_path / "other", "both", [_rec(0, "cubby", True)])
+    with pytest.raises(SystemExit, match="all hold both/"):
+        rs.main(["--ref", str(ref), "--retry", f"a={part}", "--retry", f"a={other}", "--out", str(tmp_path / "r")])
     assert rs.main(["--ref", str(ref), "--retry", f"a={tmp_path / 'none'}", "--out", str(tmp_path / "o")]) == 2
 
 
