@@ -15,7 +15,7 @@ problem the planner passed but the criterion failed stays failed (none in the de
   python experiments/retry_success.py --ref "experiments/results/eval_h200_s20_v2_20261223/dynamic+rad~w=0.008333" \
       --retry "w/4=experiments/results/F/dynamic+rad~w=0.002083" --retry "w, new key=experiments/results/F/dynamic+rad~w=0.008333" \
       --out experiments/results/F/retry_success
-writes OUT/retry.json and OUT/retry.md. Whole-set runs of other settings serve as retries too (their records on the
+writes OUT/retry.json, OUT/retry.md and OUT/retry.png (bars per set). Whole-set runs of other settings serve as retries too (their records on the
 reference's failures are what a retry at those settings would have planned, with that run's keys): --partial reads
 one not yet finished on the problems it scored.
 """
@@ -87,6 +87,64 @@ def retry_folder(folders: list, name: str, label: str) -> pathlib.Path | None:
     return have[0] / name if have else None
 
 
+def summary_lines(res: dict) -> list[str]:
+    """The "all" row of every set and retry: one short table (README's)."""
+    lines = [("| set | retry | problems | first attempt % | with the retry % | failures solved by the retry "
+              "| planned twice % |"), "|---|---|---|---|---|---|---|"]
+    for name, out in res["sets"].items():
+        for lab, rows in out["policies"].items():
+            r = rows["all"]
+            lines.append(f"| {name} | {lab} | {r['n']} | {r['ref_pct']:.1f} | {r['policy_pct']:.1f} | "
+                         f"{r['retry_solved']} of {r['retried']} | {r['retried_pct']:.1f} |")
+    return lines
+
+
+def figure(res: dict, path: pathlib.Path) -> None:
+    """Grouped bars: per set, the first attempt's success and the policy's with each retry (the paper's criterion)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+
+    sets = list(res["sets"])
+    labels = list(dict.fromkeys(lab for s in sets for lab in res["sets"][s]["policies"]))
+    width = 0.8 / (len(labels) + 1)
+    fig, ax = plt.subplots(figsize=(max(7.0, 2.2 * len(sets) + 0.4 * len(labels) + 2.0), 4.2))
+    lo, handles = 100.0, []
+    for j, lab in enumerate(["first attempt", *labels]):
+        xs, ys, part = [], [], []
+        for i, s in enumerate(sets):
+            pol = res["sets"][s]["policies"]
+            if j == 0:  # the whole set's first attempt (the reference rate over the most problems read)
+                r = max(pol.values(), key=lambda p: p["all"]["n"])["all"]
+                y = r["ref_pct"]
+            elif lab in pol:
+                r = pol[lab]["all"]
+                y = r["policy_pct"]
+            else:
+                continue
+            xs.append(i + (j - len(labels) / 2) * width)
+            ys.append(y)
+            part.append(r["n"] < res["sets"][s]["n"])
+            lo = min(lo, y)
+        bars = ax.bar(xs, ys, width, color="0.6" if j == 0 else None)
+        handles.append(Patch(facecolor=bars.patches[0].get_facecolor(), label=lab))  # unhatched in the legend
+        for b, p in zip(bars, part):
+            if p:  # read on the problems a partial run scored (--partial)
+                b.set_hatch("//")
+    ax.set_xticks(range(len(sets)), [f"{s} ({res['sets'][s]['n']})" for s in sets])
+    ax.set_ylim(max(0.0, lo - 3.0), 100.0)
+    ax.set_ylabel("success, paper's criterion (%)")
+    ax.set_title("A second try where the first attempt's check passed no candidate\n"
+                 "(hatched: on the problems a partial run scored)", fontsize=10)
+    ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def _parse_retry(value: str) -> tuple[str, pathlib.Path]:
     label, sep, path = value.partition("=")
     if not sep or not label or not path:
@@ -153,7 +211,11 @@ def main(argv=None) -> int:
     if not res["sets"]:
         print("error: no set with both a reference and a retry folder", file=sys.stderr)
         return 2
+    lines[4:4] = ["## All problems", "", *summary_lines(res), "",
+                  ("Rows on fewer problems than the set (--partial) read a whole-set run not yet finished on the "
+                   "problems it scored. Per scene type, and each pair of retries on the failures both planned:"), ""]
     a.out.mkdir(parents=True, exist_ok=True)
+    figure(res, a.out / "retry.png")
     (a.out / "retry.json").write_text(json.dumps(res, indent=1) + "\n")
     (a.out / "retry.md").write_text("\n".join(lines))
     print("\n".join(lines))

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # A second try where the default failed, read from whole-set runs of other settings already committed (session 39):
 # each run's records on the default's planner failures are what a retry at its settings would have planned, with
-# that run's keys (chunks of 8 give other keys than the default's chunks of 1; the fixed-start and x_t rows of Both
-# and Hybrid share some of them). Run from the repository root.
+# that run's keys. Chunks of 8 give other keys than the default's chunks of 1 (the steps, w / 4 and MPD-style rows,
+# and x_t and fixed 32 on Global and Hybrid); x_t and fixed 32 on Both ran in chunks of 1, so their retries start
+# from the default's own noise (the same key). Run from the repository root.
 set -euo pipefail
 R=experiments/results
 PY=${PYTHON:-python}
