@@ -477,6 +477,32 @@ def scene_w_section() -> list[str]:
     return out
 
 
+def retry_section() -> list[str]:
+    """A second try where the first attempt failed (experiments/retry_success.py, session 39): each retry_* folder's
+    figure and its all-problems table (the per-scene tables stay in its retry.md)."""
+    out = []
+    for d in sorted(RES.glob("retry_*")):
+        if not ((d / "retry.json").is_file() and (d / "retry.png").is_file()):
+            continue
+        r = _load(d / "retry.json")
+        res_lines = (d / "retry.md").read_text().splitlines()
+        i = res_lines.index("## All problems") if "## All problems" in res_lines else None
+        table = []
+        if i is not None:
+            for line in res_lines[i + 2:]:
+                if not line.startswith("|"):
+                    break
+                table.append(line)
+        how = "`COMMAND.sh`" if (d / "COMMAND.sh").is_file() else "`experiments/retry_success.py`"
+        out += [(f"### A second try where the planner failed (`{d.relative_to(ROOT)}`, {how}, commit "
+                 f"{r.get('commit', 'unknown')})"), "",
+                (f"First attempt: `{r['ref']}`. Where its final check passed no candidate, the retry's record of that "
+                 "problem counts instead (`PlannerConfig.retry_w`, `retry_steps`: ours, not the paper's); per scene "
+                 f"type and paired between retries in `{(d / 'retry.md').relative_to(ROOT)}`."), "",
+                f"![retry]({(d / 'retry.png').relative_to(ROOT)})", "", *table, ""]
+    return out
+
+
 def start_step_section() -> list[str]:
     """Table 2 as a figure: success against the guidance start step (experiments/start_step_figure.py), with its
     tables (each reading's paired rows, the paper's numbers apart)."""
@@ -806,7 +832,7 @@ def main() -> int:
              "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
              "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
              "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
-    lines += eval_section() + paired_section() + tables_section() + start_step_section() + w_sweep_section() + scene_w_section() + figure1_section() + failure_anatomy_section() + start_overlap_section() + obb_overlap_section() + agreement_section() + literal_rule_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
+    lines += eval_section() + paired_section() + tables_section() + start_step_section() + retry_section() + w_sweep_section() + scene_w_section() + figure1_section() + failure_anatomy_section() + start_overlap_section() + obb_overlap_section() + agreement_section() + literal_rule_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
     text = "\n".join(lines).rstrip() + "\n"
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"

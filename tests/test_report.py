@@ -53,3 +53,19 @@ def test_agreement_section_shows_each_record_agreement_table(tmp_path, monkeypat
     text = "\n".join(report.agreement_section())
     assert "`experiments/results/one` (commit abc1234" in text and "`experiments/results/two/pair`" in text
     assert "| all | 3 |" in text and "| all | 8 |" in text and "A = `A-two/pair`" in text and "# title" not in text
+
+
+def test_retry_section_shows_each_retry_folders_figure_and_summary(tmp_path, monkeypatch):
+    import json
+
+    d = tmp_path / "retry_x"
+    d.mkdir()
+    (d / "retry.json").write_text(json.dumps({"ref": "REF", "commit": "abc1234"}))
+    (d / "retry.png").write_bytes(b"png")
+    (d / "retry.md").write_text("# t\n\nintro\n\n## All problems\n\n| set | retry |\n|---|---|\n| both | w |\n\nafter\n")
+    (tmp_path / "retry_nofigure").mkdir()
+    monkeypatch.setattr(report, "RES", tmp_path)
+    monkeypatch.setattr(report, "ROOT", tmp_path)
+    out = report.retry_section()
+    assert out[0] == "### A second try where the planner failed (`retry_x`, `experiments/retry_success.py`, commit abc1234)"
+    assert "![retry](retry_x/retry.png)" in out and out[-4:] == ["| set | retry |", "|---|---|", "| both | w |", ""]
