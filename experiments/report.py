@@ -481,7 +481,7 @@ def retry_section() -> list[str]:
     """A second try where the first attempt failed (experiments/retry_success.py, session 39): each retry_* folder's
     figure and its all-problems table (the per-scene tables stay in its retry.md)."""
     out = []
-    for d in sorted(RES.glob("retry_*")):
+    for d in sorted(RES.glob("retry_*"), reverse=True):  # retry_h100_... (planned) before retry_from_records_...
         if not ((d / "retry.json").is_file() and (d / "retry.png").is_file()):
             continue
         r = _load(d / "retry.json")
