@@ -14,4 +14,4 @@ JAX_PLATFORMS=cpu $PY experiments/retry_success.py \
   --retry "w / 4=$F/dynamic+rad~w=0.002083" \
   --retry "32 steps, w=$F/dynamic+rad+steps:32~w=0.008333~gamma=0.4305~epsilon_rel=0.04" \
   --retry "32 steps, w (whole-set run, H200)=$R/steps_h200_s30_v2_20261224/dynamic+rad+steps:32~w=0.008333~gamma=0.4305~epsilon_rel=0.04" \
-  --out $F/retry
+  --out $F
