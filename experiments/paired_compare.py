@@ -73,6 +73,12 @@ def compare(ra: dict, rb: dict, key: str) -> dict:
             "only_a": only_a, "only_b": only_b, "mcnemar_p": mcnemar_p(only_a, only_b)}
 
 
+def cells(c: dict) -> str:
+    """compare()'s result as Markdown cells: "n | a % | b % | only a | only b | p |"."""
+    return (f"{c['n']} | {c['a_pct']:.1f} | {c['b_pct']:.1f} | {c['only_a']} | {c['only_b']} | "
+            f"{c['mcnemar_p']:.3g} |")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--a", required=True, help="folder holding <set>/results_*.jsonl (run A)")
@@ -109,8 +115,7 @@ def main(argv=None) -> int:
         for key in CRITERIA:
             rows = [("all", out[key])] + list(out[key + "_by_scene"].items())
             for scene, c in rows:
-                lines.append(f"| {key.removeprefix('success_')} | {scene} | {c['n']} | {c['a_pct']:.1f} | "
-                             f"{c['b_pct']:.1f} | {c['only_a']} | {c['only_b']} | {c['mcnemar_p']:.3g} |")
+                lines.append(f"| {key.removeprefix('success_')} | {scene} | {cells(c)}")
         lines.append("")
     if not res["sets"]:
         print("no set scored by both runs", file=sys.stderr)

@@ -205,8 +205,7 @@ def main(argv=None) -> int:
             lines += ["", "| retry A | retry B | failures both planned | A solved % | B solved % | only A | only B | p |",
                       "|---|---|---|---|---|---|---|---|"]
             for c in out["pairs"]:
-                lines.append(f"| {c['a']} | {c['b']} | {c['n']} | {c['a_pct']:.1f} | {c['b_pct']:.1f} | "
-                             f"{c['only_a']} | {c['only_b']} | {c['mcnemar_p']:.3g} |")
+                lines.append(f"| {c['a']} | {c['b']} | {paired_compare.cells(c)}")
         lines.append("")
     if not res["sets"]:
         print("error: no set with both a reference and a retry folder", file=sys.stderr)
