@@ -13,6 +13,8 @@ Stages of `Planner.plan` (timed separately):
      (`check.MeshChecker.trajectory_valid`, check_trajectory's verdict) in order; the first valid one (env- and
      self-collision-free, within joint limits) is returned. When none of the K passes (or
      `max_checks` run out), the lowest-J candidate is returned with success False.
+  4. retry (optional, `PlannerConfig.retry_w`; not the paper's): where none passed, stages 2-3 again at other
+     factors of w (and `retry_steps` chain steps), each with its own key, until one passes.
 Determinism: the key is split into (ik, chain) keys by name; same key, same plan.
 """
 from __future__ import annotations
@@ -84,16 +86,16 @@ class PlannerConfig:
         chain runs again at w times each factor in turn (same goal, chain key `fold_in(chain key, attempt)`), and
         the first attempt whose check passes is returned; if none passes, the first attempt's result (the
         paper's plan) is, with success False. w is a leaf of the chain's config, so a retry reuses the compiled
-        lone chain (plan_batch retries its failed members one by one through it). E.g. (0.25,): session 37
-        found w / 4 solving dressers the default fails while losing cubbies it solves (`experiments/results/
-        w_quarter_h200_s37_v2_20261225/`); as a retry it only runs where the default failed.
-        `PlanResult.attempts` and timings["retry"] say what it cost.
+        lone chain (plan_batch retries its failed members one by one through it). E.g. (0.25,): on the
+        default's v2 failures (H100, session 39, `experiments/results/retry_h100_s39_v2_20261225/`) a retry at
+        w / 4 solved 47 of 122 Global, 34 of 59 Both and 33 of 62 Hybrid problems (93.2 / 96.7 / 96.6 -> 95.8 /
+        98.6 / 98.4%), a second sample at w (1.0,) 29 / 29 / 18. `PlanResult.attempts` and timings["retry"] say
+        what it cost.
       retry_steps: the retries' chain length (0, the default: the first attempt's). S from 2 to the model's T
         respaces them as `Planner.respaced(S)` does (the detector scaled by `GuidanceConfig.with_sample_steps`; a
-        second compiled program, built at the first retry), so a retry costs about S / T of the first chain: on
-        v2 the 32-step chain (chunks of 8, other keys) solved 33 of the default's 59 Both failures, 31 of 62
-        Hybrid and 40 of 122 Global (`experiments/retry_success.py`). Needs the first attempt on the model's own
-        chain (guidance.sample_steps 0) and retry_w (ValueError otherwise).
+        second compiled program, built at the first retry), so a retry costs about S / T of the first chain: the
+        32-step chain at w solved 42 / 30 / 30 of the same failures (session 39). Needs the first attempt on the
+        model's own chain (guidance.sample_steps 0) and retry_w (ValueError otherwise).
     """
 
     guidance: guidance.GuidanceConfig = dataclasses.field(default_factory=guidance.GuidanceConfig)

@@ -764,3 +764,17 @@ def test_retry_options_of_the_commands():
         plan_cmd.with_retry(planner.PlannerConfig(), ap.parse_args(["--retry-w", "1", "--retry-steps", "1"]), cli)
     with pytest.raises(SystemExit):
         ap.parse_args(["--retry-w", "0"])
+
+
+def test_a_bad_model_with_retry_steps_is_named_as_the_model_not_the_option(tmp_path, capsys):
+    # CheckpointError is a ValueError too: the commands' --retry-steps relabelling must let it through as it is
+    from socdiff_jax import cli
+
+    bad = tmp_path / "model"
+    bad.mkdir()
+    (bad / "config.json").write_text('{"format": ')  # torn
+    problem = os.path.join(os.path.dirname(__file__), "..", "examples", "cubby_task_oriented.json")
+    code = cli.main(["plan", problem, "--out", str(tmp_path / "p.json"), "--model", str(bad), "--retry-w", "1",
+                     "--retry-steps", "8", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == cli.EXIT_BAD_INPUT and "--retry-steps" not in err and "config.json" in err

@@ -165,7 +165,9 @@ def run(args) -> int:
         p = planner_lib.Planner(model_dir=cfg.model_dir, cfg=pcfg)
     except FileNotFoundError as exc:
         raise cli.InputError(str(exc)) from exc
-    except ValueError as exc:  # retry_steps past the model's T
+    except ValueError as exc:  # retry_steps past the model's T (a bad model is CheckpointError: already input's)
+        if isinstance(exc, cli.InputError) or not args.retry_steps:
+            raise
         raise cli.InputError(f"--retry-steps: {exc}") from exc
     T = int(p.schedule.T)
     p, pcfg = respaced(p, pcfg, args.steps, cfg.model_dir, cli)

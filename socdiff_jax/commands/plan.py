@@ -248,7 +248,9 @@ def run(args) -> int:
         p = planner.Planner(model_dir=args.model, cfg=pcfg)
     except FileNotFoundError as exc:
         raise cli.InputError(str(exc)) from exc
-    except ValueError as exc:  # retry_steps past the model's T
+    except ValueError as exc:  # retry_steps past the model's T (a bad model is CheckpointError: already input's)
+        if isinstance(exc, cli.InputError) or not args.retry_steps:
+            raise
         raise cli.InputError(f"--retry-steps: {exc}") from exc
     p, pcfg = respaced(p, pcfg, args.steps, args.model, cli)
     T = pcfg.guidance.sample_steps or int(p.schedule.T)  # the chain's steps from here on
