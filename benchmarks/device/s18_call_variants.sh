@@ -44,6 +44,14 @@ for i in $(seq 0 $(( NV - 1 ))); do
   case ${CS[$i]} in ''|*[!0-9]*|0) echo "CHUNKS: ${CS[$i]} is not a positive integer"; exit 2;; esac
 done
 [ "$NV" -le 4 ] || { echo "at most 4 slots (4 cores each): queue more in one slot as a,b"; exit 2; }
+SEEN=" "  # session 39: two slots on one folder planned it twice
+for i in $(seq 0 $(( NV - 1 ))); do
+  for v in ${VS[$i]//,/ }; do
+    k="${AS[$i]}/$v/${SS[$i]}"
+    case $SEEN in *" $k "*) echo "VARIANTS: $k is in two slots (each would plan it)"; exit 2;; esac
+    SEEN="$SEEN$k "
+  done
+done
 export TS_VERSION=${TS_VERSION:-v2}
 AB=ablate; [ "$TS_VERSION" = v2 ] || AB=ablate_$TS_VERSION
 DATAGEN_CORES=${DATAGEN_CORES:-$(( 4 * NV ))-15}; DATAGEN_WORKERS=${DATAGEN_WORKERS:-$(( 16 - 4 * NV ))}
