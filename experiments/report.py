@@ -485,21 +485,15 @@ def retry_section() -> list[str]:
         if not ((d / "retry.json").is_file() and (d / "retry.png").is_file()):
             continue
         r = _load(d / "retry.json")
-        res_lines = (d / "retry.md").read_text().splitlines()
-        i = res_lines.index("## All problems") if "## All problems" in res_lines else None
-        table = []
-        if i is not None:
-            for line in res_lines[i + 2:]:
-                if not line.startswith("|"):
-                    break
-                table.append(line)
+        under = _table_under(d / "retry.md", "## All problems")
+        table = under[1] if under else [""]
         how = "`COMMAND.sh`" if (d / "COMMAND.sh").is_file() else "`experiments/retry_success.py`"
         out += [(f"### A second try where the planner failed (`{d.relative_to(ROOT)}`, {how}, commit "
                  f"{r.get('commit', 'unknown')})"), "",
                 (f"First attempt: `{r['ref']}`. Where its final check passed no candidate, the retry's record of that "
                  "problem counts instead (`PlannerConfig.retry_w`, `retry_steps`: ours, not the paper's); per scene "
                  f"type and paired between retries in `{(d / 'retry.md').relative_to(ROOT)}`."), "",
-                f"![retry]({(d / 'retry.png').relative_to(ROOT)})", "", *table, ""]
+                f"![retry]({(d / 'retry.png').relative_to(ROOT)})", "", *table]
     return out
 
 
