@@ -497,6 +497,29 @@ def retry_section() -> list[str]:
     return out
 
 
+def wsplit_section() -> list[str]:
+    """Half the candidates at another guidance scale in one chain (experiments/split_halves.py, session 40): each
+    wsplit_* folder's figure per set, the table on the problems every run scored and which half solved."""
+    out = []
+    for d in sorted(RES.glob("wsplit_*")):
+        for h in sorted(d.glob("halves_*")):
+            if not ((h / "halves.json").is_file() and (h / "halves.png").is_file()):
+                continue
+            r = _load(h / "halves.json")
+            common = _table_under(h / "halves.md", "## On the problems every run scored")
+            how = "`COMMAND.sh`" if (d / "COMMAND.sh").is_file() else "`experiments/split_halves.py`"
+            out += [(f"### Half the candidates at another guidance scale, in one chain ({h.name.removeprefix('halves_')}; "
+                     f"`{d.relative_to(ROOT)}`, {how}, commit {r.get('commit', 'unknown')})"), "",
+                    (f"`{r['folder']}`: one chain guides candidates k < K / 2 at w and the rest at a fraction of it "
+                     "(`GuidanceConfig.w_split`: ours, not the paper's); the final check returns the lowest-cost "
+                     "candidate that passes, from either half. Paired tables (McNemar) and which half solved each "
+                     f"problem in `{(h / 'halves.md').relative_to(ROOT)}`; provenance in "
+                     f"`{(d / 'PROVENANCE.md').relative_to(ROOT)}`."), "",
+                    f"![split halves]({(h / 'halves.png').relative_to(ROOT)})", "",
+                    *(common[1] if common else [""])]
+    return out
+
+
 def start_step_section() -> list[str]:
     """Table 2 as a figure: success against the guidance start step (experiments/start_step_figure.py), with its
     tables (each reading's paired rows, the paper's numbers apart)."""
@@ -826,7 +849,7 @@ def main() -> int:
              "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
              "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
              "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
-    lines += eval_section() + paired_section() + tables_section() + start_step_section() + retry_section() + w_sweep_section() + scene_w_section() + figure1_section() + failure_anatomy_section() + start_overlap_section() + obb_overlap_section() + agreement_section() + literal_rule_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
+    lines += eval_section() + paired_section() + tables_section() + start_step_section() + retry_section() + wsplit_section() + w_sweep_section() + scene_w_section() + figure1_section() + failure_anatomy_section() + start_overlap_section() + obb_overlap_section() + agreement_section() + literal_rule_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
     text = "\n".join(lines).rstrip() + "\n"
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"

@@ -13,9 +13,14 @@ the bias: the default's records on v2 Both returned a first-half candidate for 1
 (tabletops 487 of 599), where its halves are exchangeable. Read the halves beside that baseline (run this on the
 reference folder too), and the success columns as the measurement.
 
+--also LABEL FOLDER (repeatable) pairs the split with further runs of the same set the same way (e.g. the unsplit
+chain at R w), and the figure shows, per scene type, each run's success on the problems all of them scored.
+
   python experiments/split_halves.py "experiments/results/F/dynamic+rad+w:0.008333+wsplit:0.25/both" \
-      --ref "experiments/results/eval_h200_s20_v2_20261223/dynamic+rad~w=0.008333/both" --out experiments/results/F/halves_both
-writes OUT/halves.json and OUT/halves.md.
+      --ref "experiments/results/eval_h200_s20_v2_20261223/dynamic+rad~w=0.008333/both" --ref-label "w (default)" \
+      --also "w / 4" "experiments/results/w_quarter_h200_s37_v2_20261225/dynamic+rad~w=0.002083/both" \
+      --out experiments/results/F/halves_both
+writes OUT/halves.json, OUT/halves.md and OUT/halves.png.
 """
 from __future__ import annotations
 
@@ -41,28 +46,78 @@ def half(rec: dict) -> int:
     return int(i >= k // 2)
 
 
+def _paired(scene: dict, ref: dict) -> dict:
+    """The split's records of one scene type against another run's: success on the problems both scored, the
+    discordant pairs, McNemar's p and the mean number of candidates each check went through."""
+    c = paired_compare.compare(scene, ref, "success_paper")  # discordant pairs, McNemar: problems both scored
+    both = [d for d in scene if d in ref]
+    return {"n": c["n"], "split": sum(bool(scene[d]["success_paper"]) for d in both),
+            "ref": sum(bool(ref[d]["success_paper"]) for d in both),
+            "only_split": c["only_a"], "only_ref": c["only_b"], "p": c["mcnemar_p"],
+            "split_mean_checked": sum(scene[d]["num_checked"] for d in both) / len(both) if both else None,
+            "ref_mean_checked": sum(ref[d]["num_checked"] for d in both) / len(both) if both else None}
+
+
+def _by_scene(split: dict) -> dict:
+    """{scene type or "all": the split's records of it}."""
+    scenes = sorted({r["scene_type"] for r in split.values()})
+    return {s: {d: r for d, r in split.items() if s == "all" or r["scene_type"] == s} for s in scenes + ["all"]}
+
+
 def count(split: dict, ref: dict | None = None) -> dict:
     """{scene type or "all": counts} over the split folder's records (and, with ref, the problems both scored)."""
-    scenes = sorted({r["scene_type"] for r in split.values()})
     out = {}
-    for s in scenes + ["all"]:
-        scene = {d: r for d, r in split.items() if s == "all" or r["scene_type"] == s}
+    for s, scene in _by_scene(split).items():
         halves = [half(r) for r in scene.values() if r["success_paper"]]
         row = {"n": len(scene), "solved": len(halves),
                "solved_first_half": halves.count(0), "solved_second_half": halves.count(1),
                "mean_checked": sum(r["num_checked"] for r in scene.values()) / len(scene)}
         if ref is not None:
-            c = paired_compare.compare(scene, ref, "success_paper")  # discordant pairs, McNemar: problems both scored
-            both = [d for d in scene if d in ref]
-            row["paired"] = {"n": c["n"], "split": sum(bool(scene[d]["success_paper"]) for d in both),
-                             "ref": sum(bool(ref[d]["success_paper"]) for d in both),
-                             "only_split": c["only_a"], "only_ref": c["only_b"], "p": c["mcnemar_p"],
-                             "split_mean_checked": (sum(scene[d]["num_checked"] for d in both) / len(both)
-                                                    if both else None),
-                             "ref_mean_checked": (sum(ref[d]["num_checked"] for d in both) / len(both)
-                                                  if both else None)}
+            row["paired"] = _paired(scene, ref)
         out[s] = row
     return out
+
+
+def common(split: dict, runs: dict) -> dict:
+    """{scene type or "all": {"n": problems every run scored, run label: success % on them}}; the split's label is
+    "split". The scene type is the split's record's."""
+    shared = [d for d in split if all(d in r for r in runs.values())]
+    out = {}
+    for s, scene in _by_scene({d: split[d] for d in shared}).items():
+        row = {"n": len(scene)}
+        for lab, recs in {"split": split, **runs}.items():
+            row[lab] = 100.0 * sum(bool(recs[d]["success_paper"]) for d in scene) / len(scene) if scene else None
+        out[s] = row
+    return out
+
+
+def figure(res: dict, path: pathlib.Path) -> None:
+    """Grouped bars: per scene type, the split's success and each other run's on the problems all of them scored."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = res["common"]
+    scenes = list(rows)
+    labels = list(next(iter(rows.values())))[1:]  # "split", then the reference and each --also
+    width = 0.8 / len(labels)
+    fig, ax = plt.subplots(figsize=(max(7.0, 1.6 * len(scenes) + 1.0) + 2.6, 4.2))
+    lo = 100.0
+    for j, lab in enumerate(labels):
+        ys = [rows[s][lab] for s in scenes]
+        ax.bar([i + (j - (len(labels) - 1) / 2) * width for i in range(len(scenes))], ys, width,
+               label=res["split_label"] if lab == "split" else lab)
+        lo = min([lo, *ys])
+    ax.set_xticks(range(len(scenes)), [f"{s.replace('_', ' ')} ({rows[s]['n']})" for s in scenes])
+    ax.set_ylim(max(0.0, lo - 3.0), 100.0)
+    ax.set_ylabel("success, paper's criterion (%)")
+    ax.set_title("Half the candidates at another guidance scale, in one chain\n"
+                 "(on the problems every run scored; pairs and p in halves.md)", fontsize=10)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the bars, not over them
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def _pct(a: int, n: int) -> str:
@@ -81,7 +136,7 @@ def to_markdown(res: dict) -> str:
         lines.append(f"| {s} | {r['n']} | {_pct(r['solved'], r['n'])} | {r['solved_first_half']} | "
                      f"{r['solved_second_half']} | {r['mean_checked']:.1f} |")
     if res.get("ref"):
-        lines += ["", f"## Against `{res['ref']}` on the problems both scored", "",
+        lines += ["", f"## Against {res.get('ref_label', 'the reference')} (`{res['ref']}`) on the problems both scored", "",
                   "| scene | n | split % | reference % | only split / only reference | p | mean checked (split / ref) |",
                   "|---|---|---|---|---|---|---|"]
         for s, r in res["scenes"].items():
@@ -90,6 +145,23 @@ def to_markdown(res: dict) -> str:
                                  for k in ("split_mean_checked", "ref_mean_checked"))
             lines.append(f"| {s} | {p['n']} | {_pct(p['split'], p['n'])} | {_pct(p['ref'], p['n'])} | "
                          f"{p['only_split']} / {p['only_ref']} | {p['p']:.3g} | {checked} |")
+    for also in res.get("also", []):
+        lines += ["", f"## Against {also['label']} (`{also['folder']}`) on the problems both scored", "",
+                  f"| scene | n | split % | {also['label']} % | only split / only {also['label']} | p | "
+                  "mean checked (split / other) |", "|---|---|---|---|---|---|---|"]
+        for s, p in also["scenes"].items():
+            checked = " / ".join("-" if p[k] is None else f"{p[k]:.1f}"
+                                 for k in ("split_mean_checked", "ref_mean_checked"))
+            lines.append(f"| {s} | {p['n']} | {_pct(p['split'], p['n'])} | {_pct(p['ref'], p['n'])} | "
+                         f"{p['only_split']} / {p['only_ref']} | {p['p']:.3g} | {checked} |")
+    if res.get("common"):
+        labels = list(next(iter(res["common"].values())))[1:]
+        names = [res["split_label"] if lab == "split" else lab for lab in labels]
+        lines += ["", "## On the problems every run scored (the figure's)", "",
+                  "| scene | n | " + " | ".join(f"{n} %" for n in names) + " |", "|---|---|" + "---|" * len(names)]
+        for s, r in res["common"].items():
+            lines.append(f"| {s} | {r['n']} | " + " | ".join("-" if r[lab] is None else f"{r[lab]:.1f}"
+                                                               for lab in labels) + " |")
     lines += ["", (f"Card {res['card']}, commit {res['commit']}, {res['date']} (where this table was made; the "
                    "plans' own cards are in the folders' run.json).")]
     return "\n".join(lines) + "\n"
@@ -104,9 +176,19 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("folder", type=pathlib.Path, help="one set's evaluation folder of a +wsplit:R variant")
     ap.add_argument("--ref", type=pathlib.Path, default=None, help="a folder of the same set to pair with")
-    ap.add_argument("--out", type=pathlib.Path, required=True, help="folder for halves.json and halves.md")
+    ap.add_argument("--ref-label", default="reference", help="the reference's name in the figure and tables")
+    ap.add_argument("--split-label", default="split", help="the split run's name in the figure")
+    ap.add_argument("--also", nargs=2, action="append", default=[], metavar=("LABEL", "FOLDER"),
+                    help="another run of the same set to pair with (repeatable)")
+    ap.add_argument("--out", type=pathlib.Path, required=True,
+                    help="folder for halves.json, halves.md and (with --ref) halves.png")
     a = ap.parse_args(argv)
-    for f in (a.folder, a.ref):
+    if a.also and a.ref is None:
+        raise SystemExit("error: --also needs --ref")
+    labels = [a.ref_label, *(lab for lab, _ in a.also)]
+    if len(set(labels)) < len(labels) or "split" in labels:
+        raise SystemExit(f"error: run labels must differ from each other and from 'split', got {labels}")
+    for f in (a.folder, a.ref, *(pathlib.Path(f) for _, f in a.also)):
         if f is not None and not f.is_dir():
             raise SystemExit(f"error: {f}: no such evaluation folder")
     split = paired_compare.records(a.folder)
@@ -116,11 +198,27 @@ def main(argv: list[str] | None = None) -> int:
     if ref is not None and not set(split) & set(ref):
         raise SystemExit(f"error: {a.folder} and {a.ref} share no problem")
     res = {"folder": _rel(a.folder), "ref": _rel(a.ref) if a.ref is not None else None, **provenance(),
-           "scenes": count(split, ref)}
+           "split_label": a.split_label, "ref_label": a.ref_label, "scenes": count(split, ref)}
+    runs = {}
+    if ref is not None:
+        runs[a.ref_label] = ref
+        res["also"] = []
+        for lab, f in a.also:
+            other = paired_compare.records(pathlib.Path(f))
+            if not set(split) & set(other):
+                raise SystemExit(f"error: {a.folder} and {f} share no problem")
+            runs[lab] = other
+            res["also"].append({"label": lab, "folder": _rel(pathlib.Path(f)),
+                                "scenes": {s: _paired(scene, other) for s, scene in _by_scene(split).items()}})
+        res["common"] = common(split, runs)
+        if not res["common"].get("all", {}).get("n"):
+            raise SystemExit("error: no problem is scored by every run")
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "halves.json").write_text(json.dumps(res, indent=1) + "\n")
     (a.out / "halves.md").write_text(to_markdown(res))
-    print(f"wrote {a.out / 'halves.md'}")
+    if runs:
+        figure(res, a.out / "halves.png")
+    print(f"wrote {a.out / 'halves.md'}" + (f" and {a.out / 'halves.png'}" if runs else ""))
     return 0
 
 

@@ -53,3 +53,27 @@ def test_bad_input_is_a_clear_error(tmp_path):
     b = _folder(tmp_path / "b", [_rec(5, "cubby", True, 1)])
     with pytest.raises(SystemExit, match="share no problem"):
         sh.main([str(a), "--ref", str(b), "--out", str(tmp_path / "o")])
+
+
+def test_also_pairs_each_run_and_the_figure_reads_the_common_problems(tmp_path):
+    split = _folder(tmp_path / "split", [_rec(0, "cubby", True, 4), _rec(1, "cubby", False, 0, checked=10),
+                                         _rec(2, "dresser", True, 9)])
+    ref = _folder(tmp_path / "ref", [_rec(0, "cubby", True, 1), _rec(1, "cubby", True, 2),
+                                     _rec(2, "dresser", False, 0, checked=10)])
+    other = _folder(tmp_path / "other", [_rec(0, "cubby", False, 0, checked=10), _rec(2, "dresser", True, 3)])
+    out = tmp_path / "out"
+    assert sh.main([str(split), "--ref", str(ref), "--ref-label", "w", "--also", "w / 4", str(other),
+                    "--out", str(out)]) == 0
+    res = json.loads((out / "halves.json").read_text())
+    (also,) = res["also"]
+    assert also["label"] == "w / 4" and also["scenes"]["cubby"]["n"] == 1  # d1 unplanned by the other run
+    assert (also["scenes"]["all"]["only_split"], also["scenes"]["all"]["only_ref"]) == (1, 0)
+    assert res["common"]["all"] == {"n": 2, "split": 100.0, "w": 50.0, "w / 4": 50.0}
+    assert res["common"]["cubby"] == {"n": 1, "split": 100.0, "w": 100.0, "w / 4": 0.0}
+    md = (out / "halves.md").read_text()
+    assert "## Against w / 4" in md and "| all | 2 | 100.0 | 50.0 | 50.0 |" in md
+    assert (out / "halves.png").stat().st_size > 0
+    with pytest.raises(SystemExit, match="labels must differ"):
+        sh.main([str(split), "--ref", str(ref), "--also", "reference", str(other), "--out", str(out)])
+    with pytest.raises(SystemExit, match="--also needs --ref"):
+        sh.main([str(split), "--also", "x", str(other), "--out", str(out)])
