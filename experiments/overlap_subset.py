@@ -37,7 +37,6 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=pathlib.Path, default=ROOT / "data" / "testsets" / "v2_overlap10")
     a = ap.parse_args(argv)
     from socdiff_jax import evaluate as ev
-    from socdiff_jax.scene import io
 
     if a.above_litres < 0:
         ap.error("--above-litres must be >= 0")
@@ -53,11 +52,10 @@ def main(argv=None) -> int:
         subset = [problems[i] for i in keep]
         oriented = start_overlaps(subset, "oriented")
         out = a.out / f"{name}.h5"
-        io.save_problem_set(subset, out)
-        back = ev.load_problems(out)
-        digests = [ev.problem_digest(s) for s in subset]
-        if [ev.problem_digest(s) for s in back] != digests:
-            raise SystemExit(f"{out}: the written problems do not read back with their source digests")
+        try:
+            digests = ev.save_problem_subset(subset, out)
+        except ValueError as e:
+            raise SystemExit(f"error: {e}") from None
         manifest["sets"][name] = {
             "problems": len(subset), "of": len(problems),
             "world_litres_median": float(np.median(world[keep]) / LITRE) if keep.size else None,

@@ -39,7 +39,6 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=pathlib.Path, default=ROOT / "data" / "testsets" / "v2_retry")
     a = ap.parse_args(argv)
     from socdiff_jax import evaluate as ev
-    from socdiff_jax.scene import io
 
     manifest = {"source": str(a.testsets), "ref": str(a.ref), "sets": {}}
     a.out.mkdir(parents=True, exist_ok=True)
@@ -56,15 +55,15 @@ def main(argv=None) -> int:
         missing = sorted(set(failed) - {digests[i] for i in keep})
         if missing:
             raise SystemExit(f"{ref}: {len(missing)} failed problems are not in {path} (e.g. {missing[0]})")
-        subset = [problems[i] for i in keep]
         out = a.out / f"{name}.h5"
-        io.save_problem_set(subset, out)
-        if [ev.problem_digest(s) for s in ev.load_problems(out)] != [digests[i] for i in keep]:
-            raise SystemExit(f"{out}: the written problems do not read back with their source digests")
+        try:
+            ev.save_problem_subset([problems[i] for i in keep], out)
+        except ValueError as e:
+            raise SystemExit(f"error: {e}") from None
         manifest["sets"][name] = {
-            "problems": len(subset), "of": len(problems), "scored_in_ref": len(ev.read_results(ref)),
+            "problems": len(keep), "of": len(problems), "scored_in_ref": len(ev.read_results(ref)),
             "rows": [{"index": i, "digest": digests[i], "scene": problems[i].scene_type} for i in keep]}
-        print(f"{name}: {len(subset)} problems the reference's planner failed -> {out}", flush=True)
+        print(f"{name}: {len(keep)} problems the reference's planner failed -> {out}", flush=True)
     (a.out / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
     return 0
 

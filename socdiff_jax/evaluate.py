@@ -317,6 +317,19 @@ def problem_digest(spec) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def save_problem_subset(specs: Sequence, path) -> list[str]:
+    """Write specs as a problem-set file (`scene.io.save_problem_set`) and read it back: the digests of the written
+    problems, in order, which are the given problems' own (so evaluation folders planned on the subset pair with
+    the full set's records by digest). ValueError if the file reads back with other problems or another order."""
+    from socdiff_jax.scene import io
+
+    digests = [problem_digest(s) for s in specs]
+    io.save_problem_set(list(specs), path)
+    if [problem_digest(s) for s in load_problems(path)] != digests:
+        raise ValueError(f"{path}: the written problems do not read back with their source digests")
+    return digests
+
+
 # ----------------------------------------------------------------------------- one problem
 
 

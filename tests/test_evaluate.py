@@ -943,3 +943,14 @@ def test_a_folder_resumed_on_another_card_says_its_cards(specs, tmp_path):
     md = (tmp_path / "summary.md").read_text()
     assert f"- cards: this folder's calls planned on NVIDIA H200, {s['card']}" in md
     assert ev.folder_cards(tmp_path / "missing") == []
+
+
+def test_save_problem_subset_returns_the_sources_digests_and_refuses_a_bad_read_back(specs, tmp_path, monkeypatch):
+    sub = list(specs)[::-1]  # another order than the source's: the digests follow the written order
+    digests = ev.save_problem_subset(sub, tmp_path / "sub.jsonl")
+    assert digests == [ev.problem_digest(s) for s in sub]
+    assert [ev.problem_digest(s) for s in ev.load_problems(tmp_path / "sub.jsonl")] == digests
+    real = io.save_problem_set
+    monkeypatch.setattr(io, "save_problem_set", lambda s, p: real(list(s)[1:], p))  # a writer that drops one
+    with pytest.raises(ValueError, match="do not read back with their source digests"):
+        ev.save_problem_subset(sub, tmp_path / "bad.jsonl")
