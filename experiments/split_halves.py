@@ -55,7 +55,15 @@ def _paired(scene: dict, ref: dict) -> dict:
             "ref": sum(bool(ref[d]["success_paper"]) for d in both),
             "only_split": c["only_a"], "only_ref": c["only_b"], "p": c["mcnemar_p"],
             "split_mean_checked": sum(scene[d]["num_checked"] for d in both) / len(both) if both else None,
-            "ref_mean_checked": sum(ref[d]["num_checked"] for d in both) / len(both) if both else None}
+            "ref_mean_checked": sum(ref[d]["num_checked"] for d in both) / len(both) if both else None,
+            # the other run's successes by the half its candidate came from, and how many of those the split solved:
+            # with the same keys (same chunk) a half at the same scale is the same chain, so these should all hold
+            "ref_solved_by_half": [sum(1 for d in both if ref[d]["success_paper"] and half(ref[d]) == h)
+                                   for h in (0, 1)],
+            "split_solved_of_ref_half": [sum(1 for d in both if ref[d]["success_paper"] and half(ref[d]) == h
+                                             and scene[d]["success_paper"]) for h in (0, 1)],
+            "same_start_step": sum(1 for d in both if scene[d].get("start_step") is not None
+                                   and scene[d].get("start_step") == ref[d].get("start_step"))}
 
 
 def _by_scene(split: dict) -> dict:
@@ -120,6 +128,13 @@ def figure(res: dict, path: pathlib.Path) -> None:
     plt.close(fig)
 
 
+def _kept(p: dict) -> str:
+    """'1049 of 1052 / 517 of 519': of the other run's successes from its first / second half, those the split
+    solved."""
+    (a, b), (c, d) = p["ref_solved_by_half"], p["split_solved_of_ref_half"]
+    return f"{c} of {a} / {d} of {b}"
+
+
 def _pct(a: int, n: int) -> str:
     return f"{100 * a / n:.1f}" if n else "-"
 
@@ -137,23 +152,27 @@ def to_markdown(res: dict) -> str:
                      f"{r['solved_second_half']} | {r['mean_checked']:.1f} |")
     if res.get("ref"):
         lines += ["", f"## Against {res.get('ref_label', 'the reference')} (`{res['ref']}`) on the problems both scored", "",
-                  "| scene | n | split % | reference % | only split / only reference | p | mean checked (split / ref) |",
-                  "|---|---|---|---|---|---|---|"]
+                  ("| scene | n | split % | reference % | only split / only reference | p | mean checked (split / ref) "
+                   "| reference's successes from its first / second half: split solved | same start step |"),
+                  "|---|---|---|---|---|---|---|---|---|"]
         for s, r in res["scenes"].items():
             p = r["paired"]
             checked = " / ".join("-" if p[k] is None else f"{p[k]:.1f}"
                                  for k in ("split_mean_checked", "ref_mean_checked"))
             lines.append(f"| {s} | {p['n']} | {_pct(p['split'], p['n'])} | {_pct(p['ref'], p['n'])} | "
-                         f"{p['only_split']} / {p['only_ref']} | {p['p']:.3g} | {checked} |")
+                         f"{p['only_split']} / {p['only_ref']} | {p['p']:.3g} | {checked} | {_kept(p)} | "
+                         f"{p['same_start_step']} |")
     for also in res.get("also", []):
         lines += ["", f"## Against {also['label']} (`{also['folder']}`) on the problems both scored", "",
                   f"| scene | n | split % | {also['label']} % | only split / only {also['label']} | p | "
-                  "mean checked (split / other) |", "|---|---|---|---|---|---|---|"]
+                  "mean checked (split / other) | other's successes from its first / second half: split solved "
+                  "| same start step |", "|---|---|---|---|---|---|---|---|---|"]
         for s, p in also["scenes"].items():
             checked = " / ".join("-" if p[k] is None else f"{p[k]:.1f}"
                                  for k in ("split_mean_checked", "ref_mean_checked"))
             lines.append(f"| {s} | {p['n']} | {_pct(p['split'], p['n'])} | {_pct(p['ref'], p['n'])} | "
-                         f"{p['only_split']} / {p['only_ref']} | {p['p']:.3g} | {checked} |")
+                         f"{p['only_split']} / {p['only_ref']} | {p['p']:.3g} | {checked} | {_kept(p)} | "
+                         f"{p['same_start_step']} |")
     if res.get("common"):
         labels = list(next(iter(res["common"].values())))[1:]
         names = [res["split_label"] if lab == "split" else lab for lab in labels]

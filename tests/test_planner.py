@@ -778,3 +778,22 @@ def test_a_bad_model_with_retry_steps_is_named_as_the_model_not_the_option(tmp_p
                      "--retry-steps", "8", "--quiet"])
     err = capsys.readouterr().err
     assert code == cli.EXIT_BAD_INPUT and "--retry-steps" not in err and "config.json" in err
+
+
+def test_w_split_batch_members_are_the_unsplit_chains_halves(tiny_model):
+    """`GuidanceConfig.w_split` through the planner's batch chain (evaluate's path): each member's candidates
+    k < K / 2 are the batch chain's at w and the rest its chain's at w x w_split (same keys), so a split folder's
+    halves can be read against unsplit runs of the same keys (session 40, experiments/results/wsplit_*)."""
+    specs = [_spec(0.45, 0.6), _spec(0.5, -0.5)]
+    key = jax.random.PRNGKey(5)
+
+    def cands(**kw):
+        p = planner.Planner(cfg=_cfg(start=3, **kw), model=tiny_model)  # guided from step 3: the scales matter
+        return [r.candidates for r in p.plan_batch(specs, key)]
+
+    split, hi, lo = cands(w=0.5, w_split=0.25), cands(w=0.5), cands(w=0.125)
+    h = K // 2
+    for s, a, b in zip(split, hi, lo):
+        np.testing.assert_allclose(s[:h], a[:h], atol=1e-5)
+        np.testing.assert_allclose(s[h:], b[h:], atol=1e-5)
+        assert np.abs(s[h:] - a[h:]).max() > 1e-3  # the second half really is guided at the other scale

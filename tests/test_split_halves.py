@@ -9,9 +9,10 @@ from socdiff_jax.evaluate import RESULT_FORMAT, write_chunk
 sh = script_module.load("experiments/split_halves.py")
 
 
-def _rec(i, scene, ok, index, *, k=10, checked=1):
+def _rec(i, scene, ok, index, *, k=10, checked=1, start=None):
     return {"format": RESULT_FORMAT, "index": i, "digest": f"d{i}", "chunk": i, "scene_type": scene,
-            "success_paper": ok, "candidate_index": index, "candidates": k, "num_checked": checked, "error": None}
+            "success_paper": ok, "candidate_index": index, "candidates": k, "num_checked": checked, "error": None,
+            "start_step": start}
 
 
 def _folder(path, recs):
@@ -56,11 +57,12 @@ def test_bad_input_is_a_clear_error(tmp_path):
 
 
 def test_also_pairs_each_run_and_the_figure_reads_the_common_problems(tmp_path):
-    split = _folder(tmp_path / "split", [_rec(0, "cubby", True, 4), _rec(1, "cubby", False, 0, checked=10),
-                                         _rec(2, "dresser", True, 9)])
+    split = _folder(tmp_path / "split", [_rec(0, "cubby", True, 4, start=200), _rec(1, "cubby", False, 0, checked=10),
+                                         _rec(2, "dresser", True, 9, start=230)])
     ref = _folder(tmp_path / "ref", [_rec(0, "cubby", True, 1), _rec(1, "cubby", True, 2),
                                      _rec(2, "dresser", False, 0, checked=10)])
-    other = _folder(tmp_path / "other", [_rec(0, "cubby", False, 0, checked=10), _rec(2, "dresser", True, 3)])
+    other = _folder(tmp_path / "other", [_rec(0, "cubby", False, 0, checked=10, start=200),
+                                         _rec(2, "dresser", True, 7, start=231)])
     out = tmp_path / "out"
     assert sh.main([str(split), "--ref", str(ref), "--ref-label", "w", "--also", "w / 4", str(other),
                     "--out", str(out)]) == 0
@@ -68,10 +70,17 @@ def test_also_pairs_each_run_and_the_figure_reads_the_common_problems(tmp_path):
     (also,) = res["also"]
     assert also["label"] == "w / 4" and also["scenes"]["cubby"]["n"] == 1  # d1 unplanned by the other run
     assert (also["scenes"]["all"]["only_split"], also["scenes"]["all"]["only_ref"]) == (1, 0)
+    # the other run's one success came from its second half (index 7 of K = 10), and the split solved it; one start
+    # step agrees (a missing one agrees with nothing)
+    a = also["scenes"]["all"]
+    assert (a["ref_solved_by_half"], a["split_solved_of_ref_half"], a["same_start_step"]) == ([0, 1], [0, 1], 1)
+    p = res["scenes"]["all"]["paired"]  # the reference: d0 and d1 solved from its first half, the split solved d0
+    assert (p["ref_solved_by_half"], p["split_solved_of_ref_half"], p["same_start_step"]) == ([2, 0], [1, 0], 0)
     assert res["common"]["all"] == {"n": 2, "split": 100.0, "w": 50.0, "w / 4": 50.0}
     assert res["common"]["cubby"] == {"n": 1, "split": 100.0, "w": 100.0, "w / 4": 0.0}
     md = (out / "halves.md").read_text()
     assert "## Against w / 4" in md and "| all | 2 | 100.0 | 50.0 | 50.0 |" in md
+    assert "| 0 of 0 / 1 of 1 | 1 |" in md
     assert (out / "halves.png").stat().st_size > 0
     with pytest.raises(SystemExit, match="labels must differ"):
         sh.main([str(split), "--ref", str(ref), "--also", "reference", str(other), "--out", str(out)])
