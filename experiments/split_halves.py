@@ -164,9 +164,9 @@ def to_markdown(res: dict) -> str:
                          f"{p['same_start_step']} |")
     for also in res.get("also", []):
         lines += ["", f"## Against {also['label']} (`{also['folder']}`) on the problems both scored", "",
-                  f"| scene | n | split % | {also['label']} % | only split / only {also['label']} | p | "
-                  "mean checked (split / other) | other's successes from its first / second half: split solved "
-                  "| same start step |", "|---|---|---|---|---|---|---|---|---|"]
+                  (f"| scene | n | split % | {also['label']} % | only split / only {also['label']} | p | "
+                   "mean checked (split / other) | other's successes from its first / second half: split solved "
+                   "| same start step |"), "|---|---|---|---|---|---|---|---|---|"]
         for s, p in also["scenes"].items():
             checked = " / ".join("-" if p[k] is None else f"{p[k]:.1f}"
                                  for k in ("split_mean_checked", "ref_mean_checked"))
