@@ -510,8 +510,8 @@ def wsplit_section() -> list[str]:
             how = "`COMMAND.sh`" if (d / "COMMAND.sh").is_file() else "`experiments/split_halves.py`"
             out += [(f"### Half the candidates at another guidance scale, in one chain ({h.name.removeprefix('halves_')}; "
                      f"`{d.relative_to(ROOT)}`, {how}, commit {r.get('commit', 'unknown')})"), "",
-                    (f"`{r['folder']}`: one chain guides candidates k < K / 2 at w and the rest at a fraction of it "
-                     "(`GuidanceConfig.w_split`: ours, not the paper's); the final check returns the lowest-cost "
+                    (f"`{r['folder']}`: one chain guides candidates k < K / 2 at w and the rest at R w "
+                     "(`GuidanceConfig.w_split`, the variant's `+wsplit:R`: ours, not the paper's); the final check returns the lowest-cost "
                      "candidate that passes, from either half. Paired tables (McNemar) and which half solved each "
                      f"problem in `{(h / 'halves.md').relative_to(ROOT)}`; provenance in "
                      f"`{(d / 'PROVENANCE.md').relative_to(ROOT)}`."), "",

@@ -57,13 +57,24 @@ def _paired(scene: dict, ref: dict) -> dict:
             "split_mean_checked": sum(scene[d]["num_checked"] for d in both) / len(both) if both else None,
             "ref_mean_checked": sum(ref[d]["num_checked"] for d in both) / len(both) if both else None,
             # the other run's successes by the half its candidate came from, and how many of those the split solved:
-            # with the same keys (same chunk) a half at the same scale is the same chain, so these should all hold
-            "ref_solved_by_half": [sum(1 for d in both if ref[d]["success_paper"] and half(ref[d]) == h)
-                                   for h in (0, 1)],
-            "split_solved_of_ref_half": [sum(1 for d in both if ref[d]["success_paper"] and half(ref[d]) == h
-                                             and scene[d]["success_paper"]) for h in (0, 1)],
+            # with the same keys (same chunk) a half at the same scale is the same chain, so these should all hold.
+            # None where the other run's records do not say which candidate they returned (older folders)
+            **_by_ref_half(scene, ref, both),
             "same_start_step": sum(1 for d in both if scene[d].get("start_step") is not None
                                    and scene[d].get("start_step") == ref[d].get("start_step"))}
+
+
+def _by_ref_half(scene: dict, ref: dict, both: list) -> dict:
+    """{"ref_solved_by_half": [first, second], "split_solved_of_ref_half": [first, second]} over the problems both
+    scored (None, None where a success of ref lacks its returned candidate's index or K)."""
+    ok = [d for d in both if ref[d]["success_paper"]]
+    if not all(isinstance(ref[d].get("candidates"), int) and isinstance(ref[d].get("candidate_index"), int)
+               for d in ok):
+        return {"ref_solved_by_half": None, "split_solved_of_ref_half": None}
+    halves = {d: half(ref[d]) for d in ok}
+    return {"ref_solved_by_half": [sum(1 for d in ok if halves[d] == h) for h in (0, 1)],
+            "split_solved_of_ref_half": [sum(1 for d in ok if halves[d] == h and scene[d]["success_paper"])
+                                         for h in (0, 1)]}
 
 
 def _by_scene(split: dict) -> dict:
@@ -131,6 +142,8 @@ def figure(res: dict, path: pathlib.Path) -> None:
 def _kept(p: dict) -> str:
     """'1049 of 1052 / 517 of 519': of the other run's successes from its first / second half, those the split
     solved."""
+    if p["ref_solved_by_half"] is None:
+        return "-"
     (a, b), (c, d) = p["ref_solved_by_half"], p["split_solved_of_ref_half"]
     return f"{c} of {a} / {d} of {b}"
 

@@ -82,6 +82,10 @@ def test_also_pairs_each_run_and_the_figure_reads_the_common_problems(tmp_path):
     assert "## Against w / 4" in md and "| all | 2 | 100.0 | 50.0 | 50.0 |" in md
     assert "| 0 of 0 / 1 of 1 | 1 |" in md
     assert (out / "halves.png").stat().st_size > 0
+    old = _folder(tmp_path / "old", [{k: v for k, v in _rec(0, "cubby", True, 1).items() if k != "candidate_index"}])
+    assert sh.main([str(split), "--ref", str(old), "--out", str(tmp_path / "o2")]) == 0  # an older reference
+    p = json.loads((tmp_path / "o2" / "halves.json").read_text())["scenes"]["all"]["paired"]
+    assert p["ref_solved_by_half"] is None and "| - |" in (tmp_path / "o2" / "halves.md").read_text()
     with pytest.raises(SystemExit, match="labels must differ"):
         sh.main([str(split), "--ref", str(ref), "--also", "reference", str(other), "--out", str(out)])
     with pytest.raises(SystemExit, match="--also needs --ref"):
