@@ -25,6 +25,9 @@
 # A queue in one slot (session 36): a VARIANTS entry "a,b" runs a then b in that slot's process, on its set and
 # chunk, b with what a left of the time (so a folder near its end hands its slot on: session 36's third call left
 # three of four slots idle after 320 s). Each queued variant compiles its own planner.
+# A VARIANT_SETS entry may list several sets, "both,global,hybrid" (session 40: a slot whose folder finished early
+# stayed idle): the slot runs each variant of its queue on each set in turn (eval_sets.py's order: variant, then set),
+# with what the earlier ones left of the time; "global,hybrid@VERSION" plans them all on that version's sets.
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
 read -r -a VS <<< "${VARIANTS:?VARIANTS is required}"
 NV=${#VS[@]}
@@ -33,8 +36,10 @@ read -r -a SS <<< "${VARIANT_SETS:-}"
 for i in $(seq 0 $(( NV - 1 ))); do
   SS[$i]=${SS[$i]:-both}
   VR[$i]=${TS_VERSION:-v2}; case ${SS[$i]} in *@*) VR[$i]=${SS[$i]#*@}; SS[$i]=${SS[$i]%%@*};; esac
-  case ${SS[$i]} in global|both|hybrid) ;; *) echo "VARIANT_SETS: unknown set ${SS[$i]} (global, both or hybrid)"; exit 2;; esac
-  [ -f "data/testsets/${VR[$i]}/${SS[$i]}.h5" ] || { echo "VARIANT_SETS: no data/testsets/${VR[$i]}/${SS[$i]}.h5"; exit 2; }
+  for s in ${SS[$i]//,/ }; do
+    case $s in global|both|hybrid) ;; *) echo "VARIANT_SETS: unknown set $s (global, both or hybrid)"; exit 2;; esac
+    [ -f "data/testsets/${VR[$i]}/$s.h5" ] || { echo "VARIANT_SETS: no data/testsets/${VR[$i]}/$s.h5"; exit 2; }
+  done
   AS[$i]=ablate; [ "${VR[$i]}" = v2 ] || AS[$i]=ablate_${VR[$i]}
 done
 read -r -a CS <<< "${CHUNKS:-}"
@@ -47,9 +52,11 @@ done
 SEEN=" "  # session 39: two slots on one folder planned it twice
 for i in $(seq 0 $(( NV - 1 ))); do
   for v in ${VS[$i]//,/ }; do
-    k="${AS[$i]}/$v/${SS[$i]}"
-    case $SEEN in *" $k "*) echo "VARIANTS: $k is in two slots (each would plan it)"; exit 2;; esac
-    SEEN="$SEEN$k "
+    for s in ${SS[$i]//,/ }; do
+      k="${AS[$i]}/$v/$s"
+      case $SEEN in *" $k "*) echo "VARIANTS: $k is in two slots (each would plan it)"; exit 2;; esac
+      SEEN="$SEEN$k "
+    done
   done
 done
 export TS_VERSION=${TS_VERSION:-v2}
@@ -64,11 +71,13 @@ source benchmarks/device/start_datagen.sh
 M=/tmp/ship_pool; [ -d $M ] || { mkdir -p $M; cp "$MODEL/config.json" "$MODEL/params.npz" $M/; }
 if [ -n "${SEED_FROM:-}" ]; then
   for i in $(seq 0 $(( NV - 1 ))); do
-    s=${SS[$i]}; AB=${AS[$i]}
+    AB=${AS[$i]}
+    for s in ${SS[$i]//,/ }; do  # each set of the slot
     for v in ${VS[$i]//,/ }; do  # each variant of the slot's queue
       for seed in $SEED_FROM; do  # several folders: the first that holds <variant>/<set> seeds it
         [ -d "$W/$AB/$v/$s" ] || [ ! -d "$ROOT/$seed/$v/$s" ] || { mkdir -p "$W/$AB/$v"; cp -r "$ROOT/$seed/$v/$s" "$W/$AB/$v/$s"; rm -f "$W/$AB/$v/$s/.run.lock"; echo "seeded $v/$s from $seed"; }
       done
+    done
     done
   done
 fi
