@@ -25,17 +25,24 @@ def _load(path):
     return json.loads(gzip.decompress(p.read_bytes()) if p.suffix == ".gz" else p.read_bytes())
 
 
-def _set_label(meta: dict) -> str:
+def _set_version(meta: dict) -> str:
+    """v2, v1 or pilot: the test sets an evaluation's meta names (the earliest runs, whose set files lay elsewhere,
+    planned the pilot sets)."""
     f = str(meta.get("set_file", ""))
-    if "/v2/" in f:
-        return "the v2 sets in `data/testsets/v2/` (1,800 problems each, under \"The v2 test sets\")"
-    if "/v1/" in f:
-        return "the v1 sets in `data/testsets/v1/` (sizes under \"The v1 test sets\")"
-    return "the pilot sets in `data/testsets/pilot/`"
+    return next((v for v in ("v2", "v1") if f"/{v}/" in f), "pilot")
+
+
+def _set_label(meta: dict) -> str:
+    return {"v2": "the v2 sets in `data/testsets/v2/` (1,800 problems each, under \"The v2 test sets\")",
+            "v1": "the v1 sets in `data/testsets/v1/` (sizes under \"The v1 test sets\")",
+            "pilot": "the pilot sets in `data/testsets/pilot/`"}[_set_version(meta)]
 
 
 #: An evaluation folder whose sets all have fewer problems than this is shown after the others, marked small.
 SMALL_N = 30
+#: Evaluation folders the README shows in full (the newest headline first); the rest get one row each there, and all
+#: of them their whole tables in experiments/results/summary.md.
+README_EVALS = 1
 # eval_sets.py's folder for the default planner (since session 18), then the literal reading's; a folder holding
 # neither is read in the one-variant layout (<set>/summary.json)
 EVAL_VARIANTS = (("dynamic+rad~w=0.008333", ("the default planner (`dynamic+rad+w:0.008333`: dynamic start, guidance "
@@ -83,8 +90,11 @@ _TIMING_NOTES = {
 }
 
 
-def eval_section() -> list[str]:
-    out = []
+def eval_section(full: int | None = None) -> list[str]:
+    """Each evaluation folder's success tables, the headline folders first (newest first). full: how many folders get
+    their whole tables (None: all, summary.md's); the rest one row each in a table of earlier evaluations (the
+    README's, whose full tables stay in experiments/results/summary.md)."""
+    out, earlier = [], []
     def newest(folder):  # the date of its first summary (folder names do not sort by date)
         for f in sorted(folder.rglob("summary.json")):
             return str(_load(f).get("date", ""))
@@ -97,6 +107,7 @@ def eval_section() -> list[str]:
     folders = sorted(RES.glob("eval_*"), key=lambda f: (newest(f), f.name), reverse=True)  # newest first
     n_max = {f: scored(f) for f in folders}
     # a folder with fewer than SMALL_N problems in every set comes after the others: a first look, not a headline
+    shown = 0
     for folder in [f for f in folders if n_max[f] >= SMALL_N] + [f for f in folders if n_max[f] < SMALL_N]:
         # the one-variant layout (<set>/summary.json) or eval_sets.py's (<variant>/<set>/...): the default's rows
         run, what = eval_run(folder)
@@ -106,6 +117,14 @@ def eval_section() -> list[str]:
         summ = {s: _load(run / s / "summary.json") for s in sets}
         first = summ[sets[0]]
         meta = first["meta"]
+        if full is not None and shown >= full:  # one row: where it is, what planned it, n and success a set
+            name = f"{folder.name}/{run.name}" if run != folder else folder.name
+            cells = "; ".join(f"{s} {summ[s]['overall']['n']:,}: {summ[s]['overall']['success_paper_pct']:.1f}%"
+                              for s in sets)
+            earlier.append(f"| `{name}` | {first['card']} | {str(first['date'])[:10]} | {_set_version(meta)} | {meta.get('k')} | "
+                           f"{what} | {cells} |")
+            continue
+        shown += 1
         if meta.get("interleave"):
             totals = ", ".join(f"{s} {summ[s].get('problems_total', '?'):,}" for s in sets)
             order = (f"each whole set ({totals} problems) planned in interleaved (bit-reversed) order in chunks of "
@@ -149,6 +168,14 @@ def eval_section() -> list[str]:
         if fig.is_file():
             out += ["Chosen guidance start steps per scene type (the paper's Figure 1, with our data; "
                     "`experiments/figure1_start_steps.py`):", "", f"![start steps]({fig.relative_to(ROOT)})", ""]
+    if earlier:
+        out += ["### Earlier evaluations", "",
+                ("Older runs of the planner as it then was (other settings, models, test-set versions or fewer "
+                 "problems), newest first: n problems and the paper's criterion a set. Their whole tables, by scene "
+                 "type too: `experiments/results/summary.md`."), "",
+                "| folder | card | date | test sets | K | planner | n and success, paper's criterion |",
+                "|---|---|---|---|---|---|---|",
+                *earlier, ""]
     return out
 
 
@@ -845,16 +872,17 @@ def training_card() -> str:
 
 
 def main() -> int:
-    lines = ["## Results", "",
-             "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
-             "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
-             "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
-    lines += eval_section() + paired_section() + tables_section() + start_step_section() + retry_section() + wsplit_section() + w_sweep_section() + scene_w_section() + figure1_section() + failure_anatomy_section() + start_overlap_section() + obb_overlap_section() + agreement_section() + literal_rule_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
-    text = "\n".join(lines).rstrip() + "\n"
+    head = ["## Results", "",
+            "Every number below is read from a committed result file by `experiments/report.py`; the paper's "
+            "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
+            "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
+    rest = paired_section() + tables_section() + start_step_section() + retry_section() + wsplit_section() + w_sweep_section() + scene_w_section() + figure1_section() + failure_anatomy_section() + start_overlap_section() + obb_overlap_section() + agreement_section() + literal_rule_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
+    text = "\n".join(head + eval_section() + rest).rstrip() + "\n"  # every evaluation's whole tables
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"
     body = readme.read_text()
-    body = _replace_block(body, START, END, text, "RESULTS_PLACEHOLDER")
+    short = "\n".join(head + eval_section(full=README_EVALS) + rest).rstrip() + "\n"  # the newest in full, a row each after
+    body = _replace_block(body, START, END, short, "RESULTS_PLACEHOLDER")
     glance = "\n".join(glance_section()).rstrip()
     body = _replace_block(body, GLANCE_START, GLANCE_END, glance + "\n" if glance else "", "GLANCE_PLACEHOLDER")
     readme.write_text(body)

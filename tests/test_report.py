@@ -69,3 +69,30 @@ def test_retry_section_shows_each_retry_folders_figure_and_summary(tmp_path, mon
     out = report.retry_section()
     assert out[0] == "### A second try where the planner failed (`retry_x`, `experiments/retry_success.py`, commit abc1234)"
     assert "![retry](retry_x/retry.png)" in out and out[-4:] == ["| set | retry |", "|---|---|", "| both | w |", ""]
+
+
+def test_readme_shows_the_newest_evaluation_in_full_and_the_rest_a_row_each(tmp_path, monkeypatch):
+    import json
+
+    def summary(folder, date, pct, set_file):
+        (folder / "both").mkdir(parents=True)
+        o = {"n": 40, "success_paper_pct": pct, "success_mpinets_pct": pct - 1, "env_collision_pct": 1.0,
+             "self_collision_pct": 0.0, "start_step": {"mean": 230.0}, "plan_time_s": {"mean": 1.5}}
+        (folder / "both" / "summary.json").write_text(json.dumps({
+            "date": date, "card": "NVIDIA H100", "commit": "abc1234", "chunk": 8, "problems_total": 1800,
+            "meta": {"k": 500, "set_file": set_file, "model_dir": "/tmp/ship_pool"}, "overall": o,
+            "by_scene_type": {"cubby": {"n": 40, "success_paper_pct": pct, "success_mpinets_pct": pct - 1}}}))
+
+    res = tmp_path / "experiments" / "results"
+    summary(res / "eval_new" / "dynamic+rad~w=0.008333", "2026-12-23T10:00:00", 97.5, "/x/data/testsets/v2/both.h5")
+    summary(res / "eval_old", "2026-12-13T09:00:00", 90.0, "/tmp/ts/both.h5")
+    monkeypatch.setattr(report, "RES", res)
+    monkeypatch.setattr(report, "ROOT", tmp_path)
+    whole = "\n".join(report.eval_section())
+    assert "### Success on our test sets (eval_new/dynamic+rad~w=0.008333)" in whole
+    assert "### Success on our test sets (eval_old)" in whole and "Earlier evaluations" not in whole
+    short = "\n".join(report.eval_section(full=1))
+    assert "### Success on our test sets (eval_new/dynamic+rad~w=0.008333)" in short and "| both | 40 | 97.5 |" in short
+    assert "### Success on our test sets (eval_old)" not in short and "### Earlier evaluations" in short
+    assert ("| `eval_old` | NVIDIA H100 | 2026-12-13 | pilot | 500 | dynamic start, guidance on the predicted "
+            "trajectory | both 40: 90.0% |") in short
