@@ -125,7 +125,13 @@ def run(args) -> int:
 
     from socdiff_jax import cli
     from socdiff_jax import evaluate as ev
-    from socdiff_jax.commands.plan import given, respaced, with_ik_device, with_retry
+    from socdiff_jax.commands.plan import (
+        given,
+        load_planner,
+        respaced,
+        with_ik_device,
+        with_retry,
+    )
 
     if args.chunk < 1:
         raise cli.InputError(f"--chunk: {args.chunk} must be >= 1")
@@ -151,8 +157,6 @@ def run(args) -> int:
     if name.strip(".") == "":  # a set file named '...jsonl' must not make runs/evaluate/.. the folder
         name = "set"
     out = pathlib.Path(args.out) if args.out else pathlib.Path("runs") / "evaluate" / name
-    from socdiff_jax import planner as planner_lib
-
     try:
         pcfg = cfg.planner_config()
     except ValueError as exc:
@@ -161,14 +165,7 @@ def run(args) -> int:
     if args.check_workers != "auto" and args.check_workers < 0:
         raise cli.InputError(f"--check-workers: {args.check_workers} must be >= 0")
     pcfg = with_retry(dataclasses.replace(pcfg, check_workers=args.check_workers), args, cli)
-    try:
-        p = planner_lib.Planner(model_dir=cfg.model_dir, cfg=pcfg)
-    except FileNotFoundError as exc:
-        raise cli.InputError(str(exc)) from exc
-    except ValueError as exc:  # retry_steps past the model's T (a bad model is CheckpointError: already input's)
-        if isinstance(exc, cli.InputError) or not args.retry_steps:
-            raise
-        raise cli.InputError(f"--retry-steps: {exc}") from exc
+    p = load_planner(cfg.model_dir, pcfg, args, cli)
     T = int(p.schedule.T)
     p, pcfg = respaced(p, pcfg, args.steps, cfg.model_dir, cli)
     S = pcfg.guidance.sample_steps or T  # the chain's steps

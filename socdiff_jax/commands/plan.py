@@ -63,6 +63,21 @@ def with_retry(pcfg, args, cli):
         raise cli.InputError(f"--retry-steps: {exc}") from exc
 
 
+def load_planner(model_dir, pcfg, args, cli):
+    """The Planner of `socdiff plan` and `socdiff evaluate`: InputError for a missing model, and for
+    --retry-steps past the model's T (Planner's ValueError; a bad model's CheckpointError is an InputError already)."""
+    from socdiff_jax import planner
+
+    try:
+        return planner.Planner(model_dir=model_dir, cfg=pcfg)
+    except FileNotFoundError as exc:
+        raise cli.InputError(str(exc)) from exc
+    except ValueError as exc:
+        if isinstance(exc, cli.InputError) or not args.retry_steps:
+            raise
+        raise cli.InputError(f"--retry-steps: {exc}") from exc
+
+
 def _start(value: str):
     if value in ("dynamic", "off"):
         return value
@@ -244,14 +259,7 @@ def run(args) -> int:
             raise cli.InputError(f"--variant: {exc}") from exc
     pcfg = with_ik_device(pcfg, args.ik_device)
     pcfg = with_retry(pcfg, args, cli)
-    try:
-        p = planner.Planner(model_dir=args.model, cfg=pcfg)
-    except FileNotFoundError as exc:
-        raise cli.InputError(str(exc)) from exc
-    except ValueError as exc:  # retry_steps past the model's T (a bad model is CheckpointError: already input's)
-        if isinstance(exc, cli.InputError) or not args.retry_steps:
-            raise
-        raise cli.InputError(f"--retry-steps: {exc}") from exc
+    p = load_planner(args.model, pcfg, args, cli)
     p, pcfg = respaced(p, pcfg, args.steps, args.model, cli)
     T = pcfg.guidance.sample_steps or int(p.schedule.T)  # the chain's steps from here on
     if isinstance(args.start, int) and args.start > T:
