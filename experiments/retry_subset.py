@@ -23,11 +23,10 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def failures(ref_set_dir: pathlib.Path) -> dict:
-    """{digest: record} of the scored problems (no error) whose planner found no valid candidate."""
-    from socdiff_jax import evaluate as ev
-
-    return {r["digest"]: r for r in ev.read_results(ref_set_dir)
+def failures(records: list) -> dict:
+    """{digest: record} of the scored problems (no error) among a reference's records whose planner found no valid
+    candidate."""
+    return {r["digest"]: r for r in records
             if r.get("error") is None and r.get("digest") and not r.get("planner_success")}
 
 
@@ -48,7 +47,8 @@ def main(argv=None) -> int:
             ap.error(f"no test set {path}")
         if not ref.is_dir():
             ap.error(f"no reference records {ref}")
-        failed = failures(ref)
+        records = ev.read_results(ref)
+        failed = failures(records)
         problems = ev.load_problems(path)
         digests = [ev.problem_digest(s) for s in problems]
         keep = [i for i, d in enumerate(digests) if d in failed]
@@ -61,7 +61,7 @@ def main(argv=None) -> int:
         except ValueError as e:
             raise SystemExit(f"error: {e}") from None
         manifest["sets"][name] = {
-            "problems": len(keep), "of": len(problems), "scored_in_ref": len(ev.read_results(ref)),
+            "problems": len(keep), "of": len(problems), "scored_in_ref": len(records),
             "rows": [{"index": i, "digest": digests[i], "scene": problems[i].scene_type} for i in keep]}
         print(f"{name}: {len(keep)} problems the reference's planner failed -> {out}", flush=True)
     (a.out / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
