@@ -90,11 +90,9 @@ _TIMING_NOTES = {
 }
 
 
-def eval_section(full: int | None = None) -> list[str]:
-    """Each evaluation folder's success tables, the headline folders first (newest first). full: how many folders get
-    their whole tables (None: all, summary.md's); the rest one row each in a table of earlier evaluations (the
-    README's, whose full tables stay in experiments/results/summary.md)."""
-    out, earlier = [], []
+def eval_blocks() -> list[tuple[list[str], str]]:
+    """(whole tables, one-row summary) of each evaluation folder, the headline folders first (newest first)."""
+    blocks = []
     def newest(folder):  # the date of its first summary (folder names do not sort by date)
         for f in sorted(folder.rglob("summary.json")):
             return str(_load(f).get("date", ""))
@@ -107,7 +105,6 @@ def eval_section(full: int | None = None) -> list[str]:
     folders = sorted(RES.glob("eval_*"), key=lambda f: (newest(f), f.name), reverse=True)  # newest first
     n_max = {f: scored(f) for f in folders}
     # a folder with fewer than SMALL_N problems in every set comes after the others: a first look, not a headline
-    shown = 0
     for folder in [f for f in folders if n_max[f] >= SMALL_N] + [f for f in folders if n_max[f] < SMALL_N]:
         # the one-variant layout (<set>/summary.json) or eval_sets.py's (<variant>/<set>/...): the default's rows
         run, what = eval_run(folder)
@@ -117,14 +114,13 @@ def eval_section(full: int | None = None) -> list[str]:
         summ = {s: _load(run / s / "summary.json") for s in sets}
         first = summ[sets[0]]
         meta = first["meta"]
-        if full is not None and shown >= full:  # one row: where it is, what planned it, n and success a set
-            name = f"{folder.name}/{run.name}" if run != folder else folder.name
-            cells = "; ".join(f"{s} {summ[s]['overall']['n']:,}: {summ[s]['overall']['success_paper_pct']:.1f}%"
-                              for s in sets)
-            earlier.append(f"| `{name}` | {first['card']} | {str(first['date'])[:10]} | {_set_version(meta)} | {meta.get('k')} | "
-                           f"{what} | {cells} |")
-            continue
-        shown += 1
+        # one row: where it is, what planned it, n and success a set
+        name = f"{folder.name}/{run.name}" if run != folder else folder.name
+        cells = "; ".join(f"{s} {summ[s]['overall']['n']:,}: {summ[s]['overall']['success_paper_pct']:.1f}%"
+                          for s in sets)
+        row = (f"| `{name}` | {first['card']} | {str(first['date'])[:10]} | {_set_version(meta)} | {meta.get('k')} | "
+               f"{what} | {cells} |")
+        out = []
         if meta.get("interleave"):
             totals = ", ".join(f"{s} {summ[s].get('problems_total', '?'):,}" for s in sets)
             order = (f"each whole set ({totals} problems) planned in interleaved (bit-reversed) order in chunks of "
@@ -168,6 +164,18 @@ def eval_section(full: int | None = None) -> list[str]:
         if fig.is_file():
             out += ["Chosen guidance start steps per scene type (the paper's Figure 1, with our data; "
                     "`experiments/figure1_start_steps.py`):", "", f"![start steps]({fig.relative_to(ROOT)})", ""]
+        blocks.append((out, row))
+    return blocks
+
+
+def eval_section(full: int | None = None, blocks: list | None = None) -> list[str]:
+    """Each evaluation folder's success tables (`eval_blocks`, read here unless given), the headline folders first.
+    full: how many folders get their whole tables (None: all, summary.md's); the rest one row each in a table of
+    earlier evaluations (the README's, whose full tables stay in experiments/results/summary.md)."""
+    blocks = eval_blocks() if blocks is None else blocks
+    n = len(blocks) if full is None else full
+    out = [line for lines, _ in blocks[:n] for line in lines]
+    earlier = [row for _, row in blocks[n:]]
     if earlier:
         out += ["### Earlier evaluations", "",
                 ("Older runs of the planner as it then was (other settings, models, test-set versions or fewer "
@@ -877,11 +885,12 @@ def main() -> int:
             "numbers appear only in columns labelled as the paper's. Our test sets are regenerated in "
             "M-pi-nets' style with our own experts, so they are not the paper's problems.", ""]
     rest = paired_section() + tables_section() + start_step_section() + retry_section() + wsplit_section() + w_sweep_section() + scene_w_section() + figure1_section() + failure_anatomy_section() + start_overlap_section() + obb_overlap_section() + agreement_section() + literal_rule_section() + figure2_section() + peers_section() + testset_section() + training_section() + normalisation_section() + data_size_section() + speed_section() + kernel_section()
-    text = "\n".join(head + eval_section() + rest).rstrip() + "\n"  # every evaluation's whole tables
+    blocks = eval_blocks()
+    text = "\n".join(head + eval_section(blocks=blocks) + rest).rstrip() + "\n"  # every evaluation's whole tables
     (RES / "summary.md").write_text(text)
     readme = ROOT / "README.md"
     body = readme.read_text()
-    short = "\n".join(head + eval_section(full=README_EVALS) + rest).rstrip() + "\n"  # the newest in full, a row each after
+    short = "\n".join(head + eval_section(full=README_EVALS, blocks=blocks) + rest).rstrip() + "\n"  # the newest in full, a row each after
     body = _replace_block(body, START, END, short, "RESULTS_PLACEHOLDER")
     glance = "\n".join(glance_section()).rstrip()
     body = _replace_block(body, GLANCE_START, GLANCE_END, glance + "\n" if glance else "", "GLANCE_PLACEHOLDER")
