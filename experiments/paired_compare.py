@@ -34,6 +34,12 @@ def records(folder: pathlib.Path) -> dict:
     return {r["digest"]: r for r in ev.read_results(folder) if r.get("error") is None and r.get("digest")}
 
 
+def planner_failures(recs: dict) -> set:
+    """The digests of `recs` ({digest: record}, as `records` reads them) whose planner found no valid candidate
+    (the problems a retry would plan again)."""
+    return {d for d, r in recs.items() if not r.get("planner_success")}
+
+
 def common_records(folders, set_name: str, what: str) -> tuple[list[dict], list[str]]:
     """Each folder's records of one set (FOLDER/<set_name>/) and the digests all of them scored, sorted; exits
     naming the folder that is missing or empty, or `what` (e.g. "K = 8") when they share no problem."""

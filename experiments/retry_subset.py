@@ -21,13 +21,8 @@ import sys
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-
-
-def failures(records: list) -> dict:
-    """{digest: record} of the scored problems (no error) among a reference's records whose planner found no valid
-    candidate."""
-    return {r["digest"]: r for r in records
-            if r.get("error") is None and r.get("digest") and not r.get("planner_success")}
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import paired_compare  # the same folder: scored records by digest, planner failures
 
 
 def main(argv=None) -> int:
@@ -47,8 +42,8 @@ def main(argv=None) -> int:
             ap.error(f"no test set {path}")
         if not ref.is_dir():
             ap.error(f"no reference records {ref}")
-        records = ev.read_results(ref)
-        failed = failures(records)
+        records = paired_compare.records(ref)
+        failed = paired_compare.planner_failures(records)
         problems = ev.load_problems(path)
         digests = [ev.problem_digest(s) for s in problems]
         keep = [i for i, d in enumerate(digests) if d in failed]

@@ -44,7 +44,7 @@ def policy(ref: dict, retry: dict, partial: bool = False) -> dict:
     finished), and "n" says how many."""
     if partial:
         ref = {d: r for d, r in ref.items() if d in retry}
-    failed = {d for d, r in ref.items() if not r.get("planner_success")}
+    failed = paired_compare.planner_failures(ref)
     missing = failed - set(retry)
     if missing:
         raise SystemExit(f"error: {len(missing)} of the reference's {len(failed)} planner failures have no retry "
@@ -187,7 +187,7 @@ def main(argv=None) -> int:
                 got[lab] = paired_compare.records(f)
         if not got:
             continue
-        failed = {d for d, r in ref.items() if not r.get("planner_success")}
+        failed = paired_compare.planner_failures(ref)
         out = {"n": len(ref), "policies": {lab: policy(ref, r, a.partial) for lab, r in got.items()},
                "pairs": pair(got, failed)}
         res["sets"][name] = out

@@ -87,11 +87,14 @@ def test_retry_subset_writes_the_reference_failures_with_their_digests(tmp_path)
     for i, (d, ok) in enumerate(zip(digests, (True, False, False))):
         write_chunk(ref / "global", i, [{"format": RESULT_FORMAT, "index": i, "digest": d, "chunk": i, "error": None,
                                         "scene_type": specs[i].scene_type, "planner_success": ok, "success_paper": ok}])
+    # a problem that stopped with an error is neither scored nor a failure to retry (its digest is no set's)
+    write_chunk(ref / "global", 3, [{"format": RESULT_FORMAT, "index": 3, "digest": "zz", "chunk": 3, "error": "boom",
+                                    "scene_type": "cubby", "planner_success": False, "success_paper": False}])
     out = tmp_path / "retry"
     assert sub.main(["--ref", str(ref), "--testsets", str(src), "--sets", "global", "--out", str(out)]) == 0
     back = ev.load_problems(out / "global.h5")
     assert [ev.problem_digest(s) for s in back] == digests[1:]
     m = json.loads((out / "manifest.json").read_text())["sets"]["global"]
-    assert (m["problems"], m["of"], [r["index"] for r in m["rows"]]) == (2, 3, [1, 2])
+    assert (m["problems"], m["of"], m["scored_in_ref"], [r["index"] for r in m["rows"]]) == (2, 3, 3, [1, 2])
     with pytest.raises(SystemExit):
         sub.main(["--ref", str(tmp_path / "nope"), "--testsets", str(src), "--sets", "global", "--out", str(out)])
