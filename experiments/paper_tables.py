@@ -296,8 +296,9 @@ def table1_rows(runs: dict) -> list[Row]:
             Row("Ours, step in radians, w = 0.1 / 12 (the default since session 18)", "dynamic+rad+w:0.008333", None,
                 none3),
             Row("EDMP-style ensemble of guides", "ensemble", "EDMP", PAPER_TABLE1["EDMP"])]
-    if any(v == "ensemble+rad" for v, _ in runs):  # the baseline under the default (radian) step, where run
-        rows.append(Row("EDMP-style ensemble of guides, step in radians", "ensemble+rad", None, none3))
+    if any(v == "ensemble+rad" for v, _ in runs):  # the baseline under the default (radian) step, where run; read
+        # against the default planner (Table 1's question: ours against EDMP's guides), not the model-space `dynamic`
+        rows.append(Row("EDMP-style ensemble of guides, step in radians", "ensemble+rad", None, none3, against=DEFAULT))
     xt_steps = _steps(runs, "xt:")
     mpd = {m.group(0): m.groups() for m in (MPD_SINGLE.match(v) for v, _ in runs) if m}
     rows += [Row(f"MPD-style: guidance on x_t from fixed step {s}", f"xt:{s}", None, none3) for s in xt_steps]
@@ -316,7 +317,7 @@ def table1_rows(runs: dict) -> list[Row]:
                            for m in rest.split("+") if m)
         rows.append(Row(f"MPD-style: one guide's cost (guide {i}) on x_t from fixed step {s}{settings}", v, None, none3,
                         against=DEFAULT if "+rad" in rest else None))
-    rows.append(Row("Unguided diffusion", "off", None, none3))
+    rows.append(Row("Unguided diffusion", "off", None, none3, against=DEFAULT))  # what the default's guidance adds
     rows.append(Row("CHOMP on our J (joint space, experiments/chomp_baseline.py)", "chomp", "CHOMP", PAPER_TABLE1["CHOMP"]))
     found = sorted({v for v, _ in runs if v.startswith("ompl:")},
                    key=lambda v: (list(OMPL_NAMES).index(v.split(":")[1]) if v.split(":")[1] in OMPL_NAMES else 99, v))

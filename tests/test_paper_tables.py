@@ -213,7 +213,9 @@ def test_the_defaults_ablations_are_read_against_the_default(tmp_path):
     folders = {"dynamic": {"d0": F, "d1": F, "d2": F},  # the model-space reading: fails all three
                "dynamic+rad~w=0.008333": {"d0": T, "d1": T, "d2": F},
                "fixed:128+rad+w:0.008333": {"d0": T, "d1": F, "d2": F},
-               "xt+rad+w:0.008333": {"d0": F, "d1": F, "d2": T}}
+               "xt+rad+w:0.008333": {"d0": F, "d1": F, "d2": T},
+               "ensemble+rad": {"d0": T, "d1": T, "d2": T},  # Table 1's baselines: against the default too
+               "off": {"d0": F, "d1": T, "d2": F}}
     for v, recs in folders.items():
         _write_summary(root / v / "both", "both", v, [(sp, sp) for sp in recs.values()])
         _write_records(root / v / "both", recs)
@@ -225,6 +227,9 @@ def test_the_defaults_ablations_are_read_against_the_default(tmp_path):
     assert _row(md, T2, "fixed start step 32, the default's settings (radian step, w = 0.1 / 12)")[3] == "not run"
     assert _row(md, T2, "dynamic start, the default's settings (the default planner)")[3] == "66.7% (n=3)"
     assert "vs `dynamic+rad+w:0.008333` 66.7%" in _row(md, T3, "guidance on x_t, the default's settings")[3]
+    assert "on the same 3: 100.0 vs `dynamic+rad+w:0.008333` 66.7%" in _row(
+        md, T1, "EDMP-style ensemble of guides, step in radians")[3]
+    assert "on the same 3: 33.3 vs `dynamic+rad+w:0.008333` 66.7%" in _row(md, T1, "Unguided diffusion")[3]
     p = json.loads((out / "tables.json").read_text())["tables"]["table2"]["rows"]
     pw = next(r for r in p if r["variant"] == "fixed:128+rad+w:0.008333")["ours"]["both"]["paired_with_dynamic"]
     assert pw["against"] == "dynamic+rad+w:0.008333" and pw["only_variant"] == 0 and pw["only_dynamic"] == 1
