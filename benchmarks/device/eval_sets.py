@@ -1,6 +1,8 @@
 """Evaluate one planner on several test sets in one process (one compile for every set).
 
 Usage: python3 benchmarks/device/eval_sets.py MODEL_DIR TESTSETS_DIR OUT_DIR N CHUNK TIME_LIMIT_S [variant ...]
+CHUNK: problems per plan_batch call; or a comma list, one a set of SOCDIFF_SETS in its order (e.g. "1,8,8" with
+both,global,hybrid: a chunk-1 folder resumed, then new folders in chunks of 8; a folder resumes only at its own chunk).
 variant: dynamic (the paper's method, default), off (unguided), fixed:S, xt (guidance on x_t, dynamic
 start), xt:S (on x_t from a fixed start S, MPD-style), ensemble (EDMP-style), single:I (guide I only),
 each optionally with +clip (clip x0_hat to the joint box), +gclip:X (per-sample gradient norm cap) and, with xt,
@@ -58,9 +60,20 @@ def split_fields(variant: str) -> tuple[str, dict]:
     return base, fields
 
 
+def set_chunks(arg: str, sets: list) -> list:
+    """Each set's chunk from CHUNK: one positive integer for all, or a comma list of one per set."""
+    try:
+        cs = [int(c) for c in arg.split(",")]
+    except ValueError:
+        raise SystemExit(f"CHUNK {arg!r}: expected positive integers, e.g. 8 or 1,8,8") from None
+    if min(cs) < 1 or len(cs) not in (1, len(sets)):
+        raise SystemExit(f"CHUNK {arg!r}: one positive chunk, or one for each of the {len(sets)} sets {','.join(sets)}")
+    return cs * len(sets) if len(cs) == 1 else cs
+
+
 def main() -> int:
     model_dir, ts_dir, out_dir = sys.argv[1], pathlib.Path(sys.argv[2]), pathlib.Path(sys.argv[3])
-    n, chunk, limit = int(sys.argv[4]), int(sys.argv[5]), float(sys.argv[6])
+    n, chunks, limit = int(sys.argv[4]), set_chunks(sys.argv[5], SETS), float(sys.argv[6])
     variants = sys.argv[7:] or ["dynamic"]
     t0 = time.perf_counter()
     for variant in variants:
@@ -90,7 +103,7 @@ def main() -> int:
                     "order_bucket": ORDER_BUCKET, **({"kernel_slice": KERNEL_SLICE} if KERNEL_SLICE else {})}
             # ik_device and check_workers are not in meta (compared on resume): run.json's planner record holds
             # them, uncompared
-            s = ev.evaluate(problems, p, jax.random.PRNGKey(0), out_dir / variant / name, chunk=chunk,
+            s = ev.evaluate(problems, p, jax.random.PRNGKey(0), out_dir / variant / name, chunk=chunks[si],
                             progress=False, time_limit=left, meta=meta, order_bucket=ORDER_BUCKET,
                             interleave=INTERLEAVE, worker=WORKER, save_trajectories=SAVE_TRAJ)
             o = s["overall"]

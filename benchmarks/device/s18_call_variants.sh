@@ -18,7 +18,8 @@
 # $W/ablate_VERSION (e.g. both@v2_retry: experiments/retry_subset.py's problems), the others on TS_VERSION's.
 # CHUNK (problems per plan_batch call, default 1; a folder resumes only at the chunk it was begun with: session 26).
 # CHUNKS (session 35): one chunk per variant, in VARIANTS' order (e.g. "8 8 1 1": new respaced folders beside chunk-1
-# folders resumed in one call); default CHUNK for each.
+# folders resumed in one call); default CHUNK for each. An entry may list one chunk a set of the slot's VARIANT_SETS
+# entry (session 41: "1,8,8" with "both,global,hybrid": Both's chunk-1 folder resumed, then new folders in chunks of 8).
 # IK_DEVICE (PlannerConfig.ik_device, default "default"; "cpu": the goal's IK on the host, session 30).
 # CHECK_WORKERS (PlannerConfig.check_workers, default 0; session 32: e.g. 3, the final checks in worker processes on
 # the process's own 4 cores, which they inherit from its taskset).
@@ -46,7 +47,12 @@ read -r -a CS <<< "${CHUNKS:-}"
 [ "${#CS[@]}" -eq 0 ] || [ "${#CS[@]}" -eq "$NV" ] || { echo "CHUNKS names ${#CS[@]} chunks for $NV variants"; exit 2; }
 for i in $(seq 0 $(( NV - 1 ))); do
   CS[$i]=${CS[$i]:-${CHUNK:-1}}
-  case ${CS[$i]} in ''|*[!0-9]*|0) echo "CHUNKS: ${CS[$i]} is not a positive integer"; exit 2;; esac
+  NC=0; for c in ${CS[$i]//,/ }; do
+    case $c in ''|*[!0-9]*|0) echo "CHUNKS: ${CS[$i]} is not a positive integer (or a comma list of them)"; exit 2;; esac
+    NC=$(( NC + 1 ))
+  done
+  NSETS=$(echo "${SS[$i]//,/ }" | wc -w)
+  [ "$NC" -eq 1 ] || [ "$NC" -eq "$NSETS" ] || { echo "CHUNKS: ${CS[$i]} names $NC chunks for the $NSETS sets ${SS[$i]}"; exit 2; }
 done
 [ "$NV" -le 4 ] || { echo "at most 4 slots (4 cores each): queue more in one slot as a,b"; exit 2; }
 SEEN=" "  # session 39: two slots on one folder planned it twice
