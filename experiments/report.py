@@ -460,8 +460,9 @@ def tables_section() -> list[str]:
                "the OMPL planners ran on one CPU core.", ""]
             + ([f"The same tables on the v2 sets (1,800 problems each in M-pi-nets' mix): "
                 f"`{(RES / 'tables_v2' / 'tables.md').relative_to(ROOT)}`. Its Table 1 (a variant's cell adds its "
-                "pairing with `dynamic` on the same problems):", ""]
+                "pairing on the same problems with the run its cell names: `dynamic`, or the default planner):", ""]
                + (_table_under(RES / "tables_v2" / "tables.md", "## Table 1") or ("", []))[1]
+               + table1_figure_lines()
                + ["Its Table 2 (fixed guidance start steps against dynamic, v2 Both, each variant paired with "
                   "dynamic on the same problems):", ""]
                + (_table_under(RES / "tables_v2" / "tables.md", "## Table 2") or ("", []))[1]
@@ -470,6 +471,16 @@ def tables_section() -> list[str]:
                + (_table_under(RES / "tables_v2" / "tables.md", "## Table 3") or ("", []))[1]
                if (RES / "tables_v2" / "tables.md").is_file() else [])
             + cpu_tables_section())
+
+
+def table1_figure_lines() -> list[str]:
+    """The v2 Table 1 as a figure (experiments/table1_figure.py's experiments/results/table1_v2/), where drawn."""
+    png = RES / "table1_v2" / "table1.png"
+    if not png.is_file():
+        return []
+    return [f"The same Table 1's rows of ours as a figure (`experiments/table1_figure.py`, Wilson 95% intervals; open "
+            f"markers: incomplete runs; `{(RES / 'table1_v2' / 'table1.md').relative_to(ROOT)}`):", "",
+            f"![Table 1, our success per v2 test set]({png.relative_to(ROOT)})", ""]
 
 
 def cpu_tables_section() -> list[str]:

@@ -96,3 +96,19 @@ def test_readme_shows_the_newest_evaluation_in_full_and_the_rest_a_row_each(tmp_
     assert "### Success on our test sets (eval_old)" not in short and "### Earlier evaluations" in short
     assert ("| `eval_old` | NVIDIA H100 | 2026-12-13 | pilot | 500 | dynamic start, guidance on the predicted "
             "trajectory | both 40: 90.0% |") in short
+
+
+def test_tables_section_shows_the_table1_figure_where_drawn(tmp_path, monkeypatch):
+    res = tmp_path / "experiments" / "results"
+    (res / "tables_v2").mkdir(parents=True)
+    (res / "tables_v2" / "tables.md").write_text("## Table 1: t\n\n| a | b |\n|---|---|\n| 1 | 2 |\n\n## Table 2: u\n")
+    (res / "tables").mkdir()
+    (res / "tables" / "tables.md").write_text("## Table 1: old\n\n| a |\n|---|\n| 0 |\n")
+    monkeypatch.setattr(report, "RES", res)
+    monkeypatch.setattr(report, "ROOT", tmp_path)
+    assert not any("table1.png" in line for line in report.tables_section())
+    (res / "table1_v2").mkdir()
+    (res / "table1_v2" / "table1.png").write_bytes(b"png")
+    lines = report.tables_section()
+    fig = lines.index("![Table 1, our success per v2 test set](experiments/results/table1_v2/table1.png)")
+    assert lines.index("| 1 | 2 |") < fig < lines.index(next(x for x in lines if x.startswith("Its Table 2")))
