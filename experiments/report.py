@@ -478,8 +478,8 @@ def table1_figure_lines() -> list[str]:
     png = RES / "table1_v2" / "table1.png"
     if not png.is_file():
         return []
-    return [f"The same Table 1's rows of ours as a figure (`experiments/table1_figure.py`, Wilson 95% intervals; open "
-            f"markers: incomplete runs; `{(RES / 'table1_v2' / 'table1.md').relative_to(ROOT)}`):", "",
+    return [(f"The same Table 1's rows of ours as a figure (`experiments/table1_figure.py`, Wilson 95% intervals; "
+             f"open markers: incomplete runs; `{(RES / 'table1_v2' / 'table1.md').relative_to(ROOT)}`):"), "",
             f"![Table 1, our success per v2 test set]({png.relative_to(ROOT)})", ""]
 
 
