@@ -20,6 +20,9 @@ import textwrap
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+
+import paper_tables  # the same folder: the tables file's writer (its path display)
 
 from socdiff_jax.provenance import provenance
 
@@ -128,10 +131,7 @@ def main(argv=None) -> int:
     rows = rows_of(tables)
     if not rows:
         ap.error(f"--tables {a.tables}: Table 1 has none of our results")
-    try:
-        shown = str(a.tables.resolve().relative_to(ROOT))
-    except ValueError:
-        shown = str(a.tables)
+    shown = paper_tables._show(a.tables)  # as the tables cite their own inputs
     command = "python experiments/table1_figure.py " + shlex.join(sys.argv[1:] if argv is None else argv)
     doc = {**provenance(), "command": command, "tables": shown, "tables_commit": tables.get("commit"),
            "metric": tables.get("metric", "success_paper_pct"), "rows": rows}
