@@ -24,6 +24,8 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import paired_compare  # the same folder: scored records by digest, as paper_tables pairs them
 
+from socdiff_jax.provenance import cited
+
 VERDICTS = ("success_paper", "collision_free", "self_collision_free", "within_joint_limits")
 
 
@@ -76,8 +78,7 @@ def main(argv: list[str] | None = None) -> int:
         variants[vdir.name] = breakdown(paired_compare.records(vdir / a.set), ref)
     if not variants:
         raise SystemExit(f"no <variant>/{a.set}/ folders under {a.root}")
-    r = a.ref.resolve()
-    result = {"reference": str(r.relative_to(ROOT) if r.is_relative_to(ROOT) else r),
+    result = {"reference": cited(a.ref, ROOT),
               "set": a.set, "variants": variants}
     (a.root / f"breakdown_{a.set}.json").write_text(json.dumps(result, indent=1) + "\n")
     (a.root / f"breakdown_{a.set}.md").write_text(to_markdown(result))

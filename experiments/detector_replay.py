@@ -27,7 +27,7 @@ sys.path.insert(0, str(ROOT))
 
 from socdiff_jax import evaluate as ev
 from socdiff_jax import guidance as G
-from socdiff_jax.provenance import provenance
+from socdiff_jax.provenance import cited, provenance
 
 T = 256
 GAMMAS = (0.5, 0.8, 0.9, 0.95)
@@ -41,7 +41,7 @@ def curves_from_eval(root: pathlib.Path) -> list[dict]:
     out = []
     folders = {p.parent for p in root.rglob("results_[0-9]*.jsonl")} | {p.parent for p in root.rglob(ev.PACKED_NAME)}
     for folder in sorted(folders):
-        source = str(folder.relative_to(ROOT) if folder.is_relative_to(ROOT) else folder)
+        source = cited(folder, ROOT)
         for r in ev.read_results(folder):  # evaluate's own reader: by problem index, unreadable chunks skipped
             if r.get("u_prefix") and r.get("start_step") is not None:
                 out.append({"source": source, "set": folder.name, "scene_type": r["scene_type"],

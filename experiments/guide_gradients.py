@@ -28,7 +28,7 @@ from socdiff_jax import costs as costs_lib
 from socdiff_jax import diffusion
 from socdiff_jax import evaluate as ev
 from socdiff_jax.data import testsets
-from socdiff_jax.provenance import provenance
+from socdiff_jax.provenance import cited, provenance
 from socdiff_jax.robot import geometry
 from socdiff_jax.robot.kinematics import load_robot
 from socdiff_jax.scene import io
@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
                                          "median_grad_norm": float(np.median([r["grad_norm"] for r in rs])),
                                          "median_guide_grad_norms": np.median(g, axis=0).tolist()}
     a.out.mkdir(parents=True, exist_ok=True)
-    res = {**provenance(), "set": str(path.relative_to(ROOT) if path.resolve().is_relative_to(ROOT) else path),
+    res = {**provenance(), "set": cited(path, ROOT),
            "steps": steps, "guides": names, "per_family": a.per_family, "summary": summary, "rows": rows}
     (a.out / "guide_gradients.json").write_text(json.dumps(res, indent=1) + "\n")
     lines = [f"# Guide gradients on expert trajectories ({a.set}, {a.per_family} per family)", "",

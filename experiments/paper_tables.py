@@ -28,7 +28,7 @@ import re
 import sys
 
 from socdiff_jax.cli import EXIT_BAD_INPUT, InputError
-from socdiff_jax.provenance import run_calls
+from socdiff_jax.provenance import cited, run_calls
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import paired_compare  # noqa: E402  (the same folder: records by digest, McNemar)
@@ -136,11 +136,7 @@ class Row:
 
 def _show(path: pathlib.Path) -> str:
     """The path relative to the repo when inside it (as the tables cite it), else absolute."""
-    path = pathlib.Path(path).resolve()
-    try:
-        return str(path.relative_to(ROOT))
-    except ValueError:
-        return str(path)
+    return cited(path, ROOT)
 
 
 def _read_json(path: pathlib.Path) -> dict:

@@ -34,7 +34,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import paired_compare  # the same folder: scored records by digest, McNemar's test
 
-from socdiff_jax.provenance import provenance
+from socdiff_jax.provenance import cited, provenance
 
 
 def half(rec: dict) -> int:
@@ -195,11 +195,6 @@ def to_markdown(res: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _rel(p: pathlib.Path) -> str:
-    r = p.resolve()
-    return str(r.relative_to(ROOT) if r.is_relative_to(ROOT) else r)
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("folder", type=pathlib.Path, help="one set's evaluation folder of a +wsplit:R variant")
@@ -225,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     ref = paired_compare.records(a.ref) if a.ref is not None else None
     if ref is not None and not set(split) & set(ref):
         raise SystemExit(f"error: {a.folder} and {a.ref} share no problem")
-    res = {"folder": _rel(a.folder), "ref": _rel(a.ref) if a.ref is not None else None, **provenance(),
+    res = {"folder": cited(a.folder, ROOT), "ref": cited(a.ref, ROOT) if a.ref is not None else None, **provenance(),
            "split_label": a.split_label, "ref_label": a.ref_label, "scenes": count(split, ref)}
     runs = {}
     if ref is not None:
@@ -236,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
             if not set(split) & set(other):
                 raise SystemExit(f"error: {a.folder} and {f} share no problem")
             runs[lab] = other
-            res["also"].append({"label": lab, "folder": _rel(pathlib.Path(f)),
+            res["also"].append({"label": lab, "folder": cited(f, ROOT),
                                 "scenes": {s: _paired(scene, other) for s, scene in _by_scene(split).items()}})
         res["common"] = common(split, runs)
         if not res["common"].get("all", {}).get("n"):

@@ -70,6 +70,15 @@ def provenance() -> dict:
     return info
 
 
+def cited(path, root) -> str:
+    """A path as result files cite it: relative to ``root`` (the repo) when it lies inside, else absolute.
+
+    Relative paths are read from the working directory first, so ``data/x.h5`` given from the repo root and
+    ``../main/data/x.h5`` given from elsewhere cite the same ``data/x.h5``."""
+    path, root = pathlib.Path(path).resolve(), pathlib.Path(root).resolve()
+    return str(path.relative_to(root)) if path.is_relative_to(root) else str(path)
+
+
 def run_calls(folder) -> list[dict]:
     """The calls an evaluation folder's run.json records (`evaluate`: one dict a call that planned into it, with
     its card, commit and date), in the order they ran; [] without a readable run.json. No jax: the table scripts
