@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import pathlib
 import shlex
 import sys
@@ -22,20 +21,11 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-import paper_tables  # the same folder: the tables file's writer (its path display)
+import w_sweep_figure  # the same folder: its Wilson interval, as the other figures draw theirs
 
-from socdiff_jax.provenance import provenance
+from socdiff_jax.provenance import cited, provenance
 
 SETS = ("global", "both", "hybrid")
-
-
-def wilson(k: float, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval (percent) of k successes in n."""
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return 100.0 * (c - h), 100.0 * (c + h)
 
 
 def rows_of(tables: dict) -> list[dict]:
@@ -50,7 +40,7 @@ def rows_of(tables: dict) -> list[dict]:
                 continue
             k = round(c["value_pct"] * c["n"] / 100.0)
             cells[s] = {"pct": c["value_pct"], "n": c["n"], "total": c["total"], "complete": bool(c["complete"]),
-                        "ci95": list(wilson(k, c["n"]))}
+                        "ci95": list(w_sweep_figure.wilson(k, c["n"]))}
         if cells:
             out.append({"method": r["method"], "variant": r["variant"], "cells": cells})
     return out
@@ -131,7 +121,7 @@ def main(argv=None) -> int:
     rows = rows_of(tables)
     if not rows:
         ap.error(f"--tables {a.tables}: Table 1 has none of our results")
-    shown = paper_tables._show(a.tables)  # as the tables cite their own inputs
+    shown = cited(a.tables, ROOT)  # as the tables cite their own inputs
     command = "python experiments/table1_figure.py " + shlex.join(sys.argv[1:] if argv is None else argv)
     doc = {**provenance(), "command": command, "tables": shown, "tables_commit": tables.get("commit"),
            "metric": tables.get("metric", "success_paper_pct"), "rows": rows}
