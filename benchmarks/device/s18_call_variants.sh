@@ -29,6 +29,12 @@
 # A VARIANT_SETS entry may list several sets, "both,global,hybrid" (session 40: a slot whose folder finished early
 # stayed idle): the slot runs each variant of its queue on each set in turn (eval_sets.py's order: variant, then set),
 # with what the earlier ones left of the time; "global,hybrid@VERSION" plans them all on that version's sets.
+# SLOT_WORKERS (session 43): one "i/n" a slot, in VARIANTS' order, or "-" (default: "-" for each): slots naming the
+# same folders share them as evaluate's workers (chunk c to worker c mod n; eval_sets.py's SOCDIFF_WORKER), e.g.
+# "0/2 1/2 - -" runs the first two slots' queue on one folder at twice the rate, once the four slots' folders are
+# unequal (session 43: the ensemble's Both folder was to finish two calls before its Global and Hybrid ones). The
+# worker applies to every folder of the slot; each folder shared must have all n workers, each once.
+# VALIDATE_ONLY=1: check the arguments above and exit (0: the call would start; tests/test_device_scripts.py).
 [ -d /tmp/site/trimesh ] && SKIP_INSTALL=1
 read -r -a VS <<< "${VARIANTS:?VARIANTS is required}"
 NV=${#VS[@]}
@@ -55,16 +61,39 @@ for i in $(seq 0 $(( NV - 1 ))); do
   [ "$NC" -eq 1 ] || [ "$NC" -eq "$NSETS" ] || { echo "CHUNKS: ${CS[$i]} names $NC chunks for the $NSETS sets ${SS[$i]}"; exit 2; }
 done
 [ "$NV" -le 4 ] || { echo "at most 4 slots (4 cores each): queue more in one slot as a,b"; exit 2; }
-SEEN=" "  # session 39: two slots on one folder planned it twice
+read -r -a WS <<< "${SLOT_WORKERS:-}"
+[ "${#WS[@]}" -eq 0 ] || [ "${#WS[@]}" -eq "$NV" ] || { echo "SLOT_WORKERS names ${#WS[@]} workers for $NV variants"; exit 2; }
+for i in $(seq 0 $(( NV - 1 ))); do
+  WS[$i]=${WS[$i]:--}
+  case ${WS[$i]} in
+    -) ;;
+    [0-9]*/[0-9]*) wi=${WS[$i]%/*}; wn=${WS[$i]#*/}
+      case "$wi$wn" in *[!0-9]*) echo "SLOT_WORKERS: ${WS[$i]} is not i/n"; exit 2;; esac
+      [ "$wi" -lt "$wn" ] || { echo "SLOT_WORKERS: ${WS[$i]} needs 0 <= i < n"; exit 2; };;
+    *) echo "SLOT_WORKERS: ${WS[$i]} is not i/n or -"; exit 2;;
+  esac
+done
+declare -A FW  # folder -> the workers of the slots that plan it (session 39: two slots on one folder planned it twice)
 for i in $(seq 0 $(( NV - 1 ))); do
   for v in ${VS[$i]//,/ }; do
     for s in ${SS[$i]//,/ }; do
-      k="${AS[$i]}/$v/$s"
-      case $SEEN in *" $k "*) echo "VARIANTS: $k is in two slots (each would plan it)"; exit 2;; esac
-      SEEN="$SEEN$k "
+      k="${AS[$i]}/$v/$s"; w=${WS[$i]}
+      if [ -n "${FW[$k]:-}" ]; then
+        case " ${FW[$k]} $w " in *" - "*) echo "VARIANTS: $k is in two slots (each would plan it; SLOT_WORKERS can split it)"; exit 2;; esac
+        case " ${FW[$k]} " in *" $w "*) echo "SLOT_WORKERS: $k has worker $w in two slots"; exit 2;; esac
+        for o in ${FW[$k]}; do
+          [ "${o#*/}" = "${w#*/}" ] || { echo "SLOT_WORKERS: $k is shared as $o and $w (one n a folder)"; exit 2; }
+        done
+      fi
+      FW[$k]="${FW[$k]:-}${FW[$k]:+ }$w"
     done
   done
 done
+for k in "${!FW[@]}"; do
+  w=${FW[$k]%% *}; [ "$w" = - ] && continue
+  [ "$(echo ${FW[$k]} | wc -w)" -eq "${w#*/}" ] || { echo "SLOT_WORKERS: $k has workers ${FW[$k]} of ${w#*/} (its other chunks would not be planned)"; exit 2; }
+done
+[ "${VALIDATE_ONLY:-0}" = 1 ] && { echo "arguments valid: $NV slots"; exit 0; }
 export TS_VERSION=${TS_VERSION:-v2}
 AB=ablate; [ "$TS_VERSION" = v2 ] || AB=ablate_$TS_VERSION
 DATAGEN_CORES=${DATAGEN_CORES:-$(( 4 * NV ))-15}; DATAGEN_WORKERS=${DATAGEN_WORKERS:-$(( 16 - 4 * NV ))}
@@ -88,11 +117,11 @@ if [ -n "${SEED_FROM:-}" ]; then
   done
 fi
 BUDGET=${BUDGET:-560}; LEFT=$(( BUDGET - 45 - $(elapsed) )); echo "model $M, $NV processes, $LEFT s each"
-echo "$NV variants in parallel on one GPU: ${VS[*]} on ${SS[*]}, chunks ${CS[*]} (datagen: ${GEN_BEFORE:-${NO_DATAGEN:+off}${NO_DATAGEN:-$DATAGEN_WORKERS workers on $DATAGEN_CORES}})" > $W/logs/parallel.txt
+echo "$NV variants in parallel on one GPU: ${VS[*]} on ${SS[*]}, chunks ${CS[*]}, workers ${WS[*]} (datagen: ${GEN_BEFORE:-${NO_DATAGEN:+off}${NO_DATAGEN:-$DATAGEN_WORKERS workers on $DATAGEN_CORES}})" > $W/logs/parallel.txt
 EPIDS=""
 for i in $(seq 0 $(( NV - 1 ))); do
   read -r -a Q <<< "${VS[$i]//,/ }"  # the slot's queue
-  SOCDIFF_IK_DEVICE=${IK_DEVICE:-default} SOCDIFF_CHECK_WORKERS=${CHECK_WORKERS:-0} SOCDIFF_SETS=${SS[$i]} SOCDIFF_SET_S=${SET_S:-$LEFT} SOCDIFF_KERNEL=pallas SOCDIFF_KERNEL_SLICE=${KERNEL_SLICE:-0} SOCDIFF_BUCKET=${OBSTACLE_BUCKET:-48} \
+  SOCDIFF_WORKER=${WS[$i]#-} SOCDIFF_IK_DEVICE=${IK_DEVICE:-default} SOCDIFF_CHECK_WORKERS=${CHECK_WORKERS:-0} SOCDIFF_SETS=${SS[$i]} SOCDIFF_SET_S=${SET_S:-$LEFT} SOCDIFF_KERNEL=pallas SOCDIFF_KERNEL_SLICE=${KERNEL_SLICE:-0} SOCDIFF_BUCKET=${OBSTACLE_BUCKET:-48} \
     SOCDIFF_ORDER_BUCKET=16 SOCDIFF_INTERLEAVE=1 XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.8 / $NV, 3))") \
     taskset -c $(( 4 * i ))-$(( 4 * i + 3 )) timeout $(( LEFT + 15 )) python3 benchmarks/device/eval_sets.py $M $ROOT/data/testsets/${VR[$i]} \
     $W/${AS[$i]} 1800 ${CS[$i]} $LEFT "${Q[@]}" 2>&1 | grep '^{\|limit\|Error\|Traceback' | cut -c1-600 &
