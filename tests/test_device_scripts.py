@@ -13,7 +13,7 @@ SCRIPT = ROOT / "benchmarks" / "device" / "s18_call_variants.sh"
 
 def _check(**env) -> subprocess.CompletedProcess:
     base = {"PATH": "/usr/bin:/bin", "VALIDATE_ONLY": "1"}
-    return subprocess.run(["bash", str(SCRIPT)], cwd=ROOT, env={**base, **env}, capture_output=True, text=True,
+    return subprocess.run(["bash", str(SCRIPT)], cwd=ROOT, env={**base, **env}, capture_output=True, text=True, check=False,
                           timeout=60)
 
 
