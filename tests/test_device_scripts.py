@@ -40,8 +40,17 @@ def test_workers_split_one_folder():
     ("off", "both", "a/2", "not i/n"),
     ("off off", "both global", "0/1", "names 1 workers for 2"),
     ("off", "moon", "", "unknown set"),
+    ("off off", "global,both both", "0/2 1/2", "its other chunks"),  # global has one of its two workers
 ])
 def test_bad_slots_refused(variants, sets, workers, why):
     r = _check(VARIANTS=variants, VARIANT_SETS=sets, SLOT_WORKERS=workers)
     assert r.returncode == 2, r.stdout + r.stderr
     assert why in r.stdout, r.stdout
+
+
+def test_shared_folder_needs_one_chunk():
+    r = _check(VARIANTS="off off", VARIANT_SETS="global,both hybrid", CHUNKS="8,1 8")
+    assert r.returncode == 0, r.stdout + r.stderr  # a chunk a set of the slot, each folder its own
+    r = _check(VARIANTS="off off", VARIANT_SETS="both both", CHUNKS="8 1", SLOT_WORKERS="0/2 1/2")
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "ablate/off/both is shared in chunks of 8 and 1" in r.stdout, r.stdout

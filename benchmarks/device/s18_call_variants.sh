@@ -73,11 +73,16 @@ for i in $(seq 0 $(( NV - 1 ))); do
     *) echo "SLOT_WORKERS: ${WS[$i]} is not i/n or -"; exit 2;;
   esac
 done
-declare -A FW  # folder -> the workers of the slots that plan it (session 39: two slots on one folder planned it twice)
+declare -A FW FC  # folder -> the workers of the slots that plan it (session 39: two slots on one folder planned it
+# twice), and its chunk (evaluate refuses a worker whose chunk differs from the folder's)
 for i in $(seq 0 $(( NV - 1 ))); do
+  read -r -a SC <<< "${CS[$i]//,/ }"
   for v in ${VS[$i]//,/ }; do
+    j=0
     for s in ${SS[$i]//,/ }; do
-      k="${AS[$i]}/$v/$s"; w=${WS[$i]}
+      k="${AS[$i]}/$v/$s"; w=${WS[$i]}; c=${SC[$j]:-${SC[0]}}; j=$(( j + 1 ))
+      [ -z "${FC[$k]:-}" ] || [ "${FC[$k]}" = "$c" ] || { echo "SLOT_WORKERS: $k is shared in chunks of ${FC[$k]} and $c"; exit 2; }
+      FC[$k]=$c
       if [ -n "${FW[$k]:-}" ]; then
         case " ${FW[$k]} $w " in *" - "*) echo "VARIANTS: $k is in two slots (each would plan it; SLOT_WORKERS can split it)"; exit 2;; esac
         case " ${FW[$k]} " in *" $w "*) echo "SLOT_WORKERS: $k has worker $w in two slots"; exit 2;; esac
