@@ -657,8 +657,8 @@ def _save_problem_set_hdf5(specs: Sequence[ProblemSpec], path) -> None:
     try:
         with h5py.File(tmp, "w") as h:
             h.attrs["format"] = "socdiff.problem_set/1"
-            for k, v in arr.items():
-                h.create_dataset(k, data=v)
+            for k, v in arr.items():  # gzip: the padded obstacle arrays are mostly zeros (`data.testsets` too)
+                h.create_dataset(k, data=v, compression="gzip", compression_opts=6)
             for k, vals in (
                 ("scene_type", [s.scene_type for s in specs]),
                 ("problem_type", [s.problem_type for s in specs]),
