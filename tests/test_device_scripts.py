@@ -54,3 +54,21 @@ def test_shared_folder_needs_one_chunk():
     r = _check(VARIANTS="off off", VARIANT_SETS="both both", CHUNKS="8 1", SLOT_WORKERS="0/2 1/2")
     assert r.returncode == 2, r.stdout + r.stderr
     assert "ablate/off/both is shared in chunks of 8 and 1" in r.stdout, r.stdout
+
+
+def test_seeds_go_to_their_version_only():
+    """A plain seed continues TS_VERSION's slots only; FOLDER@VERSION another version's (session 43: the rest of a
+    chunk-1 folder, planned as its own set, must not be seeded with that folder)."""
+    seed = "experiments/results/ablate_h100_s18_v2_20261222"
+    common = {"VARIANTS": "ensemble+rad off", "VARIANT_SETS": "both@v2_ens_rest both", "CHUNKS": "8 1"}
+    r = _check(SEED_FROM=seed, **common)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert f"seed ablate/off/both from {seed}/off/both" in r.stdout
+    assert "ablate_v2_ens_rest" not in r.stdout  # ensemble+rad/both is in the seed, for v2 slots only
+    r = _check(SEED_FROM=f"{seed}@v2_ens_rest", **common)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.stdout.splitlines()[0] == f"seed ablate_v2_ens_rest/ensemble+rad/both from {seed}/ensemble+rad/both"
+    r = _check(SEED_FROM=f"{seed}@v9", **common)
+    assert r.returncode == 2 and "no data/testsets/v9" in r.stdout, r.stdout
+    r = _check(SEED_FROM="experiments/results/not_there", **common)
+    assert r.returncode == 2 and "no folder experiments/results/not_there" in r.stdout, r.stdout

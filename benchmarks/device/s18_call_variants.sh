@@ -5,8 +5,9 @@
 # of one). Variant names are eval_sets.py's, with ~FIELD=VALUE for a guidance field (e.g. dynamic+rad~w=0.008333).
 # Folders: $W/ablate/<variant>/<set> ($W/ablate_<TS_VERSION> for a version other than v2: session 28's second call on
 # a warm machine planned the v2_overlap10 problems into the first call's v2 folders, over its chunks 0-3); SEED_FROM
-# (committed folders of <variant>/<set>, in the tree, space-separated: the first that holds a pair seeds it) seeds a fresh
-# machine's so the call continues them (same bucket and settings, or evaluate() refuses the resume).
+# (committed folders of <variant>/<set>, in the tree, space-separated: the first that holds a pair seeds it; FOLDER@VERSION
+# for slots of another test-set version, see "Seeds" below) seeds a fresh machine's so the call continues them (same
+# bucket and settings, or evaluate() refuses the resume).
 # Plan times of processes sharing the GPU are throughput shares, not latency (the records say so: "worker" is unset,
 # so record it here in logs/parallel.txt).
 # The expert data generator (#6) runs on the cores left (DATAGEN_CORES, default 4n..15) unless NO_DATAGEN is set.
@@ -98,7 +99,32 @@ for k in "${!FW[@]}"; do
   w=${FW[$k]%% *}; [ "$w" = - ] && continue
   [ "$(echo ${FW[$k]} | wc -w)" -eq "${w#*/}" ] || { echo "SLOT_WORKERS: $k has workers ${FW[$k]} of ${w#*/} (its other chunks would not be planned)"; exit 2; }
 done
-[ "${VALIDATE_ONLY:-0}" = 1 ] && { echo "arguments valid: $NV slots"; exit 0; }
+# Seeds (session 43): an entry FOLDER@VERSION seeds only the slots planning that test-set version, a plain FOLDER
+# only those of TS_VERSION's (before, any slot: a slot "both@v2_ens_rest" would have been seeded with the chunk-1
+# folder of the same variant and set, whose rest it is, and evaluate would have refused it). Each folder must be
+# in the tree (slim_tree.sh leaves experiments/results out: `git checkout --` each seed first).
+SEEDS=(); declare -A SEEDV
+for e in ${SEED_FROM:-}; do
+  f=${e%@*}; ver=${TS_VERSION:-v2}; [ "$f" = "$e" ] || ver=${e##*@}
+  [ -d "$f" ] || { echo "SEED_FROM: no folder $f in the tree (after slim_tree.sh: git checkout -- $f)"; exit 2; }
+  [ -d "data/testsets/$ver" ] || { echo "SEED_FROM: $e names version $ver, but there is no data/testsets/$ver"; exit 2; }
+  SEEDS+=("$f"); SEEDV[$f]=$ver
+done
+declare -A SEEDOF  # slot folder -> the seed folder that holds it (the first in SEED_FROM's order)
+for i in $(seq 0 $(( NV - 1 ))); do
+  for s in ${SS[$i]//,/ }; do
+    for v in ${VS[$i]//,/ }; do
+      k="${AS[$i]}/$v/$s"; [ -z "${SEEDOF[$k]:-}" ] || continue
+      for f in ${SEEDS[@]+"${SEEDS[@]}"}; do
+        [ "${SEEDV[$f]}" = "${VR[$i]}" ] && [ -d "$f/$v/$s" ] && { SEEDOF[$k]=$f/$v/$s; break; }
+      done
+    done
+  done
+done
+if [ "${VALIDATE_ONLY:-0}" = 1 ]; then
+  for k in ${SEEDOF[@]+"${!SEEDOF[@]}"}; do echo "seed $k from ${SEEDOF[$k]}"; done | sort
+  echo "arguments valid: $NV slots"; exit 0
+fi
 export TS_VERSION=${TS_VERSION:-v2}
 AB=ablate; [ "$TS_VERSION" = v2 ] || AB=ablate_$TS_VERSION
 DATAGEN_CORES=${DATAGEN_CORES:-$(( 4 * NV ))-15}; DATAGEN_WORKERS=${DATAGEN_WORKERS:-$(( 16 - 4 * NV ))}
@@ -109,18 +135,9 @@ GEN_BEFORE=$(pgrep -f "data generate" > /dev/null && echo "already running from 
 source benchmarks/device/common.sh
 source benchmarks/device/start_datagen.sh
 M=/tmp/ship_pool; [ -d $M ] || { mkdir -p $M; cp "$MODEL/config.json" "$MODEL/params.npz" $M/; }
-if [ -n "${SEED_FROM:-}" ]; then
-  for i in $(seq 0 $(( NV - 1 ))); do
-    AB=${AS[$i]}
-    for s in ${SS[$i]//,/ }; do  # each set of the slot
-    for v in ${VS[$i]//,/ }; do  # each variant of the slot's queue
-      for seed in $SEED_FROM; do  # several folders: the first that holds <variant>/<set> seeds it
-        [ -d "$W/$AB/$v/$s" ] || [ ! -d "$ROOT/$seed/$v/$s" ] || { mkdir -p "$W/$AB/$v"; cp -r "$ROOT/$seed/$v/$s" "$W/$AB/$v/$s"; rm -f "$W/$AB/$v/$s/.run.lock"; echo "seeded $v/$s from $seed"; }
-      done
-    done
-    done
-  done
-fi
+for k in ${SEEDOF[@]+"${!SEEDOF[@]}"}; do  # a warm machine's folder (an earlier call's) is newer than its seed: kept
+  [ -d "$W/$k" ] || { mkdir -p "$(dirname "$W/$k")"; cp -r "$ROOT/${SEEDOF[$k]}" "$W/$k"; rm -f "$W/$k/.run.lock"; echo "seeded $k from ${SEEDOF[$k]}"; }
+done
 BUDGET=${BUDGET:-560}; LEFT=$(( BUDGET - 45 - $(elapsed) )); echo "model $M, $NV processes, $LEFT s each"
 echo "$NV variants in parallel on one GPU: ${VS[*]} on ${SS[*]}, chunks ${CS[*]}, workers ${WS[*]} (datagen: ${GEN_BEFORE:-${NO_DATAGEN:+off}${NO_DATAGEN:-$DATAGEN_WORKERS workers on $DATAGEN_CORES}})" > $W/logs/parallel.txt
 EPIDS=""
