@@ -16,6 +16,9 @@ same planner settings in chunks of 8 into a second folder (the TAIL), and joined
   tables cite every card that planned into it) and "joined": the two folders and their chunk sizes. Its chunk is
   null: `evaluate` refuses to resume it, so it is regenerated from the two folders, never planned into.
 
+While the tail is incomplete the joined records are the head's prefix of its interleaved order plus a spread prefix
+of the rest's own order: spread over the set, but not one order's prefix (the tables' "n of 1800").
+
 Usage: python experiments/join_folders.py --head experiments/results/eval_h100_s19_v2_20261222/ensemble+rad/global \\
            --tail experiments/results/ensemble_tail_h200_s44/ensemble+rad/global --set data/testsets/v2/global.h5 \\
            --out experiments/results/ensemble_joined_v2/ensemble+rad/global
