@@ -1,8 +1,8 @@
 """Join an evaluation folder and the folder of its rest, planned at another chunk size, into one for the tables.
 
 An evaluation folder resumes only at the chunk size it was begun with (`evaluate`'s run.json). The EDMP-style
-ensemble's folders were begun at chunk 1 in sessions 18-19, and a process on a shared card plans about a quarter of
-the problems per second there that it plans in chunks of 8. So the rest of such a folder (the HEAD) is written as
+ensemble's folders were begun at chunk 1 in sessions 18-19, and on a shared H200 (session 43) the unguided chain
+planned 0.57 problems/s a process at chunk 1 against 1.31 at chunk 8. So the rest of such a folder (the HEAD) is written as
 a test set of the problems it has not scored (`experiments/retry_subset.py --select unscored`), planned with the
 same planner settings in chunks of 8 into a second folder (the TAIL), and joined here:
 

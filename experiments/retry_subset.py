@@ -11,8 +11,8 @@ its source set and its digest (the same as the source's: evaluation folders pair
 
 With `--select unscored` (session 43) it writes instead the problems the reference's folder has not scored yet, in
 the set's order: the rest of a folder begun at one chunk size, to plan at another (an evaluation folder resumes only
-at its own chunk: the ensemble's chunk-1 folders plan about a quarter of the problems per process-second that a
-chunk-8 folder does on a shared card). `experiments/join_folders.py` joins the two folders' records for the tables.
+at its own chunk: on a shared H200 in session 43 the unguided chain planned 0.57 problems/s a process at chunk 1 and
+1.31 at chunk 8, and the ensemble's folders were begun at chunk 1). `experiments/join_folders.py` joins the two folders' records for the tables.
 `--ref-set SET=FOLDER` gives one set another reference (the ensemble's Both lives in another session's folder); a
 manifest already in --out keeps its other sets.
 
