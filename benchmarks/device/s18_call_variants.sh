@@ -74,8 +74,20 @@ for i in $(seq 0 $(( NV - 1 ))); do
     *) echo "SLOT_WORKERS: ${WS[$i]} is not i/n or -"; exit 2;;
   esac
 done
-declare -A FW FC  # folder -> the workers of the slots that plan it (session 39: two slots on one folder planned it
-# twice), and its chunk (evaluate refuses a worker whose chunk differs from the folder's)
+# Seeds (session 43): an entry FOLDER@VERSION seeds only the slots planning that test-set version, a plain FOLDER
+# only those of TS_VERSION's (before, any slot: a slot "both@v2_ens_rest" would have been seeded with the chunk-1
+# folder of the same variant and set, whose rest it is, and evaluate would have refused it). Each folder must be
+# in the tree (slim_tree.sh leaves experiments/results out: `git checkout --` each seed first).
+SEEDS=(); declare -A SEEDV
+for e in ${SEED_FROM:-}; do
+  f=${e%@*}; ver=${TS_VERSION:-v2}; [ "$f" = "$e" ] || ver=${e##*@}
+  [ -d "$f" ] || { echo "SEED_FROM: no folder $f in the tree (after slim_tree.sh: git checkout -- $f)"; exit 2; }
+  [ -d "data/testsets/$ver" ] || { echo "SEED_FROM: $e names version $ver, but there is no data/testsets/$ver"; exit 2; }
+  SEEDS+=("$f"); SEEDV[$f]=$ver
+done
+declare -A FW FC SEEDOF  # folder -> the workers of the slots that plan it (session 39: two slots on one folder
+# planned it twice), its chunk (evaluate refuses a worker whose chunk differs from the folder's), and the seed folder
+# that holds it (the first in SEED_FROM's order of the slot's version)
 for i in $(seq 0 $(( NV - 1 ))); do
   read -r -a SC <<< "${CS[$i]//,/ }"
   for v in ${VS[$i]//,/ }; do
@@ -92,34 +104,15 @@ for i in $(seq 0 $(( NV - 1 ))); do
         done
       fi
       FW[$k]="${FW[$k]:-}${FW[$k]:+ }$w"
+      for f in ${SEEDS[@]+"${SEEDS[@]}"}; do
+        [ -z "${SEEDOF[$k]:-}" ] && [ "${SEEDV[$f]}" = "${VR[$i]}" ] && [ -d "$f/$v/$s" ] && { SEEDOF[$k]=$f/$v/$s; break; }
+      done
     done
   done
 done
 for k in "${!FW[@]}"; do
   w=${FW[$k]%% *}; [ "$w" = - ] && continue
   [ "$(echo ${FW[$k]} | wc -w)" -eq "${w#*/}" ] || { echo "SLOT_WORKERS: $k has workers ${FW[$k]} of ${w#*/} (its other chunks would not be planned)"; exit 2; }
-done
-# Seeds (session 43): an entry FOLDER@VERSION seeds only the slots planning that test-set version, a plain FOLDER
-# only those of TS_VERSION's (before, any slot: a slot "both@v2_ens_rest" would have been seeded with the chunk-1
-# folder of the same variant and set, whose rest it is, and evaluate would have refused it). Each folder must be
-# in the tree (slim_tree.sh leaves experiments/results out: `git checkout --` each seed first).
-SEEDS=(); declare -A SEEDV
-for e in ${SEED_FROM:-}; do
-  f=${e%@*}; ver=${TS_VERSION:-v2}; [ "$f" = "$e" ] || ver=${e##*@}
-  [ -d "$f" ] || { echo "SEED_FROM: no folder $f in the tree (after slim_tree.sh: git checkout -- $f)"; exit 2; }
-  [ -d "data/testsets/$ver" ] || { echo "SEED_FROM: $e names version $ver, but there is no data/testsets/$ver"; exit 2; }
-  SEEDS+=("$f"); SEEDV[$f]=$ver
-done
-declare -A SEEDOF  # slot folder -> the seed folder that holds it (the first in SEED_FROM's order)
-for i in $(seq 0 $(( NV - 1 ))); do
-  for s in ${SS[$i]//,/ }; do
-    for v in ${VS[$i]//,/ }; do
-      k="${AS[$i]}/$v/$s"; [ -z "${SEEDOF[$k]:-}" ] || continue
-      for f in ${SEEDS[@]+"${SEEDS[@]}"}; do
-        [ "${SEEDV[$f]}" = "${VR[$i]}" ] && [ -d "$f/$v/$s" ] && { SEEDOF[$k]=$f/$v/$s; break; }
-      done
-    done
-  done
 done
 if [ "${VALIDATE_ONLY:-0}" = 1 ]; then
   for k in ${SEEDOF[@]+"${!SEEDOF[@]}"}; do echo "seed $k from ${SEEDOF[$k]}"; done | sort
